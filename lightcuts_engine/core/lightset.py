@@ -1,0 +1,103 @@
+"""Light sets: the scene's lights as arrays by kind, the unit lightcuts clusters.
+
+Three kinds, because each has its own geometric bound (Walter et al. 2005, sec. 4):
+- omni:        point lights, and spot lights (a point light with a cone falloff);
+- oriented:    cosine emitters (area-light samples, emissive triangles, VPLs), I(w) = I max(0, n.w);
+- directional: sun (and environment) lights, I = irradiance at normal incidence, no distance falloff.
+Only kinds the scene has are built.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .scene import POINT, SPOT, SUN, Scene
+
+KINDS = ("omni", "oriented", "directional")
+
+# cos_outer of a point light: below every cosine, so the cone factor is always 1.
+NO_CONE = -2.0
+
+
+@dataclass
+class LightSet:
+    kind: str
+    position: np.ndarray  # (N, 3) float64; unused for directional lights
+    direction: np.ndarray  # (N, 3) spot axis / emitter normal / direction light travels
+    intensity: np.ndarray  # (N, 3) W/sr (omni, oriented along its normal) or W/m² (directional)
+    cos_outer: np.ndarray  # (N,) spot cone, NO_CONE for no cone (omni only)
+    blend_width: np.ndarray  # (N,) smoothstep width in cosine (omni only)
+    source: np.ndarray  # (N,) index of the scene light this came from (-1: none)
+
+    def __len__(self):
+        return len(self.intensity)
+
+    def subset(self, idx) -> "LightSet":
+        return LightSet(self.kind, self.position[idx], self.direction[idx], self.intensity[idx],
+                        self.cos_outer[idx], self.blend_width[idx], self.source[idx])
+
+    # ------------------------------------------------------------------ evaluation
+    def incident(self, idx, points):
+        """Unshadowed irradiance terms for pairs (light idx[k], shading point points[k]).
+
+        Returns (radiant (k, 3), wi (k, 3) unit direction to the light, distance (k,)):
+        radiant * BSDF * cos is the pair's contribution. distance is inf for directional lights.
+        A light exactly at the shading point has no direction and contributes 0.
+        """
+        k = len(idx)
+        if self.kind == "directional":
+            wi = -self.direction[idx]
+            return self.intensity[idx], wi, np.full(k, np.inf)
+        d = self.position[idx] - points
+        dist2 = np.sum(d * d, axis=-1)
+        ok = dist2 > 0.0
+        dist = np.sqrt(dist2)
+        inv = np.where(ok, 1.0 / np.where(ok, dist, 1.0), 0.0)
+        wi = d * inv[:, None]
+        falloff = inv * inv
+        if self.kind == "omni":
+            falloff = falloff * spot_factor(np.sum(-wi * self.direction[idx], axis=-1),
+                                            self.cos_outer[idx], self.blend_width[idx])
+        else:  # oriented: cosine emitter, one-sided along its normal
+            falloff = falloff * np.maximum(np.sum(-wi * self.direction[idx], axis=-1), 0.0)
+        return self.intensity[idx] * falloff[:, None], wi, dist
+
+
+def spot_factor(cos_angle, cos_outer, blend_width):
+    """Cycles' spot falloff: smoothstep(0, 1, (cos - cos_outer) / blend_width); hard edge at 0."""
+    soft = blend_width > 0.0
+    t = (cos_angle - cos_outer) / np.where(soft, blend_width, 1.0)
+    t = np.where(soft, np.clip(t, 0.0, 1.0), (cos_angle > cos_outer).astype(np.float64))
+    return t * t * (3.0 - 2.0 * t)
+
+
+def _empty(kind):
+    z3, z = np.zeros((0, 3)), np.zeros(0)
+    return LightSet(kind, z3, z3.copy(), z3.copy(), z, z.copy(), np.zeros(0, np.int64))
+
+
+def build_light_sets(scene: Scene) -> dict[str, LightSet]:
+    """The scene's lights grouped by kind; kinds with no light (or only zero-power lights) are
+    left out entirely, so nothing downstream builds for them."""
+    sets = {}
+    live = scene.light_color.max(axis=1) > 0.0 if len(scene.light_color) else np.zeros(0, bool)
+    omni = np.nonzero(live & np.isin(scene.light_type, (POINT, SPOT)))[0]
+    if len(omni):
+        spot = scene.light_type[omni] == SPOT
+        sets["omni"] = LightSet(
+            "omni",
+            scene.light_position[omni].astype(np.float64),
+            np.where(spot[:, None], scene.light_direction[omni], 0.0),
+            scene.light_color[omni].astype(np.float64),
+            np.where(spot, scene.light_spot_cos_outer[omni], NO_CONE),
+            np.where(spot, scene.light_spot_blend_width[omni], 0.0),
+            omni.astype(np.int64))
+    sun = np.nonzero(live & (scene.light_type == SUN))[0]
+    if len(sun):
+        d = scene.light_direction[sun].astype(np.float64)
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        sets["directional"] = LightSet(
+            "directional", np.zeros((len(sun), 3)), d, scene.light_color[sun].astype(np.float64),
+            np.full(len(sun), NO_CONE), np.zeros(len(sun)), sun.astype(np.int64))
+    return sets

@@ -1,0 +1,87 @@
+"""embreex behind a small, trap-free interface (see README "Embree notes").
+
+embreex is fast but has silent traps, all handled here so no caller meets them:
+- it only takes float32, C-contiguous arrays;
+- OCCLUDED returns int32 with 0 = occluded and -1 = free (not a bool);
+- tnear is fixed at 0, so callers offset origins themselves (shadow_rays() does it);
+- a `dists` array is overwritten in place and its length is not checked: we pass fresh copies;
+- geometry added after the first query is ignored: all geometry goes in at construction.
+Every call is timed into `self.seconds` so reports can say how much of a render was Embree.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
+
+_FAR = np.float32(1e30)
+
+
+def _f32(a):
+    return np.ascontiguousarray(a, dtype=np.float32)
+
+
+class RayTracer:
+    def __init__(self, vertices: np.ndarray, triangles: np.ndarray):
+        self.seconds = 0.0
+        self.rays = 0
+        self.empty = len(triangles) == 0
+        t0 = time.perf_counter()
+        # Robust mode: fast mode misses ~14% of rays aimed exactly at vertices (measured).
+        self._scene = rtcore_scene.EmbreeScene(robust=True)
+        if not self.empty:
+            TriangleMesh(self._scene, _f32(vertices), np.ascontiguousarray(triangles, np.int32))
+        self.build_seconds = time.perf_counter() - t0
+
+    def intersect(self, origins, directions, tmax=None):
+        """Closest hits. Returns (prim (n,) int, t (n,), u (n,), v (n,)); prim = -1 for a miss."""
+        n = len(origins)
+        if self.empty or n == 0:
+            return (np.full(n, -1, np.int64), np.full(n, np.inf), np.zeros(n), np.zeros(n))
+        t0 = time.perf_counter()
+        dists = None if tmax is None else _f32(np.minimum(tmax, _FAR))
+        hit = self._scene.run(_f32(origins), _f32(directions), dists=dists, output=1)
+        self.seconds += time.perf_counter() - t0
+        self.rays += n
+        prim = hit["primID"].astype(np.int64)
+        t = np.where(prim >= 0, hit["tfar"].astype(np.float64), np.inf)
+        return prim, t, hit["u"].astype(np.float64), hit["v"].astype(np.float64)
+
+    def occluded(self, origins, directions, dists):
+        """True where something blocks the segment [origin, origin + dist * direction]."""
+        n = len(origins)
+        if self.empty or n == 0:
+            return np.zeros(n, bool)
+        t0 = time.perf_counter()
+        res = self._scene.run(_f32(origins), _f32(directions),
+                              dists=_f32(np.minimum(dists, _FAR)), query="OCCLUDED")
+        self.seconds += time.perf_counter() - t0
+        self.rays += n
+        return res == 0
+
+
+def shadow_ray_offset(points):
+    """Origin offset that scales with coordinate magnitude (float32 rounding grows with |P|):
+    a fixed 1e-4 gave 82% false occlusion at |P| ~ 1e4 (measured)."""
+    return 1e-5 * np.maximum(np.abs(points).max(axis=-1), 1.0)
+
+
+def shadow_rays(points, geo_normals, wi, distance):
+    """Shadow-ray origins and lengths from surface points toward lights.
+
+    The origin moves off the surface along the geometric normal, flipped to the light's side, and
+    the ray stops short of the light by a relative 1e-4 so it cannot hit the light's own surface.
+    distance = inf (sun, environment) gives a ray to infinity.
+    """
+    side = np.sign(np.sum(geo_normals * wi, axis=-1))
+    side[side == 0] = 1.0
+    origins = points + (shadow_ray_offset(points) * side)[:, None] * geo_normals
+    finite = np.isfinite(distance)
+    dists = np.full(len(points), np.inf)
+    if finite.any():
+        # Remaining length from the *offset* origin to the light, shortened a little.
+        d = distance[finite, None] * wi[finite] + points[finite] - origins[finite]
+        dists[finite] = np.linalg.norm(d, axis=-1) * (1.0 - 1e-4)
+    return origins, dists

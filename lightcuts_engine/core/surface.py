@@ -1,0 +1,55 @@
+"""Shading points: what the integrators need to know about each camera-ray hit."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .shading import reflect
+
+
+@dataclass
+class ShadingPoints:
+    pixel: np.ndarray  # (n,) index into the crop's pixel list
+    position: np.ndarray  # (n, 3) world position, from barycentrics in float64
+    normal: np.ndarray  # (n, 3) shading normal, facing the viewer
+    geo_normal: np.ndarray  # (n, 3) geometric normal, facing the viewer
+    wo: np.ndarray  # (n, 3) unit direction to the viewer
+    refl: np.ndarray  # (n, 3) mirror direction of wo about the shading normal
+    kd: np.ndarray  # (n, 3)
+    ks: np.ndarray  # (n, 3)
+    exponent: np.ndarray  # (n,)
+
+    def __len__(self):
+        return len(self.pixel)
+
+    def take(self, idx) -> "ShadingPoints":
+        return ShadingPoints(*(getattr(self, f)[idx] for f in self.__dataclass_fields__))
+
+
+def _unit(v):
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return np.where(n > 0, v / np.where(n > 0, n, 1.0), 0.0)
+
+
+def shading_points(scene, pixel, prim, u, v, ray_dirs) -> ShadingPoints:
+    """Build shading points for hits (prim >= 0) of rays with directions ray_dirs."""
+    tri = scene.triangles[prim]
+    p0, p1, p2 = (scene.vertices[tri[:, k]] for k in range(3))
+    w = (1.0 - u - v)[:, None]
+    position = w * p0 + u[:, None] * p1 + v[:, None] * p2
+    ng = _unit(np.cross(p1 - p0, p2 - p0))
+    cn = scene.corner_normals[prim].astype(np.float64)
+    ns = _unit(w * cn[:, 0] + u[:, None] * cn[:, 1] + v[:, None] * cn[:, 2])
+    # Degenerate corner normals fall back to the geometric normal.
+    bad = np.sum(ns * ns, axis=-1) < 0.5
+    ns[bad] = ng[bad]
+    wo = -ray_dirs
+    # Two-sided shading, as Cycles does: both normals face the viewer. The shading normal is
+    # flipped with the geometric one so a back face of a smooth mesh shades like its front.
+    flip = np.sum(ng * wo, axis=-1) < 0
+    ng[flip] *= -1
+    ns[flip] *= -1
+    mat = scene.tri_material[prim]
+    return ShadingPoints(pixel, position, ns, ng, wo, reflect(wo, ns), scene.mat_diffuse[mat],
+                         scene.mat_specular[mat], scene.mat_exponent[mat])
