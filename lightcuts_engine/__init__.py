@@ -1,0 +1,30 @@
+"""Lightcuts for Blender: a render engine for scenes with many lights (Walter et al. 2005).
+
+Registration lives here; everything Blender-specific is imported lazily inside register(), so the
+bpy-free core (lightcuts_engine.core) imports without Blender.
+"""
+
+_modules = []
+
+
+def register():
+    from . import engine, properties, ui
+
+    import bpy
+
+    properties.register()
+    bpy.utils.register_class(engine.LightcutsRenderEngine)
+    ui.register()
+    _modules[:] = [properties, engine, ui]
+
+
+def unregister():
+    import bpy
+
+    if not _modules:
+        return
+    properties, engine, ui = _modules
+    ui.unregister()
+    bpy.utils.unregister_class(engine.LightcutsRenderEngine)
+    properties.unregister()
+    _modules.clear()

@@ -1,0 +1,60 @@
+"""The RenderEngine: a thin facade. Export the depsgraph, run the core, write the passes."""
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from .core.render import PASSES, render
+from .export import ExportError, export_scene
+
+
+class LightcutsRenderEngine(bpy.types.RenderEngine):
+    bl_idname = "LIGHTCUTS"
+    bl_label = "Lightcuts"
+    bl_use_preview = False
+    bl_use_postprocess = True
+    bl_use_shading_nodes_custom = False
+
+    # The core's output of the last render, for the command line's report and for tests.
+    last_stats = None
+
+    def __init__(self, *args, **kwargs):
+        # Blender 4.4+: a RenderEngine that defines __init__ must pass everything on.
+        super().__init__(*args, **kwargs)
+
+    def update_render_passes(self, scene=None, renderlayer=None):
+        for name, channels, chan_id, kind in PASSES:
+            self.register_pass(scene, renderlayer, name, channels, chan_id, kind)
+
+    def render(self, depsgraph):
+        scene = depsgraph.scene
+        try:
+            core_scene, warnings = export_scene(depsgraph)
+            settings = scene.lightcuts.render_settings()
+        except (ExportError, ValueError) as e:
+            self.report({"ERROR"}, f"Lightcuts: {e}")
+            self.error_set(f"Lightcuts: {e}")
+            return
+        for w in warnings:
+            self.report({"WARNING"}, f"Lightcuts: {w}")
+        self.update_stats("", "Lightcuts | rendering")
+        output = render(core_scene, settings)
+        output.stats["warnings"] = warnings
+        type(self).last_stats = output.stats
+
+        width, height = (int(v) for v in core_scene.resolution)
+        result = self.begin_result(0, 0, width, height, layer=depsgraph.view_layer.name)
+        rw, rh = result.resolution_x, result.resolution_y
+        passes = {p.name: p for p in result.layers[0].passes}
+        for name, image in output.passes.items():
+            if name not in passes:
+                continue
+            if image.shape[:2] != (rh, rw):
+                self.report({"ERROR"}, f"Lightcuts: internal error, pass {name} is "
+                            f"{image.shape[1]}x{image.shape[0]}, result is {rw}x{rh}")
+                break
+            # Core images are top-down; Blender's rect is bottom-up.
+            passes[name].rect = np.ascontiguousarray(image[::-1].reshape(rw * rh, -1))
+        self.end_result(result)
+        secs = output.stats["seconds"]["total"]
+        self.update_stats("", f"Lightcuts | {secs:.2f} s")

@@ -1,0 +1,104 @@
+"""Evaluated meshes -> world-space triangles, corner normals and material indices.
+
+Reads every instance of the evaluated depsgraph (modifiers, collection instances, geometry nodes),
+so what is hidden from render or in a disabled collection never arrives. A mesh shared by many
+instances is read once and transformed per instance.
+"""
+from __future__ import annotations
+
+from contextlib import contextmanager
+
+import numpy as np
+
+GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "META", "FONT", "CURVES"}
+
+
+@contextmanager
+def evaluated_mesh(obj):
+    """obj.to_mesh() ... obj.to_mesh_clear(), so temporary meshes never leak."""
+    mesh = obj.to_mesh()
+    try:
+        yield mesh
+    finally:
+        obj.to_mesh_clear()
+
+
+def read_mesh(mesh):
+    """Local-space arrays of one mesh: vertices (V,3), triangles (T,3), corner normals (T,3,3),
+    slot index per triangle (T,)."""
+    mesh.calc_loop_triangles()
+    tris = mesh.loop_triangles
+    nt, nv = len(tris), len(mesh.vertices)
+    co = np.empty(nv * 3, np.float32)
+    mesh.vertices.foreach_get("co", co)
+    vidx = np.empty(nt * 3, np.int32)
+    tris.foreach_get("vertices", vidx)
+    loops = np.empty(nt * 3, np.int32)
+    tris.foreach_get("loops", loops)
+    slot = np.empty(nt, np.int32)
+    tris.foreach_get("material_index", slot)
+    # Corner normals carry smooth / flat / sharp-edge shading (Blender 4.1+: corner_normals).
+    corner = np.empty(len(mesh.loops) * 3, np.float32)
+    mesh.corner_normals.foreach_get("vector", corner)
+    cn = corner.reshape(-1, 3)[loops].reshape(nt, 3, 3)
+    return co.reshape(nv, 3).astype(np.float64), vidx.reshape(nt, 3), cn, slot
+
+
+class GeometryCollector:
+    def __init__(self, material_index):
+        self.material_index = material_index  # callable: bpy Material | None -> int
+        self.parts = []  # (vertices, triangles, normals, material, object id)
+        self.object_names = []
+        self._cache = {}
+
+    def add_instance(self, inst, warnings):
+        obj = inst.object
+        if obj.type not in GEOMETRY_TYPES:
+            return
+        key = obj.data.as_pointer() if obj.type == "MESH" and obj.data is not None else None
+        local = self._cache.get(key) if key is not None else None
+        if local is None:
+            try:
+                with evaluated_mesh(obj) as mesh:
+                    local = read_mesh(mesh) if mesh is not None else None
+            except RuntimeError:
+                local = None
+            if key is not None:
+                self._cache[key] = local
+        if local is None or len(local[1]) == 0:
+            return
+        co, tri, cn, slot = local
+        m = np.array(inst.matrix_world, np.float64)
+        verts = co @ m[:3, :3].T + m[:3, 3]
+        # Normals transform with the inverse transpose (non-uniform scale).
+        try:
+            nmat = np.linalg.inv(m[:3, :3]).T
+        except np.linalg.LinAlgError:
+            warnings.append(f"object '{obj.name}': singular transform, ignored")
+            return
+        normals = cn.astype(np.float64) @ nmat.T
+        length = np.linalg.norm(normals, axis=-1, keepdims=True)
+        normals = np.where(length > 0, normals / np.where(length > 0, length, 1.0), 0.0)
+        slots = obj.material_slots
+        lookup = np.array([self.material_index(s.material) for s in slots] or
+                          [self.material_index(None)], np.int32)
+        mats = lookup[np.clip(slot, 0, len(lookup) - 1)]
+        self.object_names.append(obj.name)
+        self.parts.append((verts, tri, normals.astype(np.float32), mats,
+                           len(self.object_names) - 1))
+
+    def arrays(self):
+        if not self.parts:
+            return dict(vertices=np.zeros((0, 3)), triangles=np.zeros((0, 3), np.int32),
+                        corner_normals=np.zeros((0, 3, 3), np.float32),
+                        tri_material=np.zeros(0, np.int32), tri_object=np.zeros(0, np.int32),
+                        object_names=np.zeros(0, "U64"))
+        offsets = np.cumsum([0] + [len(p[0]) for p in self.parts[:-1]])
+        return dict(
+            vertices=np.concatenate([p[0] for p in self.parts]),
+            triangles=np.concatenate([p[1] + o for p, o in zip(self.parts, offsets)]).astype(
+                np.int32),
+            corner_normals=np.concatenate([p[2] for p in self.parts]),
+            tri_material=np.concatenate([p[3] for p in self.parts]),
+            tri_object=np.concatenate([np.full(len(p[1]), p[4], np.int32) for p in self.parts]),
+            object_names=np.array(self.object_names, "U64"))

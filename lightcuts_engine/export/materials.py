@@ -1,0 +1,119 @@
+"""Blender materials -> the core's reduced shading model (core/shading.py).
+
+Read from the node tree's Cycles output: Principled BSDF, Diffuse BSDF and Glossy BSDF map onto
+diffuse + Phong lobe; constant inputs only. Anything else (textures on inputs, other shaders,
+transmission, coat, sheen, subsurface, emission, alpha) falls back to what the model can say, and
+a warning names the material and what was approximated.
+"""
+from __future__ import annotations
+
+import bpy
+import numpy as np
+
+from ..core.shading import phong_exponent
+
+DEFAULT = dict(name="<default>", kd=(0.8, 0.8, 0.8), ks=(0.0, 0.0, 0.0), exponent=0.0)
+
+# Principled inputs the model has no term for: (socket, value at which it is inactive, what).
+_UNSUPPORTED = (
+    ("Transmission Weight", 0.0, "Transmission"),
+    ("Coat Weight", 0.0, "Coat"),
+    ("Sheen Weight", 0.0, "Sheen"),
+    ("Subsurface Weight", 0.0, "Subsurface"),
+    ("Emission Strength", 0.0, "Emission"),
+)
+
+
+def _surface_node(mat):
+    tree = mat.node_tree
+    if tree is None or (bpy.app.version < (5, 0, 0) and not mat.use_nodes):
+        return None
+    out = tree.get_output_node("CYCLES") or tree.get_output_node("ALL")
+    if out is None:
+        return None
+    surface = out.inputs.get("Surface")
+    if surface is None or not surface.is_linked:
+        return None
+    return surface.links[0].from_node
+
+
+class _Reader:
+    """Constant socket values; a linked socket falls back and is remembered for the warning."""
+
+    def __init__(self, node):
+        self.node, self.linked = node, []
+
+    def get(self, name, fallback):
+        sock = self.node.inputs.get(name)
+        if sock is None:
+            return fallback
+        if sock.is_linked:
+            self.linked.append(name)
+            return fallback
+        v = sock.default_value
+        return tuple(v)[:3] if hasattr(v, "__len__") else float(v)
+
+
+def _principled(mat, node, warnings):
+    r = _Reader(node)
+    base = np.array(r.get("Base Color", tuple(mat.diffuse_color)[:3]), np.float64)
+    metallic = r.get("Metallic", mat.metallic)
+    rough = r.get("Roughness", mat.roughness)
+    ior = r.get("IOR", 1.5)
+    level = r.get("Specular IOR Level", 0.5)
+    for sock, inactive, what in _UNSUPPORTED:
+        value = r.get(sock, inactive)
+        if sock == "Emission Strength":
+            color = r.get("Emission Color", (0.0, 0.0, 0.0))
+            active = value > 0 and max(color) > 0
+        else:
+            active = value != inactive
+        if active:
+            warnings.append(f"material '{mat.name}': {what} not supported, ignored")
+    if r.get("Alpha", 1.0) < 1.0:
+        warnings.append(f"material '{mat.name}': Alpha not supported, rendered opaque")
+    if r.linked:
+        warnings.append(f"material '{mat.name}': {', '.join(r.linked)} linked to nodes, "
+                        "using the viewport display values")
+    # Principled: F0 of the dielectric from IOR, scaled by 2 x Specular IOR Level (0.5 = as is).
+    f0 = min(((ior - 1.0) / (ior + 1.0)) ** 2 * 2.0 * level, 1.0)
+    ks = (1.0 - metallic) * f0 + metallic * base
+    kd = base * (1.0 - metallic) * (1.0 - f0)
+    return dict(kd=kd, ks=ks, exponent=float(phong_exponent(rough)))
+
+
+def export_material(mat, warnings):
+    """One bpy Material (or None) -> dict(name, kd, ks, exponent)."""
+    if mat is None:
+        return dict(DEFAULT)
+    node = _surface_node(mat)
+    kind = node.bl_idname if node is not None else None
+    if kind == "ShaderNodeBsdfPrincipled":
+        values = _principled(mat, node, warnings)
+    elif kind == "ShaderNodeBsdfDiffuse":
+        r = _Reader(node)
+        values = dict(kd=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])),
+                      ks=np.zeros(3), exponent=0.0)
+        if r.linked:
+            warnings.append(f"material '{mat.name}': Color linked to nodes, "
+                            "using the viewport display colour")
+    elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
+        r = _Reader(node)
+        values = dict(kd=np.zeros(3), ks=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])),
+                      exponent=float(phong_exponent(r.get("Roughness", mat.roughness))))
+        if r.linked:
+            warnings.append(f"material '{mat.name}': inputs linked to nodes, "
+                            "using the viewport display values")
+    else:
+        what = node.name if node is not None else "no surface shader"
+        if node is not None or mat.node_tree is not None:
+            warnings.append(f"material '{mat.name}': {what} not supported, "
+                            "rendered with the viewport display values")
+        metallic = float(mat.metallic)
+        base = np.array(tuple(mat.diffuse_color)[:3], np.float64)
+        values = dict(kd=base * (1.0 - metallic), ks=0.04 * (1 - metallic) + metallic * base,
+                      exponent=float(phong_exponent(mat.roughness)))
+    values["name"] = mat.name
+    values["kd"] = np.clip(np.asarray(values["kd"], np.float64), 0.0, 1.0)
+    values["ks"] = np.clip(np.asarray(values["ks"], np.float64), 0.0, 1.0)
+    return values

@@ -1,0 +1,68 @@
+"""The whole export: depsgraph -> core.Scene (+ warnings)."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.scene import Scene
+from .camera import CameraError, export_camera
+from .geometry import GeometryCollector
+from .lights import export_light, pack_lights
+from .materials import export_material
+from .world import export_world
+
+
+class ExportError(ValueError):
+    """A scene that cannot be rendered; the message is one line for the user."""
+
+
+class _MaterialTable:
+    def __init__(self, warnings):
+        self.warnings, self.index, self.rows = warnings, {}, []
+        self(None)  # index 0: the default material for empty slots
+
+    def __call__(self, mat):
+        key = None if mat is None else mat.name
+        if key not in self.index:
+            self.index[key] = len(self.rows)
+            self.rows.append(export_material(mat, self.warnings))
+        return self.index[key]
+
+    def arrays(self):
+        return dict(
+            mat_diffuse=np.array([r["kd"] for r in self.rows], np.float64).reshape(-1, 3),
+            mat_specular=np.array([r["ks"] for r in self.rows], np.float64).reshape(-1, 3),
+            mat_exponent=np.array([r["exponent"] for r in self.rows], np.float64),
+            mat_names=np.array([r["name"] for r in self.rows], "U64"))
+
+
+def export_scene(depsgraph, resolution=None):
+    """Returns (core.Scene, warnings). Raises ExportError for a scene that cannot render."""
+    scene = depsgraph.scene
+    warnings = []
+    try:
+        cam_fields, cam_warnings = export_camera(scene, depsgraph, resolution)
+    except CameraError as e:
+        raise ExportError(str(e)) from None
+    warnings += cam_warnings
+    materials = _MaterialTable(warnings)
+    geometry = GeometryCollector(materials)
+    lights = []
+    for inst in depsgraph.object_instances:
+        obj = inst.object
+        if obj.type == "LIGHT":
+            light = export_light(obj, inst.matrix_world, warnings)
+            if light is not None:
+                lights.append(light)
+        elif inst.show_self:
+            geometry.add_instance(inst, warnings)
+    world_color = export_world(scene.world, warnings)
+    if world_color.max() > 0:
+        warnings.append("world: lighting from the world is not supported yet; "
+                        "it is seen by the camera only")
+    try:
+        core = Scene(**geometry.arrays(), **materials.arrays(), **pack_lights(lights),
+                     **cam_fields, world_color=world_color)
+    except ValueError as e:
+        raise ExportError(str(e)) from None
+    # One warning per distinct message, in order: an instanced object warns once.
+    return core, list(dict.fromkeys(warnings))

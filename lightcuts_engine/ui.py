@@ -1,0 +1,69 @@
+"""Render Properties panels, and the stock panels that apply to this engine."""
+from __future__ import annotations
+
+import bpy
+
+from .engine import LightcutsRenderEngine
+
+ENGINE = LightcutsRenderEngine.bl_idname
+
+# Stock panels whose settings this engine honours (output, colour management, camera, light,
+# material, world). Matched by class-name prefix; only panels with COMPAT_ENGINES are touched.
+STOCK_PANEL_PREFIXES = (
+    "RENDER_PT_format", "RENDER_PT_frame_range", "RENDER_PT_output", "RENDER_PT_encoding",
+    "RENDER_PT_post_processing", "RENDER_PT_stamp", "RENDER_PT_color_management",
+    "RENDER_PT_dimensions",
+    "DATA_PT_context_camera", "DATA_PT_lens", "DATA_PT_camera", "DATA_PT_camera_display",
+    "DATA_PT_context_light", "DATA_PT_light", "DATA_PT_EEVEE_light", "DATA_PT_spot",
+    "EEVEE_MATERIAL_PT_context_material", "EEVEE_MATERIAL_PT_surface", "MATERIAL_PT_viewport",
+    "WORLD_PT_context_world", "EEVEE_WORLD_PT_surface", "WORLD_PT_viewport_display",
+)
+
+_added = []
+
+
+def stock_panels():
+    for name in dir(bpy.types):
+        if name.startswith(STOCK_PANEL_PREFIXES):
+            cls = getattr(bpy.types, name)
+            if isinstance(getattr(cls, "COMPAT_ENGINES", None), set):
+                yield cls
+
+
+class LIGHTCUTS_PT_integrator(bpy.types.Panel):
+    bl_label = "Lightcuts"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "render"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES
+
+    def draw(self, context):
+        settings = context.scene.lightcuts
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(settings, "integrator")
+        layout.prop(settings, "seed")
+
+
+classes = (LIGHTCUTS_PT_integrator,)
+
+
+def register():
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    for panel in stock_panels():
+        if ENGINE not in panel.COMPAT_ENGINES:
+            panel.COMPAT_ENGINES.add(ENGINE)
+            _added.append(panel)
+
+
+def unregister():
+    for panel in _added:
+        panel.COMPAT_ENGINES.discard(ENGINE)
+    _added.clear()
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)
