@@ -41,27 +41,34 @@ class LightSet:
     def incident(self, idx, points):
         """Unshadowed irradiance terms for pairs (light idx[k], shading point points[k]).
 
+        idx and points broadcast against each other: (k,) with (k, 3) gives pairs, (c, 1) with
+        (n, 3) gives every light of idx against every point, shaped (c, n).
         Returns (radiant (k, 3), wi (k, 3) unit direction to the light, distance (k,)):
         radiant * BSDF * cos is the pair's contribution. distance is inf for directional lights.
         A light exactly at the shading point has no direction and contributes 0.
         """
-        k = len(idx)
         if self.kind == "directional":
-            wi = -self.direction[idx]
-            return self.intensity[idx], wi, np.full(k, np.inf)
+            wi = np.broadcast_to(-self.direction[idx], np.broadcast_shapes(
+                np.shape(idx) + (3,), np.shape(points)))
+            return self.intensity[idx], wi, np.full(wi.shape[:-1], np.inf)
         d = self.position[idx] - points
-        dist2 = np.sum(d * d, axis=-1)
+        dist2 = _dot(d, d)
         ok = dist2 > 0.0
         dist = np.sqrt(dist2)
         inv = np.where(ok, 1.0 / np.where(ok, dist, 1.0), 0.0)
-        wi = d * inv[:, None]
+        wi = d * inv[..., None]
         falloff = inv * inv
+        # cosine at the emitter, between its axis and the direction to the shading point
+        cos_e = -_dot(wi, self.direction[idx])
         if self.kind == "omni":
-            falloff = falloff * spot_factor(np.sum(-wi * self.direction[idx], axis=-1),
-                                            self.cos_outer[idx], self.blend_width[idx])
+            falloff = falloff * spot_factor(cos_e, self.cos_outer[idx], self.blend_width[idx])
         else:  # oriented: cosine emitter, one-sided along its normal
-            falloff = falloff * np.maximum(np.sum(-wi * self.direction[idx], axis=-1), 0.0)
-        return self.intensity[idx] * falloff[:, None], wi, dist
+            falloff = falloff * np.maximum(cos_e, 0.0)
+        return self.intensity[idx] * falloff[..., None], wi, dist
+
+
+def _dot(a, b):
+    return np.einsum("...k,...k->...", a, b)
 
 
 def spot_factor(cos_angle, cos_outer, blend_width):

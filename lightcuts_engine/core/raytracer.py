@@ -68,20 +68,19 @@ def shadow_ray_offset(points):
     return 1e-5 * np.maximum(np.abs(points).max(axis=-1), 1.0)
 
 
-def shadow_rays(points, geo_normals, wi, distance):
+def shadow_rays(points, geo_normals, wi, distance, offset=None):
     """Shadow-ray origins and lengths from surface points toward lights.
 
-    The origin moves off the surface along the geometric normal, flipped to the light's side, and
-    the ray stops short of the light by a relative 1e-4 so it cannot hit the light's own surface.
-    distance = inf (sun, environment) gives a ray to infinity.
+    The origin moves off the surface by `offset` (default shadow_ray_offset(points)) along the
+    geometric normal, flipped to the light's side. The ray then stops short of the light: moving
+    the origin by offset changes the distance to the light by at most offset (triangle
+    inequality), so (distance - offset) * (1 - 1e-4) never reaches the light's own surface.
+    distance = inf (sun, environment) gives a ray to infinity; a light closer than the offset
+    gets a zero-length (never occluded) ray.
     """
-    side = np.sign(np.sum(geo_normals * wi, axis=-1))
-    side[side == 0] = 1.0
-    origins = points + (shadow_ray_offset(points) * side)[:, None] * geo_normals
-    finite = np.isfinite(distance)
-    dists = np.full(len(points), np.inf)
-    if finite.any():
-        # Remaining length from the *offset* origin to the light, shortened a little.
-        d = distance[finite, None] * wi[finite] + points[finite] - origins[finite]
-        dists[finite] = np.linalg.norm(d, axis=-1) * (1.0 - 1e-4)
+    if offset is None:
+        offset = shadow_ray_offset(points)
+    side = np.where(np.einsum("...k,...k->...", geo_normals, wi) < 0.0, -offset, offset)
+    origins = points + side[..., None] * geo_normals
+    dists = np.maximum(distance - offset, 0.0) * (1.0 - 1e-4)
     return origins, dists

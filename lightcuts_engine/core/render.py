@@ -71,7 +71,7 @@ def render(scene: Scene, settings: RenderSettings | None = None) -> RenderOutput
     origins, dirs, tmax, depth_per_t = generate_rays(scene)
     prim, t, u, v = tracer.intersect(origins, dirs, tmax)
     hit = np.nonzero(prim >= 0)[0]
-    points = shading_points(scene, hit, prim[hit], u[hit], v[hit], dirs[hit])
+    points = shading_points(scene, hit, prim[hit], u[hit], v[hit], origins[hit], dirs[hit])
     lap("camera_rays")
 
     light_sets = build_light_sets(scene)

@@ -87,7 +87,7 @@ class Scene:
         for key in ("light_position", "light_direction", "light_color",
                     "light_spot_cos_outer", "light_spot_blend_width"):
             arr = getattr(self, key)
-            bad = ~np.isfinite(arr.reshape(len(arr), -1)).all(axis=1)
+            bad = ~np.isfinite(arr).all(axis=tuple(range(1, arr.ndim)))
             if bad.any():
                 i = int(np.argmax(bad))
                 name = self.light_names[i] if i < len(self.light_names) else str(i)

@@ -42,9 +42,10 @@ def reflect(wo, n):
 def bsdf_cos(kd, ks, exponent, n, refl, wi):
     """f(wo, wi) * max(0, n . wi) for arrays of shading points (rows) and light directions.
 
-    kd, ks: (k, 3); exponent: (k,); n, refl (mirror direction), wi: (k, 3) unit vectors.
+    kd, ks: (k, 3); exponent: (k,); n, refl (mirror direction), wi: (k, 3) unit vectors;
+    leading dimensions broadcast.
     """
-    cos_n = np.maximum(np.sum(n * wi, axis=-1), 0.0)
-    cos_r = np.maximum(np.sum(refl * wi, axis=-1), 0.0)
+    cos_n = np.maximum(np.einsum("...k,...k->...", n, wi), 0.0)
+    cos_r = np.maximum(np.einsum("...k,...k->...", refl, wi), 0.0)
     lobe = (exponent + 2.0) / (2.0 * np.pi) * cos_r**exponent
-    return (kd / np.pi + ks * lobe[:, None]) * cos_n[:, None]
+    return (kd / np.pi + ks * lobe[..., None]) * cos_n[..., None]

@@ -32,13 +32,19 @@ def _unit(v):
     return np.where(n > 0, v / np.where(n > 0, n, 1.0), 0.0)
 
 
-def shading_points(scene, pixel, prim, u, v, ray_dirs) -> ShadingPoints:
-    """Build shading points for hits (prim >= 0) of rays with directions ray_dirs."""
+def shading_points(scene, pixel, prim, u, v, ray_origins, ray_dirs) -> ShadingPoints:
+    """Build shading points for hits (prim >= 0) of rays (ray_origins, ray_dirs)."""
     tri = scene.triangles[prim]
     p0, p1, p2 = (scene.vertices[tri[:, k]] for k in range(3))
     w = (1.0 - u - v)[:, None]
-    position = w * p0 + u[:, None] * p1 + v[:, None] * p2
     ng = _unit(np.cross(p1 - p0, p2 - p0))
+    # Embree's barycentrics are float32; the hit position is recomputed in float64 as the
+    # ray-plane intersection (it drives every light's distance and angle).
+    denom = np.sum(ray_dirs * ng, axis=-1)
+    ok = np.abs(denom) > 1e-12
+    t = np.sum((p0 - ray_origins) * ng, axis=-1) / np.where(ok, denom, 1.0)
+    position = np.where(ok[:, None], ray_origins + t[:, None] * ray_dirs,
+                        w * p0 + u[:, None] * p1 + v[:, None] * p2)
     cn = scene.corner_normals[prim].astype(np.float64)
     ns = _unit(w * cn[:, 0] + u[:, None] * cn[:, 1] + v[:, None] * cn[:, 2])
     # Degenerate corner normals fall back to the geometric normal.

@@ -1,0 +1,304 @@
+"""Conservative upper bounds of a light cluster's contribution (Walter et al. 2005, sec. 4.1).
+
+A light's unshadowed contribution at a shading point is   I * G * M   with
+    G = falloff of LightSet.incident (1/d^2, times the spot or emitter-cosine factor; 1 for suns),
+    M = shading.bsdf_cos(...) for the direction wi to the light.
+For a cluster C, sum_i I_i G_i M_i  <=  (sum_i I_i) * max_i G_i * max_i M_i, so a cut needs one
+upper bound of G and one of M over all lights of C. The functions here give those bounds for
+k (shading point, cluster) pairs at once: rows are pairs, all arrays float64, no Python loop.
+
+Every bound is derived from the cluster's axis-aligned box of light positions (or, for suns, of
+light directions) and, where it matters, a bounding cone of the lights' axes. The building block is
+`cos_bound`: the largest cosine between a fixed axis and any vector of a box.
+
+Floating point: each bound is made conservative against its own rounding AND against the rounding
+of the reference computation (LightSet.incident + bsdf_cos) by margins of a few ulps, relative to
+the size of the quantities involved. Those margins matter only at grazing angles (a cosine of 0
+computed as 1e-17) and near-zero cone angles (where an error of eps in a cosine is sqrt(eps) in
+angle); elsewhere they are invisible.
+
+Distance bounds are 1/d_min^2 and are +inf when the shading point is on or inside the cluster box:
+no finite bound exists there, the caller must refine the cluster (never clamp it away). Callers
+that multiply a geometric bound by a material bound must treat inf * 0 (a black material, or a
+zero intensity) themselves; the functions here never return NaN.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+EPS = np.finfo(np.float64).eps
+# Margins, in units of eps. They only need to dominate the few roundings of each formula.
+_ABS_MARGIN = 32.0 * EPS  # times the box's magnitude, on rotated coordinates
+_REL_MARGIN = 16.0 * EPS  # relative, on a ratio or a cosine
+_CONE_MARGIN = 16.0 * EPS  # absolute, subtracted from a bounding cone's cosine
+
+
+def _f64(x):
+    return np.asarray(x, dtype=np.float64)
+
+
+def _dot(a, b):
+    return np.sum(a * b, axis=-1)
+
+
+def _normalize(v):
+    """Unit vectors, and whether the input was non-zero (zero vectors come back as +Z)."""
+    n = np.sqrt(_dot(v, v))
+    ok = n > 0.0
+    u = v / np.where(ok, n, 1.0)[..., None]
+    return np.where(ok[..., None], u, np.array([0.0, 0.0, 1.0])), ok
+
+
+def frame(axis):
+    """Two unit vectors (t1, t2) with (t1, t2, axis) orthonormal, for unit axes (..., 3).
+
+    Duff et al. 2017 ("Building an orthonormal basis, revisited"): branch-free and without the
+    cross-product-with-a-fixed-vector singularity, so it is exact for axes parallel to +-X, +-Y
+    and +-Z alike (copysign picks the side of z, including -0.0, so 1/(sign + z) never divides
+    by ~0).
+    """
+    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
+    sign = np.copysign(1.0, z)
+    a = -1.0 / (sign + z)
+    b = x * y * a
+    t1 = np.stack([1.0 + sign * x * x * a, sign * b, -sign * x], axis=-1)
+    t2 = np.stack([b, sign + y * y * a, -y], axis=-1)
+    return t1, t2
+
+
+def _interval(row, bmin, bmax):
+    """[min, max] of row . x over the box: per coordinate, the smaller/larger of the two faces.
+
+    This is exactly the extent of the 8 rotated corners (a linear function on a box is extreme at
+    a corner, and the coordinates separate), without forming the corners.
+    """
+    u, v = row * bmin, row * bmax
+    return np.sum(np.minimum(u, v), axis=-1), np.sum(np.maximum(u, v), axis=-1)
+
+
+def cos_bound(axis, bmin, bmax):
+    """Upper bound of cos(angle(axis, x)) over all x in the box [bmin, bmax], clipped to [0, 1].
+
+    axis (k, 3), any length (a zero axis carries no information: 1); bmin, bmax (k, 3): the box
+    relative to the apex (already translated by minus the shading point).
+
+    Why it holds (the rotated-box trick): in a frame (t1, t2, axis), every x of the box has
+    coordinates (x', y', z') inside the box's rotated AABB [x_lo, x_hi] x [y_lo, y_hi] x [z_lo, z_hi].
+    For z' > 0, cos = z' / sqrt(x'^2 + y'^2 + z'^2) <= z' / sqrt(xm^2 + ym^2 + z'^2), where xm (ym)
+    is the smallest |x'| (|y'|) over its interval, 0 if the interval straddles 0; the right side
+    grows with z', so it is <= z_hi / sqrt(xm^2 + ym^2 + z_hi^2). For z' <= 0, cos <= 0. Hence 0 if
+    z_hi <= 0. A box containing the apex has every direction: 1.
+
+    A naive max over the 8 corners' cosines is NOT a bound: for axis +Z and the box
+    [-1, 1] x [-1, 1] x [1, 2], the corners give 2/sqrt(6) ~ 0.82 but (0, 0, 2) is in the box (cos 1).
+
+    For a point box the bound equals the true cosine up to the rounding margin (~1e-14 relative).
+    """
+    axis, bmin, bmax = np.broadcast_arrays(_f64(axis), _f64(bmin), _f64(bmax))
+    a, ok = _normalize(axis)
+    t1, t2 = frame(a)
+    # The cosine does not depend on the box's scale: rescale it by a power of two (exact) so its
+    # largest coordinate is in [0.5, 1), and no square below can overflow or underflow.
+    big = np.max(np.maximum(np.abs(bmin), np.abs(bmax)), axis=-1)
+    _, e = np.frexp(np.where(np.isfinite(big) & (big > 0.0), big, 1.0))
+    s = np.ldexp(1.0, -e)[..., None]
+    contains = np.all(bmin <= 0.0, axis=-1) & np.all(bmax >= 0.0, axis=-1)
+    bmin, bmax = bmin * s, bmax * s
+    x_lo, x_hi = _interval(t1, bmin, bmax)
+    y_lo, y_hi = _interval(t2, bmin, bmax)
+    _, z_hi = _interval(a, bmin, bmax)
+    # Rounding: the rotated coordinates are off by a few eps times |x| (and the frame is
+    # orthonormal only to a few eps); widen the rotated AABB by a margin that dominates that.
+    big = np.maximum(np.abs(bmin), np.abs(bmax))
+    delta = _ABS_MARGIN * np.sqrt(_dot(big, big))  # |x| <= this over the box
+    xm = np.maximum(np.maximum(x_lo, -x_hi) - delta, 0.0)
+    ym = np.maximum(np.maximum(y_lo, -y_hi) - delta, 0.0)
+    zm = z_hi + delta
+    pos = zm > 0.0
+    den = np.sqrt(xm * xm + ym * ym + zm * zm)  # >= zm > 0 wherever pos
+    c = np.where(pos, zm / np.where(pos, den, 1.0), 0.0) * (1.0 + _REL_MARGIN)
+    c = np.where(contains | ~ok, 1.0, c)
+    return np.clip(c, 0.0, 1.0)
+
+
+def widen(cos_theta, cos_beta):
+    """cos(max(0, theta - beta)) for theta = acos(cos_theta), beta = acos(cos_beta).
+
+    Why: if every direction x makes an angle >= theta with a fixed axis A, and the actual axis a
+    is within beta of A, the spherical triangle inequality gives angle(a, x) >= theta - beta, and
+    cos is decreasing on [0, pi]. So an upper bound of a cosine to A (a lower bound of the angle)
+    widens into an upper bound of the cosine to any axis of the cone (A, beta).
+    cos_beta = -1 (the full sphere) gives 1. Inputs are clamped to [-1, 1] (no NaN). The result
+    may be negative (theta > beta + 90 degrees); callers using it as a factor clip it at 0.
+
+    Computed as cos(t)cos(b) + sin(t)sin(b) with sin from (1 - c)(1 + c), which is accurate near
+    c = +-1 where arccos is ill-conditioned; plus a few ulps so rounding never makes it smaller.
+    """
+    ct = np.clip(_f64(cos_theta), -1.0, 1.0)
+    cb = np.clip(_f64(cos_beta), -1.0, 1.0)
+    st = np.sqrt(np.maximum((1.0 - ct) * (1.0 + ct), 0.0))
+    sb = np.sqrt(np.maximum((1.0 - cb) * (1.0 + cb), 0.0))
+    w = ct * cb + st * sb + 4.0 * EPS
+    return np.where(ct >= cb, 1.0, np.clip(w, -1.0, 1.0))
+
+
+def distance2_min(p, bmin, bmax):
+    """Squared distance from points p (k, 3) to boxes [bmin, bmax] (k, 3); 0 on or inside.
+
+    Per coordinate the nearest box point is p clamped to the box. Computed as differences
+    bmin - p and p - bmax: rounding is monotone, so for any light x of the box the reference's
+    fl(x - p) is at least as long per coordinate, and this never exceeds its squared distance.
+    """
+    p, bmin, bmax = _f64(p), _f64(bmin), _f64(bmax)
+    d = np.maximum(np.maximum(bmin - p, p - bmax), 0.0)
+    return _dot(d, d)
+
+
+def _inv_d2(d2):
+    """1/d2 (with a few ulps for the reference's 1/sqrt then square), +inf where d2 == 0."""
+    pos = d2 > 0.0
+    with np.errstate(over="ignore"):  # a denormal d2 overflows to inf: still an upper bound
+        return np.where(pos, (1.0 + _REL_MARGIN) / np.where(pos, d2, 1.0), np.inf)
+
+
+def _times_inv_d2(factor, inv_d2):
+    """factor * inv_d2 with 0 * inf = 0: an angular factor of 0 bounds the light out entirely."""
+    pos = factor > 0.0
+    return np.where(pos, factor * np.where(pos, inv_d2, 0.0), 0.0)
+
+
+def _box_to_point(p, bmin, bmax):
+    """The box of vectors p - x, x in [bmin, bmax]: the directions FROM the lights TO p."""
+    return p - bmax, p - bmin
+
+
+def omni_bound(p, bmin, bmax, spot_axis=None, spot_cos_beta=None, spot_cos_outer_min=None,
+               has_spot=None):
+    """Bound of the omni falloff (1/d^2 times the spot factor) over a cluster of point/spot lights.
+
+    p (k, 3) shading points; bmin, bmax (k, 3) the cluster's box of light positions.
+    Spot part (all optional; omit for clusters of plain point lights):
+      spot_axis (k, 3), spot_cos_beta (k,): a cone containing every spot axis of the cluster;
+      spot_cos_outer_min (k,): the smallest cos_outer of the cluster (its widest cone);
+      has_spot (k,) bool: True only if EVERY light of the cluster is a spot (a point light in
+      the cluster has factor 1 in every direction; a NO_CONE cos_outer < -1 is treated alike).
+    Why: 1/d^2 <= 1/d_min^2, and the spot factor is <= 1 always, and exactly 0 whenever
+    cos(axis_i, p - x_i) <= cos_outer_i (spot_factor's smoothstep argument is <= 0, or the hard
+    edge is not passed). The widened cosine bound over the cone of axes and the box p - [box] is
+    >= every cos(axis_i, p - x_i); if it is <= the smallest cos_outer, every light is dark at p.
+    Returns +inf where p is on or inside the box (unless the spot factor is 0 there).
+    """
+    p, bmin, bmax = _f64(p), _f64(bmin), _f64(bmax)
+    inv = _inv_d2(distance2_min(p, bmin, bmax))
+    if has_spot is None:
+        return inv
+    lo, hi = _box_to_point(p, bmin, bmax)
+    c = widen(cos_bound(spot_axis, lo, hi), spot_cos_beta)
+    cos_outer = _f64(spot_cos_outer_min)
+    dark = np.asarray(has_spot, bool) & (cos_outer >= -1.0) & (c <= cos_outer)
+    return np.where(dark, 0.0, inv)
+
+
+def oriented_bound(p, bmin, bmax, axis, cos_beta):
+    """Bound of the cosine-emitter falloff max(0, n_i . (p - x_i)/|p - x_i|) / |p - x_i|^2.
+
+    axis (k, 3), cos_beta (k,): a cone containing every emitter normal n_i of the cluster.
+    Why: the emitter cosine is the cosine between n_i and a vector of the box p - [box]; cos_bound
+    bounds it for the fixed axis, widen for any normal of the cone; 1/d^2 <= 1/d_min^2, and the
+    product of the two maxima bounds the max of the product (both factors are >= 0).
+    Returns +inf where p is on or inside the box (the apex box then contains 0: cosine bound 1).
+    """
+    p, bmin, bmax = _f64(p), _f64(bmin), _f64(bmax)
+    lo, hi = _box_to_point(p, bmin, bmax)
+    c = np.clip(widen(cos_bound(axis, lo, hi), cos_beta), 0.0, 1.0)
+    return _times_inv_d2(c, _inv_d2(distance2_min(p, bmin, bmax)))
+
+
+def directional_bound(p):
+    """Geometric factor of sun lights: exactly 1 (no distance falloff, no emitter cosine).
+
+    For directional clusters the box is a box of DIRECTIONS (the unit vectors the light travels
+    along), and the receiver cosine is bounded by material_bound on `to_light_box(...)`.
+    """
+    return np.ones(np.shape(p)[:-1])
+
+
+def to_light_box(dir_bmin, dir_bmax):
+    """Box of the directions TO the lights from a box of the directions the light travels along."""
+    return -_f64(dir_bmax), -_f64(dir_bmin)
+
+
+def material_bound(kd, ks, exponent, n, refl, rel_bmin, rel_bmax):
+    """Bound (k, 3) of shading.bsdf_cos over all light directions wi of a box.
+
+    rel_bmin, rel_bmax (k, 3): the box of vectors from the shading point to the lights (the
+    position box minus p), or for suns `to_light_box(direction box)`.
+    Why: bsdf_cos = (kd/pi + ks (e+2)/(2 pi) cos_r^e) cos_n with cos_n = max(0, n.wi), cos_r =
+    max(0, refl.wi); both are cosines to a fixed axis, bounded by cos_bound; t -> t^e is
+    non-decreasing on [0, 1] for e >= 0 (and 0**0 = 1 as in bsdf_cos); every term is >= 0, so the
+    product of the bounds bounds the product. Finite everywhere (a box containing p gives the
+    material's peak value).
+    """
+    exponent = _f64(exponent)
+    cb_n = cos_bound(n, rel_bmin, rel_bmax)
+    cb_r = cos_bound(refl, rel_bmin, rel_bmax)
+    lobe = (exponent + 2.0) / (2.0 * np.pi) * cb_r**exponent
+    return (_f64(kd) / np.pi + _f64(ks) * lobe[..., None]) * cb_n[..., None]
+
+
+# ---------------------------------------------------------------------------- bounding cones
+def bounding_cone(dirs):
+    """A cone (axis (3,), cos_beta) containing the unit directions dirs (m, 3), m >= 1.
+
+    Axis: the normalised mean direction; cos_beta: the smallest dot with it, minus a few ulps
+    (near beta = 0 an error of eps in the cosine is sqrt(eps) ~ 1e-8 rad in angle, enough to put
+    a grazing light outside an exactly fitted cone). A zero mean (e.g. opposite directions) gives
+    the full sphere: axis +Z, cos_beta = -1.
+    """
+    dirs = _f64(dirs).reshape(-1, 3)
+    mean = dirs.sum(axis=0)
+    norm = np.sqrt(_dot(mean, mean))
+    if not norm > 1e-12 * len(dirs):
+        return np.array([0.0, 0.0, 1.0]), -1.0
+    axis = mean / norm
+    cos_beta = float(np.min(dirs @ axis)) - _CONE_MARGIN
+    return axis, (-1.0 if cos_beta <= -1.0 else min(cos_beta, 1.0))
+
+
+def _angle(a, b):
+    """Angle between unit vectors, accurate everywhere (atan2, not arccos of a dot)."""
+    c = np.cross(a, b)
+    return np.arctan2(np.sqrt(_dot(c, c)), _dot(a, b))
+
+
+def merge_cones(axis_a, cos_a, axis_b, cos_b):
+    """A cone containing the cones (axis_a, cos_a) and (axis_b, cos_b); rows are pairs.
+
+    Unit axes (k, 3), cosines (k,). The axis is the smallest cone's (pbrt-v4 DirectionCone
+    Union): one cone's if it contains the other, else a rotated toward b by (theta_o - theta_a) in
+    their common plane, theta_o = (theta_a + theta_d + theta_b) / 2. The half-angle is then
+    re-measured for the axis actually computed, max(angle(axis, a) + theta_a, angle(axis, b) +
+    theta_b), which contains both cones by the triangle inequality whatever the rounding of the
+    axis: for nearly opposite axes the common plane is ill-determined (a x b is mostly rounding)
+    and an axis built from it can be off by ~1e-8 rad. >= pi is the full sphere (axis +Z, -1).
+    The cosine is lowered by a few ulps so repeated merges stay conservative.
+    """
+    a, b = _f64(axis_a), _f64(axis_b)
+    ca, cb = np.clip(_f64(cos_a), -1.0, 1.0), np.clip(_f64(cos_b), -1.0, 1.0)
+    th_a, th_b = np.arccos(ca), np.arccos(cb)
+    th_d = _angle(a, b)
+    th_o = 0.5 * (th_a + th_d + th_b)
+    # Rotation direction: b's component orthogonal to a; any perpendicular if (anti)parallel.
+    u = b - _dot(a, b)[..., None] * a
+    un = np.sqrt(_dot(u, u))
+    ok = un > 1e-12
+    u = np.where(ok[..., None], u / np.where(ok, un, 1.0)[..., None], frame(a)[0])
+    th_r = th_o - th_a
+    axis, _ = _normalize(a * np.cos(th_r)[..., None] + u * np.sin(th_r)[..., None])
+    axis = np.where((th_d + th_b <= th_a)[..., None], a,
+                    np.where((th_d + th_a <= th_b)[..., None], b, axis))
+    need = np.maximum(_angle(axis, a) + th_a, _angle(axis, b) + th_b)
+    full = (need >= np.pi) | (ca <= -1.0) | (cb <= -1.0)
+    cos_o = np.maximum(np.cos(np.minimum(need, np.pi)) - _CONE_MARGIN, -1.0)
+    axis = np.where(full[..., None], np.array([0.0, 0.0, 1.0]), axis)
+    return axis, np.where(full, -1.0, cos_o)

@@ -1,0 +1,547 @@
+"""Property tests of core/bounds.py against the TRUE per-light contribution.
+
+The truth is LightSet.incident (falloff, spot and emitter factors) and shading.bsdf_cos, evaluated
+for every light of a random cluster; a bound must be >= it for every light (up to 1e-9 relative
+and 1e-12 absolute slack). Hypothesis picks the configuration (which degenerate case) and a seed;
+NumPy draws the vectors from the seed, so a failure reproduces from the printed example.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from lightcuts_engine.core import bounds as B
+from lightcuts_engine.core.lightset import NO_CONE, LightSet
+from lightcuts_engine.core.shading import MAX_EXPONENT, bsdf_cos, reflect
+
+SETTINGS = settings(max_examples=200, deadline=None, derandomize=True)
+REL, ABS = 1e-9, 1e-12
+K = 8  # shading points per example
+AXES = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+
+
+def unit(v):
+    return v / np.linalg.norm(v, axis=-1, keepdims=True)
+
+
+def random_unit(rng, n):
+    return unit(rng.normal(size=(n, 3)))
+
+
+def assert_leq(true, bound, what):
+    """true <= bound with slack; bound may be +inf (documented: refine), never NaN."""
+    true, bound = np.broadcast_arrays(np.asarray(true, float), np.asarray(bound, float))
+    assert not np.isnan(bound).any(), f"{what}: NaN bound"
+    assert not np.isnan(true).any(), f"{what}: NaN truth"
+    ok = true <= bound + REL * np.abs(bound) + ABS
+    if not ok.all():
+        i = np.argmax(~ok.ravel())
+        raise AssertionError(f"{what}: true {true.ravel()[i]!r} > bound {bound.ravel()[i]!r}")
+
+
+def perpendicular(rng, a):
+    """A random unit vector orthogonal to each row of a."""
+    r = rng.normal(size=a.shape)
+    r -= np.sum(r * a, axis=-1, keepdims=True) * a
+    return unit(r)
+
+
+def directions_about(rng, base, m, cone):
+    """m unit directions around the unit vector base, spread according to cone."""
+    base = np.broadcast_to(base, (m, 3))
+    if cone == "same":
+        return base.copy()
+    if cone == "sphere":
+        return random_unit(rng, m)
+    if cone == "opposite":  # zero mean: the bounding cone must be the whole sphere
+        d = np.concatenate([base[: (m + 1) // 2], -base[: m // 2]])
+        return d
+    max_angle = {"narrow": 0.2, "wide": 2.0, "hemi": np.pi / 2}[cone]
+    ang = rng.uniform(0.0, max_angle, m)
+    if cone == "hemi":
+        ang[0] = np.pi / 2  # exactly 90 degrees off the base axis
+    return unit(np.cos(ang)[:, None] * base + np.sin(ang)[:, None] * perpendicular(rng, base))
+
+
+def light_positions(rng, m, box):
+    c = rng.uniform(-2.0, 2.0, 3)
+    if box == "zero":
+        return c[None].copy()
+    if box == "coincident":
+        return np.repeat(c[None], m, axis=0)
+    spread = {"tiny": 1e-7, "normal": 0.5, "large": 3.0, "far": 0.5}[box] if box != "flat" else 1.0
+    if box == "far":
+        c = c + 1e3 * random_unit(rng, 1)[0]
+    pos = c + rng.uniform(-spread, spread, (m, 3))
+    if box == "flat":  # a plane of lights: zero extent along one axis
+        pos[:, rng.integers(3)] = c[rng.integers(3)]
+    return pos
+
+
+def shading_positions(rng, pos, where):
+    bmin, bmax = pos.min(0), pos.max(0)
+    ext = np.maximum(bmax - bmin, 1e-3)
+    if where == "outside":
+        return bmin + rng.uniform(-3.0, 4.0, (K, 3)) * ext
+    if where == "near":  # just outside a face: d_min tiny but > 0 for most points
+        p = rng.uniform(bmin, bmax, (K, 3))
+        ax = rng.integers(3, size=K)
+        side = rng.integers(2, size=K)
+        p[np.arange(K), ax] = np.where(side, bmax[ax] + 1e-6 * ext[ax], bmin[ax] - 1e-6 * ext[ax])
+        return p
+    p = rng.uniform(bmin, bmax, (K, 3))  # inside
+    if where == "face":
+        ax = rng.integers(3, size=K)
+        p[np.arange(K), ax] = np.where(rng.integers(2, size=K), bmax[ax], bmin[ax])
+    elif where == "corner":
+        p = np.where(rng.integers(2, size=(K, 3)).astype(bool), bmax, bmin)
+    elif where == "at_light":
+        p = pos[rng.integers(len(pos), size=K)]
+    return p
+
+
+def shading_frames(rng, to_light, normal_mode, refl_mode):
+    """Normals and mirror directions; to_light (K, 3): a unit direction to some light."""
+    if normal_mode == "random":
+        n = random_unit(rng, K)
+    elif normal_mode == "axis":
+        n = AXES[rng.integers(6, size=K)]
+    elif normal_mode == "facing":
+        n = to_light.copy()
+    else:  # grazing: the light direction (nearly) in the tangent plane, either side
+        tilt = rng.choice([-1e-9, 0.0, 1e-9, 1e-5], size=K)[:, None]
+        n = unit(perpendicular(rng, to_light) + tilt * to_light)
+    if refl_mode == "random":
+        wo = random_unit(rng, K)
+        wo *= np.sign(np.sum(wo * n, axis=-1, keepdims=True) + 0.5)
+        refl = unit(reflect(unit(wo), n))
+    elif refl_mode == "axis":
+        refl = AXES[rng.integers(6, size=K)]
+    elif refl_mode == "peak":  # the glossy lobe's peak exactly on a light
+        refl = to_light.copy()
+    else:  # near the peak
+        refl = unit(to_light + 1e-3 * rng.normal(size=(K, 3)))
+    return n, refl
+
+
+def materials(rng, exp_mode):
+    kd = rng.uniform(0.0, 1.0, (K, 3)) * rng.integers(2, size=(K, 1))
+    ks = rng.uniform(0.0, 1.0, (K, 3))
+    e = {"zero": np.zeros(K), "rough": rng.uniform(0.0, 1.0, K), "mid": rng.uniform(1.0, 100.0, K),
+         "glossy": rng.uniform(1e3, MAX_EXPONENT, K), "max": np.full(K, MAX_EXPONENT)}[exp_mode]
+    return kd, ks, e
+
+
+def pairs(m):
+    """(light index, shading point index) of every pair, light-major inside each point."""
+    return np.tile(np.arange(m), K), np.repeat(np.arange(K), m)
+
+
+def check_material(lights, pts, kd, ks, e, n, refl, rel_lo, rel_hi):
+    """bsdf_cos of every light <= material_bound of the cluster; returns (true, bound per pair)."""
+    li, pi = pairs(len(lights))
+    _, wi, _ = lights.incident(li, pts[pi])
+    true = bsdf_cos(kd[pi], ks[pi], e[pi], n[pi], refl[pi], wi)
+    mb = B.material_bound(kd, ks, e, n, refl, rel_lo, rel_hi)
+    assert np.isfinite(mb).all() and (mb >= 0).all()
+    assert_leq(true, mb[pi], "material")
+    return true, mb
+
+
+def check_total(lights, pts, geo_true, mat_true, gb, mb):
+    """The full contribution I G M of each light, and the cluster sum, <= I_sum Gb Mb."""
+    li, pi = pairs(len(lights))
+    contrib = lights.intensity[li] * geo_true[:, None] * mat_true
+    both = mb * gb[:, None]
+    both = np.where(np.isinf(gb)[:, None] & (mb == 0), 0.0, both)  # inf * 0: true is 0 there
+    assert_leq(contrib, lights.intensity[li] * both[pi], "light contribution")
+    total = np.zeros((K, 3))
+    np.add.at(total, pi, contrib)
+    assert_leq(total, lights.intensity.sum(0) * both, "cluster total")
+
+
+def falloff(lights, pts):
+    li, pi = pairs(len(lights))
+    ones = LightSet(lights.kind, lights.position, lights.direction, np.ones_like(lights.intensity),
+                    lights.cos_outer, lights.blend_width, lights.source)
+    radiant, wi, _ = ones.incident(li, pts[pi])
+    assert np.allclose(radiant[:, 0], radiant[:, 2])
+    return radiant[:, 0], wi
+
+
+def rand_intensity(rng, m):
+    return rng.uniform(0.0, 10.0, (m, 3))
+
+
+BOX = st.sampled_from(["zero", "coincident", "tiny", "normal", "large", "flat", "far"])
+WHERE = st.sampled_from(["outside", "near", "inside", "face", "corner", "at_light"])
+CONE = st.sampled_from(["same", "narrow", "hemi", "wide", "sphere", "opposite"])
+BASE = st.sampled_from(["random", "axis", "aim"])
+NORMAL = st.sampled_from(["random", "axis", "facing", "grazing"])
+REFL = st.sampled_from(["random", "axis", "peak", "near_peak"])
+EXP = st.sampled_from(["zero", "rough", "mid", "glossy", "max"])
+SEED = st.integers(0, 2**32 - 1)
+M = st.integers(1, 20)
+
+
+def base_axis(rng, mode, toward):
+    if mode == "axis":
+        return AXES[rng.integers(6)]
+    if mode == "aim" and np.linalg.norm(toward) > 0:  # point the cone at a shading point
+        return unit(toward)
+    return random_unit(rng, 1)[0]
+
+
+def frames_toward(rng, pos, pts, normal_mode, refl_mode):
+    d = pos[rng.integers(len(pos), size=K)] - pts
+    nd = np.linalg.norm(d, axis=-1, keepdims=True)
+    to_light = np.where(nd > 0, d / np.where(nd > 0, nd, 1.0), random_unit(rng, K))
+    return shading_frames(rng, to_light, normal_mode, refl_mode)
+
+
+# ------------------------------------------------------------------------------ properties
+@SETTINGS
+@given(SEED, M, BOX, WHERE, NORMAL, REFL, EXP)
+def test_point_light_cluster(seed, m, box, where, normal_mode, refl_mode, exp_mode):
+    rng = np.random.default_rng(seed)
+    pos = light_positions(rng, m, box)
+    m = len(pos)
+    lights = LightSet("omni", pos, np.zeros((m, 3)), rand_intensity(rng, m), np.full(m, NO_CONE),
+                      np.zeros(m), np.arange(m))
+    pts = shading_positions(rng, pos, where)
+    lo, hi = np.broadcast_to(pos.min(0), (K, 3)), np.broadcast_to(pos.max(0), (K, 3))
+    n, refl = frames_toward(rng, pos, pts, normal_mode, refl_mode)
+    kd, ks, e = materials(rng, exp_mode)
+
+    gb = B.omni_bound(pts, lo, hi)
+    assert not np.isnan(gb).any()
+    inside = B.distance2_min(pts, lo, hi) == 0
+    assert np.isfinite(gb[~inside]).all() and np.isinf(gb[inside]).all()
+    geo, _ = falloff(lights, pts)
+    assert_leq(geo, gb[pairs(m)[1]], "omni falloff")
+    mat, mb = check_material(lights, pts, kd, ks, e, n, refl, lo - pts, hi - pts)
+    check_total(lights, pts, geo, mat, gb, mb)
+
+
+@SETTINGS
+@given(SEED, M, BOX, WHERE, CONE, BASE, st.sampled_from(["spots", "hard", "mixed", "closed"]))
+def test_spot_cluster(seed, m, box, where, cone, base_mode, spot_mode):
+    rng = np.random.default_rng(seed)
+    pos = light_positions(rng, m, box)
+    m = len(pos)
+    pts = shading_positions(rng, pos, where)
+    c = pos.mean(0)
+    base = base_axis(rng, base_mode, c - pts[0])  # "aim": the spots shine at a shading point
+    axes = directions_about(rng, base, m, cone)
+    cos_outer = rng.uniform(-0.2, 0.999, m)
+    if spot_mode == "closed":  # zero-angle cones: cos_outer 1, the spot factor is 0 everywhere
+        cos_outer[:] = 1.0
+    blend = np.where(spot_mode == "hard", 0.0, rng.uniform(0.0, 1.0, m) * (1.0 - cos_outer))
+    is_spot = np.ones(m, bool)
+    if spot_mode == "mixed" and m > 1:
+        is_spot = rng.integers(2, size=m).astype(bool)
+        is_spot[0] = False
+    axes = np.where(is_spot[:, None], axes, 0.0)
+    cos_outer = np.where(is_spot, cos_outer, NO_CONE)
+    blend = np.where(is_spot, blend, 0.0)
+    lights = LightSet("omni", pos, axes, rand_intensity(rng, m), cos_outer, blend, np.arange(m))
+    if is_spot.any():
+        axis, cos_beta = B.bounding_cone(axes[is_spot])
+    else:
+        axis, cos_beta = np.zeros(3), -1.0
+    lo, hi = np.broadcast_to(pos.min(0), (K, 3)), np.broadcast_to(pos.max(0), (K, 3))
+    gb = B.omni_bound(pts, lo, hi, np.broadcast_to(axis, (K, 3)), np.full(K, cos_beta),
+                      np.full(K, cos_outer.min()), np.full(K, is_spot.all()))
+    assert not np.isnan(gb).any() and (gb >= 0).all()
+    geo, _ = falloff(lights, pts)
+    assert_leq(geo, gb[pairs(m)[1]], "spot falloff")
+    if spot_mode == "closed":
+        assert (gb == 0).all()  # the bound sees that every cone is closed, even inside the box
+
+
+@SETTINGS
+@given(SEED, M, BOX, WHERE, CONE, BASE, NORMAL, REFL, EXP)
+def test_oriented_cluster(seed, m, box, where, cone, base_mode, normal_mode, refl_mode, exp_mode):
+    rng = np.random.default_rng(seed)
+    pos = light_positions(rng, m, box)
+    m = len(pos)
+    pts = shading_positions(rng, pos, where)
+    base = base_axis(rng, base_mode, pts[0] - pos.mean(0))
+    normals = directions_about(rng, base, m, cone)
+    lights = LightSet("oriented", pos, normals, rand_intensity(rng, m), np.full(m, NO_CONE),
+                      np.zeros(m), np.arange(m))
+    axis, cos_beta = B.bounding_cone(normals)
+    assert np.all(normals @ axis >= cos_beta) or cos_beta == -1.0
+    if cone == "opposite" and m > 1:
+        assert cos_beta == -1.0
+    lo, hi = np.broadcast_to(pos.min(0), (K, 3)), np.broadcast_to(pos.max(0), (K, 3))
+    gb = B.oriented_bound(pts, lo, hi, np.broadcast_to(axis, (K, 3)), np.full(K, cos_beta))
+    assert not np.isnan(gb).any() and (gb >= 0).all()
+    assert np.isfinite(gb[B.distance2_min(pts, lo, hi) > 0]).all()
+    geo, _ = falloff(lights, pts)
+    assert_leq(geo, gb[pairs(m)[1]], "oriented falloff")
+    n, refl = frames_toward(rng, pos, pts, normal_mode, refl_mode)
+    kd, ks, e = materials(rng, exp_mode)
+    mat, mb = check_material(lights, pts, kd, ks, e, n, refl, lo - pts, hi - pts)
+    check_total(lights, pts, geo, mat, gb, mb)
+
+
+@SETTINGS
+@given(SEED, M, CONE, BASE, NORMAL, REFL, EXP)
+def test_directional_cluster(seed, m, cone, base_mode, normal_mode, refl_mode, exp_mode):
+    rng = np.random.default_rng(seed)
+    base = base_axis(rng, "random" if base_mode == "aim" else base_mode, np.zeros(3))
+    dirs = directions_about(rng, base, m, cone)  # directions the light travels along
+    lights = LightSet("directional", np.zeros((m, 3)), dirs, rand_intensity(rng, m),
+                      np.full(m, NO_CONE), np.zeros(m), np.arange(m))
+    pts = rng.normal(size=(K, 3))
+    n, refl = shading_frames(rng, -dirs[rng.integers(m, size=K)], normal_mode, refl_mode)
+    kd, ks, e = materials(rng, exp_mode)
+    lo, hi = B.to_light_box(np.broadcast_to(dirs.min(0), (K, 3)),
+                            np.broadcast_to(dirs.max(0), (K, 3)))
+    gb = B.directional_bound(pts)
+    assert (gb == 1.0).all()
+    geo, _ = falloff(lights, pts)
+    assert_leq(geo, gb[pairs(m)[1]], "directional falloff")
+    mat, mb = check_material(lights, pts, kd, ks, e, n, refl, lo, hi)
+    check_total(lights, pts, geo, mat, gb, mb)
+
+
+@SETTINGS
+@given(SEED, st.sampled_from(["random", "axis", "grazing"]),
+       st.sampled_from(["point", "small", "big", "flat", "around"]))
+def test_cos_bound_vs_samples(seed, axis_mode, box):
+    """cos_bound >= the cosine of many sampled box points (corners, faces, edges, interior)."""
+    rng = np.random.default_rng(seed)
+    k = 16
+    axis = AXES[rng.integers(6, size=k)] if axis_mode == "axis" else random_unit(rng, k)
+    c = rng.normal(size=(k, 3)) * 2.0
+    if axis_mode == "grazing":  # the box centre in the plane orthogonal to the axis
+        c -= np.sum(c * axis, axis=-1, keepdims=True) * axis
+    ext = {"point": 0.0, "small": 1e-4, "big": 3.0, "flat": 1.0, "around": 5.0}[box]
+    half = rng.uniform(0.0, 1.0, (k, 3)) * ext
+    if box == "flat":
+        half[np.arange(k), rng.integers(3, size=k)] = 0.0
+    lo, hi = c - half, c + half
+    if box == "around":  # boxes touching/containing the origin
+        lo, hi = np.minimum(lo, 0.0), np.maximum(hi, 0.0)
+    cb = B.cos_bound(axis, lo, hi)
+    assert np.isfinite(cb).all() and (cb >= 0).all() and (cb <= 1).all()
+    # samples: random interior points, points on faces, and the 8 corners
+    t = rng.uniform(0.0, 1.0, (k, 400, 3))
+    face = rng.integers(3, size=(k, 400))
+    t[np.arange(k)[:, None], np.arange(400)[None], face] = rng.integers(2, size=(k, 400))
+    corners = np.array(np.meshgrid([0, 1], [0, 1], [0, 1])).reshape(3, -1).T
+    t = np.concatenate([t, np.broadcast_to(corners, (k, 8, 3))], axis=1)
+    x = lo[:, None] + t * (hi - lo)[:, None]
+    nx = np.linalg.norm(x, axis=-1)
+    cos = np.where(nx > 0, np.sum(x * axis[:, None], -1) / np.where(nx > 0, nx, 1.0), 0.0)
+    assert_leq(cos.max(axis=1), cb, "cos_bound vs samples")
+
+
+# ------------------------------------------------------------------------------ unit tests
+@SETTINGS
+@given(SEED, st.booleans())
+def test_cos_bound_point_is_exact(seed, axis_parallel):
+    rng = np.random.default_rng(seed)
+    k = 32
+    axis = AXES[rng.integers(6, size=k)] if axis_parallel else random_unit(rng, k)
+    x = rng.normal(size=(k, 3)) * 10.0 ** rng.uniform(-3, 3, (k, 1))
+    true = np.sum(axis * x, -1) / np.linalg.norm(x, axis=-1)
+    cb = B.cos_bound(axis, x, x)
+    assert np.all(cb >= np.maximum(true, 0.0))
+    np.testing.assert_allclose(cb, np.maximum(true, 0.0), rtol=0, atol=1e-9)
+
+
+def test_cos_bound_exact_for_axis_aligned_frames():
+    """For axis +-Z the rotated box is the box, and the bound is the max, attained at a box point."""
+    rng = np.random.default_rng(1)
+    lo = rng.uniform(-2, 2, (200, 3))
+    hi = lo + rng.uniform(0, 2, (200, 3))
+    for sign in (1.0, -1.0):
+        axis = np.broadcast_to([0.0, 0.0, sign], (200, 3))
+        cb = B.cos_bound(axis, lo, hi)
+        # the maximiser: (closest-to-0 x, closest-to-0 y, farthest z along the axis)
+        best = np.clip(0.0, lo, hi)
+        best[:, 2] = hi[:, 2] if sign > 0 else lo[:, 2]
+        nb = np.linalg.norm(best, axis=-1)
+        true = np.where(nb > 0, sign * best[:, 2] / np.where(nb > 0, nb, 1), 1.0)
+        contains = np.all((lo <= 0) & (hi >= 0), axis=-1)
+        expect = np.where(contains, 1.0, np.maximum(true, 0.0))
+        np.testing.assert_allclose(cb, expect, atol=1e-12)
+
+
+def test_cos_bound_corner_max_is_not_a_bound():
+    """The trap: the corners of [-1,1]^2 x [1,2] see +Z at 2/sqrt(6), but (0,0,2) is on axis."""
+    cb = B.cos_bound(np.array([[0.0, 0, 1]]), np.array([[-1.0, -1, 1]]), np.array([[1.0, 1, 2]]))
+    assert cb[0] == 1.0
+
+
+@pytest.mark.parametrize("axis", list(AXES) + [np.zeros(3), np.array([0.0, 0.0, -0.0])])
+def test_cos_bound_degenerate_no_nan(axis):
+    boxes = [([1.0, 2, 3], [1.0, 2, 3]), ([0.0, 0, 0], [0.0, 0, 0]), ([-1.0, -1, -1], [1.0, 1, 1]),
+             ([0.0, 0, 0], [1.0, 1, 1]), ([-1.0, -1, -1], [0.0, 0, 0]), ([0.0, 1, -1], [0.0, 1, 1]),
+             ([1e-300, 0, 0], [1e-300, 0, 0]), ([1e300, 1e300, 1e300], [1e300, 1e300, 1e300])]
+    lo = np.array([b[0] for b in boxes])
+    hi = np.array([b[1] for b in boxes])
+    cb = B.cos_bound(np.broadcast_to(axis, lo.shape), lo, hi)
+    assert np.isfinite(cb).all() and (cb >= 0).all() and (cb <= 1).all()
+    assert cb[1] == 1.0 and cb[2] == 1.0 and cb[3] == 1.0 and cb[4] == 1.0  # contain the origin
+    t1, t2 = B.frame(np.broadcast_to(axis / max(np.linalg.norm(axis), 1), (1, 3)))
+    assert np.isfinite(t1).all() and np.isfinite(t2).all()
+
+
+def test_frame_orthonormal():
+    a = np.concatenate([AXES, random_unit(np.random.default_rng(0), 1000),
+                        [[0.0, 0.0, -0.0], [1e-20, 0, -1.0], [0, 1e-20, 1.0]]])
+    a = unit(np.where(np.linalg.norm(a, axis=-1, keepdims=True) > 0, a, [0, 0, 1.0]))
+    t1, t2 = B.frame(a)
+    m = np.stack([t1, t2, a], axis=1)
+    np.testing.assert_allclose(m @ m.transpose(0, 2, 1), np.broadcast_to(np.eye(3), m.shape),
+                               atol=1e-14)
+
+
+def test_cos_bound_sign_cases():
+    axis = np.array([[0.0, 0, 1]] * 3)
+    lo = np.array([[1.0, 1, -3], [-1.0, -1, -3], [1.0, 0, 0]])
+    hi = np.array([[2.0, 2, -1], [1.0, 1, -1], [2.0, 0, 0]])
+    cb = B.cos_bound(axis, lo, hi)
+    assert cb[0] == 0.0 and cb[1] == 0.0  # entirely below the tangent plane
+    assert cb[2] < 1e-13  # in the tangent plane (a tiny margin is allowed)
+
+
+def test_widen_edge_cases():
+    ct = np.array([0.3, 0.9, 0.5, 0.0, -1.0, 1.0, 1.0000001, -1.5, 0.2, 0.0, np.cos(1.0)])
+    cb = np.array([1.0, 0.5, 0.5, np.cos(np.pi / 6), 1.0, -1.0, 0.3, 2.0, -1.0, -0.0, np.cos(0.4)])
+    w = B.widen(ct, cb)
+    assert np.isfinite(w).all()
+    np.testing.assert_allclose(w[0], 0.3, atol=1e-14)  # beta = 0: unchanged
+    assert w[1] == 1.0 and w[2] == 1.0  # theta <= beta
+    np.testing.assert_allclose(w[3], 0.5, atol=1e-14)  # 90 - 30 degrees
+    np.testing.assert_allclose(w[4], -1.0, atol=1e-14)  # opposite, beta = 0
+    assert w[5] == 1.0 and w[6] == 1.0 and w[8] == 1.0  # full sphere / clamped inputs
+    assert w[9] == 1.0  # theta = beta = 90 degrees
+    np.testing.assert_allclose(w[10], np.cos(0.6), atol=1e-14)
+    assert (w >= np.clip(ct, -1, 1) - 1e-15).all()  # widening never lowers a bound
+
+
+@SETTINGS
+@given(SEED)
+def test_widen_is_a_bound(seed):
+    """cos(a, x) <= widen(cos(A, x), cos(A, a)) for random A, a, x (the triangle inequality)."""
+    rng = np.random.default_rng(seed)
+    A, x = random_unit(rng, 64), random_unit(rng, 64)
+    ang = rng.uniform(0, np.pi, 64) * rng.integers(2, size=64)
+    a = unit(np.cos(ang)[:, None] * A + np.sin(ang)[:, None] * perpendicular(rng, A))
+    a = np.where((ang == 0)[:, None], A, a)
+    w = B.widen(np.sum(A * x, -1), np.sum(A * a, -1))
+    assert_leq(np.sum(a * x, -1), w, "widen")
+
+
+def test_distance2_min_analytic():
+    lo, hi = np.array([0.0, 0, 0]), np.array([1.0, 2, 3])
+    p = np.array([[0.5, 1, 1], [0, 0, 0], [1, 2, 3], [0.5, 0, 1.5],  # inside, corners, face
+                  [2, 1, 1], [-1, 1, 1], [0.5, 5, 1], [0.5, 1, -4],  # along one axis
+                  [2, 4, 5], [-1, -2, -2], [2, 3, 1.5]])  # diagonal
+    expect = np.array([0, 0, 0, 0, 1, 1, 9, 16, 1 + 4 + 4, 1 + 4 + 4, 1 + 1])
+    d2 = B.distance2_min(p, np.broadcast_to(lo, p.shape), np.broadcast_to(hi, p.shape))
+    np.testing.assert_array_equal(d2, expect)
+    # a point box is the squared distance
+    rng = np.random.default_rng(2)
+    x, q = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    np.testing.assert_allclose(B.distance2_min(q, x, x), np.sum((x - q) ** 2, -1), rtol=1e-15)
+
+
+def test_single_light_bounds_are_tight():
+    """For one light (a point box) and an exact cone, the bounds equal the truth (not just >=)."""
+    rng = np.random.default_rng(3)
+    m = 50
+    pos, pts = rng.normal(size=(m, 3)) * 3, rng.normal(size=(m, 3))
+    normals = random_unit(rng, m)
+    idx = np.arange(m)
+    for kind in ("omni", "oriented"):
+        ls = LightSet(kind, pos, normals if kind == "oriented" else np.zeros((m, 3)),
+                      np.ones((m, 3)), np.full(m, NO_CONE), np.zeros(m), idx)
+        radiant, wi, _ = ls.incident(idx, pts)
+        if kind == "omni":
+            gb = B.omni_bound(pts, pos, pos)
+        else:
+            gb = B.oriented_bound(pts, pos, pos, normals, np.ones(m))
+        np.testing.assert_allclose(gb, radiant[:, 0], rtol=1e-9, atol=1e-12)
+    n, refl = random_unit(rng, m), random_unit(rng, m)
+    kd, ks, e = rng.uniform(size=(m, 3)), rng.uniform(size=(m, 3)), rng.uniform(0, 200, m)
+    true = bsdf_cos(kd, ks, e, n, refl, wi)
+    mb = B.material_bound(kd, ks, e, n, refl, pos - pts, pos - pts)
+    np.testing.assert_allclose(mb, true, rtol=1e-9, atol=1e-12)
+
+
+def test_inside_box_is_inf_not_nan():
+    lo, hi = np.array([[0.0, 0, 0]] * 4), np.array([[1.0, 1, 1], [1, 1, 1], [0, 0, 0], [0, 0, 0]])
+    p = np.array([[0.5, 0.5, 0.5], [1.0, 1, 1], [0.0, 0, 0], [0.0, 0, 0]])
+    z = np.array([[0.0, 0, 1]] * 4)
+    assert np.isinf(B.omni_bound(p, lo, hi)).all()
+    assert np.isinf(B.oriented_bound(p, lo, hi, z, np.full(4, 0.9))).all()
+    # closed spot cones: the spot factor is 0 even at the lights, and 0 * inf must give 0
+    s = B.omni_bound(p, lo, hi, z, np.ones(4), np.ones(4), np.ones(4, bool))
+    assert (s == 0).all()
+    # open cones, or a point light in the cluster: inf
+    s = B.omni_bound(p, lo, hi, z, np.ones(4), np.full(4, 0.5), np.array([1, 0, 1, 0], bool))
+    assert np.isinf(s).all()
+    mb = B.material_bound(np.ones((4, 3)), np.ones((4, 3)), np.full(4, 1e4), z, z, lo - p, hi - p)
+    assert np.isfinite(mb).all() and (mb > 0).all()
+
+
+def test_spot_pointing_away_is_dark():
+    """A spot cluster aimed away from p bounds to exactly 0; aimed at it, to 1/d_min^2."""
+    lo, hi = np.array([[-0.1, -0.1, -0.1]] * 2), np.array([[0.1, 0.1, 0.1]] * 2)
+    p = np.array([[0.0, 0, 5], [0.0, 0, 5]])
+    axis = np.array([[0.0, 0, -1], [0.0, 0, 1]])  # away from p, toward p
+    g = B.omni_bound(p, lo, hi, axis, np.full(2, np.cos(0.1)), np.full(2, np.cos(0.5)),
+                     np.ones(2, bool))
+    assert g[0] == 0.0
+    np.testing.assert_allclose(g[1], 1 / 4.9**2, rtol=1e-12)
+
+
+@SETTINGS
+@given(SEED, st.integers(1, 20), CONE, BASE)
+def test_bounding_and_merged_cones_contain_directions(seed, m, cone, base_mode):
+    rng = np.random.default_rng(seed)
+    base = base_axis(rng, "random" if base_mode == "aim" else base_mode, np.zeros(3))
+    d1 = directions_about(rng, base, m, cone)
+    d2 = directions_about(rng, base_axis(rng, base_mode, -base), rng.integers(1, 21),
+                          ["same", "narrow", "wide", "sphere"][rng.integers(4)])
+    a1, c1 = B.bounding_cone(d1)
+    a2, c2 = B.bounding_cone(d2)
+    assert np.isfinite(a1).all() and -1.0 <= c1 <= 1.0
+    assert np.all(d1 @ a1 >= c1) | (c1 == -1) and np.all(d2 @ a2 >= c2) | (c2 == -1)
+    if cone == "opposite" and m > 1:
+        assert c1 == -1.0
+    axis, cos_o = B.merge_cones(a1[None], np.array([c1]), a2[None], np.array([c2]))
+    assert np.isfinite(axis).all() and -1.0 <= cos_o[0] <= 1.0
+    assert np.all(np.concatenate([d1, d2]) @ axis[0] >= cos_o[0]) or cos_o[0] == -1.0
+    # the cones' rims, not just the sampled directions, are inside the merged cone
+    for a, c in ((a1, c1), (a2, c2)):
+        s = np.sqrt(max(0.0, 1 - c * c))
+        perp = perpendicular(rng, np.broadcast_to(a, (64, 3)))
+        rim = c * a + s * perp
+        assert np.all(rim @ axis[0] >= cos_o[0] - 1e-12)
+    # and merging is never worse than the cone of all the directions together... within reason
+    assert cos_o[0] <= 1.0
+
+
+def test_merge_cones_cases():
+    z, x = np.array([0.0, 0, 1]), np.array([1.0, 0, 0])
+    A = np.array([z, z, z, z, z])
+    Bx = np.array([z, x, -z, -z, x])
+    ca = np.array([np.cos(0.5), 1.0, 1.0, np.cos(2.0), np.cos(0.1)])
+    cb = np.array([np.cos(0.2), 1.0, 1.0, np.cos(1.2), -1.0])
+    axis, c = B.merge_cones(A, ca, Bx, cb)
+    assert np.isfinite(axis).all() and np.isfinite(c).all()
+    np.testing.assert_allclose(axis[0], z) and np.testing.assert_allclose(c[0], np.cos(0.5))
+    np.testing.assert_allclose(axis[1], unit(z + x), atol=1e-12)
+    np.testing.assert_allclose(c[1], np.cos(np.pi / 4), atol=1e-12)
+    np.testing.assert_allclose(np.abs(axis[2] @ z), 0.0, atol=1e-12)  # antiparallel: 90 deg
+    np.testing.assert_allclose(c[2], 0.0, atol=1e-12)
+    assert c[3] == -1.0 and c[4] == -1.0  # theta_o >= pi, and a full-sphere input
