@@ -8,6 +8,8 @@ _modules = []
 
 
 def register():
+    if _modules:  # already registered: a second call is a no-op, not an error
+        return
     from . import engine, properties, ui
 
     import bpy

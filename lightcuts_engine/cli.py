@@ -38,15 +38,11 @@ def _parser():
     return p
 
 
-class _Parser(argparse.ArgumentParser):
-    pass
-
-
 def _check_output(path: Path, overwrite: bool) -> None:
-    if path.exists() and not overwrite:
-        raise CliError(f"{path} exists (use --overwrite to replace it)")
     if path.is_dir():
         raise CliError(f"{path} is a directory")
+    if path.exists() and not overwrite:
+        raise CliError(f"{path} exists (use --overwrite to replace it)")
     parent = path.parent if str(path.parent) else Path(".")
     if not parent.is_dir():
         raise CliError(f"output folder {parent} does not exist")
@@ -153,6 +149,8 @@ def _render(args) -> int:
         if resolution:
             scene.render.resolution_x, scene.render.resolution_y = resolution
             scene.render.resolution_percentage = 100
+        if scene.camera is None:
+            raise CliError(f"scene '{scene.name}' has no active camera")
         return _render_files(bpy, scene, out, png, args)
     finally:
         unregister()
@@ -173,11 +171,15 @@ def _render_files(bpy, scene, out: Path, png: Path, args) -> int:
     tmp_png = tmp_exr[:-4] + ".png"
     try:
         scene.render.filepath = tmp_exr
-        LightcutsRenderEngine.last_stats = None
-        bpy.ops.render.render(write_still=True, scene=scene.name)
+        LightcutsRenderEngine.last_stats = LightcutsRenderEngine.last_error = None
+        try:
+            bpy.ops.render.render(write_still=True, scene=scene.name)
+        except RuntimeError as e:
+            if LightcutsRenderEngine.last_error is None:
+                raise CliError(f"render failed: {str(e).strip().splitlines()[-1]}") from None
         stats = LightcutsRenderEngine.last_stats
         if stats is None:
-            raise CliError("render failed (see the error above)")
+            raise CliError(LightcutsRenderEngine.last_error or "render failed")
         if args.save_scene:
             from .export import export_scene
             depsgraph = bpy.context.evaluated_depsgraph_get()

@@ -1,11 +1,11 @@
 """The RenderEngine: a thin facade. Export the depsgraph, run the core, write the passes."""
-from __future__ import annotations
 
 import bpy
 import numpy as np
 
 from .core.render import PASSES, render
 from .export import ExportError, export_scene
+from .properties import render_settings
 
 
 class LightcutsRenderEngine(bpy.types.RenderEngine):
@@ -15,8 +15,11 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
     bl_use_postprocess = True
     bl_use_shading_nodes_custom = False
 
-    # The core's output of the last render, for the command line's report and for tests.
+    # The last render's core scene and statistics, for the command line's report and for tests
+    # (Blender's Render Result has no pixels in background mode).
+    last_scene = None
     last_stats = None
+    last_error = None
 
     def __init__(self, *args, **kwargs):
         # Blender 4.4+: a RenderEngine that defines __init__ must pass everything on.
@@ -30,14 +33,16 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
         scene = depsgraph.scene
         try:
             core_scene, warnings = export_scene(depsgraph)
-            settings = scene.lightcuts.render_settings()
+            settings = render_settings(scene.lightcuts)
         except (ExportError, ValueError) as e:
+            type(self).last_error = str(e)
             self.report({"ERROR"}, f"Lightcuts: {e}")
             self.error_set(f"Lightcuts: {e}")
             return
         for w in warnings:
             self.report({"WARNING"}, f"Lightcuts: {w}")
         self.update_stats("", "Lightcuts | rendering")
+        type(self).last_scene = core_scene
         output = render(core_scene, settings)
         output.stats["warnings"] = warnings
         type(self).last_stats = output.stats

@@ -1,12 +1,10 @@
 """User settings: one PropertyGroup on the scene (`scene.lightcuts`), mapped onto the core's
 RenderSettings. The command line's --set name=value addresses these same properties."""
-from __future__ import annotations
 
 import bpy
 from bpy.props import EnumProperty, IntProperty, PointerProperty
 
 from .core.render import RenderSettings
-
 
 class LightcutsSceneSettings(bpy.types.PropertyGroup):
     integrator: EnumProperty(
@@ -20,18 +18,19 @@ class LightcutsSceneSettings(bpy.types.PropertyGroup):
         name="Seed", description="Seed of every random choice; same scene and seed give the "
         "same image, bit for bit", default=0, min=0)
 
-    def render_settings(self) -> RenderSettings:
-        return RenderSettings(integrator=self.integrator.lower(), seed=self.seed)
 
+# A plain function, not a method: a PropertyGroup with Python methods makes bpy 4.2 (module)
+# crash at interpreter exit (measured).
+def render_settings(props) -> RenderSettings:
+    """scene.lightcuts -> the core's RenderSettings."""
+    return RenderSettings(integrator=props.integrator.lower(), seed=props.seed)
 
 classes = (LightcutsSceneSettings,)
-
 
 def register():
     for cls in classes:
         bpy.utils.register_class(cls)
     bpy.types.Scene.lightcuts = PointerProperty(type=LightcutsSceneSettings)
-
 
 def unregister():
     del bpy.types.Scene.lightcuts

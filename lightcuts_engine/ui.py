@@ -1,5 +1,4 @@
 """Render Properties panels, and the stock panels that apply to this engine."""
-from __future__ import annotations
 
 import bpy
 

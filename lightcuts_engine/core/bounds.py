@@ -15,7 +15,9 @@ Floating point: each bound is made conservative against its own rounding AND aga
 of the reference computation (LightSet.incident + bsdf_cos) by margins of a few ulps, relative to
 the size of the quantities involved. Those margins matter only at grazing angles (a cosine of 0
 computed as 1e-17) and near-zero cone angles (where an error of eps in a cosine is sqrt(eps) in
-angle); elsewhere they are invisible.
+angle); elsewhere they are invisible. They are needed: without the margin on the rotated
+coordinates, the property tests find a grazing cosine emitter whose true contribution exceeds its
+bound by 12%; without the cone margin, a direction falls outside its own bounding cone.
 
 Distance bounds are 1/d_min^2 and are +inf when the shading point is on or inside the cluster box:
 no finite bound exists there, the caller must refine the cluster (never clamp it away). Callers
@@ -83,14 +85,15 @@ def cos_bound(axis, bmin, bmax):
     relative to the apex (already translated by minus the shading point).
 
     Why it holds (the rotated-box trick): in a frame (t1, t2, axis), every x of the box has
-    coordinates (x', y', z') inside the box's rotated AABB [x_lo, x_hi] x [y_lo, y_hi] x [z_lo, z_hi].
+    coordinates (x', y', z') inside the rotated AABB [x_lo, x_hi] x [y_lo, y_hi] x [z_lo, z_hi].
     For z' > 0, cos = z' / sqrt(x'^2 + y'^2 + z'^2) <= z' / sqrt(xm^2 + ym^2 + z'^2), where xm (ym)
     is the smallest |x'| (|y'|) over its interval, 0 if the interval straddles 0; the right side
     grows with z', so it is <= z_hi / sqrt(xm^2 + ym^2 + z_hi^2). For z' <= 0, cos <= 0. Hence 0 if
     z_hi <= 0. A box containing the apex has every direction: 1.
 
     A naive max over the 8 corners' cosines is NOT a bound: for axis +Z and the box
-    [-1, 1] x [-1, 1] x [1, 2], the corners give 2/sqrt(6) ~ 0.82 but (0, 0, 2) is in the box (cos 1).
+    [-1, 1] x [-1, 1] x [1, 2], the corners give 2/sqrt(6) ~ 0.82, but (0, 0, 2) is in the box
+    (cos 1).
 
     For a point box the bound equals the true cosine up to the rounding margin (~1e-14 relative).
     """
@@ -182,6 +185,7 @@ def omni_bound(p, bmin, bmax, spot_axis=None, spot_cos_beta=None, spot_cos_outer
       spot_cos_outer_min (k,): the smallest cos_outer of the cluster (its widest cone);
       has_spot (k,) bool: True only if EVERY light of the cluster is a spot (a point light in
       the cluster has factor 1 in every direction; a NO_CONE cos_outer < -1 is treated alike).
+    Give all four spot arguments or none.
     Why: 1/d^2 <= 1/d_min^2, and the spot factor is <= 1 always, and exactly 0 whenever
     cos(axis_i, p - x_i) <= cos_outer_i (spot_factor's smoothstep argument is <= 0, or the hard
     edge is not passed). The widened cosine bound over the cone of axes and the box p - [box] is
@@ -274,8 +278,9 @@ def _angle(a, b):
 def merge_cones(axis_a, cos_a, axis_b, cos_b):
     """A cone containing the cones (axis_a, cos_a) and (axis_b, cos_b); rows are pairs.
 
-    Unit axes (k, 3), cosines (k,). The axis is the smallest cone's (pbrt-v4 DirectionCone
-    Union): one cone's if it contains the other, else a rotated toward b by (theta_o - theta_a) in
+    Unit axes (k, 3), cosines (k,). The axis is that of the smallest cone containing both (as
+    pbrt-v4's DirectionCone Union): one cone's if it contains the other, else a rotated toward b
+    by (theta_o - theta_a) in
     their common plane, theta_o = (theta_a + theta_d + theta_b) / 2. The half-angle is then
     re-measured for the axis actually computed, max(angle(axis, a) + theta_a, angle(axis, b) +
     theta_b), which contains both cones by the triangle inequality whatever the rounding of the

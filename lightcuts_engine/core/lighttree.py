@@ -7,8 +7,9 @@ cut needs to bound and estimate the cluster:
   vectors, which is what the directional bound uses);
 - `cone_axis, cone_cos`: a cone bounding the lights' `direction` vectors (oriented: emitter normals,
   omni: spot axes, directional: travel directions). cone_cos = -1 means the whole sphere: that is
-  what a node gets as soon as one light under it has no direction (an omni light without spot),
-  so for such nodes the cone is simply irrelevant;
+  what a node gets as soon as one light under it has no direction (an omni light without spot,
+  cos_outer == NO_CONE, whatever its direction vector), so for such nodes the cone is simply
+  irrelevant;
 - `has_spot`: True iff every light under the node is a spot (cos_outer > NO_CONE), and
   `cos_outer_min` the widest spot cone under it, so a spot bound can use both cones;
 - `intensity`: summed RGB; `rep`: the representative light (index into the LightSet).
@@ -170,9 +171,15 @@ def _cone_union(ax_a, th_a, ax_b, th_b):
     a_holds = th_d + th_b <= th_a
     b_holds = ~a_holds & (th_d + th_a <= th_b)
     th_o = (th_a + th_d + th_b) * 0.5
-    u = ax_b - dot * ax_a
+    u = ax_b - dot * ax_a  # direction from a towards b, in their plane
     un = np.sqrt(np.sum(u * u, axis=0))
-    u = u / np.where(un > 0.0, un, 1.0)
+    # (anti)parallel axes have no such plane: any direction perpendicular to a will do
+    e = np.where(np.abs(ax_a[0]) < 0.9, np.array([[1.0], [0.0], [0.0]]), np.array([[0.0], [1.0], [0.0]]))
+    perp = np.stack([ax_a[1] * e[2] - ax_a[2] * e[1], ax_a[2] * e[0] - ax_a[0] * e[2],
+                     ax_a[0] * e[1] - ax_a[1] * e[0]])
+    perp /= np.sqrt(np.sum(perp * perp, axis=0))
+    planar = un > 1e-9
+    u = np.where(planar, u / np.where(planar, un, 1.0), perp)
     th_r = th_o - th_a
     w = np.cos(th_r) * ax_a + np.sin(th_r) * u
     wn = np.sqrt(np.sum(w * w, axis=0))
@@ -309,10 +316,13 @@ class _Nodes:
 
 
 def _leaf_cones(lights: LightSet):
-    """Unit axes (3, N) and half-angles (N,) of the leaves; no direction -> whole sphere."""
+    """Unit axes (3, N) and half-angles (N,) of the leaves. No direction (a zero vector, or an
+    omni light without spot, whatever its direction vector says) -> whole sphere."""
     d = np.asarray(lights.direction, np.float64)
     n = np.linalg.norm(d, axis=1)
     ok = n > 0.0
+    if lights.kind == "omni":
+        ok &= np.asarray(lights.cos_outer) > NO_CONE
     axis = np.where(ok[:, None], d / np.where(ok, n, 1.0)[:, None], [0.0, 0.0, 1.0])
     theta = np.where(ok, 0.0, np.pi)
     return np.ascontiguousarray(axis.T), theta
@@ -415,7 +425,16 @@ def _build_greedy(nodes: _Nodes, points, c2):
         return bm, bp
 
     best_m, best_p = rows(np.arange(n))
-    for _ in range(n - 1):
+    for count in range(n, 1, -1):  # count: live clusters before this merge
+        if 2 * count < len(live) and len(live) > 64:  # drop dead slots (order kept: same result)
+            keep = np.nonzero(live)[0]
+            slot = np.full(len(live), -1, np.int64)
+            slot[keep] = np.arange(len(keep))
+            lo, hi, ax = lo[:, keep], hi[:, keep], ax[:, keep]
+            w, th, node = w[keep], th[keep], node[keep]
+            best_m, best_p = best_m[keep], slot[best_p[keep]]
+            live = np.ones(len(keep), bool)
+            n = len(keep)
         i = int(np.argmin(best_m))
         j = int(best_p[i])
         a, b = min(i, j), max(i, j)
@@ -428,7 +447,7 @@ def _build_greedy(nodes: _Nodes, points, c2):
         w[a] = nodes.weight[new]
         ax[:, a] = nodes.axis[new]
         th[a] = nodes.theta[new]
-        if not live.any() or live.sum() == 1:
+        if count == 2:
             break
         row = _pair_metric(lo[:, a, None], hi[:, a, None], w[a], lo, hi, w, c2,
                            ax[:, a, None], th[a], ax, th)
@@ -436,6 +455,8 @@ def _build_greedy(nodes: _Nodes, points, c2):
         row[a] = np.inf
         stale = live & ((best_p == a) | (best_p == b))
         stale[a] = False
+        # With the box term alone the metric is exactly monotone under merging and this never
+        # fires; the cone term's rounding could make the merged cluster someone's new best.
         better = (row < best_m) & ~stale
         best_m[better] = row[better]
         best_p[better] = a

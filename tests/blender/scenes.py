@@ -1,0 +1,154 @@
+"""Generated Blender scenes for the tests, plus render helpers (Lightcuts and Cycles)."""
+from __future__ import annotations
+
+import math
+
+import bmesh
+import bpy
+import numpy as np
+import OpenEXR
+
+
+def empty_scene():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = 48, 36
+    scene.render.resolution_percentage = 100
+    world = bpy.data.worlds.new("World")
+    scene.world = world
+    if bpy.app.version < (5, 0, 0):
+        world.use_nodes = True
+    bg = world.node_tree.nodes["Background"]
+    bg.inputs["Color"].default_value = (0, 0, 0, 1)
+    return scene
+
+
+def diffuse_material(name="Diffuse", color=(0.8, 0.8, 0.8)):
+    mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    tree = mat.node_tree
+    for n in list(tree.nodes):
+        if n.bl_idname != "ShaderNodeOutputMaterial":
+            tree.nodes.remove(n)
+    out = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    diff = tree.nodes.new("ShaderNodeBsdfDiffuse")
+    diff.inputs["Color"].default_value = (*color, 1.0)
+    tree.links.new(diff.outputs["BSDF"], out.inputs["Surface"])
+    return mat
+
+
+def principled_material(name, **inputs):
+    mat = bpy.data.materials.new(name)
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    node = next(n for n in mat.node_tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
+    for key, value in inputs.items():
+        node.inputs[key].default_value = value
+    return mat
+
+
+def add_mesh(name, build, material=None, location=(0, 0, 0), rotation=(0, 0, 0),
+             scale=(1, 1, 1), collection=None, smooth=False):
+    mesh = bpy.data.meshes.new(name)
+    bm = bmesh.new()
+    build(bm)
+    for f in bm.faces:
+        f.smooth = smooth
+    bm.to_mesh(mesh)
+    bm.free()
+    if material is not None:
+        mesh.materials.append(material)
+    obj = bpy.data.objects.new(name, mesh)
+    obj.location, obj.rotation_euler, obj.scale = location, rotation, scale
+    (collection or bpy.context.scene.collection).objects.link(obj)
+    return obj
+
+
+def add_plane(name="Floor", size=10.0, material=None, **kw):
+    return add_mesh(name, lambda bm: bmesh.ops.create_grid(bm, x_segments=1, y_segments=1,
+                                                           size=size / 2), material, **kw)
+
+
+def add_cube(name="Cube", size=1.0, material=None, **kw):
+    return add_mesh(name, lambda bm: bmesh.ops.create_cube(bm, size=size), material, **kw)
+
+
+def add_light(kind, name=None, energy=100.0, location=(0, 0, 3), rotation=(0, 0, 0),
+              color=(1, 1, 1), **extra):
+    data = bpy.data.lights.new(name or kind.title(), kind)
+    data.energy, data.color = energy, color
+    if hasattr(data, "shadow_soft_size"):
+        data.shadow_soft_size = 0.0
+    if kind == "SUN":
+        data.angle = 0.0
+    for k, v in extra.items():
+        setattr(data, k, v)
+    obj = bpy.data.objects.new(data.name, data)
+    obj.location, obj.rotation_euler = location, rotation
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def add_camera(location=(0, -6, 4), rotation=(math.radians(55), 0, 0), lens=35.0, **extra):
+    data = bpy.data.cameras.new("Camera")
+    data.lens = lens
+    for k, v in extra.items():
+        setattr(data, k, v)
+    obj = bpy.data.objects.new("Camera", data)
+    obj.location, obj.rotation_euler = location, rotation
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.scene.camera = obj
+    return obj
+
+
+def set_exr_output(scene, path):
+    s = scene.render.image_settings
+    if bpy.app.version >= (5, 0, 0):
+        s.media_type = "MULTI_LAYER_IMAGE"
+    s.file_format = "OPEN_EXR_MULTILAYER"
+    s.color_depth = "32"
+    scene.render.use_file_extension = False
+    scene.render.filepath = str(path)
+
+
+def render_exr(scene, path, engine="LIGHTCUTS"):
+    """Render the scene with `engine` to a multilayer EXR; return {pass: (h, w, c) array}."""
+    scene.render.engine = engine
+    set_exr_output(scene, path)
+    bpy.ops.render.render(write_still=True)
+    return read_exr(path)
+
+
+def read_exr(path):
+    """{pass name: (h, w, channels) float32}, rows top-down, channels in R,G,B,A / X,Y,Z order."""
+    f = OpenEXR.File(str(path), separate_channels=True)
+    out = {}
+    for part in f.parts:
+        for name, ch in part.channels.items():
+            layer, _, rest = name.partition(".")
+            pass_name, _, chan = rest.rpartition(".")
+            out.setdefault(pass_name, {})[chan] = np.asarray(ch.pixels, np.float32)
+    order = "RGBAXYZ"
+    return {p: np.stack([c[k] for k in sorted(c, key=lambda k: order.find(k))], axis=-1)
+            for p, c in out.items()}
+
+
+def configure_cycles_direct(scene, samples=16):
+    """Cycles, direct light only, deterministic, no pixel filter (samples at pixel centres)."""
+    scene.render.engine = "CYCLES"
+    c = scene.cycles
+    c.device = "CPU"
+    c.samples = samples
+    c.use_adaptive_sampling = False
+    c.use_denoising = False
+    c.max_bounces = 0
+    c.light_sampling_threshold = 0.0
+    c.filter_width = 0.01
+    c.seed = 0
+    c.sample_clamp_direct = 0.0
+    c.sample_clamp_indirect = 0.0
+    scene.render.threads_mode = "FIXED"
+    scene.render.threads = 2
+    if hasattr(c, "use_light_tree"):
+        c.use_light_tree = True

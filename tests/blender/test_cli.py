@@ -1,0 +1,106 @@
+"""The command line: a successful render, and every error case ends in one line and exit 2."""
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import bpy
+import numpy as np
+import pytest
+
+from . import scenes
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def run_cli(*args, cwd=None):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run([sys.executable, "-m", "lightcuts_engine", *map(str, args)],
+                          capture_output=True, text=True, cwd=cwd or ROOT, env=env, timeout=300)
+
+
+def assert_usage_error(proc, *words):
+    assert proc.returncode == 2, proc.stdout[-2000:] + proc.stderr[-2000:]
+    lines = [l for l in proc.stderr.splitlines() if l.strip()]
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    for w in words:
+        assert w in lines[0], lines[0]
+
+
+@pytest.fixture(scope="module")
+def blend_file(tmp_path_factory):
+    scene = scenes.empty_scene()
+    mat = scenes.diffuse_material()
+    scenes.add_plane(material=mat)
+    scenes.add_cube(material=mat, location=(0, 0, 0.5))
+    scenes.add_light("POINT", energy=500.0, location=(1, -1, 3))
+    scenes.add_camera()
+    path = tmp_path_factory.mktemp("blend") / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+    return path
+
+
+def test_render_blend_writes_exr_and_png(blend_file, tmp_path):
+    out = tmp_path / "out.exr"
+    proc = run_cli("render", blend_file, "-o", out, "--resolution", "40x30", "--frame", "1",
+                   "--set", "integrator=exact", "--set", "seed=3")
+    assert proc.returncode == 0, proc.stderr
+    img = scenes.read_exr(out)
+    assert img["Combined"].shape == (30, 40, 4)
+    assert {"Depth", "Normal", "Albedo", "Direct"} <= set(img)
+    assert out.with_suffix(".png").stat().st_size > 0
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".lightcuts-")]
+    # Never overwrite without --overwrite: the file stays byte-identical.
+    before = out.read_bytes()
+    proc = run_cli("render", blend_file, "-o", out, "--resolution", "40x30")
+    assert_usage_error(proc, "exists", "--overwrite")
+    assert out.read_bytes() == before
+    proc = run_cli("render", blend_file, "-o", out, "--resolution", "20x10", "--overwrite")
+    assert proc.returncode == 0, proc.stderr
+    assert scenes.read_exr(out)["Combined"].shape == (10, 20, 4)
+
+
+@pytest.mark.parametrize("case", ["missing", "not_blend", "garbage", "unknown_setting",
+                                  "bad_value", "bad_resolution", "no_folder", "not_exr",
+                                  "output_is_dir"])
+def test_cli_errors_are_one_line_and_exit_2(blend_file, tmp_path, case):
+    out = tmp_path / "o.exr"
+    args = {
+        "missing": ("render", tmp_path / "nope.blend", "-o", out),
+        "not_blend": ("render", ROOT / "README.md", "-o", out),
+        "garbage": ("render", _garbage(tmp_path), "-o", out),
+        "unknown_setting": ("render", blend_file, "-o", out, "--set", "bogus=1"),
+        "bad_value": ("render", blend_file, "-o", out, "--set", "integrator=nonsense"),
+        "bad_resolution": ("render", blend_file, "-o", out, "--resolution", "big"),
+        "no_folder": ("render", blend_file, "-o", tmp_path / "no" / "such" / "o.exr"),
+        "not_exr": ("render", blend_file, "-o", tmp_path / "o.jpg"),
+        "output_is_dir": ("render", blend_file, "-o", _dir(tmp_path)),
+    }[case]
+    words = {"missing": ["no such file"], "not_blend": ["not a .blend"],
+             "garbage": ["not a Blender file"], "unknown_setting": ["unknown setting", "bogus"],
+             "bad_value": ["integrator"], "bad_resolution": ["WxH"],
+             "no_folder": ["does not exist"], "not_exr": [".exr"],
+             "output_is_dir": ["directory"]}[case]
+    assert_usage_error(run_cli(*args), *words)
+    assert not out.exists()
+
+
+def test_scene_without_camera_is_a_clear_error(tmp_path):
+    scenes.empty_scene()
+    scenes.add_plane()
+    path = tmp_path / "nocam.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+    assert_usage_error(run_cli("render", path, "-o", tmp_path / "o.exr"), "no active camera")
+
+
+def _garbage(tmp_path):
+    p = tmp_path / "garbage.blend"
+    p.write_bytes(np.random.default_rng(0).bytes(4096))
+    return p
+
+
+def _dir(tmp_path):
+    d = tmp_path / "dir.exr"
+    d.mkdir()
+    return d
