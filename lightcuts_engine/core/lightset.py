@@ -47,24 +47,30 @@ class LightSet:
         radiant * BSDF * cos is the pair's contribution. distance is inf for directional lights.
         A light exactly at the shading point has no direction and contributes 0.
         """
+        fall, wi, dist = self.falloff(idx, points)
+        return self.intensity[idx] * fall[..., None], wi, dist
+
+    def falloff(self, idx, points):
+        """The geometric factor G of incident() without the intensity: 1/d^2 times the spot or
+        emitter-cosine factor (omni, oriented), 1 for directional lights. Same shapes."""
         if self.kind == "directional":
             wi = np.broadcast_to(-self.direction[idx], np.broadcast_shapes(
                 np.shape(idx) + (3,), np.shape(points)))
-            return self.intensity[idx], wi, np.full(wi.shape[:-1], np.inf)
+            return np.ones(wi.shape[:-1]), wi, np.full(wi.shape[:-1], np.inf)
         d = self.position[idx] - points
         dist2 = _dot(d, d)
         ok = dist2 > 0.0
         dist = np.sqrt(dist2)
         inv = np.where(ok, 1.0 / np.where(ok, dist, 1.0), 0.0)
         wi = d * inv[..., None]
-        falloff = inv * inv
+        fall = inv * inv
         # cosine at the emitter, between its axis and the direction to the shading point
         cos_e = -_dot(wi, self.direction[idx])
         if self.kind == "omni":
-            falloff = falloff * spot_factor(cos_e, self.cos_outer[idx], self.blend_width[idx])
+            fall = fall * spot_factor(cos_e, self.cos_outer[idx], self.blend_width[idx])
         else:  # oriented: cosine emitter, one-sided along its normal
-            falloff = falloff * np.maximum(cos_e, 0.0)
-        return self.intensity[idx] * falloff[..., None], wi, dist
+            fall = fall * np.maximum(cos_e, 0.0)
+        return fall, wi, dist
 
 
 def _dot(a, b):

@@ -30,12 +30,14 @@ merged box, beta_C the half-angle of the merged cone, c the scene diagonal for o
 for the other kinds. Two builders:
 
 - method="greedy": the exact greedy agglomerative clustering (always merge the globally cheapest
-  pair), O(N^2) time, O(N) memory: the quality oracle, for N up to ~20k.
+  pair; ties: lowest slot), O(N^2) time, O(N) memory: the quality oracle, for N up to ~20k.
+  Exact ties are not balanced here: all-coincident lights give a caterpillar of depth N - 1.
 - method="fast": locally-ordered agglomerative clustering in the style of PLOC (Meister & Bittner
-  2018), itself the windowed form of Walter et al. 2008's locally-ordered clustering. Clusters are
-  kept in Morton order of their box centres (oriented lights: 6-D key of position and normal);
-  each round every cluster finds its cheapest partner among its `window` neighbours on each side,
-  all mutual best pairs merge at once and the merged cluster takes the lower position. The pair
+  2018), itself the windowed form of Walter et al. 2008's locally-ordered clustering. The lights
+  are sorted once along a Morton curve (of their positions; directional: of their directions;
+  oriented: a 6-D key of position and normal); each round every cluster finds its cheapest
+  partner among its `window` neighbours on each side in that order, all mutual best pairs merge
+  at once and the merged cluster takes the lower one's place (no re-sort). The pair
   order used (metric, then offset distance, then a parity rule, then position) is a strict total
   order, so its minimum pair is always mutual and each round merges at least one pair; the parity
   rule makes exact ties (coincident or zero-intensity lights) pair up as (0,1), (2,3), ... instead
@@ -174,7 +176,8 @@ def _cone_union(ax_a, th_a, ax_b, th_b):
     u = ax_b - dot * ax_a  # direction from a towards b, in their plane
     un = np.sqrt(np.sum(u * u, axis=0))
     # (anti)parallel axes have no such plane: any direction perpendicular to a will do
-    e = np.where(np.abs(ax_a[0]) < 0.9, np.array([[1.0], [0.0], [0.0]]), np.array([[0.0], [1.0], [0.0]]))
+    e = np.where(np.abs(ax_a[0]) < 0.9, np.array([[1.0], [0.0], [0.0]]),
+                 np.array([[0.0], [1.0], [0.0]]))
     perp = np.stack([ax_a[1] * e[2] - ax_a[2] * e[1], ax_a[2] * e[0] - ax_a[0] * e[2],
                      ax_a[0] * e[1] - ax_a[1] * e[0]])
     perp /= np.sqrt(np.sum(perp * perp, axis=0))
@@ -231,11 +234,12 @@ def _quantise(p, bits):
 
 def _morton_order(points, normals=None):
     """Light order along a Morton curve: 3-D on points (21 bits a coordinate), or 6-D on points
-    and normals (10 bits each; the normal scaled as if the scene were 1 unit: the metric weighs
-    a cone by the scene diagonal). Stable, so coincident lights keep their index order."""
+    and normals (10 bits each; positions scaled to a unit extent and normals left in [-1, 1], as
+    the metric weighs a cone by the scene diagonal). Stable: coincident lights keep index order."""
     if normals is None:
         q = _quantise(points, 21)
-        code = _spread3(q[:, 0]) | (_spread3(q[:, 1]) << np.uint64(1)) | (_spread3(q[:, 2]) << np.uint64(2))
+        code = (_spread3(q[:, 0]) | (_spread3(q[:, 1]) << np.uint64(1))
+                | (_spread3(q[:, 2]) << np.uint64(2)))
     else:
         ext = float((points.max(axis=0) - points.min(axis=0)).max())
         q = _quantise(np.concatenate([points / (ext if ext > 0 else 1.0), normals], axis=1), 10)

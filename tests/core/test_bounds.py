@@ -226,7 +226,8 @@ def test_point_light_cluster(seed, m, box, where, normal_mode, refl_mode, exp_mo
 
 
 @SETTINGS
-@given(SEED, M, BOX, WHERE, CONE, BASE, st.sampled_from(["spots", "hard", "mixed", "closed"]))
+@given(SEED, M, BOX, WHERE, CONE, BASE,
+       st.sampled_from(["spots", "hard", "narrow", "mixed", "closed"]))
 def test_spot_cluster(seed, m, box, where, cone, base_mode, spot_mode):
     rng = np.random.default_rng(seed)
     pos = light_positions(rng, m, box)
@@ -236,6 +237,8 @@ def test_spot_cluster(seed, m, box, where, cone, base_mode, spot_mode):
     base = base_axis(rng, base_mode, c - pts[0])  # "aim": the spots shine at a shading point
     axes = directions_about(rng, base, m, cone)
     cos_outer = rng.uniform(-0.2, 0.999, m)
+    if spot_mode in ("narrow", "mixed"):  # narrow cones: often dark, the case the bound can cut
+        cos_outer = rng.uniform(0.9, 0.999, m)
     if spot_mode == "closed":  # zero-angle cones: cos_outer 1, the spot factor is 0 everywhere
         cos_outer[:] = 1.0
     blend = np.where(spot_mode == "hard", 0.0, rng.uniform(0.0, 1.0, m) * (1.0 - cos_outer))
@@ -253,7 +256,10 @@ def test_spot_cluster(seed, m, box, where, cone, base_mode, spot_mode):
         axis, cos_beta = np.zeros(3), -1.0
     lo, hi = np.broadcast_to(pos.min(0), (K, 3)), np.broadcast_to(pos.max(0), (K, 3))
     gb = B.omni_bound(pts, lo, hi, np.broadcast_to(axis, (K, 3)), np.full(K, cos_beta),
-                      np.full(K, cos_outer.min()), np.full(K, is_spot.all()))
+                      # the widest SPOT cone: the point lights of a mixed cluster are left to
+                      # has_spot (a cluster-wide min would be NO_CONE and hide a has_spot bug)
+                      np.full(K, cos_outer[is_spot].min() if is_spot.any() else NO_CONE),
+                      np.full(K, is_spot.all()))
     assert not np.isnan(gb).any() and (gb >= 0).all()
     geo, _ = falloff(lights, pts)
     assert_leq(geo, gb[pairs(m)[1]], "spot falloff")
@@ -356,7 +362,7 @@ def test_cos_bound_point_is_exact(seed, axis_parallel):
 
 
 def test_cos_bound_exact_for_axis_aligned_frames():
-    """For axis +-Z the rotated box is the box, and the bound is the max, attained at a box point."""
+    """For axis +-Z the rotated box is the box: the bound is the max, attained at a box point."""
     rng = np.random.default_rng(1)
     lo = rng.uniform(-2, 2, (200, 3))
     hi = lo + rng.uniform(0, 2, (200, 3))
@@ -527,8 +533,6 @@ def test_bounding_and_merged_cones_contain_directions(seed, m, cone, base_mode):
         perp = perpendicular(rng, np.broadcast_to(a, (64, 3)))
         rim = c * a + s * perp
         assert np.all(rim @ axis[0] >= cos_o[0] - 1e-12)
-    # and merging is never worse than the cone of all the directions together... within reason
-    assert cos_o[0] <= 1.0
 
 
 def test_merge_cones_cases():
@@ -539,7 +543,8 @@ def test_merge_cones_cases():
     cb = np.array([np.cos(0.2), 1.0, 1.0, np.cos(1.2), -1.0])
     axis, c = B.merge_cones(A, ca, Bx, cb)
     assert np.isfinite(axis).all() and np.isfinite(c).all()
-    np.testing.assert_allclose(axis[0], z) and np.testing.assert_allclose(c[0], np.cos(0.5))
+    np.testing.assert_allclose(axis[0], z)  # a contains b
+    np.testing.assert_allclose(c[0], np.cos(0.5), atol=1e-14)
     np.testing.assert_allclose(axis[1], unit(z + x), atol=1e-12)
     np.testing.assert_allclose(c[1], np.cos(np.pi / 4), atol=1e-12)
     np.testing.assert_allclose(np.abs(axis[2] @ z), 0.0, atol=1e-12)  # antiparallel: 90 deg
