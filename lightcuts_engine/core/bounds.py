@@ -98,22 +98,46 @@ def cos_bound(axis, bmin, bmax):
     For a point box the bound equals the true cosine up to the rounding margin (~1e-14 relative).
     """
     axis, bmin, bmax = np.broadcast_arrays(_f64(axis), _f64(bmin), _f64(bmax))
-    a, ok = _normalize(axis)
-    t1, t2 = frame(a)
+    # Written per component (columns), not as reductions over a length-3 axis: NumPy's
+    # reductions over tiny trailing axes dominate otherwise (this is the cut's hot loop).
+    ax, ay, az = axis[..., 0], axis[..., 1], axis[..., 2]
+    norm = np.sqrt(ax * ax + ay * ay + az * az)
+    ok = norm > 0.0
+    inv = 1.0 / np.where(ok, norm, 1.0)
+    ax, ay, az = np.where(ok, ax * inv, 0.0), np.where(ok, ay * inv, 0.0), np.where(ok, az * inv, 1.0)
+    # frame(): Duff et al. 2017, inlined per component.
+    sign = np.copysign(1.0, az)
+    fa = -1.0 / (sign + az)
+    fb = ax * ay * fa
+    t1 = (1.0 + sign * ax * ax * fa, sign * fb, -sign * ax)
+    t2 = (fb, sign + ay * ay * fa, -ay)
+    lo = [bmin[..., k] for k in range(3)]
+    hi = [bmax[..., k] for k in range(3)]
+    contains = ((lo[0] <= 0.0) & (lo[1] <= 0.0) & (lo[2] <= 0.0)
+                & (hi[0] >= 0.0) & (hi[1] >= 0.0) & (hi[2] >= 0.0))
+    mag = [np.maximum(np.abs(lo[k]), np.abs(hi[k])) for k in range(3)]
     # The cosine does not depend on the box's scale: rescale it by a power of two (exact) so its
     # largest coordinate is in [0.5, 1), and no square below can overflow or underflow.
-    big = np.max(np.maximum(np.abs(bmin), np.abs(bmax)), axis=-1)
+    big = np.maximum(np.maximum(mag[0], mag[1]), mag[2])
     _, e = np.frexp(np.where(np.isfinite(big) & (big > 0.0), big, 1.0))
-    s = np.ldexp(1.0, -e)[..., None]
-    contains = np.all(bmin <= 0.0, axis=-1) & np.all(bmax >= 0.0, axis=-1)
-    bmin, bmax = bmin * s, bmax * s
-    x_lo, x_hi = _interval(t1, bmin, bmax)
-    y_lo, y_hi = _interval(t2, bmin, bmax)
-    _, z_hi = _interval(a, bmin, bmax)
+    s = np.ldexp(1.0, -e)
+    lo = [v * s for v in lo]
+    hi = [v * s for v in hi]
+    mag = [v * s for v in mag]
+
+    def interval(row):
+        # [min, max] of row . x over the box (see _interval), per component
+        u = [row[k] * lo[k] for k in range(3)]
+        v = [row[k] * hi[k] for k in range(3)]
+        return (np.minimum(u[0], v[0]) + np.minimum(u[1], v[1]) + np.minimum(u[2], v[2]),
+                np.maximum(u[0], v[0]) + np.maximum(u[1], v[1]) + np.maximum(u[2], v[2]))
+
+    x_lo, x_hi = interval(t1)
+    y_lo, y_hi = interval(t2)
+    _, z_hi = interval((ax, ay, az))
     # Rounding: the rotated coordinates are off by a few eps times |x| (and the frame is
     # orthonormal only to a few eps); widen the rotated AABB by a margin that dominates that.
-    big = np.maximum(np.abs(bmin), np.abs(bmax))
-    delta = _ABS_MARGIN * np.sqrt(_dot(big, big))  # |x| <= this over the box
+    delta = _ABS_MARGIN * np.sqrt(mag[0] * mag[0] + mag[1] * mag[1] + mag[2] * mag[2])
     xm = np.maximum(np.maximum(x_lo, -x_hi) - delta, 0.0)
     ym = np.maximum(np.maximum(y_lo, -y_hi) - delta, 0.0)
     zm = z_hi + delta
@@ -243,11 +267,19 @@ def material_bound(kd, ks, exponent, n, refl, rel_bmin, rel_bmax):
     product of the bounds bounds the product. Finite everywhere (a box containing p gives the
     material's peak value).
     """
-    exponent = _f64(exponent)
+    exponent, ks = _f64(exponent), _f64(ks)
     cb_n = cos_bound(n, rel_bmin, rel_bmax)
-    cb_r = cos_bound(refl, rel_bmin, rel_bmax)
-    lobe = (exponent + 2.0) / (2.0 * np.pi) * cb_r**exponent
-    return (_f64(kd) / np.pi + _f64(ks) * lobe[..., None]) * cb_n[..., None]
+    out = _f64(kd) / np.pi * cb_n[..., None]
+    # The lobe's bound only where there is a lobe (most surfaces of most scenes are diffuse).
+    glossy = np.nonzero(np.broadcast_to(ks, out.shape).max(axis=-1) > 0.0)[0]
+    if len(glossy):
+        ks, exponent, refl, rel_bmin, rel_bmax = np.broadcast_arrays(
+            ks, exponent[..., None], _f64(refl), _f64(rel_bmin), _f64(rel_bmax))
+        e = exponent[glossy, 0]
+        cb_r = cos_bound(refl[glossy], rel_bmin[glossy], rel_bmax[glossy])
+        lobe = (e + 2.0) / (2.0 * np.pi) * cb_r**e
+        out[glossy] += ks[glossy] * (lobe * cb_n[glossy])[..., None]
+    return out
 
 
 # ---------------------------------------------------------------------------- bounding cones

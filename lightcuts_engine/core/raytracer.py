@@ -10,6 +10,7 @@ Every call is timed into `self.seconds` so reports can say how much of a render 
 """
 from __future__ import annotations
 
+import threading
 import time
 
 import numpy as np
@@ -27,6 +28,7 @@ class RayTracer:
     def __init__(self, vertices: np.ndarray, triangles: np.ndarray):
         self.seconds = 0.0
         self.rays = 0
+        self._lock = threading.Lock()  # callers may trace from several threads
         self.empty = len(triangles) == 0
         t0 = time.perf_counter()
         # Robust mode: fast mode misses ~14% of rays aimed exactly at vertices (measured).
@@ -34,6 +36,11 @@ class RayTracer:
         if not self.empty:
             TriangleMesh(self._scene, _f32(vertices), np.ascontiguousarray(triangles, np.int32))
         self.build_seconds = time.perf_counter() - t0
+
+    def _count(self, t0, n):
+        with self._lock:
+            self.seconds += time.perf_counter() - t0
+            self.rays += n
 
     def intersect(self, origins, directions, tmax=None):
         """Closest hits. Returns (prim (n,) int, t (n,), u (n,), v (n,)); prim = -1 for a miss."""
@@ -43,8 +50,7 @@ class RayTracer:
         t0 = time.perf_counter()
         dists = None if tmax is None else _f32(np.minimum(tmax, _FAR))
         hit = self._scene.run(_f32(origins), _f32(directions), dists=dists, output=1)
-        self.seconds += time.perf_counter() - t0
-        self.rays += n
+        self._count(t0, n)
         prim = hit["primID"].astype(np.int64)
         t = np.where(prim >= 0, hit["tfar"].astype(np.float64), np.inf)
         return prim, t, hit["u"].astype(np.float64), hit["v"].astype(np.float64)
@@ -57,8 +63,7 @@ class RayTracer:
         t0 = time.perf_counter()
         res = self._scene.run(_f32(origins), _f32(directions),
                               dists=_f32(np.minimum(dists, _FAR)), query="OCCLUDED")
-        self.seconds += time.perf_counter() - t0
-        self.rays += n
+        self._count(t0, n)
         return res == 0
 
 

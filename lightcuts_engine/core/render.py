@@ -5,6 +5,7 @@ Passes come back as float32 images, rows top-down, shaped (h, w, channels).
 """
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field, fields
 
@@ -12,6 +13,9 @@ import numpy as np
 
 from .camera import generate_rays
 from .exact import exact_direct
+from .forest import build_forest
+from .heatmap import heatmap
+from .lightcuts import lightcuts_direct
 from .lightset import build_light_sets
 from .raytracer import RayTracer
 from .scene import Scene
@@ -24,23 +28,41 @@ PASSES = (
     ("Normal", 3, "XYZ", "VECTOR"),
     ("Albedo", 3, "RGB", "COLOR"),
     ("Direct", 3, "RGB", "COLOR"),
+    ("Cut Size", 1, "X", "VALUE"),
+    ("Cut Heatmap", 3, "RGB", "COLOR"),
+    ("Error Bound", 1, "X", "VALUE"),
 )
 
 # Depth of pixels that see no geometry: Blender's own convention for the Z pass (finite).
 BACKGROUND_DEPTH = 1.0e10
 
-INTEGRATORS = ("exact",)
+INTEGRATORS = ("lightcuts", "exact")
+HEATMAP_SCALES = ("log", "linear")
 
 
 @dataclass
 class RenderSettings:
-    integrator: str = "exact"
+    integrator: str = "lightcuts"
+    epsilon: float = 0.02  # error bound, as a fraction of the pixel's total estimate
+    max_cut: int = 1000  # cut size cap per shading point (0: no cap)
+    heatmap_scale: str = "log"
     seed: int = 0
+    threads: int = 0  # 0: all cores
+
+    @property
+    def thread_count(self) -> int:
+        return self.threads if self.threads > 0 else (os.cpu_count() or 1)
 
     def __post_init__(self):
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, "
                              f"not '{self.integrator}'")
+        if self.heatmap_scale not in HEATMAP_SCALES:
+            raise ValueError(f"heatmap_scale must be log or linear, not '{self.heatmap_scale}'")
+        if not (np.isfinite(self.epsilon) and self.epsilon >= 0):
+            raise ValueError(f"epsilon must be a finite number >= 0, not {self.epsilon}")
+        if self.max_cut < 0:
+            raise ValueError(f"max_cut must be >= 0 (0: no cap), not {self.max_cut}")
 
     @classmethod
     def names(cls):
@@ -78,8 +100,26 @@ def render(scene: Scene, settings: RenderSettings | None = None) -> RenderOutput
     stats["lights"] = {kind: len(s) for kind, s in light_sets.items()}
     lap("light_sets")
 
-    direct, istats = exact_direct(points, light_sets, tracer)
+    n_hit = len(hit)
+    cut_size, bound_ratio = np.zeros(n_hit), np.zeros(n_hit)
+    if settings.integrator == "exact":
+        direct, istats = exact_direct(points, light_sets, tracer)
+    else:
+        lo, hi = scene.bounds
+        forest = build_forest(light_sets, float(np.linalg.norm(hi - lo)), settings.seed)
+        lap("light_trees")
+        if forest is not None:
+            stats["trees"] = {k: {"nodes": len(t), "build_seconds": t.build_seconds}
+                              for k, t in forest.trees.items()}
+        max_cut = settings.max_cut if settings.max_cut > 0 else np.iinfo(np.int64).max
+        direct, cut_size, bound_ratio, istats = lightcuts_direct(
+            points, forest, tracer, settings.epsilon, max_cut, settings.thread_count)
+        if n_hit:
+            stats["cut_mean"] = float(cut_size.mean())
+            stats["cut_p99"] = float(np.percentile(cut_size, 99))
+            stats["cut_max"] = int(cut_size.max())
     stats.update(istats)
+    stats["shadow_rays_per_pixel"] = stats["shadow_rays"] / max(1, w * h)
     lap("direct")
 
     n = w * h
@@ -97,8 +137,17 @@ def render(scene: Scene, settings: RenderSettings | None = None) -> RenderOutput
     albedo[hit] = points.kd
     direct_img = np.zeros((n, 3))
     direct_img[hit] = direct
+    cut_img = np.zeros((n, 1))
+    cut_img[hit, 0] = cut_size
+    heat, heat_range = heatmap(cut_img[:, 0], settings.heatmap_scale)
+    stats["heatmap_range"] = {"scale": settings.heatmap_scale, "min": heat_range[0],
+                              "max": heat_range[1]}
+    # Error Bound: the final largest node bound / the estimate. inf (a lit-by-bound-only,
+    # zero-estimate pixel) is written as the largest float32 so no inf reaches a pixel.
+    err = np.zeros((n, 1))
+    err[hit, 0] = np.minimum(bound_ratio, np.finfo(np.float32).max)
     images = {"Combined": combined, "Depth": depth, "Normal": normal, "Albedo": albedo,
-              "Direct": direct_img}
+              "Direct": direct_img, "Cut Size": cut_img, "Cut Heatmap": heat, "Error Bound": err}
 
     # The numerics promise: nothing non-finite reaches a pixel. A violation is a bug to fix at
     # its cause, so it is counted (tests assert 0) as well as kept out of the image.

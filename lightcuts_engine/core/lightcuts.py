@@ -1,0 +1,287 @@
+"""The lightcuts integrator (Walter et al. 2005), vectorised over shading points.
+
+For each shading point the cut starts from all roots of the forest. A cut node's estimate is its
+representative light's exact contribution (with visibility) scaled by the node's intensity; its
+error bound is (node intensity) x (bound of G over the node) x (bound of the material over the
+node) (bounds.py; V <= 1). The cut is refined until every node's bound is <= epsilon x the
+point's current total estimate, or the cut has max_cut nodes.
+
+Wavefront, not per point: each round, every shading point refines *all* its nodes whose bound is
+above the threshold (largest first when the size cap binds), and the new representatives' shadow
+rays of all points go to Embree in one call. A child inherits its parent's representative, so each
+refinement costs one new shadow ray. This relaxes the paper's strict largest-first order (which
+refines one node per point per step); `reference_cut` below is the strict per-point max-heap
+version, used by tests and benchmarks to measure what the relaxation costs.
+
+Error is compared in luminance (Rec. 709 weights): Weber's law, which the 2% default comes from,
+is about perceived brightness.
+"""
+from __future__ import annotations
+
+import heapq
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from . import bounds
+from .lightset import KINDS
+from .raytracer import shadow_ray_offset, shadow_rays
+from .shading import bsdf_cos
+
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+# Entries (shading point x cut node) held at once: bounds the memory of one tile.
+ENTRIES_PER_TILE = 1 << 22
+
+
+def _lum(rgb):
+    return rgb @ LUMINANCE
+
+
+def node_bounds(forest, node, points, pidx):
+    """Scalar (luminance) error bound of cut nodes `node` at shading points `pidx`.
+
+    Leaves get 0: their estimate is exact. A bound is inf where the point lies on or inside the
+    node's box (no finite distance bound: the node must be refined), unless the node's
+    intensity or material bound is exactly 0 (then every light in it contributes exactly 0).
+    """
+    out = np.zeros(len(node))
+    inner = forest.left[node] >= 0
+    for kid, kind in enumerate(KINDS):
+        sel = np.nonzero(inner & (forest.kind[node] == kid))[0]
+        if len(sel) == 0:
+            continue
+        nd, pi = node[sel], pidx[sel]
+        p = points.position[pi]
+        lo, hi = forest.bmin[nd], forest.bmax[nd]
+        if kind == "omni":
+            g = bounds.omni_bound(p, lo, hi)
+            spot = np.nonzero(forest.has_spot[nd])[0]  # the cone test only where it can apply
+            if len(spot):
+                ns = nd[spot]
+                g[spot] = bounds.omni_bound(p[spot], lo[spot], hi[spot], forest.cone_axis[ns],
+                                            forest.cone_cos[ns], forest.cos_outer_min[ns],
+                                            forest.has_spot[ns])
+            rel_lo, rel_hi = lo - p, hi - p
+        elif kind == "oriented":
+            g = bounds.oriented_bound(p, lo, hi, forest.cone_axis[nd], forest.cone_cos[nd])
+            rel_lo, rel_hi = lo - p, hi - p
+        else:
+            g = bounds.directional_bound(p)
+            rel_lo, rel_hi = bounds.to_light_box(lo, hi)
+        m = bounds.material_bound(points.kd[pi], points.ks[pi], points.exponent[pi],
+                                  points.normal[pi], points.refl[pi], rel_lo, rel_hi)
+        mi = _lum(m * forest.intensity[nd])
+        out[sel] = np.where(mi > 0.0, g * mi, 0.0)  # inf * 0 -> 0, see docstring
+    return out
+
+
+def rep_contributions(forest, light, points, pidx, offset, tracer):
+    """Unit contribution u (k, 3) of global lights `light` at points `pidx`: G x material x V.
+    A node's estimate is u x its intensity. All shadow rays go to Embree in one call."""
+    k = len(light)
+    u = np.zeros((k, 3))
+    rays_o, rays_d, rays_t, rows = [], [], [], []
+    for kind, lights in forest.light_sets.items():
+        if kind not in forest.trees:
+            continue
+        off = forest.light_offset[kind]
+        sel = np.nonzero((light >= off) & (light < off + len(lights)))[0]
+        if len(sel) == 0:
+            continue
+        pi = pidx[sel]
+        fall, wi, dist = lights.falloff(light[sel] - off, points.position[pi])
+        val = fall[:, None] * bsdf_cos(points.kd[pi], points.ks[pi], points.exponent[pi],
+                                       points.normal[pi], points.refl[pi], wi)
+        live = val.max(axis=1) > 0.0
+        sel, pi, wi, dist, val = sel[live], pi[live], wi[live], dist[live], val[live]
+        o, t = shadow_rays(points.position[pi], points.geo_normal[pi], wi, dist, offset[pi])
+        u[sel] = val
+        rays_o.append(o), rays_d.append(wi), rays_t.append(t), rows.append(sel)
+    n_rays = 0
+    if rows:
+        rows = np.concatenate(rows)
+        n_rays = len(rows)
+        blocked = tracer.occluded(np.concatenate(rays_o), np.concatenate(rays_d),
+                                  np.concatenate(rays_t))
+        u[rows[blocked]] = 0.0
+    return u, n_rays
+
+
+def _rank_within(group, key):
+    """Rank of each element among those of its group, by descending key (0 = largest)."""
+    order = np.lexsort((-key, group))
+    g = group[order]
+    start = np.r_[0, np.nonzero(np.diff(g))[0] + 1]
+    counts = np.diff(np.r_[start, len(g)])
+    rank = np.empty(len(g), np.int64)
+    rank[order] = np.arange(len(g)) - np.repeat(start, counts)
+    return rank
+
+
+class _Entries:
+    """The cuts of one tile as flat, growable arrays: entry k is node[k] in the cut of point
+    p[k], with its representative's unit contribution u[k] and its error bound b[k]. A refined
+    entry is overwritten by its left child and the right child is appended (no per-round copies
+    of the whole cut)."""
+
+    def __init__(self, p, node, u, b):
+        self.n = len(p)
+        cap = max(16, 2 * self.n)
+        self.p = np.empty(cap, np.int64)
+        self.node = np.empty(cap, np.int64)
+        self.u = np.empty((cap, 3))
+        self.b = np.empty(cap)
+        self.p[:self.n], self.node[:self.n], self.u[:self.n], self.b[:self.n] = p, node, u, b
+
+    def view(self):
+        n = self.n
+        return self.p[:n], self.node[:n], self.u[:n], self.b[:n]
+
+    def append(self, p, node, u, b):
+        k = len(p)
+        if self.n + k > len(self.p):
+            cap = max(int(1.5 * len(self.p)), self.n + k)
+            for name in ("p", "node", "u", "b"):
+                old = getattr(self, name)
+                new = np.empty((cap,) + old.shape[1:], old.dtype)
+                new[:self.n] = old[:self.n]
+                setattr(self, name, new)
+        sl = slice(self.n, self.n + k)
+        self.p[sl], self.node[sl], self.u[sl], self.b[sl] = p, node, u, b
+        self.n += k
+
+
+def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset):
+    """Lightcuts for the shading points pidx_all. Returns (rgb (n, 3), cut size (n,),
+    final max bound / estimate (n,), shadow rays)."""
+    n = len(pidx_all)
+    # Initial cut: all roots at every point.
+    p0 = np.repeat(np.arange(n), len(forest.roots))
+    node0 = np.tile(forest.roots, n)
+    u0, rays = rep_contributions(forest, forest.rep[node0], points, pidx_all[p0], offset, tracer)
+    cut = _Entries(p0, node0, u0, node_bounds(forest, node0, points, pidx_all[p0]))
+    total = _per_point(p0, u0 * forest.intensity[node0], n)
+    size = np.bincount(p0, minlength=n)
+    active = np.ones(n, bool)
+    while True:
+        ent_p, ent_node, ent_u, ent_b = cut.view()
+        threshold = np.where(active, epsilon * _lum(total), np.inf)
+        cand = np.nonzero(ent_b > threshold[ent_p])[0]
+        if len(cand) == 0:
+            break
+        cp = ent_p[cand]
+        room = max_cut - size[cp]
+        # Where the size cap binds, keep the largest bounds (the strict order's choice).
+        if (room < np.bincount(cp, minlength=n)[cp]).any():
+            keep = _rank_within(cp, ent_b[cand]) < room
+            cand, cp = cand[keep], cp[keep]
+        # Points with nothing left to refine are done (their threshold can no longer matter).
+        active[:] = False
+        active[cp] = True
+        if len(cand) == 0:
+            break
+        parent = ent_node[cand]
+        child = np.concatenate([forest.left[parent], forest.right[parent]])
+        child_p = np.concatenate([cp, cp])
+        parent_u = ent_u[cand]
+        child_u = np.concatenate([parent_u, parent_u])
+        fresh = np.nonzero(forest.rep[child] != np.concatenate([forest.rep[parent]] * 2))[0]
+        child_u[fresh], r = rep_contributions(forest, forest.rep[child[fresh]], points,
+                                              pidx_all[child_p[fresh]], offset, tracer)
+        rays += r
+        child_b = node_bounds(forest, child, points, pidx_all[child_p])
+        delta = child_u * forest.intensity[child]
+        delta[:len(cand)] -= parent_u * forest.intensity[parent]
+        total += _per_point(child_p, delta, n)
+        size += np.bincount(cp, minlength=n)
+        k = len(cand)
+        ent_node[cand], ent_u[cand], ent_b[cand] = child[:k], child_u[:k], child_b[:k]
+        cut.append(cp, child[k:], child_u[k:], child_b[k:])
+    ent_p, ent_node, ent_u, ent_b = cut.view()
+    # The sum is recomputed from the final cut (not the running total) so rounding does not
+    # accumulate over rounds: at epsilon = 0 the result is the exact sum to float rounding.
+    total = _per_point(ent_p, ent_u * forest.intensity[ent_node], n)
+    worst = np.zeros(n)
+    np.maximum.at(worst, ent_p, ent_b)
+    lum = _lum(total)
+    ratio = np.where(lum > 0, worst / np.where(lum > 0, lum, 1.0), np.where(worst > 0, np.inf, 0))
+    return total, size, ratio, rays
+
+
+def _per_point(p, rgb, n):
+    return np.stack([np.bincount(p, rgb[:, c], n) for c in range(3)], axis=1)
+
+
+def lightcuts_direct(points, forest, tracer, epsilon=0.02, max_cut=1000, threads=1):
+    """Direct lighting (n, 3) by lightcuts, plus per-point cut size and error-bound ratio.
+
+    Shading points are cut in tiles (bounded memory); with threads > 1 tiles run concurrently:
+    Embree and NumPy's large-array kernels release the GIL, so both cores are used. Results do
+    not depend on the thread count (each tile is computed independently, then placed)."""
+    n = len(points)
+    out = np.zeros((n, 3))
+    cut = np.zeros(n, np.int64)
+    ratio = np.zeros(n)
+    stats = {"shadow_rays": 0}
+    if n == 0 or forest is None:
+        return out, cut, ratio, stats
+    offset = shadow_ray_offset(points.position)
+    # Tile so entries (points x expected cut) stay bounded in memory, and so there are enough
+    # tiles to keep every thread busy.
+    expected = min(max_cut, len(forest.rep))
+    per_tile = max(256, ENTRIES_PER_TILE // max(1, min(expected, 256) * 2))
+    per_tile = min(per_tile, max(256, -(-n // (4 * max(1, threads)))))
+    starts = range(0, n, per_tile)
+
+    def work(start):
+        pidx = np.arange(start, min(n, start + per_tile))
+        return pidx, _cut_tile(forest, points, pidx, tracer, epsilon, max_cut, offset)
+
+    if threads > 1 and len(starts) > 1:
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            results = list(pool.map(work, starts))
+    else:
+        results = [work(st) for st in starts]
+    for pidx, (rgb, size, r, rays) in results:
+        out[pidx], cut[pidx], ratio[pidx] = rgb, size, r
+        stats["shadow_rays"] += rays
+    return out, cut, ratio, stats
+
+
+def reference_cut(forest, points, i, tracer, epsilon=0.02, max_cut=1000):
+    """The paper's strict order for one shading point i, with a max-heap: refine the single node
+    of largest bound until it is <= epsilon x total or the cut has max_cut nodes.
+    Slow (Python per refinement); for tests and benchmarks only. Returns (rgb, cut size)."""
+    one = np.array([i])
+    offset = shadow_ray_offset(points.position)
+
+    def evaluate(nodes, u=None):
+        nodes = np.asarray(nodes)
+        if u is None:
+            u, _ = rep_contributions(forest, forest.rep[nodes], points, np.repeat(one, len(nodes)),
+                                     offset, tracer)
+        b = node_bounds(forest, nodes, points, np.repeat(one, len(nodes)))
+        return u, b
+
+    u, b = evaluate(forest.roots)
+    heap = [(-b[k], int(nd), tuple(u[k])) for k, nd in enumerate(forest.roots)]
+    heapq.heapify(heap)
+    total = sum(np.array(e[2]) * forest.intensity[e[1]] for e in heap)
+    while heap:
+        nb, nd, uu = heap[0]
+        if -nb <= epsilon * _lum(total) or len(heap) >= max_cut or forest.left[nd] < 0:
+            break
+        heapq.heappop(heap)
+        total = total - np.array(uu) * forest.intensity[nd]
+        kids = [forest.left[nd], forest.right[nd]]
+        ku = np.zeros((2, 3))
+        for j, c in enumerate(kids):
+            if forest.rep[c] == forest.rep[nd]:
+                ku[j] = uu
+            else:
+                ku[j] = evaluate([c])[0][0]
+        _, kb = evaluate(kids, ku)
+        for j, c in enumerate(kids):
+            heapq.heappush(heap, (-kb[j], int(c), tuple(ku[j])))
+            total = total + ku[j] * forest.intensity[c]
+    return total, len(heap)
