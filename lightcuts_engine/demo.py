@@ -51,9 +51,10 @@ def _light(name, kind, energy, color, location, rotation=(0, 0, 0), **extra):
     return obj
 
 
-def build_demo_scene(ring_lights: int = 48):
+def build_demo_scene(ring_lights: int = 1000):
     """Replace the current file with the demo: a floor and wall, Suzanne (subdivided), a glossy
-    sphere and a box, lit by a sun, a spot, three key lights and a ring of coloured point lights."""
+    sphere and a box, lit by a sun, a spot, three key lights and a garland of `ring_lights`
+    coloured point lights (about 1000: slow to sum exactly, quick for lightcuts)."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     scene.render.resolution_x, scene.render.resolution_y = 640, 480
@@ -92,8 +93,8 @@ def build_demo_scene(ring_lights: int = 48):
         a = 2 * math.pi * k / ring_lights
         hue = k / ring_lights
         color = tuple(0.5 + 0.5 * math.cos(2 * math.pi * (hue - o)) for o in (0, 1 / 3, 2 / 3))
-        _light(f"Ring.{k:03d}", "POINT", 4.0, color,
-               (3.5 * math.cos(a), 3.5 * math.sin(a) - 0.5, 0.15))
+        _light(f"Garland.{k:04d}", "POINT", 200.0 / ring_lights, color,
+               (3.5 * math.cos(a), 3.5 * math.sin(a) - 0.5, 0.25 + 0.12 * math.sin(9 * a)))
 
     world = bpy.data.worlds.new("World")
     if bpy.app.version < (5, 0, 0):

@@ -33,7 +33,7 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
         scene = depsgraph.scene
         try:
             core_scene, warnings = export_scene(depsgraph)
-            settings = render_settings(scene.lightcuts)
+            settings = render_settings(scene.lightcuts, scene.render)
         except (ExportError, ValueError) as e:
             type(self).last_error = str(e)
             self.report({"ERROR"}, f"Lightcuts: {e}")
@@ -61,5 +61,10 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
             # Core images are top-down; Blender's rect is bottom-up.
             passes[name].rect = np.ascontiguousarray(image[::-1].reshape(rw * rh, -1))
         self.end_result(result)
-        secs = output.stats["seconds"]["total"]
-        self.update_stats("", f"Lightcuts | {secs:.2f} s")
+        st = output.stats
+        line = f"Lightcuts | {st['seconds']['total']:.2f} s"
+        if "cut_mean" in st:
+            hr = st["heatmap_range"]
+            line += (f" | mean cut {st['cut_mean']:.0f} (p99 {st['cut_p99']:.0f})"
+                     f" | heatmap {hr['scale']} {hr['min']:.0f}..{hr['max']:.0f}")
+        self.update_stats("", line)

@@ -45,6 +45,11 @@ class LIGHTCUTS_PT_integrator(bpy.types.Panel):
         layout = self.layout
         layout.use_property_split = True
         layout.prop(settings, "integrator")
+        col = layout.column()
+        col.active = settings.integrator == "LIGHTCUTS"
+        col.prop(settings, "epsilon")
+        col.prop(settings, "max_cut")
+        col.prop(settings, "heatmap_scale")
         layout.prop(settings, "seed")
 
 
