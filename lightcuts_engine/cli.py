@@ -13,6 +13,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 EXIT_USAGE = 2
 EXIT_FAILED = 1
 
@@ -35,6 +37,13 @@ def _parser():
                    help="set a Lightcuts setting (scene.lightcuts.NAME), repeatable")
     r.add_argument("--overwrite", action="store_true", help="replace existing output files")
     r.add_argument("--save-scene", metavar="NPZ", help="also save the exported core scene")
+    t = sub.add_parser("tree", help="build the light trees of a .blend file (or the demo) and "
+                       "print them (Figure 2 format) with statistics")
+    t.add_argument("blend", nargs="?", help=".blend file; omitted: the built-in demo scene")
+    t.add_argument("--depth", type=int, default=3, help="levels to print (default 3; -1: all)")
+    t.add_argument("--frame", type=int, help="frame to export")
+    t.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="set a Lightcuts setting (seed matters: it picks representatives)")
     return p
 
 
@@ -112,16 +121,10 @@ def apply_settings(settings, assignments) -> None:
         setattr(settings, name, value)
 
 
-def _render(args) -> int:
-    out = Path(args.output)
-    if out.suffix.lower() != ".exr":
-        raise CliError(f"{args.output}: output must be an .exr file")
-    png = out.with_suffix(".png")
-    _check_output(out, args.overwrite)
-    _check_output(png, args.overwrite)
+def _open_scene(args):
+    """bpy, the scene to work on (the .blend's or the demo's), with the add-on registered and
+    the --set/--frame options applied. The caller must call unregister()."""
     blend = _check_blend(args.blend) if args.blend else None
-    resolution = _parse_resolution(args.resolution) if args.resolution else None
-
     try:
         import bpy
     except ImportError:
@@ -146,14 +149,70 @@ def _render(args) -> int:
         apply_settings(scene.lightcuts, args.set)
         if args.frame is not None:
             scene.frame_set(args.frame)
+        if scene.camera is None:
+            raise CliError(f"scene '{scene.name}' has no active camera")
+    except BaseException:
+        unregister()
+        raise
+    return bpy, scene
+
+
+def _render(args) -> int:
+    out = Path(args.output)
+    if out.suffix.lower() != ".exr":
+        raise CliError(f"{args.output}: output must be an .exr file")
+    png = out.with_suffix(".png")
+    _check_output(out, args.overwrite)
+    _check_output(png, args.overwrite)
+    resolution = _parse_resolution(args.resolution) if args.resolution else None
+    bpy, scene = _open_scene(args)
+    from . import unregister
+
+    try:
         if resolution:
             scene.render.resolution_x, scene.render.resolution_y = resolution
             scene.render.resolution_percentage = 100
-        if scene.camera is None:
-            raise CliError(f"scene '{scene.name}' has no active camera")
         return _render_files(bpy, scene, out, png, args)
     finally:
         unregister()
+
+
+def _tree(args) -> int:
+    """Export through a render (the render depsgraph: what the render sees), build the trees,
+    print statistics and the Figure-2 dump."""
+    bpy, scene = _open_scene(args)
+    from . import unregister
+    from .core.forest import build_forest
+    from .core.lightset import build_light_sets
+    from .core.lighttree import dump_tree, tree_stats
+    from .engine import LightcutsRenderEngine
+
+    try:
+        scene.render.resolution_percentage = 1  # nothing is rendered; keep Blender's buffers tiny
+        LightcutsRenderEngine.export_only = True
+        LightcutsRenderEngine.last_scene = LightcutsRenderEngine.last_error = None
+        try:
+            bpy.ops.render.render(scene=scene.name)
+        finally:
+            LightcutsRenderEngine.export_only = False
+        core = LightcutsRenderEngine.last_scene
+        if core is None:
+            raise CliError(LightcutsRenderEngine.last_error or "export failed")
+        sets = build_light_sets(core)
+        lo, hi = core.bounds
+        forest = build_forest(sets, float(np.linalg.norm(hi - lo)), scene.lightcuts.seed)
+    finally:
+        unregister()
+    if forest is None:
+        print("lightcuts: the scene has no lights (with non-zero power): no tree")
+        return 0
+    depth = None if args.depth < 0 else args.depth
+    for kind, tree in forest.trees.items():
+        st = tree_stats(tree)
+        print(f"{kind} tree: {st['leaves']} lights, {st['nodes']} nodes, depth {st['depth_max']} "
+              f"(mean leaf depth {st['depth_mean']:.1f}), built in {st['build_seconds']:.3f} s")
+        print(dump_tree(tree, depth))
+    return 0
 
 
 def _render_files(bpy, scene, out: Path, png: Path, args) -> int:
@@ -181,10 +240,7 @@ def _render_files(bpy, scene, out: Path, png: Path, args) -> int:
         if stats is None:
             raise CliError(LightcutsRenderEngine.last_error or "render failed")
         if args.save_scene:
-            from .export import export_scene
-            depsgraph = bpy.context.evaluated_depsgraph_get()
-            core, _ = export_scene(depsgraph)
-            core.save(args.save_scene)
+            LightcutsRenderEngine.last_scene.save(args.save_scene)
         # The PNG preview goes through the scene's view transform (save_render applies it).
         if bpy.app.version >= (5, 0, 0):
             settings.media_type = "IMAGE"
@@ -215,6 +271,8 @@ def main(argv=None) -> int:
     try:
         if args.command == "render":
             return _render(args)
+        if args.command == "tree":
+            return _tree(args)
     except CliError as e:
         print(f"lightcuts: error: {e}", file=sys.stderr)
         return EXIT_USAGE

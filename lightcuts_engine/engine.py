@@ -20,6 +20,8 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
     last_scene = None
     last_stats = None
     last_error = None
+    # Set by the command line's `tree`: export through the render depsgraph, then stop.
+    export_only = False
 
     def __init__(self, *args, **kwargs):
         # Blender 4.4+: a RenderEngine that defines __init__ must pass everything on.
@@ -43,6 +45,9 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
             self.report({"WARNING"}, f"Lightcuts: {w}")
         self.update_stats("", "Lightcuts | rendering")
         type(self).last_scene = core_scene
+        if type(self).export_only:
+            type(self).last_stats = {"warnings": warnings}
+            return
         output = render(core_scene, settings)
         output.stats["warnings"] = warnings
         type(self).last_stats = output.stats

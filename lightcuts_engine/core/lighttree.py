@@ -207,7 +207,13 @@ def _pair_metric(lo_a, hi_a, w_a, lo_b, hi_b, w_b, c2, ax_a=None, th_a=None, ax_
         else:
             s += e
     if c2 > 0.0:
-        t = 1.0 - np.cos(_merged_half_angle(ax_a, th_a, ax_b, th_b))
+        # A negative half-angle marks a cluster of point lights only (omni trees with spots):
+        # two such clusters merge without a cone term, a point light with a spot costs the whole
+        # sphere (it spreads the spot's power in every direction of the estimate).
+        free_a, free_b = th_a < 0.0, th_b < 0.0
+        beta = _merged_half_angle(ax_a, np.maximum(th_a, 0.0), ax_b, np.maximum(th_b, 0.0))
+        beta = np.where(free_a & free_b, 0.0, np.where(free_a | free_b, np.pi, beta))
+        t = 1.0 - np.cos(beta)
         s += c2 * t * t
     return (w_a + w_b) * s
 
@@ -273,6 +279,7 @@ class _Nodes:
         cos_outer = np.asarray(lights.cos_outer, np.float64)
         self.has_spot = np.empty(m, bool)
         self.has_spot[:n] = cos_outer > NO_CONE
+        self.any_spot = self.has_spot.copy()
         self.cos_outer_min = np.empty(m)
         self.cos_outer_min[:n] = cos_outer
         self.rep = np.empty(m, np.int64)
@@ -305,6 +312,7 @@ class _Nodes:
         pick_left = np.where(tot > 0.0, u * tot < wl, True)
         self.rep[new] = np.where(pick_left, self.rep[left], self.rep[right])
         self.has_spot[new] = self.has_spot[left] & self.has_spot[right]
+        self.any_spot[new] = self.any_spot[left] | self.any_spot[right]
         self.cos_outer_min[new] = np.minimum(self.cos_outer_min[left], self.cos_outer_min[right])
         # A child with the whole sphere makes the union the whole sphere: only the rest need work.
         th_l, th_r = self.theta[left], self.theta[right]
@@ -332,6 +340,15 @@ def _leaf_cones(lights: LightSet):
     return np.ascontiguousarray(axis.T), theta
 
 
+def _metric_theta(nodes: _Nodes, idx):
+    """Half-angles the metric sees: the cone's, or -1 for clusters of point lights only in an
+    omni tree (see _pair_metric); oriented and directional clusters always have a cone."""
+    th = nodes.theta[idx]
+    if nodes.kind == "omni":
+        th = np.where(nodes.any_spot[idx], th, -1.0)
+    return th
+
+
 def _build_fast(nodes: _Nodes, points, c2, window, normals_in_key):
     n = len(points)
     order = _morton_order(points, nodes.axis[:n] if normals_in_key else None)
@@ -340,7 +357,7 @@ def _build_fast(nodes: _Nodes, points, c2, window, normals_in_key):
     hi = lo.copy()
     w = nodes.weight[order]
     ax = np.ascontiguousarray(nodes.axis[order].T) if c2 > 0.0 else None
-    th = nodes.theta[order] if c2 > 0.0 else None
+    th = _metric_theta(nodes, order) if c2 > 0.0 else None
     del order
     rounds = forced = 0
     while len(node) > 1:
@@ -390,7 +407,7 @@ def _build_fast(nodes: _Nodes, points, c2, window, normals_in_key):
         w[first] = nodes.weight[new]
         if c2 > 0.0:
             ax[:, first] = nodes.axis[new].T
-            th[first] = nodes.theta[new]
+            th[first] = _metric_theta(nodes, new)
         keep = np.ones(k, bool)
         keep[second] = False
         node, lo, hi, w = node[keep], lo[:, keep], hi[:, keep], w[keep]
@@ -408,7 +425,7 @@ def _build_greedy(nodes: _Nodes, points, c2):
     hi = lo.copy()
     w = nodes.weight[:n].copy()
     ax = np.ascontiguousarray(nodes.axis[:n].T)
-    th = nodes.theta[:n].copy()
+    th = _metric_theta(nodes, np.arange(n))
     node = np.arange(n)
     live = np.ones(n, bool)
 
@@ -450,7 +467,7 @@ def _build_greedy(nodes: _Nodes, points, c2):
         hi[:, a] = nodes.bmax[new]
         w[a] = nodes.weight[new]
         ax[:, a] = nodes.axis[new]
-        th[a] = nodes.theta[new]
+        th[a] = _metric_theta(nodes, np.array([new]))[0]
         if count == 2:
             break
         row = _pair_metric(lo[:, a, None], hi[:, a, None], w[a], lo, hi, w, c2,
@@ -494,11 +511,14 @@ def build_tree(lights: LightSet, scene_diagonal: float = 1.0, seed: int = 0, met
         raise ValueError("build_tree: light positions and directions must be finite")
     axis, theta = _leaf_cones(lights)
     nodes = _Nodes(lights, points, axis, theta, np.random.default_rng(seed))
-    c2 = float(scene_diagonal) ** 2 if lights.kind == "oriented" else 0.0
+    nodes.kind = lights.kind
+    # The cone term: oriented lights (emitter normals) and omni trees with spots (spot axes).
+    spots = lights.kind == "omni" and bool(nodes.has_spot[:n].any())
+    c2 = float(scene_diagonal) ** 2 if lights.kind == "oriented" or spots else 0.0
     info = {}
     if n > 1:
         if method == "fast":
-            info = _build_fast(nodes, points, c2, int(window), lights.kind == "oriented")
+            info = _build_fast(nodes, points, c2, int(window), lights.kind == "oriented" or spots)
             info["window"] = int(window)
         else:
             _build_greedy(nodes, points, c2)
