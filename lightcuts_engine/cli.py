@@ -188,7 +188,9 @@ def _tree(args) -> int:
     from .engine import LightcutsRenderEngine
 
     try:
-        scene.render.resolution_percentage = 1  # nothing is rendered; keep Blender's buffers tiny
+        # Nothing is rendered: keep Blender's buffers tiny (the lights do not depend on it).
+        scene.render.resolution_x = scene.render.resolution_y = 4
+        scene.render.resolution_percentage = 100
         LightcutsRenderEngine.export_only = True
         LightcutsRenderEngine.last_scene = LightcutsRenderEngine.last_error = None
         try:

@@ -86,6 +86,29 @@ def test_cli_errors_are_one_line_and_exit_2(blend_file, tmp_path, case):
     assert not out.exists()
 
 
+def test_tree_command_prints_figure_2_and_statistics(tmp_path):
+    scene = scenes.empty_scene()
+    scenes.add_plane()
+    scenes.add_camera()
+    for k in range(4):
+        scenes.add_light("POINT", name=f"P{k}", energy=4 * np.pi * (k + 1),
+                         location=(k, 0, 2), color=(1.0, 0.5, 0.25))
+    hidden = scenes.add_light("POINT", name="Hidden", energy=1000.0)
+    hidden.hide_render = True
+    path = tmp_path / "lights.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+    proc = run_cli("tree", path, "--depth", "-1")
+    assert proc.returncode == 0, proc.stderr
+    lines = [l for l in proc.stdout.splitlines()
+             if l.lstrip("| ").startswith(("Cluster", "Leaf"))]
+    # 4 lights of intensity (k + 1) * (1, .5, .25) W/sr: root (10, 5, 2.5), 3 clusters, 4 leaves.
+    assert lines[0] == "Cluster (10.0, 5.0, 2.5)"
+    assert sum(l.lstrip("| ").startswith("Leaf") for l in lines) == 4
+    assert sum(l.lstrip("| ").startswith("Cluster") for l in lines) == 3
+    assert all(l.startswith("| ") for l in lines[1:])
+    assert "omni tree: 4 lights, 7 nodes" in proc.stdout
+
+
 def test_scene_without_camera_is_a_clear_error(tmp_path):
     scenes.empty_scene()
     scenes.add_plane()

@@ -41,14 +41,16 @@ def mean_relative_difference(ours, ref):
     return float(rel.mean()), int(lit.sum())
 
 
+@pytest.mark.parametrize("integrator", ["EXACT", "LIGHTCUTS"])
 @pytest.mark.parametrize("kind", sorted(LIGHTS))
-def test_direct_light_matches_cycles(addon, tmp_path, kind):
+def test_direct_light_matches_cycles(addon, tmp_path, kind, integrator):
     scene = _scene(LIGHTS[kind])
+    scene.lightcuts.integrator = integrator
     ours = scenes.render_exr(scene, tmp_path / "lc.exr")["Combined"]
     scenes.configure_cycles_direct(scene, samples=16)
     ref = scenes.render_exr(scene, tmp_path / "cycles.exr", engine="CYCLES")["Combined"]
     diff, lit = mean_relative_difference(ours, ref)
-    print(f"parity {kind}: mean relative difference {100 * diff:.3f}% over {lit} lit pixels")
+    print(f"parity {kind} ({integrator}): mean relative difference {100 * diff:.3f}% over {lit} lit pixels")
     assert lit > 0.3 * ours.shape[0] * ours.shape[1]
     assert diff <= 0.02
 
