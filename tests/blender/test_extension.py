@@ -1,0 +1,223 @@
+"""The extension package: built by tools/build_extension.py, installed, enabled, rendered with,
+disabled and uninstalled through Blender's own extension machinery (the bl_pkg add-on), in a
+temporary user repository, with Blender's user resource directories pointed at a temporary
+directory (so nothing is written to ~/.config/blender).
+
+The checkout's add-on (the session fixture `addon`) registers the same RenderEngine and scene
+properties, so it is unregistered for the duration and re-registered afterwards.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import platform
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import bpy
+import addon_utils
+import numpy as np
+import pytest
+
+from . import scenes
+
+ROOT = Path(__file__).resolve().parents[2]
+BUILD = ROOT / "tools" / "build_extension.py"
+WHEEL_CACHE = ROOT / "dist" / "wheels-cache"  # shared with the real build: downloads happen once
+PKG_ID = "lightcuts"
+REPO_MODULE = "lightcuts_test_repo"
+ADDON_MODULE = f"bl_ext.{REPO_MODULE}.{PKG_ID}"
+PY = "python{:d}.{:d}".format(*sys.version_info[:2])
+
+
+def _this_platform():
+    """Blender's name for this platform, as `extension build` computes it."""
+    system = {"darwin": "macos"}.get(platform.system().lower(), platform.system().lower())
+    machine = platform.machine().lower()
+    machine = {"x86_64": "x64", "amd64": "x64", "aarch64": "arm64"}.get(machine, machine)
+    return f"{system}-{machine}"
+
+
+def _blender_cli():
+    """bl_pkg's command line tool (`blender --command extension ...` runs the same code)."""
+    found = sorted(Path(bpy.utils.system_resource("SCRIPTS")).glob(
+        "addons_core/bl_pkg/cli/blender_ext.py"))
+    assert found, "bl_pkg command line tool not found"
+    return found[0]
+
+
+@pytest.fixture(scope="module")
+def package(tmp_path_factory):
+    """The package for this platform (wheels from dist/wheels-cache, downloaded once)."""
+    out = tmp_path_factory.mktemp("dist")
+    plat = _this_platform()
+    # --lenient: the strict manifest rules are tested separately below.
+    r = subprocess.run([sys.executable, str(BUILD), "--out", str(out), "--platforms", plat,
+                        "--cache", str(WHEEL_CACHE), "--lenient"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    zips = sorted(out.glob(f"{PKG_ID}-*-{plat.replace('-', '_')}.zip"))
+    assert len(zips) == 1, (r.stdout, sorted(p.name for p in out.iterdir()))
+    return zips[0]
+
+
+def test_package_layout(package):
+    import tomllib
+
+    with zipfile.ZipFile(package) as z:
+        names = set(z.namelist())
+        manifest = tomllib.loads(z.read("blender_manifest.toml").decode())
+        infos = z.infolist()
+    assert {"__init__.py", "engine.py", "core/raytracer.py"} <= names
+    assert not any("__pycache__" in n or n.endswith(".pyc") for n in names)
+    assert manifest["platforms"] == [_this_platform()]
+    wheels = manifest["wheels"]
+    tag = "cp{:d}{:d}".format(*sys.version_info[:2])
+    assert any(f"-{tag}-" in w for w in wheels), wheels
+    for w in wheels:
+        assert w.startswith("./wheels/embreex-") and w[2:] in names
+    assert [i.filename for i in infos] == sorted(i.filename for i in infos)
+    assert {i.date_time for i in infos} == {(1980, 1, 1, 0, 0, 0)}
+
+
+def test_package_passes_blenders_strict_validation(package):
+    """What `blender --command extension validate` and extensions.blender.org check."""
+    r = subprocess.run([sys.executable, str(_blender_cli()), "validate", str(package)],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
+@contextlib.contextmanager
+def _user_resources(tmp):
+    """Point Blender's user config/scripts/extensions at `tmp` (read on each use, not cached)."""
+    saved = {k: v for k, v in os.environ.items() if k.startswith("BLENDER_USER_")}
+    for k in saved:
+        del os.environ[k]
+    os.environ["BLENDER_USER_RESOURCES"] = str(tmp)
+    try:
+        assert Path(bpy.utils.user_resource("EXTENSIONS")).is_relative_to(tmp)
+        assert Path(bpy.utils.user_resource("CONFIG")).is_relative_to(tmp)
+        yield
+    finally:
+        del os.environ["BLENDER_USER_RESOURCES"]
+        os.environ.update(saved)
+
+
+def _engine_available(scene):
+    try:
+        scene.render.engine = "LIGHTCUTS"
+    except TypeError:
+        return False
+    return True
+
+
+def _addon_enabled():
+    return ADDON_MODULE in {a.module for a in bpy.context.preferences.addons}
+
+
+def _extensions_site_packages_first(site_packages):
+    """What Blender does at start-up once the extensions' site-packages exists: put it before
+    the interpreter's site-packages (here the venv's, which has embreex too). Installing at run
+    time only appends it, and the venv's embreex would win the import."""
+    site_packages.mkdir(parents=True, exist_ok=True)
+    init = getattr(addon_utils, "_initialize_extensions_site_packages", None)
+    if init is not None:
+        init(extensions_directory=bpy.utils.user_resource("EXTENSIONS"), create=True)
+    if str(site_packages) not in sys.path:
+        sys.path.insert(0, str(site_packages))
+
+
+def _embreex_modules():
+    return {k: v for k, v in sys.modules.items() if k == "embreex" or k.startswith("embreex.")}
+
+
+def test_install_enable_render_uninstall(package, tmp_path):
+    import lightcuts_engine
+
+    prefs = bpy.context.preferences
+    # The scene first: read_factory_settings (empty_scene) also resets the preferences.
+    scene = scenes.empty_scene()
+    scene.render.resolution_x = scene.render.resolution_y = 16
+    mat = scenes.diffuse_material()
+    scenes.add_plane(material=mat)
+    scenes.add_light("POINT", energy=500.0, location=(0, 0, 2))
+    scenes.add_camera(location=(0, -4, 3), rotation=(0.93, 0, 0))
+
+    checkout_registered = bool(lightcuts_engine._modules)
+    lightcuts_engine.unregister()
+    assert not _engine_available(scene)
+
+    resources = tmp_path / "user"
+    repo_dir = tmp_path / "repo"
+    site_packages = resources / "extensions" / ".local" / "lib" / PY / "site-packages"
+    saved_path = list(sys.path)
+    # Take the venv's embreex out of sys.modules so the extension imports the one Blender
+    # extracted from the bundled wheel (restored afterwards: the checkout's core holds the old).
+    saved_embreex = _embreex_modules()
+    for k in saved_embreex:
+        del sys.modules[k]
+    repo = None
+    try:
+        with _user_resources(resources):
+            repo = prefs.extensions.repos.new(name="Lightcuts test", module=REPO_MODULE,
+                                              custom_directory=str(repo_dir), source="USER")
+            assert Path(repo.directory) == repo_dir
+            _extensions_site_packages_first(site_packages)
+            try:
+                result = bpy.ops.extensions.package_install_files(
+                    filepath=str(package), repo=REPO_MODULE, enable_on_install=True)
+                assert result == {"FINISHED"}, result
+                assert (repo_dir / PKG_ID / "blender_manifest.toml").is_file()
+                assert _addon_enabled(), sorted(a.module for a in prefs.addons)
+                mod = sys.modules[ADDON_MODULE]
+                assert Path(mod.__file__).parent == repo_dir / PKG_ID
+                # Blender extracted this Python's wheel into the extensions' site-packages.
+                assert (site_packages / "embreex").is_dir(), sorted(resources.rglob("*"))[:20]
+                assert list(site_packages.glob("embreex-4.4.0.post1.dist-info"))
+
+                assert _engine_available(scene)
+                # Direct light is enough here: keep the render quick whatever the defaults.
+                for name, value in {"indirect": False, "max_bounces": 0}.items():
+                    if hasattr(scene.lightcuts, name):
+                        setattr(scene.lightcuts, name, value)
+                exr = tmp_path / "render.exr"
+                img = scenes.render_exr(scene, exr)
+                assert exr.is_file()
+                # The render ran the installed extension's core with the bundled embreex.
+                engine_cls = sys.modules[ADDON_MODULE + ".engine"].LightcutsRenderEngine
+                assert engine_cls.last_error is None, engine_cls.last_error
+                assert Path(sys.modules["embreex"].__file__).is_relative_to(site_packages)
+                combined = img["Combined"]
+                assert combined.shape == (16, 16, 4)
+                assert np.isfinite(combined).all()
+                lit = combined[..., :3].max(axis=-1) > 1e-3
+                assert lit.mean() > 0.25, lit.mean()
+
+                assert bpy.ops.preferences.addon_disable(module=ADDON_MODULE) == {"FINISHED"}
+                assert not _addon_enabled()
+                assert not _engine_available(scene)
+            finally:
+                # Never leave the extension enabled (bpy 4.2 can crash at exit otherwise).
+                if _addon_enabled():
+                    addon_utils.disable(ADDON_MODULE, default_set=True)
+                if (repo_dir / PKG_ID).exists():
+                    idx = list(prefs.extensions.repos).index(repo)
+                    result = bpy.ops.extensions.package_uninstall(
+                        repo_directory=str(repo_dir), repo_index=idx, pkg_id=PKG_ID)
+                    assert result == {"FINISHED"}, result
+            assert not (repo_dir / PKG_ID).exists()
+            assert not _addon_enabled()
+            assert not _engine_available(scene)
+            # The wheel goes with the last extension that used it.
+            assert not (site_packages / "embreex").exists()
+    finally:
+        if repo is not None:
+            prefs.extensions.repos.remove(repo)
+        for k in _embreex_modules():
+            del sys.modules[k]
+        sys.modules.update(saved_embreex)
+        sys.path[:] = saved_path
+        if checkout_registered:
+            lightcuts_engine.register()
