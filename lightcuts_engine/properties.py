@@ -2,7 +2,7 @@
 RenderSettings. The command line's --set name=value addresses these same properties."""
 
 import bpy
-from bpy.props import EnumProperty, FloatProperty, IntProperty, PointerProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty
 
 from .core.render import RenderSettings
 
@@ -31,6 +31,42 @@ class LightcutsSceneSettings(bpy.types.PropertyGroup):
     seed: IntProperty(
         name="Seed", description="Seed of every random choice; same scene and seed give the "
         "same image, bit for bit", default=0, min=0)
+    # Light conversion
+    area_density: FloatProperty(
+        name="Area Samples / m²", description="Point samples per square metre of area light "
+        "(a light's own Samples setting overrides it)", default=64.0, min=0.0, soft_max=1024.0)
+    area_min_samples: IntProperty(
+        name="Min Area Samples", description="Samples per area light at least", default=16,
+        min=1, soft_max=4096)
+    emission_lights: IntProperty(
+        name="Emission Lights", description="Lights on emissive meshes, spread in proportion "
+        "to area x brightness (two per point: faces emit on both sides)", default=4096, min=0)
+    world_lights: IntProperty(
+        name="World Lights", description="Directional lights for a world that emits "
+        "(importance-sampled from an environment texture)", default=2048, min=0)
+    sun_samples: IntProperty(
+        name="Sun Samples", description="Directional lights over the disc of a sun whose angle "
+        "is above 0 (soft shadows)", default=16, min=1, soft_max=256)
+    # Indirect light
+    indirect: BoolProperty(
+        name="Indirect Light", description="Bounced light from virtual point lights (instant "
+        "radiosity)", default=True)
+    max_bounces: IntProperty(
+        name="Max Bounces", description="Diffuse bounces of indirect light (0: direct only)",
+        default=2, min=0, soft_max=8)
+    vpl_count: IntProperty(
+        name="VPLs", description="Virtual point lights for indirect light", default=100_000,
+        min=0, soft_max=1_000_000)
+    vpl_clamp: FloatProperty(
+        name="VPL Clamp", description="A VPL's 1/d² uses at least this distance, as a fraction "
+        "of the scene's diagonal (removes bright blotches in corners; the energy it removes is "
+        "in the render stats)", default=0.02, min=0.0, max=1.0, precision=3, subtype="FACTOR")
+
+
+class LightcutsLightSettings(bpy.types.PropertyGroup):
+    samples: IntProperty(
+        name="Samples", description="Point samples for this area light (0: from the scene's "
+        "density)", default=0, min=0, soft_max=4096)
 
 
 # A plain function, not a method: a PropertyGroup with Python methods makes bpy 4.2 (module)
@@ -40,21 +76,27 @@ def render_settings(props, render=None) -> RenderSettings:
     threads = 0
     if render is not None and render.threads_mode == "FIXED":
         threads = render.threads
-    return RenderSettings(integrator=props.integrator.lower(), epsilon=props.epsilon,
-                          max_cut=props.max_cut, heatmap_scale=props.heatmap_scale.lower(),
-                          seed=props.seed, threads=threads)
+    return RenderSettings(
+        integrator=props.integrator.lower(), epsilon=props.epsilon, max_cut=props.max_cut,
+        heatmap_scale=props.heatmap_scale.lower(), seed=props.seed, threads=threads,
+        area_density=props.area_density, area_min_samples=props.area_min_samples,
+        emission_lights=props.emission_lights, world_lights=props.world_lights,
+        sun_samples=props.sun_samples, indirect=props.indirect, max_bounces=props.max_bounces,
+        vpl_count=props.vpl_count, vpl_clamp=props.vpl_clamp)
 
 
-classes = (LightcutsSceneSettings,)
+classes = (LightcutsSceneSettings, LightcutsLightSettings)
 
 
 def register():
     for cls in classes:
         bpy.utils.register_class(cls)
     bpy.types.Scene.lightcuts = PointerProperty(type=LightcutsSceneSettings)
+    bpy.types.Light.lightcuts = PointerProperty(type=LightcutsLightSettings)
 
 
 def unregister():
+    del bpy.types.Light.lightcuts
     del bpy.types.Scene.lightcuts
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)

@@ -53,7 +53,72 @@ class LIGHTCUTS_PT_integrator(bpy.types.Panel):
         layout.prop(settings, "seed")
 
 
-classes = (LIGHTCUTS_PT_integrator,)
+class LIGHTCUTS_PT_lights(bpy.types.Panel):
+    bl_label = "Light Conversion"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "render"
+    bl_parent_id = "LIGHTCUTS_PT_integrator"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES
+
+    def draw(self, context):
+        settings = context.scene.lightcuts
+        layout = self.layout
+        layout.use_property_split = True
+        for name in ("area_density", "area_min_samples", "emission_lights", "world_lights",
+                     "sun_samples"):
+            layout.prop(settings, name)
+
+
+class LIGHTCUTS_PT_indirect(bpy.types.Panel):
+    bl_label = "Indirect Light"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "render"
+    bl_parent_id = "LIGHTCUTS_PT_integrator"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES
+
+    def draw_header(self, context):
+        self.layout.prop(context.scene.lightcuts, "indirect", text="")
+
+    def draw(self, context):
+        settings = context.scene.lightcuts
+        layout = self.layout
+        layout.use_property_split = True
+        layout.active = settings.indirect
+        for name in ("max_bounces", "vpl_count", "vpl_clamp"):
+            layout.prop(settings, name)
+
+
+class LIGHTCUTS_PT_light(bpy.types.Panel):
+    """Per-light settings, under the Light properties."""
+    bl_label = "Lightcuts"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "data"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return (context.engine in cls.COMPAT_ENGINES and context.light is not None
+                and context.light.type == "AREA")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        layout.prop(context.light.lightcuts, "samples")
+
+
+classes = (LIGHTCUTS_PT_integrator, LIGHTCUTS_PT_lights, LIGHTCUTS_PT_indirect,
+           LIGHTCUTS_PT_light)
 
 
 def register():

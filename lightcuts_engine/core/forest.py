@@ -1,9 +1,9 @@
-"""The light forest: every kind's light tree in one set of flat node arrays.
+"""The light forest: every light set's tree in one set of flat node arrays.
 
-The cut of a shading point starts from all roots and mixes nodes of every kind, so the cut
-machinery wants one node index space. Node k of tree t becomes node offset[t] + k; a node's
-representative becomes an index into the concatenated lights (kind offset + local index).
-Only kinds the scene has get a tree.
+The cut of a shading point starts from all roots and mixes nodes of every tree (one per light
+kind, plus one for the VPLs of indirect light), so the cut machinery wants one node index space.
+Node k of tree t becomes node offset[t] + k; a node's representative becomes an index into the
+concatenated lights (set offset + local index). Only sets the scene has get a tree.
 """
 from __future__ import annotations
 
@@ -12,15 +12,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .lightset import KINDS, LightSet
+from .lightset import INDIRECT_SETS, SET_NAMES, LightSet
 from .lighttree import LightTree, build_tree
 
 
 @dataclass
 class Forest:
-    trees: dict  # kind -> LightTree
-    light_sets: dict  # kind -> LightSet
-    kind: np.ndarray  # (M,) index into KINDS
+    trees: dict  # set name -> LightTree
+    light_sets: dict  # set name -> LightSet
+    names: tuple  # set names in forest order; node_set indexes it
+    node_set: np.ndarray  # (M,) index into names
     bmin: np.ndarray
     bmax: np.ndarray
     cone_axis: np.ndarray
@@ -32,45 +33,49 @@ class Forest:
     left: np.ndarray  # (M,) global node index, -1 for leaves
     right: np.ndarray
     roots: np.ndarray  # (K,) one per tree
-    light_offset: dict  # kind -> first global light index
+    light_offset: dict  # set name -> first global light index
     build_seconds: float
 
     def __len__(self):
         return len(self.rep)
 
-    def local_light(self, global_idx, kind):
-        return global_idx - self.light_offset[kind]
+    @property
+    def indirect_ids(self):
+        """Indices (into names) of the sets that carry indirect light."""
+        return [k for k, n in enumerate(self.names) if n in INDIRECT_SETS]
 
 
 def build_forest(light_sets: dict, scene_diagonal: float, seed: int = 0,
                  method: str = "fast") -> Forest | None:
-    """One tree per kind present (None when the scene has no light)."""
+    """One tree per light set present (None when the scene has no light)."""
     t0 = time.perf_counter()
-    trees, parts = {}, []
+    trees, parts, names = {}, [], []
     node_off, light_off, light_offset = 0, 0, {}
-    for kind in KINDS:
-        lights: LightSet | None = light_sets.get(kind)
+    for name in SET_NAMES:
+        lights: LightSet | None = light_sets.get(name)
         if lights is None or len(lights) == 0:
             continue
-        # Seed per kind, so adding a sun does not reshuffle the point lights' representatives.
+        # Seed per set, so adding a sun does not reshuffle the point lights' representatives.
         tree: LightTree = build_tree(lights, scene_diagonal=scene_diagonal,
-                                     seed=seed * 7919 + KINDS.index(kind), method=method)
-        trees[kind] = tree
-        light_offset[kind] = light_off
+                                     seed=seed * 7919 + SET_NAMES.index(name), method=method)
+        trees[name] = tree
+        light_offset[name] = light_off
 
         def shift(a, off):
             return np.where(a >= 0, a + off, -1)
 
         parts.append(dict(
-            kind=np.full(len(tree), KINDS.index(kind), np.int8), bmin=tree.bmin, bmax=tree.bmax,
+            node_set=np.full(len(tree), len(names), np.int8), bmin=tree.bmin, bmax=tree.bmax,
             cone_axis=tree.cone_axis, cone_cos=tree.cone_cos, has_spot=tree.has_spot,
             cos_outer_min=tree.cos_outer_min, intensity=tree.intensity,
             rep=tree.rep + light_off, left=shift(tree.left, node_off),
             right=shift(tree.right, node_off), root=tree.root + node_off))
+        names.append(name)
         node_off += len(tree)
         light_off += len(lights)
     if not parts:
         return None
     cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if k != "root"}
-    return Forest(trees=trees, light_sets=light_sets, roots=np.array([p["root"] for p in parts]),
+    return Forest(trees=trees, light_sets=light_sets, names=tuple(names),
+                  roots=np.array([p["root"] for p in parts]),
                   light_offset=light_offset, build_seconds=time.perf_counter() - t0, **cat)

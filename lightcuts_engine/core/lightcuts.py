@@ -24,7 +24,6 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from . import bounds
-from .lightset import KINDS
 from .raytracer import shadow_ray_offset, shadow_rays
 from .shading import bsdf_cos
 
@@ -46,10 +45,12 @@ def node_bounds(forest, node, points, pidx):
     """
     out = np.zeros(len(node))
     inner = forest.left[node] >= 0
-    for kid, kind in enumerate(KINDS):
-        sel = np.nonzero(inner & (forest.kind[node] == kid))[0]
+    for sid, name in enumerate(forest.names):
+        sel = np.nonzero(inner & (forest.node_set[node] == sid))[0]
         if len(sel) == 0:
             continue
+        lights = forest.light_sets[name]
+        kind = lights.kind
         nd, pi = node[sel], pidx[sel]
         p = points.position[pi]
         lo, hi = forest.bmin[nd], forest.bmax[nd]
@@ -64,6 +65,9 @@ def node_bounds(forest, node, points, pidx):
             rel_lo, rel_hi = lo - p, hi - p
         elif kind == "oriented":
             g = bounds.oriented_bound(p, lo, hi, forest.cone_axis[nd], forest.cone_cos[nd])
+            if lights.clamp2 > 0.0:
+                # Clamped falloff cos / max(d^2, r^2) <= min(cos / d_min^2, 1 / r^2).
+                g = np.minimum(g, 1.0 / lights.clamp2)
             rel_lo, rel_hi = lo - p, hi - p
         else:
             g = bounds.directional_bound(p)
@@ -71,7 +75,8 @@ def node_bounds(forest, node, points, pidx):
         m = bounds.material_bound(points.kd[pi], points.ks[pi], points.exponent[pi],
                                   points.normal[pi], points.refl[pi], rel_lo, rel_hi)
         mi = _lum(m * forest.intensity[nd])
-        out[sel] = np.where(mi > 0.0, g * mi, 0.0)  # inf * 0 -> 0, see docstring
+        pos = mi > 0.0  # inf * 0 must give 0 (see docstring): multiply only where mi > 0
+        out[sel[pos]] = g[pos] * mi[pos]
     return out
 
 
@@ -81,10 +86,9 @@ def rep_contributions(forest, light, points, pidx, offset, tracer):
     k = len(light)
     u = np.zeros((k, 3))
     rays_o, rays_d, rays_t, rows = [], [], [], []
-    for kind, lights in forest.light_sets.items():
-        if kind not in forest.trees:
-            continue
-        off = forest.light_offset[kind]
+    for name in forest.names:
+        lights = forest.light_sets[name]
+        off = forest.light_offset[name]
         sel = np.nonzero((light >= off) & (light < off + len(lights)))[0]
         if len(sel) == 0:
             continue
@@ -200,20 +204,26 @@ def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset):
     ent_p, ent_node, ent_u, ent_b = cut.view()
     # The sum is recomputed from the final cut (not the running total) so rounding does not
     # accumulate over rounds: at epsilon = 0 the result is the exact sum to float rounding.
-    total = _per_point(ent_p, ent_u * forest.intensity[ent_node], n)
+    est = ent_u * forest.intensity[ent_node]
+    total = _per_point(ent_p, est, n)
+    ind = np.isin(forest.node_set[ent_node], forest.indirect_ids)
+    indirect = _per_point(ent_p[ind], est[ind], n) if ind.any() else np.zeros((n, 3))
     worst = np.zeros(n)
     np.maximum.at(worst, ent_p, ent_b)
     lum = _lum(total)
     ratio = np.where(lum > 0, worst / np.where(lum > 0, lum, 1.0), np.where(worst > 0, np.inf, 0))
-    return total, size, ratio, rays
+    return total, indirect, size, ratio, rays
 
 
 def _per_point(p, rgb, n):
     return np.stack([np.bincount(p, rgb[:, c], n) for c in range(3)], axis=1)
 
 
-def lightcuts_direct(points, forest, tracer, epsilon=0.02, max_cut=1000, threads=1):
-    """Direct lighting (n, 3) by lightcuts, plus per-point cut size and error-bound ratio.
+def lightcuts_direct(points, forest, tracer, epsilon=0.02, max_cut=1000, threads=1,
+                     indirect_out=None):
+    """Lighting (n, 3) by lightcuts from every tree of the forest, plus per-point cut size and
+    error-bound ratio. One cut covers all trees (the paper's single cut); the part from the
+    indirect (VPL) tree is also written to indirect_out (n, 3) when given.
 
     Shading points are cut in tiles (bounded memory); with threads > 1 tiles run concurrently:
     Embree and NumPy's large-array kernels release the GIL, so both cores are used. Results do
@@ -242,8 +252,10 @@ def lightcuts_direct(points, forest, tracer, epsilon=0.02, max_cut=1000, threads
             results = list(pool.map(work, starts))
     else:
         results = [work(st) for st in starts]
-    for pidx, (rgb, size, r, rays) in results:
+    for pidx, (rgb, ind, size, r, rays) in results:
         out[pidx], cut[pidx], ratio[pidx] = rgb, size, r
+        if indirect_out is not None:
+            indirect_out[pidx] = ind
         stats["shadow_rays"] += rays
     return out, cut, ratio, stats
 

@@ -15,6 +15,9 @@ import numpy as np
 from .scene import POINT, SPOT, SUN, Scene
 
 KINDS = ("omni", "oriented", "directional")
+# Named light sets of a render, in forest order: direct light by kind, then indirect (VPLs).
+SET_NAMES = ("omni", "oriented", "directional", "vpl")
+INDIRECT_SETS = ("vpl",)
 
 # cos_outer of a point light: below every cosine, so the cone factor is always 1.
 NO_CONE = -2.0
@@ -29,13 +32,15 @@ class LightSet:
     cos_outer: np.ndarray  # (N,) spot cone, NO_CONE for no cone (omni only)
     blend_width: np.ndarray  # (N,) smoothstep width in cosine (omni only)
     source: np.ndarray  # (N,) index of the scene light this came from (-1: none)
+    # Squared distance below which the 1/d^2 falloff is clamped (VPLs: see vpl.py; 0: none).
+    clamp2: float = 0.0
 
     def __len__(self):
         return len(self.intensity)
 
     def subset(self, idx) -> "LightSet":
         return LightSet(self.kind, self.position[idx], self.direction[idx], self.intensity[idx],
-                        self.cos_outer[idx], self.blend_width[idx], self.source[idx])
+                        self.cos_outer[idx], self.blend_width[idx], self.source[idx], self.clamp2)
 
     # ------------------------------------------------------------------ evaluation
     def incident(self, idx, points):
@@ -64,6 +69,8 @@ class LightSet:
         inv = np.where(ok, 1.0 / np.where(ok, dist, 1.0), 0.0)
         wi = d * inv[..., None]
         fall = inv * inv
+        if self.clamp2 > 0.0:
+            fall = np.where(ok, 1.0 / np.maximum(dist2, self.clamp2), 0.0)
         # cosine at the emitter, between its axis and the direction to the shading point
         cos_e = -_dot(wi, self.direction[idx])
         if self.kind == "omni":

@@ -12,12 +12,13 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 
 from .camera import generate_rays
+from .conversion import direct_light_sets, lookup_environment
 from .exact import exact_direct
 from .forest import build_forest
 from .heatmap import heatmap
 from .lightcuts import lightcuts_direct
-from .lightset import build_light_sets
 from .raytracer import RayTracer
+from .vpl import clamp_loss, trace_vpls
 from .scene import Scene
 from .surface import shading_points
 
@@ -28,6 +29,7 @@ PASSES = (
     ("Normal", 3, "XYZ", "VECTOR"),
     ("Albedo", 3, "RGB", "COLOR"),
     ("Direct", 3, "RGB", "COLOR"),
+    ("Indirect", 3, "RGB", "COLOR"),
     ("Cut Size", 1, "X", "VALUE"),
     ("Cut Heatmap", 3, "RGB", "COLOR"),
     ("Error Bound", 1, "X", "VALUE"),
@@ -48,6 +50,17 @@ class RenderSettings:
     heatmap_scale: str = "log"
     seed: int = 0
     threads: int = 0  # 0: all cores
+    # Light conversion (conversion.py)
+    area_density: float = 64.0  # area-light samples per m² ...
+    area_min_samples: int = 16  # ... but at least this many per light (per-light override wins)
+    emission_lights: int = 4096  # oriented lights on emissive meshes (two per sample point)
+    world_lights: int = 2048  # directional lights for a world that emits
+    sun_samples: int = 16  # directional lights over the disc of a sun with angle > 0
+    # Indirect light (vpl.py)
+    indirect: bool = True
+    max_bounces: int = 2
+    vpl_count: int = 100_000
+    vpl_clamp: float = 0.02  # VPL distance clamp, as a fraction of the scene diagonal
 
     @property
     def thread_count(self) -> int:
@@ -63,6 +76,14 @@ class RenderSettings:
             raise ValueError(f"epsilon must be a finite number >= 0, not {self.epsilon}")
         if self.max_cut < 0:
             raise ValueError(f"max_cut must be >= 0 (0: no cap), not {self.max_cut}")
+        for name in ("area_min_samples", "emission_lights", "world_lights", "sun_samples",
+                     "max_bounces", "vpl_count"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, not {getattr(self, name)}")
+        for name in ("area_density", "vpl_clamp"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, not {v}")
 
     @classmethod
     def names(cls):
@@ -96,14 +117,26 @@ def render(scene: Scene, settings: RenderSettings | None = None) -> RenderOutput
     points = shading_points(scene, hit, prim[hit], u[hit], v[hit], origins[hit], dirs[hit])
     lap("camera_rays")
 
-    light_sets = build_light_sets(scene)
+    light_sets = direct_light_sets(scene, settings)
+    lap("light_conversion")
+    if settings.indirect and settings.max_bounces > 0 and settings.vpl_count > 0:
+        vpls, vstats = trace_vpls(scene, light_sets, tracer, settings.vpl_count,
+                                  settings.max_bounces, settings.vpl_clamp, settings.seed)
+        stats.update(vstats)
+        if vpls is not None:
+            light_sets["vpl"] = vpls
+        lap("vpl_tracing")
     stats["lights"] = {kind: len(s) for kind, s in light_sets.items()}
-    lap("light_sets")
 
     n_hit = len(hit)
     cut_size, bound_ratio = np.zeros(n_hit), np.zeros(n_hit)
+    indirect = np.zeros((n_hit, 3))
+    direct_sets = {k: v for k, v in light_sets.items() if k != "vpl"}
     if settings.integrator == "exact":
-        direct, istats = exact_direct(points, light_sets, tracer)
+        direct, istats = exact_direct(points, direct_sets, tracer)
+        if "vpl" in light_sets:
+            indirect, vs = exact_direct(points, {"vpl": light_sets["vpl"]}, tracer)
+            istats["shadow_rays"] += vs["shadow_rays"]
     else:
         lo, hi = scene.bounds
         forest = build_forest(light_sets, float(np.linalg.norm(hi - lo)), settings.seed)
@@ -112,22 +145,33 @@ def render(scene: Scene, settings: RenderSettings | None = None) -> RenderOutput
             stats["trees"] = {k: {"nodes": len(t), "build_seconds": t.build_seconds}
                               for k, t in forest.trees.items()}
         max_cut = settings.max_cut if settings.max_cut > 0 else np.iinfo(np.int64).max
-        direct, cut_size, bound_ratio, istats = lightcuts_direct(
-            points, forest, tracer, settings.epsilon, max_cut, settings.thread_count)
+        total, cut_size, bound_ratio, istats = lightcuts_direct(
+            points, forest, tracer, settings.epsilon, max_cut, settings.thread_count,
+            indirect_out=indirect)
+        direct = total - indirect
         if n_hit:
             stats["cut_mean"] = float(cut_size.mean())
             stats["cut_p99"] = float(np.percentile(cut_size, 99))
             stats["cut_max"] = int(cut_size.max())
     stats.update(istats)
     stats["shadow_rays_per_pixel"] = stats["shadow_rays"] / max(1, w * h)
-    lap("direct")
+    lap("cuts" if settings.integrator == "lightcuts" else "exact")
+    if "vpl" in light_sets and n_hit:
+        stats["vpl_clamp_energy_removed"] = clamp_loss(points, light_sets["vpl"], tracer,
+                                                       settings.seed)
+        lap("clamp_estimate")
 
     n = w * h
     combined = np.zeros((n, 4))
     if not scene.film_transparent:
+        miss = np.nonzero(prim < 0)[0]
         combined[:, :3] = scene.world_color
+        if scene.world_image.size:
+            combined[miss, :3] = lookup_environment(scene.world_image, dirs[miss])
         combined[:, 3] = 1.0
-    combined[hit, :3] = direct
+    # Emitters are seen with their radiance (Combined = emission/background + direct + indirect).
+    emission = scene.mat_emission[scene.tri_material[prim[hit]]] if n_hit else np.zeros((0, 3))
+    combined[hit, :3] = emission + direct + indirect
     combined[hit, 3] = 1.0
     depth = np.full((n, 1), BACKGROUND_DEPTH)
     depth[hit, 0] = scene.camera_clip[0] + t[hit] * depth_per_t[hit]
@@ -137,6 +181,8 @@ def render(scene: Scene, settings: RenderSettings | None = None) -> RenderOutput
     albedo[hit] = points.kd
     direct_img = np.zeros((n, 3))
     direct_img[hit] = direct
+    indirect_img = np.zeros((n, 3))
+    indirect_img[hit] = indirect
     cut_img = np.zeros((n, 1))
     cut_img[hit, 0] = cut_size
     heat, heat_range = heatmap(cut_img[:, 0], settings.heatmap_scale)
@@ -147,7 +193,7 @@ def render(scene: Scene, settings: RenderSettings | None = None) -> RenderOutput
     err = np.zeros((n, 1))
     err[hit, 0] = np.minimum(bound_ratio, np.finfo(np.float32).max)
     images = {"Combined": combined, "Depth": depth, "Normal": normal, "Albedo": albedo,
-              "Direct": direct_img, "Cut Size": cut_img, "Cut Heatmap": heat, "Error Bound": err}
+              "Direct": direct_img, "Indirect": indirect_img, "Cut Size": cut_img, "Cut Heatmap": heat, "Error Bound": err}
 
     # The numerics promise: nothing non-finite reaches a pixel. A violation is a bug to fix at
     # its cause, so it is counted (tests assert 0) as well as kept out of the image.

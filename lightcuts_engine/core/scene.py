@@ -14,6 +14,8 @@ import numpy as np
 # Light kinds as stored in `Scene.light_type`.
 POINT, SPOT, SUN = 0, 1, 2
 LIGHT_TYPE_NAMES = {POINT: "point", SPOT: "spot", SUN: "sun"}
+# Area-light shapes as stored in `Scene.area_shape`.
+RECTANGLE, ELLIPSE = 0, 1
 
 FORMAT_VERSION = 1
 
@@ -36,6 +38,7 @@ class Scene:
     mat_diffuse: np.ndarray = field(default_factory=lambda: np.full((1, 3), 0.8))  # kd (M, 3)
     mat_specular: np.ndarray = _f64(1, 3)  # ks (M, 3)
     mat_exponent: np.ndarray = field(default_factory=lambda: np.ones(1))  # Phong exponent (M,)
+    mat_emission: np.ndarray = _f64(1, 3)  # emitted radiance (M, 3), W/(m² sr), both sides
     mat_names: np.ndarray = field(default_factory=lambda: np.array(["<default>"], "U64"))
 
     # --- lights ---
@@ -45,7 +48,18 @@ class Scene:
     light_color: np.ndarray = _f64(0, 3)  # W/sr (point, spot) or W/m² (sun), RGB
     light_spot_cos_outer: np.ndarray = _f64(0)  # cos(spot_size / 2)
     light_spot_blend_width: np.ndarray = _f64(0)  # spot_blend * (1 - cos_outer)
+    light_angle: np.ndarray = _f64(0)  # sun: angular diameter in radians (others: 0)
     light_names: np.ndarray = field(default_factory=lambda: np.zeros(0, "U64"))
+
+    # --- area lights (one-sided, emitting along area_normal) ---
+    area_position: np.ndarray = _f64(0, 3)  # centre
+    area_u: np.ndarray = _f64(0, 3)  # half extent along the light's local X, world space
+    area_v: np.ndarray = _f64(0, 3)  # half extent along the light's local Y, world space
+    area_normal: np.ndarray = _f64(0, 3)  # unit emission direction (the light's -Z)
+    area_shape: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
+    area_radiance: np.ndarray = _f64(0, 3)  # W/(m² sr), RGB
+    area_samples: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # 0: auto
+    area_names: np.ndarray = field(default_factory=lambda: np.zeros(0, "U64"))
 
     # --- camera ---
     camera_to_world: np.ndarray = field(default_factory=lambda: np.eye(4))
@@ -60,6 +74,10 @@ class Scene:
 
     # --- world ---
     world_color: np.ndarray = _f64(3)  # background radiance seen by the camera
+    # Equirectangular environment (H, W, 3) radiance, rows top-down (row 0 = zenith); empty when
+    # the world is a constant colour. world_lighting: the world lights the scene.
+    world_image: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3), np.float32))
+    world_lighting: bool = False
     film_transparent: bool = False
 
     def __post_init__(self):
@@ -84,8 +102,10 @@ class Scene:
             name = (self.object_names[self.tri_object[tri[0]]]
                     if len(tri) and len(self.object_names) else "<unknown>")
             raise ValueError(f"object '{name}': vertex position is not finite (NaN or inf)")
+        if len(self.light_angle) != len(self.light_type):
+            self.light_angle = np.zeros(len(self.light_type))
         for key in ("light_position", "light_direction", "light_color",
-                    "light_spot_cos_outer", "light_spot_blend_width"):
+                    "light_spot_cos_outer", "light_spot_blend_width", "light_angle"):
             arr = getattr(self, key)
             bad = ~np.isfinite(arr).all(axis=tuple(range(1, arr.ndim)))
             if bad.any():
@@ -95,8 +115,24 @@ class Scene:
         if (self.light_color < 0).any():
             i = int(np.argmax((self.light_color < 0).any(axis=1)))
             raise ValueError(f"light '{self.light_names[i]}': negative power")
-        for key in ("mat_diffuse", "mat_specular", "mat_exponent", "world_color",
-                    "camera_to_world", "camera_plane", "camera_clip"):
+        for key in ("area_position", "area_u", "area_v", "area_normal", "area_radiance"):
+            arr = getattr(self, key)
+            bad = ~np.isfinite(arr).all(axis=tuple(range(1, arr.ndim)))
+            if bad.any():
+                i = int(np.argmax(bad))
+                raise ValueError(f"light '{self.area_names[i]}': {key[5:]} is not finite "
+                                 "(NaN or inf)")
+        if len(self.mat_emission) != len(self.mat_diffuse):
+            self.mat_emission = np.zeros_like(self.mat_diffuse)
+        for key in ("mat_diffuse", "mat_specular", "mat_exponent", "mat_emission"):
+            arr = getattr(self, key)
+            bad = ~np.isfinite(arr).all(axis=tuple(range(1, arr.ndim)))
+            if bad.any():
+                i = int(np.argmax(bad))
+                raise ValueError(f"material '{self.mat_names[i]}': {key[4:]} is not finite "
+                                 "(NaN or inf)")
+        for key in ("world_color", "world_image", "camera_to_world", "camera_plane",
+                    "camera_clip"):
             if not np.isfinite(getattr(self, key)).all():
                 raise ValueError(f"{key} is not finite (NaN or inf)")
         x0, y0, x1, y1 = (int(v) for v in self.crop)
@@ -113,7 +149,7 @@ class Scene:
     @property
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Axis-aligned box of geometry and non-sun lights (empty scene: the unit box)."""
-        pts = [self.vertices, self.light_position[self.light_type != SUN]]
+        pts = [self.vertices, self.light_position[self.light_type != SUN], self.area_position]
         pts = np.concatenate([p for p in pts if len(p)] or [np.zeros((1, 3))])
         return pts.min(axis=0), pts.max(axis=0)
 

@@ -1,8 +1,12 @@
 """Blender lights -> core light arrays, in Cycles' units (README "Light units").
 
 S = colour x energy (x blackbody(temperature) x 2^exposure where the Blender version has them);
-point and spot: radiant intensity I = S / (4 pi) W/sr; sun: irradiance S W/m².
-Point-light radius and sun angle are treated as 0 (documented, warned when non-zero).
+point and spot: radiant intensity I = S / (4 pi) W/sr; sun: irradiance S W/m² (its angle is kept:
+the core spreads it over the sun's disc); area: radiance L = S / (pi A), one-sided along the
+light's -Z, A the world-space area (x pi/4 for disk and ellipse): S is the emitted power in watts.
+(Measured against Cycles 4.2 and 5.3 in the same bpy, square and disk: S / (4 A) -- what our
+shared GUIDE says -- renders pi/4 too dark.) With `normalize` off, L = S / pi.
+Point-light radius is treated as 0 (documented, warned when non-zero).
 """
 from __future__ import annotations
 
@@ -27,9 +31,11 @@ def light_power(light):
 def export_light(obj, matrix, warnings):
     """One light instance -> dict of per-light values, or None if it is not (yet) supported."""
     light = obj.data
+    if light.type == "AREA":
+        return export_area_light(obj, matrix, warnings)
     kind = _TYPES.get(light.type)
     if kind is None:
-        warnings.append(f"light '{obj.name}': {light.type.lower()} lights are not supported yet, "
+        warnings.append(f"light '{obj.name}': {light.type.lower()} lights are not supported, "
                         "ignored")
         return None
     m = np.array(matrix, np.float64)
@@ -41,10 +47,10 @@ def export_light(obj, matrix, warnings):
     direction /= norm
     s = light_power(light)
     radius = getattr(light, "shadow_soft_size", 0.0)
+    angle = 0.0
     if kind == SUN:
         color = s
-        if getattr(light, "angle", 0.0) > 0.0:
-            warnings.append(f"light '{obj.name}': sun angle is treated as 0 (hard shadows)")
+        angle = float(getattr(light, "angle", 0.0))
     else:
         color = s / (4.0 * math.pi)
         if radius > 0.0:
@@ -54,7 +60,46 @@ def export_light(obj, matrix, warnings):
         cos_outer = math.cos(light.spot_size / 2.0)
         width = light.spot_blend * (1.0 - cos_outer)
     return dict(type=kind, position=m[:3, 3].copy(), direction=direction, color=color,
-                cos_outer=cos_outer, blend_width=width, name=obj.name)
+                cos_outer=cos_outer, blend_width=width, angle=angle, name=obj.name)
+
+
+def export_area_light(obj, matrix, warnings):
+    """Area light -> dict(area=True, ...) for pack_area_lights."""
+    light = obj.data
+    m = np.array(matrix, np.float64)
+    sx = light.size
+    sy = light.size_y if light.shape in ("RECTANGLE", "ELLIPSE") else light.size
+    u = m[:3, 0] * (sx / 2.0)
+    v = m[:3, 1] * (sy / 2.0)
+    normal = -m[:3, 2]
+    n_len = np.linalg.norm(normal)
+    ellipse = light.shape in ("DISK", "ELLIPSE")
+    area = 4.0 * np.linalg.norm(np.cross(u, v)) * (np.pi / 4.0 if ellipse else 1.0)
+    if not (n_len > 0 and area > 0):
+        warnings.append(f"light '{obj.name}': zero-size area light, ignored")
+        return None
+    s = light_power(light)
+    radiance = s / np.pi / (area if getattr(light, "normalize", True) else 1.0)
+    spread = getattr(light, "spread", np.pi)
+    if spread < np.pi - 1e-6:
+        warnings.append(f"light '{obj.name}': spread {np.degrees(spread):.0f}° is not modelled, "
+                        "rendered as 180°")
+    override = getattr(getattr(light, "lightcuts", None), "samples", 0)
+    return dict(area=True, position=m[:3, 3].copy(), u=u, v=v, normal=normal / n_len,
+                shape=1 if ellipse else 0, radiance=radiance, samples=int(override),
+                name=obj.name)
+
+
+def pack_area_lights(lights):
+    n = len(lights)
+
+    def col(key, shape=(), dtype=np.float64):
+        return np.array([l[key] for l in lights], dtype).reshape((n, *shape))
+
+    return dict(area_position=col("position", (3,)), area_u=col("u", (3,)), area_v=col("v", (3,)),
+                area_normal=col("normal", (3,)), area_shape=col("shape", dtype=np.int8),
+                area_radiance=col("radiance", (3,)), area_samples=col("samples", dtype=np.int64),
+                area_names=np.array([l["name"] for l in lights], "U64").reshape(n))
 
 
 def pack_lights(lights):
@@ -68,4 +113,5 @@ def pack_lights(lights):
         light_type=col("type", dtype=np.int8), light_position=col("position", (3,)),
         light_direction=col("direction", (3,)), light_color=col("color", (3,)),
         light_spot_cos_outer=col("cos_outer"), light_spot_blend_width=col("blend_width"),
+        light_angle=col("angle"),
         light_names=np.array([l["name"] for l in lights], "U64").reshape(n))

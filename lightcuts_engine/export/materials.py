@@ -12,7 +12,8 @@ import numpy as np
 
 from ..core.shading import phong_exponent
 
-DEFAULT = dict(name="<default>", kd=(0.8, 0.8, 0.8), ks=(0.0, 0.0, 0.0), exponent=0.0)
+DEFAULT = dict(name="<default>", kd=(0.8, 0.8, 0.8), ks=(0.0, 0.0, 0.0), exponent=0.0,
+               emission=(0.0, 0.0, 0.0))
 
 # Principled inputs the model has no term for: (socket, value at which it is inactive, what).
 _UNSUPPORTED = (
@@ -20,7 +21,6 @@ _UNSUPPORTED = (
     ("Coat Weight", 0.0, "Coat"),
     ("Sheen Weight", 0.0, "Sheen"),
     ("Subsurface Weight", 0.0, "Subsurface"),
-    ("Emission Strength", 0.0, "Emission"),
 )
 
 
@@ -62,24 +62,20 @@ def _principled(mat, node, warnings):
     ior = r.get("IOR", 1.5)
     level = r.get("Specular IOR Level", 0.5)
     for sock, inactive, what in _UNSUPPORTED:
-        value = r.get(sock, inactive)
-        if sock == "Emission Strength":
-            color = r.get("Emission Color", (0.0, 0.0, 0.0))
-            active = value > 0 and max(color) > 0
-        else:
-            active = value != inactive
-        if active:
+        if r.get(sock, inactive) != inactive:
             warnings.append(f"material '{mat.name}': {what} not supported, ignored")
     if r.get("Alpha", 1.0) < 1.0:
         warnings.append(f"material '{mat.name}': Alpha not supported, rendered opaque")
-    if r.linked:
-        warnings.append(f"material '{mat.name}': {', '.join(r.linked)} linked to nodes, "
-                        "using the viewport display values")
     # Principled: F0 of the dielectric from IOR, scaled by 2 x Specular IOR Level (0.5 = as is).
     f0 = min(((ior - 1.0) / (ior + 1.0)) ** 2 * 2.0 * level, 1.0)
     ks = (1.0 - metallic) * f0 + metallic * base
     kd = base * (1.0 - metallic) * (1.0 - f0)
-    return dict(kd=kd, ks=ks, exponent=float(phong_exponent(rough)))
+    emission = (np.array(r.get("Emission Color", (0.0, 0.0, 0.0)), np.float64)
+                * float(r.get("Emission Strength", 0.0)))
+    if r.linked:
+        warnings.append(f"material '{mat.name}': {', '.join(r.linked)} linked to nodes, "
+                        "using the viewport display values")
+    return dict(kd=kd, ks=ks, exponent=float(phong_exponent(rough)), emission=emission)
 
 
 def export_material(mat, warnings):
@@ -97,6 +93,14 @@ def export_material(mat, warnings):
         if r.linked:
             warnings.append(f"material '{mat.name}': Color linked to nodes, "
                             "using the viewport display colour")
+    elif kind == "ShaderNodeEmission":
+        r = _Reader(node)
+        values = dict(kd=np.zeros(3), ks=np.zeros(3), exponent=0.0,
+                      emission=np.array(r.get("Color", (1.0, 1.0, 1.0)), np.float64)
+                      * float(r.get("Strength", 1.0)))
+        if r.linked:
+            warnings.append(f"material '{mat.name}': emission inputs linked to nodes, "
+                            "using their constant values")
     elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
         r = _Reader(node)
         values = dict(kd=np.zeros(3), ks=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])),
@@ -114,6 +118,8 @@ def export_material(mat, warnings):
         values = dict(kd=base * (1.0 - metallic), ks=0.04 * (1 - metallic) + metallic * base,
                       exponent=float(phong_exponent(mat.roughness)))
     values["name"] = mat.name
+    values.setdefault("emission", np.zeros(3))
+    values["emission"] = np.maximum(np.asarray(values["emission"], np.float64), 0.0)
     values["kd"] = np.clip(np.asarray(values["kd"], np.float64), 0.0, 1.0)
     values["ks"] = np.clip(np.asarray(values["ks"], np.float64), 0.0, 1.0)
     return values

@@ -6,7 +6,7 @@ import numpy as np
 from ..core.scene import Scene
 from .camera import CameraError, export_camera
 from .geometry import GeometryCollector
-from .lights import export_light, pack_lights
+from .lights import export_light, pack_area_lights, pack_lights
 from .materials import export_material
 from .world import export_world
 
@@ -32,6 +32,7 @@ class _MaterialTable:
             mat_diffuse=np.array([r["kd"] for r in self.rows], np.float64).reshape(-1, 3),
             mat_specular=np.array([r["ks"] for r in self.rows], np.float64).reshape(-1, 3),
             mat_exponent=np.array([r["exponent"] for r in self.rows], np.float64),
+            mat_emission=np.array([r["emission"] for r in self.rows], np.float64).reshape(-1, 3),
             mat_names=np.array([r["name"] for r in self.rows], "U64"))
 
 
@@ -46,22 +47,19 @@ def export_scene(depsgraph, resolution=None):
     warnings += cam_warnings
     materials = _MaterialTable(warnings)
     geometry = GeometryCollector(materials)
-    lights = []
+    lights, areas = [], []
     for inst in depsgraph.object_instances:
         obj = inst.object
         if obj.type == "LIGHT":
             light = export_light(obj, inst.matrix_world, warnings)
             if light is not None:
-                lights.append(light)
+                (areas if light.get("area") else lights).append(light)
         elif inst.show_self:
             geometry.add_instance(inst, warnings)
-    world_color = export_world(scene.world, warnings)
-    if world_color.max() > 0:
-        warnings.append("world: lighting from the world is not supported yet; "
-                        "it is seen by the camera only")
+    world = export_world(scene.world, warnings)
     try:
         core = Scene(**geometry.arrays(), **materials.arrays(), **pack_lights(lights),
-                     **cam_fields, world_color=world_color)
+                     **pack_area_lights(areas), **cam_fields, **world)
     except ValueError as e:
         raise ExportError(str(e)) from None
     # One warning per distinct message, in order: an instanced object warns once.

@@ -20,6 +20,8 @@ def empty_scene():
         world.use_nodes = True
     bg = world.node_tree.nodes["Background"]
     bg.inputs["Color"].default_value = (0, 0, 0, 1)
+    if hasattr(scene, "lightcuts"):
+        scene.lightcuts.vpl_count = 5000  # tests: enough VPLs to see indirect light, quickly
     return scene
 
 

@@ -69,7 +69,11 @@ def test_every_registered_pass_is_in_the_exr_with_sane_values(addon, tmp_path):
     assert comb[hit][:, :3].max() > 0.1
     np.testing.assert_allclose(np.linalg.norm(img["Normal"][hit], axis=-1), 1.0, atol=1e-4)
     np.testing.assert_allclose(img["Albedo"][hit], 0.8, atol=1e-6)
-    np.testing.assert_allclose(img["Direct"][hit], comb[hit][:, :3], rtol=1e-6)
+    np.testing.assert_allclose(img["Direct"][hit] + img["Indirect"][hit], comb[hit][:, :3],
+                               rtol=1e-5, atol=1e-7)
+    assert img["Indirect"][hit].max() > 0  # the floor lights the cube and back
+    assert img["Cut Size"][hit].min() >= 1
+    assert 0 <= img["Error Bound"][hit].max() <= 0.02 + 1e-6
     # Depth is planar distance from the camera: compare with the camera-space z of the plane
     # point under the image centre (camera looks at the floor at 55 degrees from vertical).
     stats = LightcutsRenderEngine.last_stats

@@ -46,6 +46,7 @@ def mean_relative_difference(ours, ref):
 def test_direct_light_matches_cycles(addon, tmp_path, kind, integrator):
     scene = _scene(LIGHTS[kind])
     scene.lightcuts.integrator = integrator
+    scene.lightcuts.indirect = False  # Cycles renders direct light only here
     ours = scenes.render_exr(scene, tmp_path / "lc.exr")["Combined"]
     scenes.configure_cycles_direct(scene, samples=16)
     ref = scenes.render_exr(scene, tmp_path / "cycles.exr", engine="CYCLES")["Combined"]
@@ -63,6 +64,7 @@ def test_light_temperature_and_exposure_match_cycles(addon, tmp_path):
         scenes.add_light("POINT", energy=200.0, location=(-1.0, -1.0, 2.5),
                          use_temperature=True, temperature=3200.0, exposure=1.5)
     scene = _scene(light)
+    scene.lightcuts.indirect = False
     ours = scenes.render_exr(scene, tmp_path / "lc.exr")["Combined"]
     scenes.configure_cycles_direct(scene, samples=16)
     ref = scenes.render_exr(scene, tmp_path / "cycles.exr", engine="CYCLES")["Combined"]

@@ -104,12 +104,12 @@ def test_materials_map_onto_the_model_and_warn_about_what_is_approximated(addon,
                             tex.node_tree.nodes["Principled BSDF"].inputs["Base Color"])
     for k, m in enumerate((glass, plain, metal, tex)):
         scenes.add_cube(m.name, material=m, location=(2 * k, 0, 0))
-    scenes.add_light("AREA", name="Panel", location=(0, 0, 4))
+    scenes.add_light("AREA", name="Panel", location=(0, 0, 4), spread=math.radians(90))
     core, stats = _render(scene, tmp_path)
     warnings = stats["warnings"]
     assert "material 'Glass': Transmission not supported, ignored" in warnings
     assert any("material 'Textured': Base Color linked to nodes" in w for w in warnings)
-    assert any("light 'Panel': area lights are not supported yet" in w for w in warnings)
+    assert "light 'Panel': spread 90° is not modelled, rendered as 180°" in warnings
     assert not any("'Plain'" in w or "'Metal'" in w for w in warnings)
     names = list(core.mat_names)
     p, m = names.index("Plain"), names.index("Metal")

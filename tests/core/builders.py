@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from lightcuts_engine.core.render import RenderSettings
 from lightcuts_engine.core.scene import POINT, SPOT, SUN, Scene
 
 
@@ -84,3 +85,8 @@ def spot(position, direction, watts_per_sr, cos_outer, blend_width):
 
 def sun(direction, irradiance):
     return dict(type=SUN, direction=direction, color=(irradiance,) * 3)
+
+
+def direct_only(**kw):
+    """Render settings for direct light only (these tests check direct lighting)."""
+    return RenderSettings(indirect=False, **kw)

@@ -6,7 +6,7 @@ from lightcuts_engine.core.camera import generate_rays, pixel_grid, project
 from lightcuts_engine.core.render import BACKGROUND_DEPTH, render
 from lightcuts_engine.core.scene import Scene
 
-from .builders import mesh_scene, point, quad, spot, sun, top_camera
+from .builders import direct_only, mesh_scene, point, quad, spot, sun, top_camera
 
 RHO = 0.8
 
@@ -24,7 +24,7 @@ def test_point_light_over_plane_is_rho_over_pi_I_cos_over_d2():
     intensity = 1000.0 / (4 * np.pi)
     s = mesh_scene([quad((0, 0, 0), 20.0)], [point(light, intensity)],
                    camera=top_camera(half_width=0.8), resolution=(24, 24))
-    img = render(s).passes["Combined"][..., :3]
+    img = render(s, direct_only()).passes["Combined"][..., :3]
     x = plane_points(s)
     d = light - x
     dist2 = np.sum(d * d, axis=-1)
@@ -45,7 +45,7 @@ def test_spot_falloff_outside_inside_and_in_the_blend(where):
     s = mesh_scene([quad((0, 0, 0), 20.0)],
                    [spot((0, 0, 1.0), (0, 0, -1.0), 50.0, cos_outer, width)],
                    camera=top_camera(half_width=0.4), resolution=(33, 33))
-    img = render(s).passes["Combined"][..., 0]
+    img = render(s, direct_only()).passes["Combined"][..., 0]
     x = plane_points(s)
     r = np.hypot(x[..., 0], x[..., 1])
     cos = 1.0 / np.sqrt(1.0 + r * r)
@@ -64,7 +64,7 @@ def test_sun_gives_rho_over_pi_E_cos():
     theta = np.radians(35.0)
     direction = np.array([np.sin(theta), 0.0, -np.cos(theta)])  # travels down and along +x
     s = mesh_scene([quad((0, 0, 0), 20.0)], [sun(direction, 3.0)])
-    img = render(s).passes["Combined"][..., :3]
+    img = render(s, direct_only()).passes["Combined"][..., :3]
     np.testing.assert_allclose(img, RHO / np.pi * 3.0 * np.cos(theta), rtol=1e-6)
 
 
@@ -75,9 +75,12 @@ def test_occluder_removes_exactly_the_occluded_light():
     blocker = quad((0, 0, 1.0), 0.5)
     floor = quad((0, 0, 0), 20.0)
     cam = top_camera(height=0.9, half_width=0.05)  # below the blocker, sees a patch of floor
-    both = render(mesh_scene([floor, blocker], [a, b], camera=cam)).passes["Combined"]
-    only_b = render(mesh_scene([floor], [b], camera=cam)).passes["Combined"]
-    both_free = render(mesh_scene([floor], [a, b], camera=cam)).passes["Combined"]
+    def image(parts, lights):
+        return render(mesh_scene(parts, lights, camera=cam), direct_only()).passes["Combined"]
+
+    both = image([floor, blocker], [a, b])
+    only_b = image([floor], [b])
+    both_free = image([floor], [a, b])
     np.testing.assert_allclose(both, only_b, rtol=1e-6)
     assert both_free[..., 0].min() > only_b[..., 0].max()
 
@@ -89,7 +92,7 @@ def test_no_false_occlusion_at_large_coordinates():
     floor = quad(c, 50.0)
     cam = top_camera(height=c[2] + 5.0, half_width=0.5, center=c[:2])
     s = mesh_scene([floor], [light], camera=cam)
-    img = render(s).passes["Combined"][..., 0]
+    img = render(s, direct_only()).passes["Combined"][..., 0]
     assert np.all(img > 0.0)
     x = plane_points(s, c[2])
     d = np.asarray(light["position"]) - x
@@ -100,7 +103,7 @@ def test_no_false_occlusion_at_large_coordinates():
 
 def test_light_on_the_surface_contributes_no_nan():
     s = mesh_scene([quad((0, 0, 0), 4.0)], [point((0, 0, 0), 5.0), point((0.1, 0, 0), 5.0)])
-    out = render(s)
+    out = render(s, direct_only())
     assert out.stats["nonfinite_values"] == 0
     assert np.isfinite(out.passes["Combined"]).all()
 
@@ -109,7 +112,7 @@ def test_passes_depth_normal_albedo_and_background():
     cam = top_camera(height=5.0, half_width=0.4)  # sees +-2 m of the z = 0 plane
     s = mesh_scene([quad((0, 0, 0), 2.0)], [point((0, 0, 3), 1.0)], camera=cam,
                    resolution=(16, 16), world_color=np.array([0.1, 0.2, 0.3]))
-    p = render(s).passes
+    p = render(s, direct_only()).passes
     hit = p["Combined"][..., 3] == 1.0
     inside = np.zeros((16, 16), bool)
     inside[4:12, 4:12] = True  # the 2x2 quad covers the middle half of the 4x4 m view
@@ -156,19 +159,19 @@ def test_renders_are_deterministic_and_npz_round_trips(tmp_path):
     rng = np.random.default_rng(0)
     lights = [point(rng.uniform(-2, 2, 3) + (0, 0, 3), 5.0) for _ in range(20)]
     s = mesh_scene([quad((0, 0, 0), 8.0), quad((0.3, 0.2, 1.0), 0.7)], lights)
-    a = render(s).passes
+    a = render(s, direct_only()).passes
     s.save(tmp_path / "s.npz")
-    b = render(Scene.load(tmp_path / "s.npz")).passes
+    b = render(Scene.load(tmp_path / "s.npz"), direct_only()).passes
     for name in a:
         assert a[name].tobytes() == b[name].tobytes(), name
 
 
 def test_no_lights_and_no_geometry_render_background():
     s = mesh_scene([], [], world_color=np.array([0.5, 0.5, 0.5]))
-    p = render(s).passes
+    p = render(s, direct_only()).passes
     np.testing.assert_allclose(p["Combined"][..., :3], 0.5)
     s = mesh_scene([quad((0, 0, 0), 8.0)], [])
-    assert np.all(render(s).passes["Combined"][..., :3] == 0.0)
+    assert np.all(render(s, direct_only()).passes["Combined"][..., :3] == 0.0)
 
 
 def test_non_finite_input_names_the_object():

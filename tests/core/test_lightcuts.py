@@ -4,9 +4,9 @@ import pytest
 
 from lightcuts_engine.core import camera, exact, forest as forest_mod, lightcuts, lightset
 from lightcuts_engine.core import raytracer, surface
-from lightcuts_engine.core.render import RenderSettings, render
+from lightcuts_engine.core.render import render
 
-from .builders import mesh_scene, point, quad, spot, sun, top_camera
+from .builders import direct_only, mesh_scene, point, quad, spot, sun, top_camera
 
 LUM = lightcuts.LUMINANCE
 
@@ -57,8 +57,8 @@ def many_light_scene(n=1500, kinds=("point", "spot", "sun"), seed=0, res=(40, 30
 
 def test_epsilon_zero_without_cap_equals_exact():
     s = many_light_scene(300)
-    ex = render(s, RenderSettings(integrator="exact")).passes["Combined"]
-    lc = render(s, RenderSettings(epsilon=0.0, max_cut=0)).passes["Combined"]
+    ex = render(s, direct_only(integrator="exact")).passes["Combined"]
+    lc = render(s, direct_only(epsilon=0.0, max_cut=0)).passes["Combined"]
     np.testing.assert_allclose(lc, ex, rtol=1e-9, atol=1e-12)
 
 
@@ -66,8 +66,8 @@ def test_epsilon_zero_without_cap_equals_exact():
                                         (("point", "spot"), 3)])
 def test_two_percent_error_on_99_percent_of_lit_pixels(kinds, suns):
     s = many_light_scene(1500, kinds, suns=suns)
-    ex = _lum(render(s, RenderSettings(integrator="exact")).passes["Combined"])
-    out = render(s, RenderSettings(epsilon=0.02))
+    ex = _lum(render(s, direct_only(integrator="exact")).passes["Combined"])
+    out = render(s, direct_only(epsilon=0.02))
     lc = _lum(out.passes["Combined"])
     lit = ex > 1e-6 * ex.max()
     rel = np.abs(lc - ex)[lit] / ex[lit]
@@ -86,8 +86,8 @@ def test_many_suns_keep_the_per_cluster_criterion():
     cluster is within epsilon; the summed error of ~60 clusters exceeds 2% on a few % of
     pixels (the criterion is per cluster, as in the paper). Measured: 96% within 2%."""
     s = many_light_scene(1500, ("sun",))
-    ex = _lum(render(s, RenderSettings(integrator="exact")).passes["Combined"])
-    out = render(s, RenderSettings(epsilon=0.02))
+    ex = _lum(render(s, direct_only(integrator="exact")).passes["Combined"])
+    out = render(s, direct_only(epsilon=0.02))
     lc = _lum(out.passes["Combined"])
     lit = ex > 1e-6 * ex.max()
     rel = np.abs(lc - ex)[lit] / ex[lit]
@@ -99,9 +99,9 @@ def test_many_suns_keep_the_per_cluster_criterion():
 
 def test_same_bytes_for_same_seed_and_any_thread_count():
     s = many_light_scene(800)
-    a = render(s, RenderSettings(seed=3, threads=1)).passes
-    b = render(s, RenderSettings(seed=3, threads=2)).passes
-    c = render(s, RenderSettings(seed=3, threads=2)).passes
+    a = render(s, direct_only(seed=3, threads=1)).passes
+    b = render(s, direct_only(seed=3, threads=2)).passes
+    c = render(s, direct_only(seed=3, threads=2)).passes
     for name in a:
         assert a[name].tobytes() == b[name].tobytes() == c[name].tobytes(), name
 
@@ -109,7 +109,7 @@ def test_same_bytes_for_same_seed_and_any_thread_count():
 def test_cut_size_cap_is_respected():
     s = many_light_scene(800, kinds=("point",))
     for cap in (1, 5, 40):
-        out = render(s, RenderSettings(max_cut=cap, epsilon=0.0))
+        out = render(s, direct_only(max_cut=cap, epsilon=0.0))
         hit = out.passes["Combined"][..., 3] > 0
         sizes = out.passes["Cut Size"][..., 0][hit]
         assert sizes.max() <= max(cap, 1)
@@ -161,8 +161,8 @@ def test_zero_one_and_coincident_lights():
     }
     for name, lights in cases.items():
         s = mesh_scene([floor, blocker], lights, camera=top_camera(height=4, half_width=0.4))
-        ex = render(s, RenderSettings(integrator="exact"))
-        lc = render(s, RenderSettings())
+        ex = render(s, direct_only(integrator="exact"))
+        lc = render(s, direct_only())
         assert lc.stats["nonfinite_values"] == 0, name
         assert np.isfinite(lc.passes["Error Bound"]).all(), name
         if name in ("none", "zero_power"):

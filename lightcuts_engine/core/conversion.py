@@ -1,0 +1,253 @@
+"""Every emitter of the scene as lightcut lights (all vectorised, deterministic for a seed).
+
+- area lights   -> oriented lights stratified over the shape (R2 low-discrepancy points,
+                   concentric disc mapping for disks/ellipses), one-sided along the normal;
+- emissive mesh -> oriented lights on the triangles, sampled prop. to area x luminance, two-sided
+                   (Cycles' mesh lights emit from both sides of a face): a front and a back light
+                   per sample point;
+- world         -> directional lights: a constant world over a Fibonacci sphere, an environment
+                   image importance-sampled by luminance x solid angle;
+- sun angle > 0 -> `sun_samples` directional lights spread uniformly over the sun's disc (soft
+                   shadows at no structural cost: they form one tight cluster in the tree).
+Units: an oriented light's intensity is W/sr along its normal (I(w) = I max(0, n.w)); a small
+patch of area a and radiance L is such a light with I = L a. A directional light's intensity is
+irradiance at normal incidence; a patch of sky of solid angle W and radiance L gives E = L W.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .lightset import NO_CONE, LightSet
+from .raytracer import shadow_ray_offset
+from .scene import ELLIPSE, SUN, Scene
+
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+_R2 = (0.7548776662466927, 0.5698402909980532)  # Roberts' R2 sequence constants
+
+
+def r2_points(count, rng):
+    """count points of the R2 sequence in [0, 1)^2 with a random (seeded) rotation."""
+    i = np.arange(count, dtype=np.float64)[:, None]
+    return (rng.random(2) + i * np.array(_R2)) % 1.0
+
+
+def _concentric_disc(xy):
+    """Shirley-Chiu: uniform square -> uniform unit disc, preserving stratification."""
+    a, b = 2.0 * xy[:, 0] - 1.0, 2.0 * xy[:, 1] - 1.0
+    first = np.abs(a) > np.abs(b)
+    r = np.where(first, a, b)
+    safe = np.where(first, a, np.where(b == 0, 1.0, b))
+    phi = np.where(first, np.pi / 4 * b / np.where(a == 0, 1.0, safe),
+                   np.pi / 2 - np.pi / 4 * a / safe)
+    return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1)
+
+
+def oriented_set(position, normal, intensity, source):
+    n = len(position)
+    return LightSet("oriented", np.asarray(position, np.float64), np.asarray(normal, np.float64),
+                    np.asarray(intensity, np.float64), np.full(n, NO_CONE), np.zeros(n),
+                    np.asarray(source, np.int64))
+
+
+def directional_set(travel, irradiance, source):
+    n = len(travel)
+    d = np.asarray(travel, np.float64)
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    return LightSet("directional", np.zeros((n, 3)), d, np.asarray(irradiance, np.float64),
+                    np.full(n, NO_CONE), np.zeros(n), np.asarray(source, np.int64))
+
+
+def area_light_counts(scene: Scene, per_m2: float, minimum: int) -> np.ndarray:
+    """Samples per area light: its override, else max(minimum, per_m2 x area)."""
+    area = area_light_areas(scene)
+    auto = np.maximum(minimum, np.ceil(per_m2 * area)).astype(np.int64)
+    return np.where(scene.area_samples > 0, scene.area_samples, auto)
+
+
+def area_light_areas(scene: Scene) -> np.ndarray:
+    a = 4.0 * np.linalg.norm(np.cross(scene.area_u, scene.area_v), axis=1)
+    return np.where(scene.area_shape == ELLIPSE, a * np.pi / 4.0, a)
+
+
+def area_lights(scene: Scene, per_m2=64.0, minimum=16, seed=0) -> LightSet | None:
+    if len(scene.area_position) == 0:
+        return None
+    counts = area_light_counts(scene, per_m2, minimum)
+    live = (scene.area_radiance.max(axis=1) > 0) & (counts > 0)
+    if not live.any():
+        return None
+    rng = np.random.default_rng([seed, 101])
+    idx = np.repeat(np.nonzero(live)[0], counts[live])
+    xy = np.concatenate([r2_points(c, rng) for c in counts[live]])
+    ell = scene.area_shape[idx] == ELLIPSE
+    st = np.where(ell[:, None], _concentric_disc(xy), 2.0 * xy - 1.0)
+    pos = (scene.area_position[idx] + st[:, :1] * scene.area_u[idx]
+           + st[:, 1:] * scene.area_v[idx])
+    power_share = (area_light_areas(scene) / np.maximum(counts, 1))[idx]
+    return oriented_set(pos, scene.area_normal[idx],
+                        scene.area_radiance[idx] * power_share[:, None], idx)
+
+
+def emissive_triangles(scene: Scene):
+    """Indices, areas and radiance of the triangles whose material emits."""
+    if len(scene.triangles) == 0:
+        return np.zeros(0, np.int64), np.zeros(0), np.zeros((0, 3))
+    rad = scene.mat_emission[scene.tri_material]
+    tri = np.nonzero(rad.max(axis=1) > 0)[0]
+    v = scene.vertices[scene.triangles[tri]]
+    area = 0.5 * np.linalg.norm(np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0]), axis=1)
+    keep = area > 0
+    return tri[keep], area[keep], rad[tri[keep]]
+
+
+def emissive_lights(scene: Scene, budget=4096, seed=0) -> LightSet | None:
+    """`budget` oriented lights (budget // 2 sample points, each a front and a back light) on
+    the emissive triangles, points sampled prop. to area x luminance by a stratified inverse CDF
+    (unbiased: each sample carries radiance x area / (count x probability))."""
+    tri, area, rad = emissive_triangles(scene)
+    samples = budget // 2
+    if len(tri) == 0 or samples == 0:
+        return None
+    w = area * (rad @ LUMINANCE)
+    w = np.where(w > 0, w, area * rad.max(axis=1))  # colours with zero luminance still emit
+    cdf = np.cumsum(w)
+    rng = np.random.default_rng([seed, 202])
+    u = (np.arange(samples) + rng.random(samples)) / samples * cdf[-1]
+    pick = np.minimum(np.searchsorted(cdf, u, side="right"), len(tri) - 1)
+    # Uniform point in the triangle (square-root parametrisation of R2 points).
+    xy = r2_points(samples, rng)
+    s = np.sqrt(xy[:, 0])
+    b0, b1 = 1.0 - s, xy[:, 1] * s
+    v = scene.vertices[scene.triangles[tri[pick]]]
+    pos = b0[:, None] * v[:, 0] + b1[:, None] * v[:, 1] + (1 - b0 - b1)[:, None] * v[:, 2]
+    n = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    prob = w[pick] / cdf[-1]
+    inten = rad[pick] * (area[pick] / (samples * prob))[:, None]
+    src = tri[pick]
+    # Each light sits a hair off its face, on the side it emits to. On the face itself, a shadow
+    # ray from a receiver that sees the face at a grazing angle ends (1e-4 relative) short of the
+    # light along the ray but only ~1e-4 x cos from the plane, and float32 intersection then
+    # reports the emitter's own face as the occluder (measured: grazing-lit floor rendered black).
+    lift = (shadow_ray_offset(pos) * 4.0)[:, None] * n
+    return oriented_set(np.concatenate([pos + lift, pos - lift]), np.concatenate([n, -n]),
+                        np.concatenate([inten, inten]), np.concatenate([src, src]))
+
+
+# ---------------------------------------------------------------------------------- world
+def equirect_direction(u, v):
+    """Blender/Cycles equirectangular mapping, image coordinates u, v in [0, 1] (v = 0 at the
+    bottom row, the nadir) -> unit world direction the radiance arrives from."""
+    phi = (0.5 - u) * 2.0 * np.pi  # u = 0.5 looks down +X... see direction_equirect
+    theta = (1.0 - v) * np.pi  # polar angle from +Z
+    st = np.sin(theta)
+    return np.stack([st * np.cos(phi), st * np.sin(phi), np.cos(theta)], axis=-1)
+
+
+def direction_equirect(d):
+    """Inverse of equirect_direction: unit directions -> (u, v)."""
+    u = 0.5 - np.arctan2(d[..., 1], d[..., 0]) / (2.0 * np.pi)
+    v = 1.0 - np.arccos(np.clip(d[..., 2], -1.0, 1.0)) / np.pi
+    return u % 1.0, v
+
+
+def lookup_environment(image, d):
+    """Radiance (n, 3) of an equirectangular image (rows top-down) in directions d (n, 3)."""
+    h, w = image.shape[:2]
+    u, v = direction_equirect(d)
+    col = np.minimum((u * w).astype(np.int64), w - 1)
+    row = np.clip(((1.0 - v) * h).astype(np.int64), 0, h - 1)
+    return image[row, col].astype(np.float64)
+
+
+def fibonacci_sphere(count, rng):
+    """count nearly uniform unit directions (spherical Fibonacci lattice, random rotation)."""
+    i = np.arange(count) + 0.5
+    z = 1.0 - 2.0 * i / count
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * i + rng.random() * 2 * np.pi
+    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+
+
+def world_lights(scene: Scene, count=2048, seed=0) -> LightSet | None:
+    if not scene.world_lighting or count <= 0:
+        return None
+    rng = np.random.default_rng([seed, 303])
+    img = scene.world_image
+    if img.size == 0:
+        dirs = fibonacci_sphere(count, rng)
+        e = np.broadcast_to(scene.world_color * (4.0 * np.pi / count), (count, 3))
+        return directional_set(-dirs, e, np.full(count, -1))
+    h, w = img.shape[:2]
+    # Pixel (row r from the top, column c): polar angle theta = (r + 0.5) / h * pi, solid angle
+    # (2 pi / w) (pi / h) sin(theta). Sample prop. to luminance x solid angle.
+    theta = (np.arange(h) + 0.5) / h * np.pi
+    omega = (2 * np.pi / w) * (np.pi / h) * np.sin(theta)
+    lum = np.maximum(img.astype(np.float64) @ LUMINANCE, 0.0)
+    wgt = (lum * omega[:, None]).ravel()
+    if not wgt.sum() > 0:
+        wgt = np.broadcast_to(omega[:, None], (h, w)).ravel().copy()
+    cdf = np.cumsum(wgt)
+    u = (np.arange(count) + rng.random(count)) / count * cdf[-1]
+    pick = np.minimum(np.searchsorted(cdf, u, side="right"), len(wgt) - 1)
+    r, c = np.divmod(pick, w)
+    jit = rng.random((count, 2))
+    # Directions jittered inside the pixel, uniformly in (u, v).
+    dirs = equirect_direction((c + jit[:, 0]) / w, 1.0 - (r + jit[:, 1]) / h)
+    prob = wgt[pick] / cdf[-1]
+    e = img[r, c].astype(np.float64) * (omega[r] / (prob * count))[:, None]
+    return directional_set(-dirs, e, np.full(count, -1))
+
+
+def sun_disc_lights(scene: Scene, samples=16, seed=0) -> LightSet | None:
+    """Suns as directional lights; a sun with angle > 0 becomes `samples` lights uniformly over
+    its disc (a cone of half-angle angle/2), each with 1/samples of the irradiance."""
+    sun = np.nonzero((scene.light_type == SUN) & (scene.light_color.max(axis=1) > 0))[0]
+    if len(sun) == 0:
+        return None
+    rng = np.random.default_rng([seed, 404])
+    k = np.where(scene.light_angle[sun] > 0, max(1, samples), 1)
+    idx = np.repeat(sun, k)
+    d = scene.light_direction[idx] / np.linalg.norm(scene.light_direction[idx], axis=1,
+                                                    keepdims=True)
+    half = scene.light_angle[idx] / 2.0
+    xy = np.concatenate([r2_points(int(c), rng) for c in k])
+    cos_t = 1.0 - xy[:, 0] * (1.0 - np.cos(half))  # uniform in solid angle over the cap
+    sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t**2))
+    phi = 2 * np.pi * xy[:, 1]
+    a = np.where(np.abs(d[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    t1 = np.cross(d, a)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(d, t1)
+    travel = (cos_t[:, None] * d + (sin_t * np.cos(phi))[:, None] * t1
+              + (sin_t * np.sin(phi))[:, None] * t2)
+    return directional_set(travel, scene.light_color[idx] / np.repeat(k, k)[:, None], idx)
+
+
+# ---------------------------------------------------------------------------------- all of it
+def concat_sets(sets):
+    """One LightSet from several of the same kind (None entries skipped; None if nothing)."""
+    sets = [x for x in sets if x is not None and len(x)]
+    if not sets:
+        return None
+    if len(sets) == 1:
+        return sets[0]
+    cat = {f: np.concatenate([getattr(x, f) for x in sets])
+           for f in ("position", "direction", "intensity", "cos_outer", "blend_width", "source")}
+    return LightSet(sets[0].kind, clamp2=sets[0].clamp2, **cat)
+
+
+def direct_light_sets(scene: Scene, settings) -> dict:
+    """Every emitter of the scene as light sets by kind; kinds with nothing are left out."""
+    from .lightset import build_light_sets
+
+    seed = settings.seed
+    point_like = build_light_sets(scene)  # omni: point and spot lights
+    sets = {"omni": point_like.get("omni")}
+    sets["oriented"] = concat_sets([
+        area_lights(scene, settings.area_density, settings.area_min_samples, seed),
+        emissive_lights(scene, settings.emission_lights, seed)])
+    sets["directional"] = concat_sets([
+        sun_disc_lights(scene, settings.sun_samples, seed),
+        world_lights(scene, settings.world_lights, seed)])
+    return {k: v for k, v in sets.items() if v is not None and len(v)}

@@ -1,0 +1,174 @@
+"""Every Blender light type through lightcuts vs Cycles in the same bpy (issue 4): area lights of
+each shape, an emissive mesh, a constant world and an HDRI world, direct light only, Exact and
+Lightcuts at 2%; and the Cornell box with full global illumination."""
+import math
+from pathlib import Path
+
+import bpy
+import numpy as np
+import OpenEXR
+import pytest
+
+from . import scenes
+
+pytestmark = pytest.mark.cycles
+
+ROOT = Path(__file__).resolve().parents[2]
+CORNELL = ROOT.parent / "shared" / "data" / "cornell_box" / "CornellBox-Original.obj"
+
+
+def _stage(floor_size=12.0):
+    scene = scenes.empty_scene()
+    scene.render.resolution_x, scene.render.resolution_y = 64, 48
+    floor = scenes.diffuse_material("Floor", (0.8, 0.8, 0.8))
+    box = scenes.diffuse_material("Box", (0.3, 0.5, 0.7))
+    scenes.add_plane(size=floor_size, material=floor)
+    scenes.add_cube(material=box, location=(0.4, 0.3, 0.5), rotation=(0, 0, 0.5))
+    scenes.add_camera(location=(0, -5, 4), rotation=(math.radians(50), 0, 0))
+    return scene
+
+
+def binned(img, k=2):
+    h, w = img.shape[0] // k * k, img.shape[1] // k * k
+    return img[:h, :w].reshape(h // k, k, w // k, k, -1).mean(axis=(1, 3))
+
+
+def compare(ours, ref, k=2):
+    """Mean relative difference of luminance over lit pixels, per pixel and on k x k bins
+    (the bins average out the reference's Monte Carlo noise)."""
+    out = []
+    for a, b in ((ours, ref), (binned(ours, k), binned(ref, k))):
+        la, lb = a[..., :3].mean(axis=-1), b[..., :3].mean(axis=-1)
+        lit = lb > 1e-3 * lb.max()
+        out.append(float((np.abs(la[lit] - lb[lit]) / lb[lit]).mean()))
+    return out
+
+
+def _run(scene, tmp_path, samples=256, bounces=0, integrator="LIGHTCUTS"):
+    scene.lightcuts.integrator = integrator
+    scene.lightcuts.indirect = bounces > 0
+    scene.lightcuts.max_bounces = max(bounces, 1)
+    ours = scenes.render_exr(scene, tmp_path / f"lc_{integrator}.exr")["Combined"]
+    if not (tmp_path / "cycles.exr").exists():
+        scenes.configure_cycles_direct(scene, samples=samples)
+        scene.cycles.max_bounces = bounces
+        scene.cycles.diffuse_bounces = bounces
+        scenes.render_exr(scene, tmp_path / "cycles.exr", engine="CYCLES")
+    ref = scenes.read_exr(tmp_path / "cycles.exr")["Combined"]
+    return ours, ref
+
+
+def _area(shape):
+    def build():
+        extra = dict(shape=shape, size=1.2)
+        if shape in ("RECTANGLE", "ELLIPSE"):
+            extra["size_y"] = 0.6
+        scenes.add_light("AREA", energy=300.0, location=(-0.8, -1.0, 2.2),
+                         rotation=(math.radians(20), math.radians(-15), 0), **extra)
+    return build
+
+
+def _emissive():
+    mat = bpy.data.materials.new("Glow")
+    if bpy.app.version < (5, 0, 0):
+        mat.use_nodes = True
+    tree = mat.node_tree
+    for n in list(tree.nodes):
+        if n.bl_idname != "ShaderNodeOutputMaterial":
+            tree.nodes.remove(n)
+    em = tree.nodes.new("ShaderNodeEmission")
+    em.inputs["Color"].default_value = (1.0, 0.8, 0.5, 1.0)
+    em.inputs["Strength"].default_value = 12.0
+    out = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
+    tree.links.new(em.outputs["Emission"], out.inputs["Surface"])
+    # A 1 x 0.5 m panel tilted over the box, in view of the camera.
+    scenes.add_plane("Panel", size=1.0, material=mat, location=(-0.6, 0.2, 1.8),
+                     rotation=(math.radians(150), 0, 0), scale=(1.0, 0.5, 1.0))
+
+
+def _world_constant():
+    bg = bpy.context.scene.world.node_tree.nodes["Background"]
+    bg.inputs["Color"].default_value = (0.6, 0.7, 0.9, 1.0)
+    bg.inputs["Strength"].default_value = 1.5
+
+
+def write_hdri(path, w=128, h=64):
+    """An equirectangular sky: a blue gradient and a bright warm blob 40 degrees up, towards
+    -X +Y (an asymmetric image, so a wrong orientation cannot pass)."""
+    v = (np.arange(h) + 0.5) / h  # row 0 = zenith
+    u = (np.arange(w) + 0.5) / w
+    theta = v[:, None] * np.pi
+    phi = (0.5 - u[None, :]) * 2 * np.pi
+    d = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi),
+                  np.cos(theta) * np.ones_like(phi)], axis=-1)
+    sky = np.clip(d[..., 2:3], 0, 1) * np.array([0.2, 0.35, 0.8]) + 0.05
+    sun_dir = np.array([-np.cos(np.radians(40)) * 0.6, np.cos(np.radians(40)) * 0.8,
+                        np.sin(np.radians(40))])
+    blob = np.exp((d @ sun_dir - 1.0) / 0.01)[..., None] * np.array([40.0, 30.0, 20.0])
+    img = np.ascontiguousarray((sky + blob).astype(np.float32))
+    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    OpenEXR.File(header, {"RGB": img}).write(str(path))
+    return path
+
+
+def _world_hdri(path):
+    def build():
+        world = bpy.context.scene.world
+        tree = world.node_tree
+        env = tree.nodes.new("ShaderNodeTexEnvironment")
+        env.image = bpy.data.images.load(str(path))
+        tree.links.new(env.outputs["Color"], tree.nodes["Background"].inputs["Color"])
+    return build
+
+
+CASES = ["area_square", "area_rectangle", "area_disk", "area_ellipse", "emissive_mesh",
+         "world_constant", "world_hdri"]
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_direct_light_matches_cycles(addon, tmp_path, case):
+    scene = _stage()
+    if case.startswith("area_"):
+        _area(case[5:].upper())()
+    elif case == "emissive_mesh":
+        _emissive()
+    elif case == "world_constant":
+        _world_constant()
+    else:
+        _world_hdri(write_hdri(tmp_path / "sky.exr"))()
+    figures = {}
+    for integrator in ("EXACT", "LIGHTCUTS"):
+        ours, ref = _run(scene, tmp_path, integrator=integrator)
+        figures[integrator] = compare(ours, ref)
+    print(f"parity {case}: " + ", ".join(
+        f"{k.lower()} {100 * v[0]:.2f}% per pixel / {100 * v[1]:.2f}% on 2x2 bins"
+        for k, v in figures.items()))
+    for per_pixel, on_bins in figures.values():
+        assert on_bins <= 0.03
+
+
+def cornell_scene(resolution=32, vpls=30000):
+    scene = scenes.empty_scene()
+    bpy.ops.wm.obj_import(filepath=str(CORNELL), up_axis="Y", forward_axis="NEGATIVE_Z")
+    scene.render.resolution_x = scene.render.resolution_y = resolution
+    scenes.add_camera(location=(0, -3.9, 1.0), rotation=(math.radians(90), 0, 0), lens=38.0)
+    scene.lightcuts.vpl_count = vpls
+    return scene
+
+
+@pytest.mark.skipif(not CORNELL.exists(), reason="shared/data/cornell_box is not beside the repo")
+@pytest.mark.parametrize("bounces", [1, 2])
+def test_cornell_box_global_illumination_matches_cycles(addon, tmp_path, bounces):
+    """Full GI with the same bounce count as Cycles (4096 samples per pixel at 32x32, so the
+    reference's noise is small against the tolerances). Measured: 1 bounce: image mean -0.3%,
+    2.4% on 4x4 bins; 2 bounces: image mean +4%, 12% on 4x4 bins (see the README)."""
+    scene = cornell_scene()
+    ours, ref = _run(scene, tmp_path, samples=4096, bounces=bounces)
+    per_pixel, on_bins = compare(ours, ref, k=4)
+    mean_ours, mean_ref = ours[..., :3].mean(), ref[..., :3].mean()
+    print(f"cornell {bounces} bounce(s): image mean {mean_ours:.4f} vs Cycles {mean_ref:.4f} "
+          f"({100 * (mean_ours / mean_ref - 1):+.1f}%), mean relative difference "
+          f"{100 * per_pixel:.1f}% per pixel, {100 * on_bins:.1f}% on 4x4 bins")
+    assert abs(mean_ours - mean_ref) <= 0.10 * mean_ref
+    if bounces == 1:
+        assert on_bins <= 0.05
