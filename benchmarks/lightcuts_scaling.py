@@ -39,11 +39,9 @@ import math
 import os
 import platform
 import resource
-import struct
 import subprocess
 import sys
 import time
-import zlib
 
 import numpy as np
 
@@ -52,6 +50,7 @@ ROOT = os.path.dirname(HERE)
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
+from benchmarks.plotting import panel, write_png  # noqa: E402
 from benchmarks.scenes import bunny_scene  # noqa: E402
 from lightcuts_engine.core.camera import generate_rays  # noqa: E402
 from lightcuts_engine.core.exact import exact_direct  # noqa: E402
@@ -306,142 +305,16 @@ def targets(rows):
     return out
 
 
-# ---------------------------------------------------------------------------- PNG plot
-_FONT = {  # 3x5 glyphs, rows top-down
-    "0": "111101101101111", "1": "010110010010111", "2": "111001111100111",
-    "3": "111001111001111", "4": "101101111001001", "5": "111100111001111",
-    "6": "111100111101111", "7": "111001001001001", "8": "111101111101111",
-    "9": "111101111001111", "e": "000111111100111", ".": "000000000000010",
-    "%": "101001010100101", "-": "000000111000000", " ": "000000000000000",
-    "A": "010101111101101", "C": "111100100100111", "D": "110101101101110",
-    "E": "111100111100111", "I": "111010010010111", "L": "100100100100111",
-    "M": "101111111101101", "N": "110101101101101", "P": "111101111100100",
-    "R": "110101110101101", "S": "111100111001111", "T": "111010010010010",
-    "U": "101101101101111", "X": "101101010101101", "/": "001001010100100",
-    "O": "111101101101111", "W": "101101111111101", "B": "110101110101110",
-    "Z": "111001010100111", "G": "111100101101111", "H": "101101111101101",
-    "K": "101101110101101", "F": "111100111100100", "Y": "101101010010010",
-}
-
-
-def _text(img, x, y, s, color, scale=2):
-    for ch in s:
-        g = _FONT.get(ch) or _FONT.get(ch.upper(), _FONT[" "])  # "e": the exponent glyph
-        for k, bit in enumerate(g):
-            if bit == "1":
-                r, c = divmod(k, 3)
-                img[y + r * scale:y + (r + 1) * scale, x + c * scale:x + (c + 1) * scale] = color
-        x += 4 * scale
-
-
-def _line(img, x0, y0, x1, y1, color, width=2):
-    n = int(max(abs(x1 - x0), abs(y1 - y0))) + 1
-    xs = np.linspace(x0, x1, n).round().astype(int)
-    ys = np.linspace(y0, y1, n).round().astype(int)
-    h, w = img.shape[:2]
-    for dx in range(-(width // 2), width - width // 2):
-        for dy in range(-(width // 2), width - width // 2):
-            ok = (xs + dx >= 0) & (xs + dx < w) & (ys + dy >= 0) & (ys + dy < h)
-            img[ys[ok] + dy, xs[ok] + dx] = color
-
-
-def _dashed(img, x0, y0, x1, y1, color, dash=8):
-    n = max(1, int(math.hypot(x1 - x0, y1 - y0) // dash))
-    for k in range(0, n, 2):
-        a, b = k / n, min(1.0, (k + 1) / n)
-        _line(img, x0 + a * (x1 - x0), y0 + a * (y1 - y0), x0 + b * (x1 - x0),
-              y0 + b * (y1 - y0), color, 1)
-
-
-def _panel(img, ox, oy, w, h, xs, series, ylabel):
-    """Log-log panel at (ox, oy), size w x h. series: [(ys, color, dashed, label)]."""
-    ink, grey = (0, 0, 0), (200, 200, 200)
-    allx = np.asarray(xs, float)
-    ally = np.concatenate([np.asarray(s[0], float) for s in series])
-    ally = ally[ally > 0]
-    x_lo, x_hi = math.floor(math.log10(allx.min())), math.ceil(math.log10(allx.max()))
-    y_lo, y_hi = math.floor(math.log10(ally.min())), math.ceil(math.log10(ally.max()))
-    if x_hi == x_lo:
-        x_hi += 1
-    if y_hi == y_lo:
-        y_hi += 1
-    L, R, T, B = 60, 10, 30, 40  # margins
-
-    def px(x):
-        return ox + L + (math.log10(x) - x_lo) / (x_hi - x_lo) * (w - L - R)
-
-    def py(y):
-        return oy + h - B - (math.log10(y) - y_lo) / (y_hi - y_lo) * (h - T - B)
-
-    x0, x1, y0, y1 = ox + L, ox + w - R, oy + T, oy + h - B
-    for e in range(x_lo, x_hi + 1):  # grid + ticks
-        for m in range(1, 10):
-            v = m * 10.0 ** e
-            if v > 10.0 ** x_hi:
-                break
-            X = int(round(px(v)))
-            if m == 1:
-                img[y0:y1, X] = grey
-                _line(img, X, y1, X, y1 + 7, ink, 1)
-                _text(img, X - 12, y1 + 10, f"1e{e}", ink)
-            else:
-                _line(img, X, y1, X, y1 + 3, ink, 1)
-    for e in range(y_lo, y_hi + 1):
-        for m in range(1, 10):
-            v = m * 10.0 ** e
-            if v > 10.0 ** y_hi:
-                break
-            Y = int(round(py(v)))
-            if m == 1:
-                img[Y, x0:x1] = grey
-                _line(img, x0 - 7, Y, x0, Y, ink, 1)
-                lab = f"1e{e}"
-                _text(img, x0 - 10 - 8 * len(lab), Y - 5, lab, ink)
-            else:
-                _line(img, x0 - 3, Y, x0, Y, ink, 1)
-    _line(img, x0, y1, x1, y1, ink, 1)
-    _line(img, x0, y0, x0, y1, ink, 1)
-    _line(img, x1, y0, x1, y1, ink, 1)
-    _line(img, x0, y0, x1, y0, ink, 1)
-    _text(img, x0, oy + 8, ylabel, ink)
-    _text(img, (x0 + x1) // 2 - 32, y1 + 24, "LIGHTS N", ink)
-    ly = y0 + 8  # legend, top-left inside the panel
-    for ys, color, dashed, label in series:
-        pts = [(px(x), py(y)) for x, y in zip(xs, ys) if y > 0]
-        for (a, b), (c, d) in zip(pts, pts[1:]):
-            (_dashed if dashed else _line)(img, a, b, c, d, color)
-        if not dashed:
-            for a, b in pts:
-                img[int(b) - 3:int(b) + 4, int(a) - 3:int(a) + 4] = color
-        _line(img, x0 + 8, ly + 4, x0 + 28, ly + 4, color, 1 if dashed else 2)
-        _text(img, x0 + 34, ly, label, color)
-        ly += 16
-
-
-def write_png(path, rgb):
-    h, w, _ = rgb.shape
-    raw = b"".join(b"\x00" + rgb[j].astype(np.uint8).tobytes() for j in range(h))
-
-    def chunk(tag, data):
-        c = tag + data
-        return struct.pack(">I", len(data)) + c + struct.pack(">I", zlib.crc32(c) & 0xFFFFFFFF)
-
-    png = (b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0))
-           + chunk(b"IDAT", zlib.compress(raw, 9)) + chunk(b"IEND", b""))
-    with open(path, "wb") as f:
-        f.write(png)
-
-
 def plot(rows, path):
     W, H = 520, 380
     img = np.full((H, 2 * W, 3), 255, np.uint8)
     ns = [r["n"] for r in rows]
     blue, red, grey, green = (31, 90, 200), (210, 50, 40), (120, 120, 120), (30, 150, 60)
-    _panel(img, 0, 0, W, H, ns,
+    panel(img, 0, 0, W, H, ns,
            [([r["cut_mean"] for r in rows], blue, False, "CUT MEAN"),
             ([r["cut_p99"] for r in rows], red, False, "CUT P99"),
             ([0.005 * n for n in ns], grey, True, "0.5% N")], "CUT SIZE")
-    _panel(img, W, 0, W, H, ns,
+    panel(img, W, 0, W, H, ns,
            [([r["render_seconds"] for r in rows], blue, False, "RENDER S"),
             ([r["tree_seconds"] for r in rows], green, False, "TREE S")], "SECONDS")
     write_png(path, img)

@@ -10,14 +10,15 @@ _modules = []
 def register():
     if _modules:  # already registered: a second call is a no-op, not an error
         return
-    from . import engine, properties, ui
+    from . import engine, operators, properties, ui
 
     import bpy
 
     properties.register()
     bpy.utils.register_class(engine.LightcutsRenderEngine)
+    operators.register()
     ui.register()
-    _modules[:] = [properties, engine, ui]
+    _modules[:] = [properties, engine, operators, ui]
 
 
 def unregister():
@@ -25,8 +26,9 @@ def unregister():
 
     if not _modules:
         return
-    properties, engine, ui = _modules
+    properties, engine, operators, ui = _modules
     ui.unregister()
+    operators.unregister()
     bpy.utils.unregister_class(engine.LightcutsRenderEngine)
     properties.unregister()
     _modules.clear()

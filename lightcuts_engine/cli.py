@@ -162,8 +162,9 @@ def _render(args) -> int:
     if out.suffix.lower() != ".exr":
         raise CliError(f"{args.output}: output must be an .exr file")
     png = out.with_suffix(".png")
-    _check_output(out, args.overwrite)
-    _check_output(png, args.overwrite)
+    report = out.with_suffix(".json")
+    for path in (out, png, report):
+        _check_output(path, args.overwrite)
     resolution = _parse_resolution(args.resolution) if args.resolution else None
     bpy, scene = _open_scene(args)
     from . import unregister
@@ -172,7 +173,7 @@ def _render(args) -> int:
         if resolution:
             scene.render.resolution_x, scene.render.resolution_y = resolution
             scene.render.resolution_percentage = 100
-        return _render_files(bpy, scene, out, png, args)
+        return _render_files(bpy, scene, out, png, report, args)
     finally:
         unregister()
 
@@ -217,7 +218,28 @@ def _tree(args) -> int:
     return 0
 
 
-def _render_files(bpy, scene, out: Path, png: Path, args) -> int:
+class ProgressBar:
+    """One self-rewriting line on stderr: tiles done, elapsed time and an ETA."""
+
+    def __init__(self, stream=sys.stderr, width=30):
+        self.stream, self.width = stream, width
+        self.interactive = stream.isatty()
+
+    def __call__(self, done, total, seconds):
+        eta = seconds / done * (total - done) if done else 0.0
+        filled = int(self.width * done / total)
+        bar = "#" * filled + "." * (self.width - filled)
+        line = (f"lightcuts: [{bar}] {done}/{total} tiles, {seconds:.1f} s, "
+                f"ETA {eta:.1f} s")
+        # A terminal gets one line rewritten in place; a log gets every 10% as its own line.
+        if self.interactive:
+            self.stream.write("\r" + line + ("\n" if done == total else ""))
+        elif done == total or done % max(1, total // 10) == 0:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+
+def _render_files(bpy, scene, out: Path, png: Path, report: Path, args) -> int:
     from .engine import LightcutsRenderEngine
 
     settings = scene.render.image_settings
@@ -233,6 +255,7 @@ def _render_files(bpy, scene, out: Path, png: Path, args) -> int:
     try:
         scene.render.filepath = tmp_exr
         LightcutsRenderEngine.last_stats = LightcutsRenderEngine.last_error = None
+        LightcutsRenderEngine.progress = ProgressBar()
         try:
             bpy.ops.render.render(write_still=True, scene=scene.name)
         except RuntimeError as e:
@@ -249,18 +272,22 @@ def _render_files(bpy, scene, out: Path, png: Path, args) -> int:
         settings.file_format = "PNG"
         settings.color_depth = "8"
         bpy.data.images["Render Result"].save_render(tmp_png, scene=scene)
+        tmp_json = tmp_exr[:-4] + ".json"
+        with open(tmp_json, "w") as f:
+            json.dump(LightcutsRenderEngine.last_report, f, indent=2)
         os.replace(tmp_exr, out)
         os.replace(tmp_png, png)
+        os.replace(tmp_json, report)
     finally:
-        for tmp in (tmp_exr, tmp_png):
+        LightcutsRenderEngine.progress = None
+        for tmp in (tmp_exr, tmp_png, tmp_exr[:-4] + ".json"):
             if os.path.exists(tmp):
                 os.unlink(tmp)
     secs = stats["seconds"]["total"]
-    print(f"lightcuts: wrote {out} and {png} ({stats['pixels']} pixels, {secs:.2f} s, "
-          f"Embree {stats['embree_seconds']:.2f} s)")
+    print(f"lightcuts: wrote {out}, {png} and {report.name} ({stats['pixels']} pixels, "
+          f"{secs:.2f} s, Embree {stats['embree_seconds']:.2f} s)")
     for w in stats.get("warnings", []):
         print(f"lightcuts: warning: {w}")
-    print("lightcuts: stats " + json.dumps({k: v for k, v in stats.items() if k != "warnings"}))
     return 0
 
 

@@ -1,9 +1,12 @@
 """The RenderEngine: a thin facade. Export the depsgraph, run the core, write the passes."""
 
+import time
+
 import bpy
 import numpy as np
 
 from .core.render import PASSES, render
+from .core.report import render_report
 from .export import ExportError, export_scene
 from .properties import render_settings
 
@@ -20,8 +23,11 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
     last_scene = None
     last_stats = None
     last_error = None
+    last_report = None
     # Set by the command line's `tree`: export through the render depsgraph, then stop.
     export_only = False
+    # Set by the command line: called as progress(done, total, seconds) after every tile.
+    progress = None
 
     def __init__(self, *args, **kwargs):
         # Blender 4.4+: a RenderEngine that defines __init__ must pass everything on.
@@ -48,23 +54,47 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
         if type(self).export_only:
             type(self).last_stats = {"warnings": warnings}
             return
-        output = render(core_scene, settings)
-        output.stats["warnings"] = warnings
-        type(self).last_stats = output.stats
 
         width, height = (int(v) for v in core_scene.resolution)
         result = self.begin_result(0, 0, width, height, layer=depsgraph.view_layer.name)
         rw, rh = result.resolution_x, result.resolution_y
         passes = {p.name: p for p in result.layers[0].passes}
+        if (rh, rw) != tuple(int(v) for v in core_scene.crop_size[::-1]):
+            self.report({"ERROR"}, f"Lightcuts: internal error, render region {rw}x{rh} is not "
+                        f"the exported crop {core_scene.crop_size}")
+            self.end_result(result)
+            return
+        t0 = time.perf_counter()
+
+        def rect(image):
+            # Core images are top-down rows; Blender's rect is bottom-up.
+            return np.ascontiguousarray(image.reshape(rh, rw, -1)[::-1].reshape(rw * rh, -1),
+                                        np.float32)
+
+        def on_tile(done, total, tile, images, stats):
+            # Show the image as it grows: Combined after every tile.
+            passes["Combined"].rect = rect(images["Combined"])
+            self.update_result(result)
+            self.update_progress(done / total)
+            cuts = images["Cut Size"][:, 0]
+            cuts = cuts[cuts > 0]
+            line = f"Lightcuts | Tile {done}/{total}"
+            if len(cuts):
+                line += f" | mean cut {cuts.mean():.0f}"
+            self.update_stats("", line + f" | {time.perf_counter() - t0:.1f} s")
+            if type(self).progress is not None:
+                type(self).progress(done, total, time.perf_counter() - t0)
+
+        output = render(core_scene, settings, on_tile=on_tile, should_stop=self.test_break)
+        output.stats["warnings"] = warnings
+        type(self).last_stats = output.stats
+        type(self).last_report = render_report(output.stats, settings, warnings, {
+            "blender": bpy.app.version_string, "scene": scene.name,
+            "frame": scene.frame_current, "resolution": [width, height],
+            "crop": [int(v) for v in core_scene.crop]})
         for name, image in output.passes.items():
-            if name not in passes:
-                continue
-            if image.shape[:2] != (rh, rw):
-                self.report({"ERROR"}, f"Lightcuts: internal error, pass {name} is "
-                            f"{image.shape[1]}x{image.shape[0]}, result is {rw}x{rh}")
-                break
-            # Core images are top-down; Blender's rect is bottom-up.
-            passes[name].rect = np.ascontiguousarray(image[::-1].reshape(rw * rh, -1))
+            if name in passes:
+                passes[name].rect = rect(image)
         self.end_result(result)
         st = output.stats
         line = f"Lightcuts | {st['seconds']['total']:.2f} s"

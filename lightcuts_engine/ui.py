@@ -51,6 +51,7 @@ class LIGHTCUTS_PT_integrator(bpy.types.Panel):
         col.prop(settings, "max_cut")
         col.prop(settings, "heatmap_scale")
         layout.prop(settings, "seed")
+        layout.operator("lightcuts.render_report", icon="TEXT")
 
 
 class LIGHTCUTS_PT_lights(bpy.types.Panel):

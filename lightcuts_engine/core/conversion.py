@@ -23,6 +23,8 @@ from .scene import ELLIPSE, SUN, Scene
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 _R2 = (0.7548776662466927, 0.5698402909980532)  # Roberts' R2 sequence constants
+# Most samples an area light gets from the per-m² density (a per-light override may ask more).
+MAX_AUTO_AREA_SAMPLES = 1 << 16
 
 
 def r2_points(count, rng):
@@ -58,9 +60,14 @@ def directional_set(travel, irradiance, source):
 
 
 def area_light_counts(scene: Scene, per_m2: float, minimum: int) -> np.ndarray:
-    """Samples per area light: its override, else max(minimum, per_m2 x area)."""
+    """Samples per area light: its override, else max(minimum, per_m2 x area), at most
+    MAX_AUTO_AREA_SAMPLES."""
     area = area_light_areas(scene)
-    auto = np.maximum(minimum, np.ceil(per_m2 * area)).astype(np.int64)
+    # The density is per m², an absolute unit: without a cap, the same scene modelled at 1e5
+    # scale asked for 3.2e11 samples for a 0.5 m² light (a 2.3 TiB allocation, measured).
+    # Capped in float, before the int cast (which would wrap for areas past ~1e17).
+    auto = np.minimum(np.maximum(minimum, np.ceil(per_m2 * area)),
+                      MAX_AUTO_AREA_SAMPLES).astype(np.int64)
     return np.where(scene.area_samples > 0, scene.area_samples, auto)
 
 
@@ -129,7 +136,8 @@ def emissive_lights(scene: Scene, budget=4096, seed=0) -> LightSet | None:
     # ray from a receiver that sees the face at a grazing angle ends (1e-4 relative) short of the
     # light along the ray but only ~1e-4 x cos from the plane, and float32 intersection then
     # reports the emitter's own face as the occluder (measured: grazing-lit floor rendered black).
-    lift = (shadow_ray_offset(pos) * 4.0)[:, None] * n
+    # (The offset's floor is the emitting triangle's magnitude: see shadow_ray_offset.)
+    lift = (shadow_ray_offset(pos, np.abs(v).max(axis=(1, 2))) * 4.0)[:, None] * n
     return oriented_set(np.concatenate([pos + lift, pos - lift]), np.concatenate([n, -n]),
                         np.concatenate([inten, inten]), np.concatenate([src, src]))
 

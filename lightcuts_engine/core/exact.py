@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .raytracer import shadow_ray_offset, shadow_rays
+from .raytracer import shadow_rays
 from .shading import bsdf_cos
 
 PAIRS_PER_BATCH = 1 << 20
@@ -21,7 +21,7 @@ def exact_direct(points, light_sets, tracer):
     stats = {"shadow_rays": 0}
     if n == 0:
         return out, stats
-    offset = shadow_ray_offset(points.position)
+    offset = points.ray_offset
     for lights in light_sets.values():
         per_batch = max(1, PAIRS_PER_BATCH // n)
         for start in range(0, len(lights), per_batch):

@@ -24,7 +24,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from . import bounds
-from .raytracer import shadow_ray_offset, shadow_rays
+from .raytracer import shadow_rays
 from .shading import bsdf_cos
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
@@ -235,7 +235,7 @@ def lightcuts_direct(points, forest, tracer, epsilon=0.02, max_cut=1000, threads
     stats = {"shadow_rays": 0}
     if n == 0 or forest is None:
         return out, cut, ratio, stats
-    offset = shadow_ray_offset(points.position)
+    offset = points.ray_offset
     # Tile so entries (points x expected cut) stay bounded in memory, and so there are enough
     # tiles to keep every thread busy.
     expected = min(max_cut, len(forest.rep))
@@ -265,7 +265,7 @@ def reference_cut(forest, points, i, tracer, epsilon=0.02, max_cut=1000):
     of largest bound until it is <= epsilon x total or the cut has max_cut nodes.
     Slow (Python per refinement); for tests and benchmarks only. Returns (rgb, cut size)."""
     one = np.array([i])
-    offset = shadow_ray_offset(points.position)
+    offset = points.ray_offset
 
     def evaluate(nodes, u=None):
         nodes = np.asarray(nodes)

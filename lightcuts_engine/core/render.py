@@ -96,7 +96,19 @@ class RenderOutput:
     stats: dict = field(default_factory=dict)
 
 
-def render(scene: Scene, settings: RenderSettings | None = None) -> RenderOutput:
+def tiles_of(scene: Scene, size: int):
+    """Tiles (x0, y0, w, h) of the crop in image coordinates (row 0 = top), top row first."""
+    w, h = scene.crop_size
+    return [(x, y, min(size, w - x), min(size, h - y))
+            for y in range(0, h, size) for x in range(0, w, size)]
+
+
+def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
+           should_stop=None, tile_size: int = 64) -> RenderOutput:
+    """Render the scene's crop. Work goes tile by tile (rows top-down); after each tile
+    on_tile(done, total, (x0, y0, w, h), images, stats) is called with the images filled so far,
+    and should_stop() is polled: when it returns True the finished tiles are kept, the rest stay
+    empty (background), and stats["cancelled"] is True."""
     settings = settings or RenderSettings()
     stats = {"seconds": {}}
     clock = time.perf_counter()
@@ -108,15 +120,12 @@ def render(scene: Scene, settings: RenderSettings | None = None) -> RenderOutput
         clock = now
 
     w, h = scene.crop_size
+    n = w * h
+    x0c, y0c, x1c, y1c = (int(v) for v in scene.crop)
     tracer = RayTracer(scene.vertices, scene.triangles)
     lap("embree_build")
 
-    origins, dirs, tmax, depth_per_t = generate_rays(scene)
-    prim, t, u, v = tracer.intersect(origins, dirs, tmax)
-    hit = np.nonzero(prim >= 0)[0]
-    points = shading_points(scene, hit, prim[hit], u[hit], v[hit], origins[hit], dirs[hit])
-    lap("camera_rays")
-
+    # --- lights: the same for every tile ------------------------------------------------
     light_sets = direct_light_sets(scene, settings)
     lap("light_conversion")
     if settings.indirect and settings.max_bounces > 0 and settings.vpl_count > 0:
@@ -127,73 +136,98 @@ def render(scene: Scene, settings: RenderSettings | None = None) -> RenderOutput
             light_sets["vpl"] = vpls
         lap("vpl_tracing")
     stats["lights"] = {kind: len(s) for kind, s in light_sets.items()}
-
-    n_hit = len(hit)
-    cut_size, bound_ratio = np.zeros(n_hit), np.zeros(n_hit)
-    indirect = np.zeros((n_hit, 3))
     direct_sets = {k: v for k, v in light_sets.items() if k != "vpl"}
-    if settings.integrator == "exact":
-        direct, istats = exact_direct(points, direct_sets, tracer)
-        if "vpl" in light_sets:
-            indirect, vs = exact_direct(points, {"vpl": light_sets["vpl"]}, tracer)
-            istats["shadow_rays"] += vs["shadow_rays"]
-    else:
+    forest = None
+    if settings.integrator == "lightcuts":
         lo, hi = scene.bounds
         forest = build_forest(light_sets, float(np.linalg.norm(hi - lo)), settings.seed)
         lap("light_trees")
         if forest is not None:
             stats["trees"] = {k: {"nodes": len(t), "build_seconds": t.build_seconds}
                               for k, t in forest.trees.items()}
-        max_cut = settings.max_cut if settings.max_cut > 0 else np.iinfo(np.int64).max
-        total, cut_size, bound_ratio, istats = lightcuts_direct(
-            points, forest, tracer, settings.epsilon, max_cut, settings.thread_count,
-            indirect_out=indirect)
-        direct = total - indirect
-        if n_hit:
-            stats["cut_mean"] = float(cut_size.mean())
-            stats["cut_p99"] = float(np.percentile(cut_size, 99))
-            stats["cut_max"] = int(cut_size.max())
-    stats.update(istats)
-    stats["shadow_rays_per_pixel"] = stats["shadow_rays"] / max(1, w * h)
-    lap("cuts" if settings.integrator == "lightcuts" else "exact")
-    if "vpl" in light_sets and n_hit:
-        stats["vpl_clamp_energy_removed"] = clamp_loss(points, light_sets["vpl"], tracer,
+    max_cut = settings.max_cut if settings.max_cut > 0 else np.iinfo(np.int64).max
+
+    # --- images, filled tile by tile ----------------------------------------------------------
+    images = {"Combined": np.zeros((n, 4)), "Depth": np.full((n, 1), BACKGROUND_DEPTH),
+              "Normal": np.zeros((n, 3)), "Albedo": np.zeros((n, 3)), "Direct": np.zeros((n, 3)),
+              "Indirect": np.zeros((n, 3)), "Cut Size": np.zeros((n, 1)),
+              "Cut Heatmap": np.zeros((n, 3)), "Error Bound": np.zeros((n, 1))}
+    if not scene.film_transparent:
+        images["Combined"][:, :3] = scene.world_color
+        images["Combined"][:, 3] = 1.0
+    stats["shadow_rays"] = 0
+    hits_total, cut_sizes, clamp_points = 0, [], None
+    tiles = tiles_of(scene, tile_size)
+    stats["tiles"] = len(tiles)
+    stats["cancelled"] = False
+    for done, (tx, ty, tw, th) in enumerate(tiles, start=1):
+        jj, ii = np.mgrid[ty:ty + th, tx:tx + tw]
+        flat = (jj * w + ii).ravel()  # index into the crop's top-down pixel list
+        i_px = x0c + ii.ravel()  # Blender pixel coordinates (y from the bottom)
+        j_px = y1c - 1 - jj.ravel()
+        origins, dirs, tmax, depth_per_t = generate_rays(scene, i_px, j_px)
+        prim, t, u, v = tracer.intersect(origins, dirs, tmax)
+        hit = np.nonzero(prim >= 0)[0]
+        points = shading_points(scene, hit, prim[hit], u[hit], v[hit], origins[hit], dirs[hit])
+        lap("camera_rays")
+        n_hit = len(hit)
+        indirect = np.zeros((n_hit, 3))
+        if settings.integrator == "exact":
+            direct, istats = exact_direct(points, direct_sets, tracer)
+            if "vpl" in light_sets:
+                indirect, vs = exact_direct(points, {"vpl": light_sets["vpl"]}, tracer)
+                istats["shadow_rays"] += vs["shadow_rays"]
+            cut_size, bound_ratio = np.zeros(n_hit), np.zeros(n_hit)
+        else:
+            total, cut_size, bound_ratio, istats = lightcuts_direct(
+                points, forest, tracer, settings.epsilon, max_cut, settings.thread_count,
+                indirect_out=indirect)
+            direct = total - indirect
+            cut_sizes.append(cut_size)
+        stats["shadow_rays"] += istats["shadow_rays"]
+        lap("cuts" if settings.integrator == "lightcuts" else "exact")
+        if clamp_points is None and n_hit:
+            clamp_points = points
+        px, ph = flat[hit], flat[prim < 0]
+        if not scene.film_transparent and scene.world_image.size and len(ph):
+            images["Combined"][ph, :3] = lookup_environment(scene.world_image, dirs[prim < 0])
+        # Emitters are seen with their radiance (Combined = emission/background + direct +
+        # indirect).
+        emission = scene.mat_emission[scene.tri_material[prim[hit]]]
+        images["Combined"][px, :3] = emission + direct + indirect
+        images["Combined"][px, 3] = 1.0
+        images["Depth"][px, 0] = scene.camera_clip[0] + t[hit] * depth_per_t[hit]
+        images["Normal"][px] = points.normal
+        images["Albedo"][px] = points.kd
+        images["Direct"][px] = direct
+        images["Indirect"][px] = indirect
+        images["Cut Size"][px, 0] = cut_size
+        # Error Bound: the final largest node bound / the estimate. inf (a pixel lit only by
+        # bounds, with a zero estimate) is written as the largest float32: no inf in a pixel.
+        images["Error Bound"][px, 0] = np.minimum(bound_ratio, np.finfo(np.float32).max)
+        hits_total += n_hit
+        lap("passes")
+        if on_tile is not None:
+            on_tile(done, len(tiles), (tx, ty, tw, th), images, stats)
+        if should_stop is not None and done < len(tiles) and should_stop():
+            stats["cancelled"] = True
+            stats["tiles_done"] = done
+            break
+    stats["shadow_rays_per_pixel"] = stats["shadow_rays"] / max(1, n)
+    if cut_sizes:
+        cs = np.concatenate(cut_sizes)
+        if len(cs):
+            stats["cut_mean"] = float(cs.mean())
+            stats["cut_p99"] = float(np.percentile(cs, 99))
+            stats["cut_max"] = int(cs.max())
+    if "vpl" in light_sets and clamp_points is not None:
+        stats["vpl_clamp_energy_removed"] = clamp_loss(clamp_points, light_sets["vpl"], tracer,
                                                        settings.seed)
         lap("clamp_estimate")
-
-    n = w * h
-    combined = np.zeros((n, 4))
-    if not scene.film_transparent:
-        miss = np.nonzero(prim < 0)[0]
-        combined[:, :3] = scene.world_color
-        if scene.world_image.size:
-            combined[miss, :3] = lookup_environment(scene.world_image, dirs[miss])
-        combined[:, 3] = 1.0
-    # Emitters are seen with their radiance (Combined = emission/background + direct + indirect).
-    emission = scene.mat_emission[scene.tri_material[prim[hit]]] if n_hit else np.zeros((0, 3))
-    combined[hit, :3] = emission + direct + indirect
-    combined[hit, 3] = 1.0
-    depth = np.full((n, 1), BACKGROUND_DEPTH)
-    depth[hit, 0] = scene.camera_clip[0] + t[hit] * depth_per_t[hit]
-    normal = np.zeros((n, 3))
-    normal[hit] = points.normal
-    albedo = np.zeros((n, 3))
-    albedo[hit] = points.kd
-    direct_img = np.zeros((n, 3))
-    direct_img[hit] = direct
-    indirect_img = np.zeros((n, 3))
-    indirect_img[hit] = indirect
-    cut_img = np.zeros((n, 1))
-    cut_img[hit, 0] = cut_size
-    heat, heat_range = heatmap(cut_img[:, 0], settings.heatmap_scale)
+    heat, heat_range = heatmap(images["Cut Size"][:, 0], settings.heatmap_scale)
+    images["Cut Heatmap"] = heat
     stats["heatmap_range"] = {"scale": settings.heatmap_scale, "min": heat_range[0],
                               "max": heat_range[1]}
-    # Error Bound: the final largest node bound / the estimate. inf (a lit-by-bound-only,
-    # zero-estimate pixel) is written as the largest float32 so no inf reaches a pixel.
-    err = np.zeros((n, 1))
-    err[hit, 0] = np.minimum(bound_ratio, np.finfo(np.float32).max)
-    images = {"Combined": combined, "Depth": depth, "Normal": normal, "Albedo": albedo,
-              "Direct": direct_img, "Indirect": indirect_img, "Cut Size": cut_img, "Cut Heatmap": heat, "Error Bound": err}
 
     # The numerics promise: nothing non-finite reaches a pixel. A violation is a bug to fix at
     # its cause, so it is counted (tests assert 0) as well as kept out of the image.
@@ -205,7 +239,7 @@ def render(scene: Scene, settings: RenderSettings | None = None) -> RenderOutput
         img = np.where(bad, 0.0, img)
         passes[name] = img.astype(np.float32).reshape(h, w, -1)
     stats["pixels"] = n
-    stats["hits"] = int(len(hit))
+    stats["hits"] = int(hits_total)
     stats["embree_seconds"] = tracer.seconds
     stats["embree_rays"] = tracer.rays
     lap("passes")

@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .raytracer import shadow_ray_offset
 from .shading import reflect
 
 
@@ -19,6 +20,7 @@ class ShadingPoints:
     kd: np.ndarray  # (n, 3)
     ks: np.ndarray  # (n, 3)
     exponent: np.ndarray  # (n,)
+    ray_offset: np.ndarray  # (n,) origin offset of rays leaving the point (shadow_ray_offset)
 
     def __len__(self):
         return len(self.pixel)
@@ -57,5 +59,10 @@ def shading_points(scene, pixel, prim, u, v, ray_origins, ray_dirs) -> ShadingPo
     ng[flip] *= -1
     ns[flip] *= -1
     mat = scene.tri_material[prim]
+    # The offset's floor is the magnitude of the point's own triangle (what float32 rounds it
+    # at), not an absolute length: see shadow_ray_offset.
+    tri_mag = np.maximum(np.maximum(np.abs(p0).max(axis=-1), np.abs(p1).max(axis=-1)),
+                         np.abs(p2).max(axis=-1))
     return ShadingPoints(pixel, position, ns, ng, wo, reflect(wo, ns), scene.mat_diffuse[mat],
-                         scene.mat_specular[mat], scene.mat_exponent[mat])
+                         scene.mat_specular[mat], scene.mat_exponent[mat],
+                         shadow_ray_offset(position, tri_mag))

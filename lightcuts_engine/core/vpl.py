@@ -135,8 +135,9 @@ def trace_vpls(scene, light_sets, tracer, count=100_000, max_bounces=2, clamp=0.
             p = power[pick[sel]]
             flux[sel] = p * (total / np.maximum(p @ LUMINANCE, 1e-300))[:, None] * wgt[:, None]
         pid = emitted + np.arange(batch)
-        # Oriented emitters sit on surfaces: start their particles just off them.
-        origins = origins + dirs * shadow_ray_offset(origins)[:, None]
+        # Oriented emitters sit on surfaces: start their particles just off them (the surface is
+        # unknown here: the floor is the whole geometry's magnitude, see shadow_ray_offset).
+        origins = origins + dirs * shadow_ray_offset(origins, tracer.magnitude)[:, None]
         alive = np.ones(batch, bool)
         for bounce in range(max_bounces):
             idx = np.nonzero(alive)[0]
@@ -162,7 +163,7 @@ def trace_vpls(scene, light_sets, tracer, count=100_000, max_bounces=2, clamp=0.
             cont = idx[go & dep]
             flux[cont] *= (kd[go & dep] / q[go & dep][:, None])
             origins[cont] = sp.position[go & dep] + sp.geo_normal[go & dep] * \
-                shadow_ray_offset(sp.position[go & dep])[:, None]
+                sp.ray_offset[go & dep][:, None]
             dirs[cont] = cosine_directions(sp.normal[go & dep], rng.random((len(cont), 2)))
             # A diffuse direction below the geometric surface (shading-normal tilt) is lost.
             below = np.einsum("ij,ij->i", dirs[cont], sp.geo_normal[go & dep]) <= 0
@@ -184,7 +185,7 @@ def trace_vpls(scene, light_sets, tracer, count=100_000, max_bounces=2, clamp=0.
     return vpls, stats
 
 
-def clamp_loss(points, vpls, tracer, seed=0, samples=64):
+def clamp_loss(points, vpls, tracer, seed=0, samples=32):
     """Fraction of the indirect light the VPL clamp removes, estimated with the exact sum over all
     VPLs (with visibility) at `samples` random shading points: (unclamped - clamped) / unclamped.
     """

@@ -78,6 +78,11 @@ def test_every_registered_pass_is_in_the_exr_with_sane_values(addon, tmp_path):
     # point under the image centre (camera looks at the floor at 55 degrees from vertical).
     stats = LightcutsRenderEngine.last_stats
     assert stats["nonfinite_values"] == 0
+    # The Render Report operator puts the last render's report into a Text block.
+    assert bpy.ops.lightcuts.render_report() == {"FINISHED"}
+    import json
+    report = json.loads(bpy.data.texts["Lightcuts Report"].as_string())
+    assert report["pixels"] == 48 * 36 and report["tiles"] >= 1 and not report["cancelled"]
 
 
 def test_border_render_equals_the_same_pixels_of_the_full_render(addon, tmp_path):

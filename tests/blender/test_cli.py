@@ -1,4 +1,5 @@
 """The command line: a successful render, and every error case ends in one line and exit 2."""
+import json
 import os
 import subprocess
 import sys
@@ -44,19 +45,25 @@ def blend_file(tmp_path_factory):
 def test_render_blend_writes_exr_and_png(blend_file, tmp_path):
     out = tmp_path / "out.exr"
     proc = run_cli("render", blend_file, "-o", out, "--resolution", "40x30", "--frame", "1",
-                   "--set", "integrator=exact", "--set", "seed=3")
+                   "--set", "integrator=exact", "--set", "seed=3", "--set", "indirect=false")
     assert proc.returncode == 0, proc.stderr
     img = scenes.read_exr(out)
     assert img["Combined"].shape == (30, 40, 4)
     assert {"Depth", "Normal", "Albedo", "Direct"} <= set(img)
     assert out.with_suffix(".png").stat().st_size > 0
+    report = json.loads(out.with_suffix(".json").read_text())
+    assert report["settings"]["seed"] == 3 and report["settings"]["integrator"] == "exact"
+    assert report["pixels"] == 1200 and report["lights"] == {"omni": 1}
+    assert {"light_conversion", "exact", "total"} <= set(report["seconds"])
+    assert "tiles" in proc.stderr and "ETA" in proc.stderr  # the progress bar
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".lightcuts-")]
     # Never overwrite without --overwrite: the file stays byte-identical.
     before = out.read_bytes()
     proc = run_cli("render", blend_file, "-o", out, "--resolution", "40x30")
     assert_usage_error(proc, "exists", "--overwrite")
     assert out.read_bytes() == before
-    proc = run_cli("render", blend_file, "-o", out, "--resolution", "20x10", "--overwrite")
+    proc = run_cli("render", blend_file, "-o", out, "--resolution", "20x10", "--overwrite",
+                   "--set", "vpl_count=500")
     assert proc.returncode == 0, proc.stderr
     assert scenes.read_exr(out)["Combined"].shape == (10, 20, 4)
 

@@ -150,6 +150,13 @@ def test_direct_light_matches_cycles(addon, tmp_path, case):
 def cornell_scene(resolution=32, vpls=30000):
     scene = scenes.empty_scene()
     bpy.ops.wm.obj_import(filepath=str(CORNELL), up_axis="Y", forward_axis="NEGATIVE_Z")
+    # Blender 4.2's OBJ importer puts MTL Ke into Emission Color but leaves Emission Strength 0
+    # (5.x normalises the colour and sets the strength): give the light its Ke as radiance.
+    for mat in bpy.data.materials:
+        node = mat.node_tree.nodes.get("Principled BSDF") if mat.node_tree else None
+        if node is not None and node.inputs["Emission Strength"].default_value == 0.0 \
+                and max(node.inputs["Emission Color"].default_value[:3]) > 0.0:
+            node.inputs["Emission Strength"].default_value = 1.0
     scene.render.resolution_x = scene.render.resolution_y = resolution
     scenes.add_camera(location=(0, -3.9, 1.0), rotation=(math.radians(90), 0, 0), lens=38.0)
     scene.lightcuts.vpl_count = vpls
@@ -169,6 +176,7 @@ def test_cornell_box_global_illumination_matches_cycles(addon, tmp_path, bounces
     print(f"cornell {bounces} bounce(s): image mean {mean_ours:.4f} vs Cycles {mean_ref:.4f} "
           f"({100 * (mean_ours / mean_ref - 1):+.1f}%), mean relative difference "
           f"{100 * per_pixel:.1f}% per pixel, {100 * on_bins:.1f}% on 4x4 bins")
+    assert mean_ref > 0.01 and (ref[..., :3].mean(axis=-1) > 0).mean() > 0.5  # the box is lit
     assert abs(mean_ours - mean_ref) <= 0.10 * mean_ref
     if bounces == 1:
         assert on_bins <= 0.05
