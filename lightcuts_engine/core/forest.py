@@ -39,6 +39,34 @@ class Forest:
     def __len__(self):
         return len(self.rep)
 
+    def intervals(self):
+        """DFS intervals (tin, tout) of every node: u is an ancestor of v (or v itself) iff
+        tin[u] <= tin[v] < tout[u]. Computed once, one vectorised step per tree level (children
+        are created before their parents, so levels come from the roots down)."""
+        if getattr(self, "_intervals", None) is None:
+            m = len(self.rep)
+            depth = np.full(m, -1, np.int64)
+            level, d, levels = self.roots.copy(), 0, []
+            while len(level):
+                depth[level] = d
+                levels.append(level)
+                inner = level[self.left[level] >= 0]
+                level = np.concatenate([self.left[inner], self.right[inner]])
+                d += 1
+            size = np.ones(m, np.int64)
+            for level in reversed(levels):
+                inner = level[self.left[level] >= 0]
+                size[inner] = 1 + size[self.left[inner]] + size[self.right[inner]]
+            tin = np.zeros(m, np.int64)
+            offsets = np.concatenate([[0], np.cumsum(size[self.roots])[:-1]])
+            tin[self.roots] = offsets
+            for level in levels:
+                inner = level[self.left[level] >= 0]
+                tin[self.left[inner]] = tin[inner] + 1
+                tin[self.right[inner]] = tin[inner] + 1 + size[self.left[inner]]
+            self._intervals = (tin, tin + size)
+        return self._intervals
+
     @property
     def indirect_ids(self):
         """Indices (into names) of the sets that carry indirect light."""

@@ -80,11 +80,17 @@ def node_bounds(forest, node, points, pidx):
     return out
 
 
-def rep_contributions(forest, light, points, pidx, offset, tracer):
+def rep_contributions(forest, light, points, pidx, offset, tracer, known=None):
     """Unit contribution u (k, 3) of global lights `light` at points `pidx`: G x material x V.
-    A node's estimate is u x its intensity. All shadow rays go to Embree in one call."""
+    A node's estimate is u x its intensity. All shadow rays go to Embree in one call.
+
+    known (k,) int8, optional: visibility already known (1 visible, 0 occluded, -1 unknown);
+    only unknown pairs with a non-zero contribution are shadow-tested (reconstruction cuts).
+    Returns (u, shadow rays traced, vis): vis is 1/0 for tested or known pairs, -1 where the
+    unshadowed contribution is 0 (visibility never mattered)."""
     k = len(light)
     u = np.zeros((k, 3))
+    vis = np.full(k, -1, np.int8)
     rays_o, rays_d, rays_t, rows = [], [], [], []
     for name in forest.names:
         lights = forest.light_sets[name]
@@ -98,8 +104,13 @@ def rep_contributions(forest, light, points, pidx, offset, tracer):
                                        points.normal[pi], points.refl[pi], wi)
         live = val.max(axis=1) > 0.0
         sel, pi, wi, dist, val = sel[live], pi[live], wi[live], dist[live], val[live]
-        o, t = shadow_rays(points.position[pi], points.geo_normal[pi], wi, dist, offset[pi])
         u[sel] = val
+        if known is not None:
+            kv = known[sel]
+            vis[sel] = kv
+            test = kv < 0
+            sel, pi, wi, dist = sel[test], pi[test], wi[test], dist[test]
+        o, t = shadow_rays(points.position[pi], points.geo_normal[pi], wi, dist, offset[pi])
         rays_o.append(o), rays_d.append(wi), rays_t.append(t), rows.append(sel)
     n_rays = 0
     if rows:
@@ -107,8 +118,9 @@ def rep_contributions(forest, light, points, pidx, offset, tracer):
         n_rays = len(rows)
         blocked = tracer.occluded(np.concatenate(rays_o), np.concatenate(rays_d),
                                   np.concatenate(rays_t))
-        u[rows[blocked]] = 0.0
-    return u, n_rays
+        vis[rows] = np.where(blocked, 0, 1)
+    u[vis == 0] = 0.0
+    return u, n_rays, vis
 
 
 def _rank_within(group, key):
@@ -128,47 +140,51 @@ class _Entries:
     entry is overwritten by its left child and the right child is appended (no per-round copies
     of the whole cut)."""
 
-    def __init__(self, p, node, u, b):
+    FIELDS = ("p", "node", "u", "b", "v")
+
+    def __init__(self, p, node, u, b, v):
         self.n = len(p)
         cap = max(16, 2 * self.n)
-        self.p = np.empty(cap, np.int64)
-        self.node = np.empty(cap, np.int64)
-        self.u = np.empty((cap, 3))
-        self.b = np.empty(cap)
-        self.p[:self.n], self.node[:self.n], self.u[:self.n], self.b[:self.n] = p, node, u, b
+        for name, val in zip(self.FIELDS, (p, node, u, b, v)):
+            arr = np.empty((cap,) + np.shape(val)[1:], np.asarray(val).dtype)
+            arr[:self.n] = val
+            setattr(self, name, arr)
 
     def view(self):
         n = self.n
-        return self.p[:n], self.node[:n], self.u[:n], self.b[:n]
+        return tuple(getattr(self, name)[:n] for name in self.FIELDS)
 
-    def append(self, p, node, u, b):
-        k = len(p)
+    def append(self, *values):
+        k = len(values[0])
         if self.n + k > len(self.p):
             cap = max(int(1.5 * len(self.p)), self.n + k)
-            for name in ("p", "node", "u", "b"):
+            for name in self.FIELDS:
                 old = getattr(self, name)
                 new = np.empty((cap,) + old.shape[1:], old.dtype)
                 new[:self.n] = old[:self.n]
                 setattr(self, name, new)
         sl = slice(self.n, self.n + k)
-        self.p[sl], self.node[sl], self.u[sl], self.b[sl] = p, node, u, b
+        for name, val in zip(self.FIELDS, values):
+            getattr(self, name)[sl] = val
         self.n += k
 
 
-def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset):
-    """Lightcuts for the shading points pidx_all. Returns (rgb (n, 3), cut size (n,),
-    final max bound / estimate (n,), shadow rays)."""
+def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset, keep_cut=False):
+    """Lightcuts for the shading points pidx_all. Returns (rgb (n, 3), indirect (n, 3),
+    cut size (n,), final max bound / estimate (n,), shadow rays, final cut or None): the final
+    cut (point, node, representative visibility) when keep_cut, for reconstruction cuts."""
     n = len(pidx_all)
     # Initial cut: all roots at every point.
     p0 = np.repeat(np.arange(n), len(forest.roots))
     node0 = np.tile(forest.roots, n)
-    u0, rays = rep_contributions(forest, forest.rep[node0], points, pidx_all[p0], offset, tracer)
-    cut = _Entries(p0, node0, u0, node_bounds(forest, node0, points, pidx_all[p0]))
+    u0, rays, v0 = rep_contributions(forest, forest.rep[node0], points, pidx_all[p0], offset,
+                                     tracer)
+    cut = _Entries(p0, node0, u0, node_bounds(forest, node0, points, pidx_all[p0]), v0)
     total = _per_point(p0, u0 * forest.intensity[node0], n)
     size = np.bincount(p0, minlength=n)
     active = np.ones(n, bool)
     while True:
-        ent_p, ent_node, ent_u, ent_b = cut.view()
+        ent_p, ent_node, ent_u, ent_b, ent_v = cut.view()
         threshold = np.where(active, epsilon * _lum(total), np.inf)
         cand = np.nonzero(ent_b > threshold[ent_p])[0]
         if len(cand) == 0:
@@ -187,11 +203,12 @@ def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset):
         parent = ent_node[cand]
         child = np.concatenate([forest.left[parent], forest.right[parent]])
         child_p = np.concatenate([cp, cp])
-        parent_u = ent_u[cand]
+        parent_u, parent_v = ent_u[cand], ent_v[cand]
         child_u = np.concatenate([parent_u, parent_u])
+        child_v = np.concatenate([parent_v, parent_v])
         fresh = np.nonzero(forest.rep[child] != np.concatenate([forest.rep[parent]] * 2))[0]
-        child_u[fresh], r = rep_contributions(forest, forest.rep[child[fresh]], points,
-                                              pidx_all[child_p[fresh]], offset, tracer)
+        child_u[fresh], r, child_v[fresh] = rep_contributions(
+            forest, forest.rep[child[fresh]], points, pidx_all[child_p[fresh]], offset, tracer)
         rays += r
         child_b = node_bounds(forest, child, points, pidx_all[child_p])
         delta = child_u * forest.intensity[child]
@@ -200,8 +217,9 @@ def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset):
         size += np.bincount(cp, minlength=n)
         k = len(cand)
         ent_node[cand], ent_u[cand], ent_b[cand] = child[:k], child_u[:k], child_b[:k]
-        cut.append(cp, child[k:], child_u[k:], child_b[k:])
-    ent_p, ent_node, ent_u, ent_b = cut.view()
+        ent_v[cand] = child_v[:k]
+        cut.append(cp, child[k:], child_u[k:], child_b[k:], child_v[k:])
+    ent_p, ent_node, ent_u, ent_b, ent_v = cut.view()
     # The sum is recomputed from the final cut (not the running total) so rounding does not
     # accumulate over rounds: at epsilon = 0 the result is the exact sum to float rounding.
     est = ent_u * forest.intensity[ent_node]
@@ -212,7 +230,8 @@ def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset):
     np.maximum.at(worst, ent_p, ent_b)
     lum = _lum(total)
     ratio = np.where(lum > 0, worst / np.where(lum > 0, lum, 1.0), np.where(worst > 0, np.inf, 0))
-    return total, indirect, size, ratio, rays
+    final = (ent_p.copy(), ent_node.copy(), ent_v.copy()) if keep_cut else None
+    return total, indirect, size, ratio, rays, final
 
 
 def _per_point(p, rgb, n):
@@ -220,7 +239,7 @@ def _per_point(p, rgb, n):
 
 
 def lightcuts_direct(points, forest, tracer, epsilon=0.02, max_cut=1000, threads=1,
-                     indirect_out=None):
+                     indirect_out=None, keep_cut=False):
     """Lighting (n, 3) by lightcuts from every tree of the forest, plus per-point cut size and
     error-bound ratio. One cut covers all trees (the paper's single cut); the part from the
     indirect (VPL) tree is also written to indirect_out (n, 3) when given.
@@ -245,18 +264,23 @@ def lightcuts_direct(points, forest, tracer, epsilon=0.02, max_cut=1000, threads
 
     def work(start):
         pidx = np.arange(start, min(n, start + per_tile))
-        return pidx, _cut_tile(forest, points, pidx, tracer, epsilon, max_cut, offset)
+        return pidx, _cut_tile(forest, points, pidx, tracer, epsilon, max_cut, offset, keep_cut)
 
     if threads > 1 and len(starts) > 1:
         with ThreadPoolExecutor(max_workers=threads) as pool:
             results = list(pool.map(work, starts))
     else:
         results = [work(st) for st in starts]
-    for pidx, (rgb, ind, size, r, rays) in results:
+    cuts = []
+    for pidx, (rgb, ind, size, r, rays, final) in results:
         out[pidx], cut[pidx], ratio[pidx] = rgb, size, r
         if indirect_out is not None:
             indirect_out[pidx] = ind
         stats["shadow_rays"] += rays
+        if final is not None:
+            cuts.append((pidx[final[0]], final[1], final[2]))
+    if keep_cut:
+        stats["cut"] = tuple(np.concatenate([c[k] for c in cuts]) for k in range(3))
     return out, cut, ratio, stats
 
 
@@ -270,8 +294,8 @@ def reference_cut(forest, points, i, tracer, epsilon=0.02, max_cut=1000):
     def evaluate(nodes, u=None):
         nodes = np.asarray(nodes)
         if u is None:
-            u, _ = rep_contributions(forest, forest.rep[nodes], points, np.repeat(one, len(nodes)),
-                                     offset, tracer)
+            u, _, _ = rep_contributions(forest, forest.rep[nodes], points,
+                                        np.repeat(one, len(nodes)), offset, tracer)
         b = node_bounds(forest, nodes, points, np.repeat(one, len(nodes)))
         return u, b
 

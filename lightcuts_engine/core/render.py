@@ -18,6 +18,8 @@ from .forest import build_forest
 from .heatmap import heatmap
 from .lightcuts import lightcuts_direct
 from .raytracer import RayTracer
+from .reconstruction import reconstruct
+from .sampling import sample_offsets
 from .vpl import clamp_loss, trace_vpls
 from .scene import Scene
 from .surface import shading_points
@@ -61,6 +63,11 @@ class RenderSettings:
     max_bounces: int = 2
     vpl_count: int = 100_000
     vpl_clamp: float = 0.02  # VPL distance clamp, as a fraction of the scene diagonal
+    # Anti-aliasing (sampling.py, reconstruction.py)
+    samples: int = 1  # per pixel; 1: the pixel centre
+    filter_type: str = "blackman_harris"  # or "box"
+    filter_width: float = 1.5  # pixels
+    reconstruction: bool = True  # reconstruction cuts for all but one sample per pixel
 
     @property
     def thread_count(self) -> int:
@@ -76,6 +83,13 @@ class RenderSettings:
             raise ValueError(f"epsilon must be a finite number >= 0, not {self.epsilon}")
         if self.max_cut < 0:
             raise ValueError(f"max_cut must be >= 0 (0: no cap), not {self.max_cut}")
+        if self.filter_type not in ("blackman_harris", "box"):
+            raise ValueError(f"filter_type must be blackman_harris or box, not "
+                             f"'{self.filter_type}'")
+        if not (np.isfinite(self.filter_width) and self.filter_width > 0):
+            raise ValueError(f"filter_width must be a number > 0, not {self.filter_width}")
+        if self.samples < 1:
+            raise ValueError(f"samples must be >= 1, not {self.samples}")
         for name in ("area_min_samples", "emission_lights", "world_lights", "sun_samples",
                      "max_bounces", "vpl_count"):
             if getattr(self, name) < 0:
@@ -94,6 +108,44 @@ class RenderSettings:
 class RenderOutput:
     passes: dict
     stats: dict = field(default_factory=dict)
+
+
+def _reconstruct_tile(forest, points, hit, full, S, th, tw, anchor_cut, tracer, direct,
+                      indirect, cut_size, bound_ratio, fp, settings, max_cut):
+    """Samples other than the anchors get reconstruction cuts from the anchors of their pixel
+    and its 4 neighbours within the tile; a sample with no anchor around gets a full cut.
+    Fills direct/indirect in place; returns the shadow rays traced."""
+    anchor_of_pixel = np.full(th * tw, -1, np.int64)
+    anchor_of_pixel[hit[full] // S] = np.arange(int(full.sum()))
+    rest = np.nonzero(~full)[0]
+    pix = hit[rest] // S
+    r, c = np.divmod(pix, tw)
+    votes = [anchor_of_pixel[pix]]
+    for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+        rr, cc = r + dr, c + dc
+        ok = (rr >= 0) & (rr < th) & (cc >= 0) & (cc < tw)
+        votes.append(np.where(ok, anchor_of_pixel[np.clip(rr, 0, th - 1) * tw
+                                                  + np.clip(cc, 0, tw - 1)], -1))
+    voters = np.stack(votes, axis=1)
+    # Base cut: the pixel's own anchor, else the first neighbour that has one.
+    has = voters >= 0
+    base = np.where(has.any(axis=1), voters[np.arange(len(rest)), np.argmax(has, axis=1)], -1)
+    rays = 0
+    lone = rest[base < 0]
+    if len(lone):  # no anchor anywhere near: a full cut of its own
+        sub = points.take(lone)
+        ind = np.zeros((len(lone), 3))
+        total, cs, br, st = lightcuts_direct(sub, forest, tracer, settings.epsilon, max_cut,
+                                             settings.thread_count, indirect_out=ind)
+        direct[lone], indirect[lone] = total - ind, ind
+        rays += st["shadow_rays"]
+    ok = base >= 0
+    rec = rest[ok]
+    sub = points.take(rec)
+    rgb, ind, r2 = reconstruct(forest, sub, base[ok], voters[ok], anchor_cut, tracer,
+                               sub.ray_offset)
+    direct[rec], indirect[rec] = rgb - ind, ind
+    return rays + r2
 
 
 def tiles_of(scene: Scene, size: int):
@@ -165,46 +217,77 @@ def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
         flat = (jj * w + ii).ravel()  # index into the crop's top-down pixel list
         i_px = x0c + ii.ravel()  # Blender pixel coordinates (y from the bottom)
         j_px = y1c - 1 - jj.ravel()
-        origins, dirs, tmax, depth_per_t = generate_rays(scene, i_px, j_px)
+        S = settings.samples
+        off = sample_offsets(j_px * int(scene.resolution[0]) + i_px, S, settings.seed,
+                             settings.filter_type, settings.filter_width)
+        ns = len(flat) * S  # samples of the tile, pixel-major: sample q = pixel * S + s
+        origins, dirs, tmax, depth_per_t = generate_rays(
+            scene, np.repeat(i_px, S) + off[..., 0].ravel() - 0.5,
+            np.repeat(j_px, S) + off[..., 1].ravel() - 0.5)
         prim, t, u, v = tracer.intersect(origins, dirs, tmax)
         hit = np.nonzero(prim >= 0)[0]
         points = shading_points(scene, hit, prim[hit], u[hit], v[hit], origins[hit], dirs[hit])
         lap("camera_rays")
         n_hit = len(hit)
-        indirect = np.zeros((n_hit, 3))
+        direct, indirect = np.zeros((n_hit, 3)), np.zeros((n_hit, 3))
+        cut_size, bound_ratio = np.zeros(n_hit), np.zeros(n_hit)
+        full = np.ones(n_hit, bool)  # samples that get a full lightcut / exact sum
+        if settings.integrator == "lightcuts" and S > 1 and settings.reconstruction:
+            full = hit % S == 0  # the anchors: each pixel's first sample
+        fp = points.take(np.nonzero(full)[0])
         if settings.integrator == "exact":
-            direct, istats = exact_direct(points, direct_sets, tracer)
+            d, istats = exact_direct(fp, direct_sets, tracer)
+            direct[full] = d
             if "vpl" in light_sets:
-                indirect, vs = exact_direct(points, {"vpl": light_sets["vpl"]}, tracer)
+                ind, vs = exact_direct(fp, {"vpl": light_sets["vpl"]}, tracer)
+                indirect[full] = ind
                 istats["shadow_rays"] += vs["shadow_rays"]
-            cut_size, bound_ratio = np.zeros(n_hit), np.zeros(n_hit)
         else:
-            total, cut_size, bound_ratio, istats = lightcuts_direct(
-                points, forest, tracer, settings.epsilon, max_cut, settings.thread_count,
-                indirect_out=indirect)
-            direct = total - indirect
-            cut_sizes.append(cut_size)
+            ind = np.zeros((len(fp), 3))
+            total, cs, br, istats = lightcuts_direct(
+                fp, forest, tracer, settings.epsilon, max_cut, settings.thread_count,
+                indirect_out=ind, keep_cut=not full.all())
+            direct[full], indirect[full] = total - ind, ind
+            cut_size[full], bound_ratio[full] = cs, br
+            cut_sizes.append(cs)
+            if not full.all():
+                istats["shadow_rays"] += _reconstruct_tile(
+                    forest, points, hit, full, S, th, tw, istats.pop("cut"), tracer, direct,
+                    indirect, cut_size, bound_ratio, fp, settings, max_cut)
         stats["shadow_rays"] += istats["shadow_rays"]
         lap("cuts" if settings.integrator == "lightcuts" else "exact")
         if clamp_points is None and n_hit:
             clamp_points = points
-        px, ph = flat[hit], flat[prim < 0]
-        if not scene.film_transparent and scene.world_image.size and len(ph):
-            images["Combined"][ph, :3] = lookup_environment(scene.world_image, dirs[prim < 0])
+        # Per sample -> per pixel: the filter is importance sampled, so every sample of a
+        # pixel weighs 1 / S. Depth is the first sample's (the pixel centre when S = 1).
+        comb = np.zeros((ns, 4))
+        if not scene.film_transparent:
+            comb[:, :3] = scene.world_color
+            comb[:, 3] = 1.0
+            miss = np.nonzero(prim < 0)[0]
+            if scene.world_image.size and len(miss):
+                comb[miss, :3] = lookup_environment(scene.world_image, dirs[miss])
         # Emitters are seen with their radiance (Combined = emission/background + direct +
         # indirect).
         emission = scene.mat_emission[scene.tri_material[prim[hit]]]
-        images["Combined"][px, :3] = emission + direct + indirect
-        images["Combined"][px, 3] = 1.0
-        images["Depth"][px, 0] = scene.camera_clip[0] + t[hit] * depth_per_t[hit]
-        images["Normal"][px] = points.normal
-        images["Albedo"][px] = points.kd
-        images["Direct"][px] = direct
-        images["Indirect"][px] = indirect
-        images["Cut Size"][px, 0] = cut_size
+        comb[hit, :3] = emission + direct + indirect
+        comb[hit, 3] = 1.0
+        per_sample = {"Combined": comb}
+        for name, value in (("Normal", points.normal), ("Albedo", points.kd),
+                            ("Direct", direct), ("Indirect", indirect)):
+            arr = np.zeros((ns, value.shape[1]))
+            arr[hit] = value
+            per_sample[name] = arr
+        for name, arr in per_sample.items():
+            images[name][flat] = arr.reshape(len(flat), S, -1).mean(axis=1)
+        first = hit[hit % S == 0]
+        fi = np.nonzero(hit % S == 0)[0]
+        px = flat[first // S]
+        images["Depth"][px, 0] = scene.camera_clip[0] + t[first] * depth_per_t[first]
+        images["Cut Size"][px, 0] = cut_size[fi]
         # Error Bound: the final largest node bound / the estimate. inf (a pixel lit only by
         # bounds, with a zero estimate) is written as the largest float32: no inf in a pixel.
-        images["Error Bound"][px, 0] = np.minimum(bound_ratio, np.finfo(np.float32).max)
+        images["Error Bound"][px, 0] = np.minimum(bound_ratio[fi], np.finfo(np.float32).max)
         hits_total += n_hit
         lap("passes")
         if on_tile is not None:
@@ -214,6 +297,8 @@ def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
             stats["tiles_done"] = done
             break
     stats["shadow_rays_per_pixel"] = stats["shadow_rays"] / max(1, n)
+    stats["shadow_rays_per_sample"] = stats["shadow_rays"] / max(1, n * settings.samples)
+    stats["samples"] = settings.samples
     if cut_sizes:
         cs = np.concatenate(cut_sizes)
         if len(cs):

@@ -102,6 +102,16 @@ class Scene:
             name = (self.object_names[self.tri_object[tri[0]]]
                     if len(tri) and len(self.object_names) else "<unknown>")
             raise ValueError(f"object '{name}': vertex position is not finite (NaN or inf)")
+        # Corner normals too (they were not checked): an inf normal normalises to inf/inf = NaN,
+        # which passes surface.py's degenerate-normal fallback (NaN < 0.5 is False) and became
+        # NaN pixels (measured: every pixel of a floor; a NaN one fell back silently instead).
+        cn = self.corner_normals
+        bad = ~np.isfinite(cn).reshape(len(cn), -1).all(axis=1)
+        if bad.any():
+            ti = int(np.argmax(bad))
+            name = (self.object_names[self.tri_object[ti]]
+                    if ti < len(self.tri_object) and len(self.object_names) else "<unknown>")
+            raise ValueError(f"object '{name}': normal is not finite (NaN or inf)")
         if len(self.light_angle) != len(self.light_type):
             self.light_angle = np.zeros(len(self.light_type))
         for key in ("light_position", "light_direction", "light_color",

@@ -170,7 +170,10 @@ def trace_vpls(scene, light_sets, tracer, count=100_000, max_bounces=2, clamp=0.
             alive[cont[~below]] = True
         emitted += batch
         kept = sum(len(p) for p in pos_l)
-        batch = max(1024, int(1.2 * (count - kept) * emitted / max(kept, 1)))
+        # At most 4 x count a batch: when (almost) no particle hits anything (geometry that rays
+        # never hit, e.g. only zero-area triangles), kept ~ 0 made this emitted x count = 1e10
+        # particles (an 89 GiB allocation, measured); the 50 x count budget still ends the loop.
+        batch = min(max(1024, int(1.2 * (count - kept) * emitted / max(kept, 1))), 4 * count)
     if kept == 0:
         return None, stats
     order = np.argsort(np.concatenate(pid_l), kind="stable")[:count]

@@ -1,0 +1,91 @@
+"""Reconstruction cuts (Walter et al. 2005, sec. 5): cheap lightcuts for anti-aliasing samples.
+
+Full lightcuts are computed at a sparse set of *anchor* samples (one per pixel). Every other
+sample gets a cut at least as fine as each of its voters' (the anchors of its pixel and of the 4
+neighbouring pixels): for every light, the deepest cluster that covers it in any voter's cut --
+the common refinement of their cuts, itself a cut. Each cluster is evaluated at the sample's own
+point with its representative (material and geometric terms are exact for the sample).
+Visibility is where the saving is: the voters report what their shadow rays found for the same
+representative light; when at least `min_votes` of them know and all agree (all visible, or all
+occluded) the sample takes that visibility without a shadow ray; where they disagree (a shadow
+boundary) or too few know, it traces one.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .lightcuts import rep_contributions
+
+NO_VOTE = -2
+
+
+def reconstruct(forest, points, base_anchor, voters, anchor_cut, tracer, offset, min_votes=1):
+    """Lighting of sample shading points from their anchors' cuts.
+
+    points: ShadingPoints of the samples (k); base_anchor (k,): index of the anchor whose cut is
+    reused (>= 0); voters (k, m): anchors whose visibility votes count (-1: none);
+    anchor_cut: (anchor (E,), node (E,), vis (E,)) final cuts of the anchors, vis 1 visible,
+    0 occluded, -1 never tested. Returns (rgb (k, 3), indirect (k, 3), shadow rays)."""
+    k = len(base_anchor)
+    rgb, ind = np.zeros((k, 3)), np.zeros((k, 3))
+    if k == 0:
+        return rgb, ind, 0
+    a_p, a_node, a_vis = anchor_cut
+    order = np.argsort(a_p, kind="stable")
+    a_p, a_node, a_vis = a_p[order], a_node[order], a_vis[order]
+    n_anchor = int(max(a_p.max(initial=-1), base_anchor.max(), voters.max(initial=-1))) + 1
+    counts = np.bincount(a_p, minlength=n_anchor)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    # Pairs (sample, node) from every voter's cut ...
+    samp_l, node_l = [], []
+    for j in range(voters.shape[1]):
+        a = voters[:, j]
+        s_idx = np.nonzero(a >= 0)[0]
+        cnt = counts[a[s_idx]]
+        first = np.repeat(starts[a[s_idx]], cnt)
+        within = np.arange(cnt.sum()) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        samp_l.append(np.repeat(s_idx, cnt))
+        node_l.append(a_node[first + within])
+    samp, node = np.concatenate(samp_l), np.concatenate(node_l)
+    # ... reduced to their common refinement: sorted by (sample, DFS entry), a node whose next
+    # node (same sample) lies inside its interval is an ancestor of it and is dropped.
+    tin, tout = forest.intervals()
+    key = np.unique(samp * len(tin) + tin[node])
+    samp, t_node = np.divmod(key, len(tin))
+    node_of_tin = np.empty(len(tin), np.int64)
+    node_of_tin[tin] = np.arange(len(tin))
+    node = node_of_tin[t_node]
+    nxt_same = np.r_[samp[1:] == samp[:-1], False]
+    nxt_tin = np.r_[t_node[1:], 0]
+    keep = ~(nxt_same & (nxt_tin < tout[node]))
+    samp, node = samp[keep], node[keep]
+    rep = forest.rep[node]
+    # Votes: anchor x representative -> visibility (a representative is in a cut at most once).
+    n_lights = int(forest.rep.max()) + 1
+    keys = a_p * n_lights + forest.rep[a_node]
+    korder = np.argsort(keys, kind="stable")
+    keys, kvis = keys[korder], a_vis[korder]
+    known = np.full(len(samp), NO_VOTE, np.int8)
+    n_votes = np.zeros(len(samp), np.int64)
+    for j in range(voters.shape[1]):
+        nb = voters[samp, j]
+        key = np.where(nb >= 0, nb, 0) * n_lights + rep
+        pos = np.minimum(np.searchsorted(keys, key), len(keys) - 1)
+        found = (nb >= 0) & (keys[pos] == key)
+        v = np.where(found, kvis[pos], -1)
+        has = v >= 0
+        n_votes += has
+        first_vote = has & (known == NO_VOTE)
+        known[first_vote] = v[first_vote]
+        known[has & ~first_vote & (known != v)] = -1  # disagreement: trace a shadow ray
+    known[known == NO_VOTE] = -1  # nobody knows: trace
+    known[n_votes < min_votes] = -1  # one opinion is not a consensus: trace
+    u, rays, _ = rep_contributions(forest, rep, points, samp, offset, tracer, known=known)
+    est = u * forest.intensity[node]
+    for c in range(3):
+        rgb[:, c] = np.bincount(samp, est[:, c], k)
+    indirect = np.isin(forest.node_set[node], forest.indirect_ids)
+    if indirect.any():
+        for c in range(3):
+            ind[:, c] = np.bincount(samp[indirect], est[indirect, c], k)
+    return rgb, ind, rays
