@@ -31,6 +31,21 @@ class LightcutsSceneSettings(bpy.types.PropertyGroup):
     seed: IntProperty(
         name="Seed", description="Seed of every random choice; same scene and seed give the "
         "same image, bit for bit", default=0, min=0)
+    # Anti-aliasing
+    samples: IntProperty(
+        name="Samples", description="Samples per pixel (1: the pixel centre, no anti-aliasing)",
+        default=1, min=1, soft_max=64)
+    filter_type: EnumProperty(
+        name="Pixel Filter", description="Pixel filter of the samples (importance sampled)",
+        items=[("BLACKMAN_HARRIS", "Blackman-Harris", "Smooth, like Cycles' default"),
+               ("BOX", "Box", "Each sample counts only inside its pixel")],
+        default="BLACKMAN_HARRIS")
+    filter_width: FloatProperty(
+        name="Filter Width", description="Width of the pixel filter, in pixels", default=1.5,
+        min=0.01, soft_max=3.0, subtype="PIXEL")
+    reconstruction: BoolProperty(
+        name="Reconstruction Cuts", description="One full lightcut per pixel; the other samples "
+        "reuse their neighbours' cuts and shadow-test only where those disagree", default=True)
     # Light conversion
     area_density: FloatProperty(
         name="Area Samples / m²", description="Point samples per square metre of area light "
@@ -82,7 +97,9 @@ def render_settings(props, render=None) -> RenderSettings:
         area_density=props.area_density, area_min_samples=props.area_min_samples,
         emission_lights=props.emission_lights, world_lights=props.world_lights,
         sun_samples=props.sun_samples, indirect=props.indirect, max_bounces=props.max_bounces,
-        vpl_count=props.vpl_count, vpl_clamp=props.vpl_clamp)
+        vpl_count=props.vpl_count, vpl_clamp=props.vpl_clamp, samples=props.samples,
+        filter_type=props.filter_type.lower(), filter_width=props.filter_width,
+        reconstruction=props.reconstruction)
 
 
 classes = (LightcutsSceneSettings, LightcutsLightSettings)

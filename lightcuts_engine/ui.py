@@ -54,6 +54,26 @@ class LIGHTCUTS_PT_integrator(bpy.types.Panel):
         layout.operator("lightcuts.render_report", icon="TEXT")
 
 
+class LIGHTCUTS_PT_sampling(bpy.types.Panel):
+    bl_label = "Sampling"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "render"
+    bl_parent_id = "LIGHTCUTS_PT_integrator"
+    COMPAT_ENGINES = {ENGINE}
+
+    @classmethod
+    def poll(cls, context):
+        return context.engine in cls.COMPAT_ENGINES
+
+    def draw(self, context):
+        settings = context.scene.lightcuts
+        layout = self.layout
+        layout.use_property_split = True
+        for name in ("samples", "filter_type", "filter_width", "reconstruction"):
+            layout.prop(settings, name)
+
+
 class LIGHTCUTS_PT_lights(bpy.types.Panel):
     bl_label = "Light Conversion"
     bl_space_type = "PROPERTIES"
@@ -118,8 +138,8 @@ class LIGHTCUTS_PT_light(bpy.types.Panel):
         layout.prop(context.light.lightcuts, "samples")
 
 
-classes = (LIGHTCUTS_PT_integrator, LIGHTCUTS_PT_lights, LIGHTCUTS_PT_indirect,
-           LIGHTCUTS_PT_light)
+classes = (LIGHTCUTS_PT_integrator, LIGHTCUTS_PT_sampling, LIGHTCUTS_PT_lights,
+           LIGHTCUTS_PT_indirect, LIGHTCUTS_PT_light)
 
 
 def register():

@@ -1,12 +1,12 @@
 """Reconstruction cuts (Walter et al. 2005, sec. 5): cheap lightcuts for anti-aliasing samples.
 
-Full lightcuts are computed at a sparse set of *anchor* samples (one per pixel). Every other
-sample gets a cut at least as fine as each of its voters' (the anchors of its pixel and of the 4
-neighbouring pixels): for every light, the deepest cluster that covers it in any voter's cut --
+Full lightcuts are computed at a sparse set of *anchor* samples (two per pixel, in different
+strata). Every other sample gets a cut at least as fine as each of its voters' (the anchors of
+its pixel and the first anchors of the 4 neighbouring pixels, those on a similar surface): for every light, the deepest cluster that covers it in any voter's cut --
 the common refinement of their cuts, itself a cut. Each cluster is evaluated at the sample's own
 point with its representative (material and geometric terms are exact for the sample).
 Visibility is where the saving is: the voters report what their shadow rays found for the same
-representative light; when at least `min_votes` of them know and all agree (all visible, or all
+representative light; when at least `min_votes` (2) of them know and all agree (all visible, or all
 occluded) the sample takes that visibility without a shadow ray; where they disagree (a shadow
 boundary) or too few know, it traces one.
 """
@@ -19,7 +19,7 @@ from .lightcuts import rep_contributions
 NO_VOTE = -2
 
 
-def reconstruct(forest, points, base_anchor, voters, anchor_cut, tracer, offset, min_votes=1):
+def reconstruct(forest, points, base_anchor, voters, anchor_cut, tracer, offset, min_votes=2):
     """Lighting of sample shading points from their anchors' cuts.
 
     points: ShadingPoints of the samples (k); base_anchor (k,): index of the anchor whose cut is
@@ -89,3 +89,7 @@ def reconstruct(forest, points, base_anchor, voters, anchor_cut, tracer, offset,
         for c in range(3):
             ind[:, c] = np.bincount(samp[indirect], est[indirect, c], k)
     return rgb, ind, rays
+
+# Measured (benchmarks/reconstruction.py, 16 spp, 48x36): one anchor per pixel and a single
+# vote sufficing gave 10x fewer shadow rays but 10% p99 error at shadow edges on the bunny scene;
+# two anchors and two agreeing votes give 3-4x fewer rays at the error of full cuts.

@@ -111,22 +111,42 @@ class RenderOutput:
 
 
 def _reconstruct_tile(forest, points, hit, full, S, th, tw, anchor_cut, tracer, direct,
-                      indirect, cut_size, bound_ratio, fp, settings, max_cut):
+                      indirect, cut_size, bound_ratio, fp, settings, max_cut, eye, pixel_size,
+                      ortho):
     """Samples other than the anchors get reconstruction cuts from the anchors of their pixel
     and its 4 neighbours within the tile; a sample with no anchor around gets a full cut.
     Fills direct/indirect in place; returns the shadow rays traced."""
-    anchor_of_pixel = np.full(th * tw, -1, np.int64)
-    anchor_of_pixel[hit[full] // S] = np.arange(int(full.sum()))
+    # Anchors per pixel: slot 0 is sample 0, slot 1 sample S // 2 (another stratum).
+    anchor_of_pixel = np.full((th * tw, 2), -1, np.int64)
+    idx = np.arange(int(full.sum()))
+    anchors = hit[full]
+    anchor_of_pixel[anchors // S, (anchors % S != 0).astype(int)] = idx
     rest = np.nonzero(~full)[0]
     pix = hit[rest] // S
     r, c = np.divmod(pix, tw)
-    votes = [anchor_of_pixel[pix]]
+    votes = [anchor_of_pixel[pix, 0], anchor_of_pixel[pix, 1]]
     for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
         rr, cc = r + dr, c + dc
         ok = (rr >= 0) & (rr < th) & (cc >= 0) & (cc < tw)
         votes.append(np.where(ok, anchor_of_pixel[np.clip(rr, 0, th - 1) * tw
-                                                  + np.clip(cc, 0, tw - 1)], -1))
+                                                  + np.clip(cc, 0, tw - 1), 0], -1))
     voters = np.stack(votes, axis=1)
+    # Only similar anchors vote (Walter et al. reuse cuts between samples on the same surface):
+    # a sample on the floor next to a silhouette must not borrow the visibility of the object
+    # in front. Similar: same material, normals within ~25 degrees, and no farther apart than
+    # three pixel footprints at the sample's distance (a depth discontinuity is farther).
+    sp = points.take(rest)
+    dist = np.linalg.norm(sp.position - eye, axis=1)
+    footprint = pixel_size * (1.0 if ortho else dist)
+    for j in range(voters.shape[1]):
+        a = voters[:, j]
+        ok = a >= 0
+        ai = np.where(ok, a, 0)
+        same = (fp.kd[ai] == sp.kd).all(axis=1) & (fp.ks[ai] == sp.ks).all(axis=1)
+        close_n = np.einsum("ij,ij->i", fp.normal[ai], sp.normal) > 0.9
+        gap = np.linalg.norm(fp.position[ai] - sp.position, axis=1)
+        near = gap <= 3.0 * footprint
+        voters[:, j] = np.where(ok & same & close_n & near, a, -1)
     # Base cut: the pixel's own anchor, else the first neighbour that has one.
     has = voters >= 0
     base = np.where(has.any(axis=1), voters[np.arange(len(rest)), np.argmax(has, axis=1)], -1)
@@ -233,7 +253,8 @@ def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
         cut_size, bound_ratio = np.zeros(n_hit), np.zeros(n_hit)
         full = np.ones(n_hit, bool)  # samples that get a full lightcut / exact sum
         if settings.integrator == "lightcuts" and S > 1 and settings.reconstruction:
-            full = hit % S == 0  # the anchors: each pixel's first sample
+            # The anchors: two samples per pixel (in different strata) get full cuts.
+            full = (hit % S == 0) | (hit % S == S // 2)
         fp = points.take(np.nonzero(full)[0])
         if settings.integrator == "exact":
             d, istats = exact_direct(fp, direct_sets, tracer)
@@ -253,7 +274,10 @@ def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
             if not full.all():
                 istats["shadow_rays"] += _reconstruct_tile(
                     forest, points, hit, full, S, th, tw, istats.pop("cut"), tracer, direct,
-                    indirect, cut_size, bound_ratio, fp, settings, max_cut)
+                    indirect, cut_size, bound_ratio, fp, settings, max_cut,
+                    np.asarray(scene.camera_to_world)[:3, 3],
+                    float(scene.camera_plane[1] - scene.camera_plane[0]) / float(
+                        scene.resolution[0]), bool(scene.camera_ortho))
         stats["shadow_rays"] += istats["shadow_rays"]
         lap("cuts" if settings.integrator == "lightcuts" else "exact")
         if clamp_points is None and n_hit:

@@ -42,12 +42,28 @@ def cosine_directions(n, xy):
 
 
 def _spot_power_factor(cos_outer, width, samples=256):
-    """Integral of the spot falloff over the sphere (sr), per light: point lights 4 pi."""
+    """Integral of the spot falloff over the sphere (sr), per light: point lights 4 pi.
+
+    Evaluated once per distinct (cos_outer, width) pair, a chunk of pairs at a time (same
+    values, bit for bit). It used to be a (lights, samples) array, and _emit calls it per
+    particle: (100k particles x 256) temporaries of 200 MB each per batch, 60 s for a scene whose
+    particles never hit (measured), and 2 GB each for 1M lights."""
     from .lightset import spot_factor
 
     c = -1.0 + (np.arange(samples) + 0.5) / samples * 2.0  # midpoint rule in cos(theta)
-    f = spot_factor(c[None, :], cos_outer[:, None], width[:, None])
-    return 2 * np.pi * f.sum(axis=1) * (2.0 / samples)
+    cos_outer, width = np.asarray(cos_outer, np.float64), np.asarray(width, np.float64)
+    order = np.lexsort((width, cos_outer))  # distinct pairs by a sort (np.unique's is slow)
+    co, wd = cos_outer[order], width[order]
+    first = np.r_[True, (co[1:] != co[:-1]) | (wd[1:] != wd[:-1])]
+    co, wd = co[first], wd[first]
+    out = np.empty(len(co))
+    step = 4096
+    for s in range(0, len(co), step):
+        f = spot_factor(c[None, :], co[s:s + step, None], wd[s:s + step, None])
+        out[s:s + step] = 2 * np.pi * f.sum(axis=1) * (2.0 / samples)
+    result = np.empty(len(order))
+    result[order] = out[np.cumsum(first) - 1]
+    return result
 
 
 def _emitters(light_sets, center, radius):

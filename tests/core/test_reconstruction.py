@@ -34,7 +34,7 @@ def test_forest_intervals_nest_like_the_tree():
 
 
 def test_reconstruction_cuts_trace_far_fewer_rays_at_the_same_error():
-    s = many_light_scene(800, ("point", "spot"), res=(24, 18), suns=2)
+    s = many_light_scene(800, ("point", "spot"), res=(48, 36), suns=2)
     common = dict(indirect=False, samples=16)
     ex = _lum(render(s, RenderSettings(integrator="exact", **common)).passes["Combined"])
     full = render(s, RenderSettings(reconstruction=False, **common))
