@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lightcuts_engine.core import camera, exact, forest as forest_mod, lightcuts, lightset
+from lightcuts_engine.core import exact, forest as forest_mod, lightcuts, lightset
 from lightcuts_engine.core import raytracer, surface
 
 from .scenes import bunny_scene
@@ -32,10 +32,7 @@ def main(argv=None):
     w, h = (int(v) for v in args.resolution.split("x"))
     scene = bunny_scene(args.lights, (w, h), kinds=tuple(args.kinds.split(",")))
     tracer = raytracer.RayTracer(scene.vertices, scene.triangles)
-    o, d, tmax, _ = camera.generate_rays(scene)
-    prim, _, u, v = tracer.intersect(o, d, tmax)
-    hit = np.nonzero(prim >= 0)[0]
-    points = surface.shading_points(scene, hit, prim[hit], u[hit], v[hit], o[hit], d[hit])
+    points = surface.camera_points(scene, tracer)
     sets = lightset.build_light_sets(scene)
     lo, hi = scene.bounds
     diag = float(np.linalg.norm(hi - lo))

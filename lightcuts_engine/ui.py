@@ -29,8 +29,8 @@ def stock_panels():
                 yield cls
 
 
-class LIGHTCUTS_PT_integrator(bpy.types.Panel):
-    bl_label = "Lightcuts"
+class _LightcutsPanel:
+    """What every panel of this engine shares: where it lives and when it shows."""
     bl_space_type = "PROPERTIES"
     bl_region_type = "WINDOW"
     bl_context = "render"
@@ -39,6 +39,16 @@ class LIGHTCUTS_PT_integrator(bpy.types.Panel):
     @classmethod
     def poll(cls, context):
         return context.engine in cls.COMPAT_ENGINES
+
+    def draw_props(self, settings, names):
+        layout = self.layout
+        layout.use_property_split = True
+        for name in names:
+            layout.prop(settings, name)
+
+
+class LIGHTCUTS_PT_integrator(_LightcutsPanel, bpy.types.Panel):
+    bl_label = "Lightcuts"
 
     def draw(self, context):
         settings = context.scene.lightcuts
@@ -54,78 +64,41 @@ class LIGHTCUTS_PT_integrator(bpy.types.Panel):
         layout.operator("lightcuts.render_report", icon="TEXT")
 
 
-class LIGHTCUTS_PT_sampling(bpy.types.Panel):
+class LIGHTCUTS_PT_sampling(_LightcutsPanel, bpy.types.Panel):
     bl_label = "Sampling"
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
-    bl_context = "render"
     bl_parent_id = "LIGHTCUTS_PT_integrator"
-    COMPAT_ENGINES = {ENGINE}
-
-    @classmethod
-    def poll(cls, context):
-        return context.engine in cls.COMPAT_ENGINES
 
     def draw(self, context):
-        settings = context.scene.lightcuts
-        layout = self.layout
-        layout.use_property_split = True
-        for name in ("samples", "filter_type", "filter_width", "reconstruction"):
-            layout.prop(settings, name)
+        self.draw_props(context.scene.lightcuts,
+                        ("samples", "filter_type", "filter_width", "reconstruction"))
 
 
-class LIGHTCUTS_PT_lights(bpy.types.Panel):
+class LIGHTCUTS_PT_lights(_LightcutsPanel, bpy.types.Panel):
     bl_label = "Light Conversion"
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
-    bl_context = "render"
     bl_parent_id = "LIGHTCUTS_PT_integrator"
-    COMPAT_ENGINES = {ENGINE}
-
-    @classmethod
-    def poll(cls, context):
-        return context.engine in cls.COMPAT_ENGINES
 
     def draw(self, context):
-        settings = context.scene.lightcuts
-        layout = self.layout
-        layout.use_property_split = True
-        for name in ("area_density", "area_min_samples", "emission_lights", "world_lights",
-                     "sun_samples"):
-            layout.prop(settings, name)
+        self.draw_props(context.scene.lightcuts, ("area_density", "area_min_samples",
+                                                  "emission_lights", "world_lights",
+                                                  "sun_samples"))
 
 
-class LIGHTCUTS_PT_indirect(bpy.types.Panel):
+class LIGHTCUTS_PT_indirect(_LightcutsPanel, bpy.types.Panel):
     bl_label = "Indirect Light"
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
-    bl_context = "render"
     bl_parent_id = "LIGHTCUTS_PT_integrator"
-    COMPAT_ENGINES = {ENGINE}
-
-    @classmethod
-    def poll(cls, context):
-        return context.engine in cls.COMPAT_ENGINES
 
     def draw_header(self, context):
         self.layout.prop(context.scene.lightcuts, "indirect", text="")
 
     def draw(self, context):
-        settings = context.scene.lightcuts
-        layout = self.layout
-        layout.use_property_split = True
-        layout.active = settings.indirect
-        for name in ("max_bounces", "vpl_count", "vpl_clamp"):
-            layout.prop(settings, name)
+        self.layout.active = context.scene.lightcuts.indirect
+        self.draw_props(context.scene.lightcuts, ("max_bounces", "vpl_count", "vpl_clamp"))
 
 
-class LIGHTCUTS_PT_light(bpy.types.Panel):
+class LIGHTCUTS_PT_light(_LightcutsPanel, bpy.types.Panel):
     """Per-light settings, under the Light properties."""
     bl_label = "Lightcuts"
-    bl_space_type = "PROPERTIES"
-    bl_region_type = "WINDOW"
     bl_context = "data"
-    COMPAT_ENGINES = {ENGINE}
 
     @classmethod
     def poll(cls, context):
@@ -133,9 +106,7 @@ class LIGHTCUTS_PT_light(bpy.types.Panel):
                 and context.light.type == "AREA")
 
     def draw(self, context):
-        layout = self.layout
-        layout.use_property_split = True
-        layout.prop(context.light.lightcuts, "samples")
+        self.draw_props(context.light.lightcuts, ("samples",))
 
 
 classes = (LIGHTCUTS_PT_integrator, LIGHTCUTS_PT_sampling, LIGHTCUTS_PT_lights,

@@ -106,7 +106,7 @@ class Scene:
         # which passes surface.py's degenerate-normal fallback (NaN < 0.5 is False) and became
         # NaN pixels (measured: every pixel of a floor; a NaN one fell back silently instead).
         cn = self.corner_normals
-        bad = ~np.isfinite(cn).reshape(len(cn), -1).all(axis=1)
+        bad = ~np.isfinite(cn).all(axis=tuple(range(1, cn.ndim)))
         if bad.any():
             ti = int(np.argmax(bad))
             name = (self.object_names[self.tri_object[ti]]
@@ -114,33 +114,18 @@ class Scene:
             raise ValueError(f"object '{name}': normal is not finite (NaN or inf)")
         if len(self.light_angle) != len(self.light_type):
             self.light_angle = np.zeros(len(self.light_type))
-        for key in ("light_position", "light_direction", "light_color",
-                    "light_spot_cos_outer", "light_spot_blend_width", "light_angle"):
-            arr = getattr(self, key)
-            bad = ~np.isfinite(arr).all(axis=tuple(range(1, arr.ndim)))
-            if bad.any():
-                i = int(np.argmax(bad))
-                name = self.light_names[i] if i < len(self.light_names) else str(i)
-                raise ValueError(f"light '{name}': {key[6:]} is not finite (NaN or inf)")
+        self._check_rows("light", self.light_names, "light_", (
+            "light_position", "light_direction", "light_color", "light_spot_cos_outer",
+            "light_spot_blend_width", "light_angle"))
         if (self.light_color < 0).any():
             i = int(np.argmax((self.light_color < 0).any(axis=1)))
             raise ValueError(f"light '{self.light_names[i]}': negative power")
-        for key in ("area_position", "area_u", "area_v", "area_normal", "area_radiance"):
-            arr = getattr(self, key)
-            bad = ~np.isfinite(arr).all(axis=tuple(range(1, arr.ndim)))
-            if bad.any():
-                i = int(np.argmax(bad))
-                raise ValueError(f"light '{self.area_names[i]}': {key[5:]} is not finite "
-                                 "(NaN or inf)")
+        self._check_rows("light", self.area_names, "area_", (
+            "area_position", "area_u", "area_v", "area_normal", "area_radiance"))
         if len(self.mat_emission) != len(self.mat_diffuse):
             self.mat_emission = np.zeros_like(self.mat_diffuse)
-        for key in ("mat_diffuse", "mat_specular", "mat_exponent", "mat_emission"):
-            arr = getattr(self, key)
-            bad = ~np.isfinite(arr).all(axis=tuple(range(1, arr.ndim)))
-            if bad.any():
-                i = int(np.argmax(bad))
-                raise ValueError(f"material '{self.mat_names[i]}': {key[4:]} is not finite "
-                                 "(NaN or inf)")
+        self._check_rows("material", self.mat_names, "mat_", (
+            "mat_diffuse", "mat_specular", "mat_exponent", "mat_emission"))
         for key in ("world_color", "world_image", "camera_to_world", "camera_plane",
                     "camera_clip"):
             if not np.isfinite(getattr(self, key)).all():
@@ -149,6 +134,17 @@ class Scene:
         w, h = (int(v) for v in self.resolution)
         if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
             raise ValueError(f"crop region {x0, y0, x1, y1} is empty or outside {w}x{h}")
+
+    def _check_rows(self, what, names, prefix, keys):
+        """ValueError naming the first row (light, material) with a non-finite value."""
+        for key in keys:
+            arr = getattr(self, key)
+            bad = ~np.isfinite(arr).all(axis=tuple(range(1, arr.ndim)))
+            if bad.any():
+                i = int(np.argmax(bad))
+                name = names[i] if i < len(names) else str(i)
+                raise ValueError(f"{what} '{name}': {key[len(prefix):]} is not finite "
+                                 "(NaN or inf)")
 
     # ------------------------------------------------------------------ sizes
     @property

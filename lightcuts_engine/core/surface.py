@@ -66,3 +66,13 @@ def shading_points(scene, pixel, prim, u, v, ray_origins, ray_dirs) -> ShadingPo
     return ShadingPoints(pixel, position, ns, ng, wo, reflect(wo, ns), scene.mat_diffuse[mat],
                          scene.mat_specular[mat], scene.mat_exponent[mat],
                          shadow_ray_offset(position, tri_mag))
+
+
+def camera_points(scene, tracer) -> ShadingPoints:
+    """Shading points of every pixel centre of the crop that sees geometry (tests, benchmarks)."""
+    from .camera import generate_rays
+
+    origins, dirs, tmax, _ = generate_rays(scene)
+    prim, _, u, v = tracer.intersect(origins, dirs, tmax)
+    hit = np.nonzero(prim >= 0)[0]
+    return shading_points(scene, hit, prim[hit], u[hit], v[hit], origins[hit], dirs[hit])

@@ -25,7 +25,8 @@ def empty_scene():
     return scene
 
 
-def diffuse_material(name="Diffuse", color=(0.8, 0.8, 0.8)):
+def single_node_material(name, node_type, output, **inputs):
+    """A material whose surface is one shader node with constant inputs."""
     mat = bpy.data.materials.new(name)
     if bpy.app.version < (5, 0, 0):
         mat.use_nodes = True
@@ -34,10 +35,20 @@ def diffuse_material(name="Diffuse", color=(0.8, 0.8, 0.8)):
         if n.bl_idname != "ShaderNodeOutputMaterial":
             tree.nodes.remove(n)
     out = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
-    diff = tree.nodes.new("ShaderNodeBsdfDiffuse")
-    diff.inputs["Color"].default_value = (*color, 1.0)
-    tree.links.new(diff.outputs["BSDF"], out.inputs["Surface"])
+    node = tree.nodes.new(node_type)
+    for key, value in inputs.items():
+        node.inputs[key].default_value = value
+    tree.links.new(node.outputs[output], out.inputs["Surface"])
     return mat
+
+
+def diffuse_material(name="Diffuse", color=(0.8, 0.8, 0.8)):
+    return single_node_material(name, "ShaderNodeBsdfDiffuse", "BSDF", Color=(*color, 1.0))
+
+
+def emission_material(name="Emission", color=(1.0, 1.0, 1.0), strength=1.0):
+    return single_node_material(name, "ShaderNodeEmission", "Emission", Color=(*color, 1.0),
+                                Strength=strength)
 
 
 def principled_material(name, **inputs):

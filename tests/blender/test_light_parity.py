@@ -69,18 +69,7 @@ def _area(shape):
 
 
 def _emissive():
-    mat = bpy.data.materials.new("Glow")
-    if bpy.app.version < (5, 0, 0):
-        mat.use_nodes = True
-    tree = mat.node_tree
-    for n in list(tree.nodes):
-        if n.bl_idname != "ShaderNodeOutputMaterial":
-            tree.nodes.remove(n)
-    em = tree.nodes.new("ShaderNodeEmission")
-    em.inputs["Color"].default_value = (1.0, 0.8, 0.5, 1.0)
-    em.inputs["Strength"].default_value = 12.0
-    out = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeOutputMaterial")
-    tree.links.new(em.outputs["Emission"], out.inputs["Surface"])
+    mat = scenes.emission_material("Glow", (1.0, 0.8, 0.5), 12.0)
     # A 1 x 0.5 m panel tilted over the box, in view of the camera.
     scenes.add_plane("Panel", size=1.0, material=mat, location=(-0.6, 0.2, 1.8),
                      rotation=(math.radians(150), 0, 0), scale=(1.0, 0.5, 1.0))

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from lightcuts_engine.core import camera, exact, forest as forest_mod, lightcuts, lightset
+from lightcuts_engine.core import exact, forest as forest_mod, lightcuts, lightset
 from lightcuts_engine.core import raytracer, surface
 from lightcuts_engine.core.render import render
 
@@ -119,10 +119,7 @@ def test_cut_size_cap_is_respected():
 
 def _setup(s):
     tr = raytracer.RayTracer(s.vertices, s.triangles)
-    o, d, tmax, _ = camera.generate_rays(s)
-    prim, t, u, v = tr.intersect(o, d, tmax)
-    hit = np.nonzero(prim >= 0)[0]
-    pts = surface.shading_points(s, hit, prim[hit], u[hit], v[hit], o[hit], d[hit])
+    pts = surface.camera_points(s, tr)
     sets = lightset.build_light_sets(s)
     lo, hi = s.bounds
     return tr, pts, sets, forest_mod.build_forest(sets, float(np.linalg.norm(hi - lo)), 0)
