@@ -191,9 +191,14 @@ def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset, keep_c
             break
         cp = ent_p[cand]
         room = max_cut - size[cp]
-        # Where the size cap binds, keep the largest bounds (the strict order's choice).
-        if (room < np.bincount(cp, minlength=n)[cp]).any():
-            keep = _rank_within(cp, ent_b[cand]) < room
+        # Where the size cap binds, approach the strict largest-first order: refine only the
+        # largest 1/8 of the remaining room this round, so the budget goes to the clusters whose
+        # bounds stay largest after refinement (taking all `room` largest at once spent it
+        # breadth-first: 6.8% vs 0.8% error on capped pixels at eps 0.1%, benchmarks/trade.py).
+        n_cand = np.bincount(cp, minlength=n)[cp]
+        if (room < n_cand).any():
+            quota = np.where(room < n_cand, np.minimum(room, np.maximum(1, room // 8)), room)
+            keep = _rank_within(cp, ent_b[cand]) < quota
             cand, cp = cand[keep], cp[keep]
         # Points with nothing left to refine are done (their threshold can no longer matter).
         active[:] = False
