@@ -91,8 +91,11 @@ def area_lights(scene: Scene, per_m2=64.0, minimum=16, seed=0) -> LightSet | Non
     pos = (scene.area_position[idx] + st[:, :1] * scene.area_u[idx]
            + st[:, 1:] * scene.area_v[idx])
     power_share = (area_light_areas(scene) / np.maximum(counts, 1))[idx]
-    return oriented_set(pos, scene.area_normal[idx],
-                        scene.area_radiance[idx] * power_share[:, None], idx)
+    # Unit normals: an oriented light's falloff is n . w as given, so a normal of length 2 gave
+    # twice the light and broke the bounds, which assume unit axes (the scene documents a unit
+    # normal; Scene.validate refuses a zero one).
+    normal = scene.area_normal / np.linalg.norm(scene.area_normal, axis=1, keepdims=True)
+    return oriented_set(pos, normal[idx], scene.area_radiance[idx] * power_share[:, None], idx)
 
 
 def emissive_triangles(scene: Scene):

@@ -343,10 +343,13 @@ def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
     stats["nonfinite_values"] = 0
     passes = {}
     for name, img in images.items():
+        # Checked after the float32 conversion, not before: a finite float64 past float32's
+        # range (a 1e300 W/sr light) used to become inf in the pass uncounted.
+        with np.errstate(over="ignore"):
+            img = np.asarray(img).astype(np.float32)
         bad = ~np.isfinite(img)
         stats["nonfinite_values"] += int(bad.sum())
-        img = np.where(bad, 0.0, img)
-        passes[name] = img.astype(np.float32).reshape(h, w, -1)
+        passes[name] = np.where(bad, np.float32(0.0), img).reshape(h, w, -1)
     stats["pixels"] = n
     stats["hits"] = int(hits_total)
     stats["embree_seconds"] = tracer.seconds

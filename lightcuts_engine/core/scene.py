@@ -122,9 +122,22 @@ class Scene:
             raise ValueError(f"light '{self.light_names[i]}': negative power")
         self._check_rows("light", self.area_names, "area_", (
             "area_position", "area_u", "area_v", "area_normal", "area_radiance"))
+        # Axes that must exist (found by the extremes suite): a zero sun direction was normalised
+        # to 0/0 = NaN and the light tree refused it mid-render; a zero spot axis or area normal
+        # carries no direction at all (a zero normal made NaN particle directions).
+        axis = np.isin(self.light_type, (SPOT, SUN))
+        self._check_nonzero("light", self.light_names, "direction", self.light_direction, axis)
+        self._check_nonzero("light", self.area_names, "normal", self.area_normal)
         if len(self.mat_emission) != len(self.mat_diffuse):
             self.mat_emission = np.zeros_like(self.mat_diffuse)
         self._check_rows("material", self.mat_names, "mat_", (
+            "mat_diffuse", "mat_specular", "mat_exponent", "mat_emission"))
+        # Negative values, like a light's negative power: a negative Phong exponent made
+        # max(0, cos)^e = 0^-1 = inf (NaN pixels, measured); negative radiance, emission or
+        # albedo break the bounds (every term is assumed >= 0) or the light tree refused them
+        # mid-render.
+        self._check_negative("light", self.area_names, "area_", ("area_radiance",))
+        self._check_negative("material", self.mat_names, "mat_", (
             "mat_diffuse", "mat_specular", "mat_exponent", "mat_emission"))
         for key in ("world_color", "world_image", "camera_to_world", "camera_plane",
                     "camera_clip"):
@@ -145,6 +158,27 @@ class Scene:
                 name = names[i] if i < len(names) else str(i)
                 raise ValueError(f"{what} '{name}': {key[len(prefix):]} is not finite "
                                  "(NaN or inf)")
+
+    def _check_negative(self, what, names, prefix, keys):
+        """ValueError naming the first row (light, material) with a negative value."""
+        for key in keys:
+            arr = getattr(self, key)
+            bad = (arr < 0).any(axis=tuple(range(1, arr.ndim)))
+            if bad.any():
+                i = int(np.argmax(bad))
+                name = names[i] if i < len(names) else str(i)
+                raise ValueError(f"{what} '{name}': {key[len(prefix):]} is negative")
+
+    @staticmethod
+    def _check_nonzero(what, names, label, vectors, rows=None):
+        """ValueError naming the first row (of `rows`, default all) whose vector is zero."""
+        bad = ~(np.abs(vectors).max(axis=1) > 0) if len(vectors) else np.zeros(0, bool)
+        if rows is not None:
+            bad &= rows
+        if bad.any():
+            i = int(np.argmax(bad))
+            name = names[i] if i < len(names) else str(i)
+            raise ValueError(f"{what} '{name}': {label} is zero")
 
     # ------------------------------------------------------------------ sizes
     @property
