@@ -22,6 +22,10 @@ _FONT = {  # 3x5 glyphs, rows top-down
     "O": "111101101101111", "W": "101101111111101", "B": "110101110101110",
     "Z": "111001010100111", "G": "111100101101111", "H": "101101111101101",
     "K": "101101110101101", "F": "111100111100100", "Y": "101101010010010",
+    "V": "101101101101010", "J": "001001001101111", "Q": "111101101111001",
+    "=": "000111000111000", "(": "010100100100010", ")": "010001001001010",
+    ":": "000010000010000", "+": "000010111010000", ",": "000000000010100",
+    ">": "100010001010100", "<": "001010100010001",
 }
 
 
@@ -114,6 +118,95 @@ def panel(img, ox, oy, w, h, xs, series, ylabel, xlabel="LIGHTS N"):
         if not is_dashed:
             for a, b in pts:
                 img[int(b) - 3:int(b) + 4, int(a) - 3:int(a) + 4] = color
+        line(img, x0 + 8, ly + 4, x0 + 28, ly + 4, color, 1 if is_dashed else 2)
+        text(img, x0 + 34, ly, label, color)
+        ly += 16
+
+
+def _axis(lo, hi, log):
+    """(to_unit, ticks) of an axis over data range [lo, hi]: to_unit maps a value to [0, 1],
+    ticks is [(value, label, major)]. Log: whole decades, minor ticks at 2..9. Linear: 1-2-5
+    steps, about five labelled ticks."""
+    if log:
+        a, b = math.floor(math.log10(lo)), math.ceil(math.log10(hi))
+        if b == a:
+            b += 1
+        ticks = [(m * 10.0 ** e, f"1e{e}" if m == 1 else "", m == 1)
+                 for e in range(a, b + 1) for m in range(1, 10) if m * 10.0 ** e <= 10.0 ** b]
+        return (lambda v: (math.log10(v) - a) / (b - a)), ticks
+    if hi <= lo:
+        hi = lo + 1.0
+    raw = (hi - lo) / 5
+    mag = 10.0 ** math.floor(math.log10(raw))
+    step = next(m * mag for m in (1, 2, 5, 10) if m * mag >= raw)
+    a, b = math.floor(lo / step) * step, math.ceil(hi / step) * step
+    ticks = [(a + k * step, f"{a + k * step:g}", True)
+             for k in range(int(round((b - a) / step)) + 1)]
+    return (lambda v: (v - a) / (b - a)), ticks
+
+
+def xy_panel(img, ox, oy, w, h, series, xlabel, ylabel, xlog=True, ylog=True, vlines=(),
+             legend="tl"):
+    """Panel at (ox, oy), size w x h, each axis linear or log, each series with its own xs.
+    series: [(xs, ys, color, dashed, label, point_labels or None)]; point_labels are drawn
+    next to the points (small font). vlines: [(x, color, label)] dashed vertical markers.
+    legend: "tl" (top left inside the panel) or "bl" (bottom left)."""
+    ink, grey = (0, 0, 0), (200, 200, 200)
+    allx = np.concatenate([np.asarray(s[0], float) for s in series] +
+                          [np.array([v[0] for v in vlines], float)])
+    ally = np.concatenate([np.asarray(s[1], float) for s in series])
+    allx = allx[np.isfinite(allx) & ((allx > 0) if xlog else True)]
+    ally = ally[np.isfinite(ally) & ((ally > 0) if ylog else True)]
+    if len(allx) == 0:
+        allx = np.array([1.0, 10.0])
+    if len(ally) == 0:
+        ally = np.array([1.0, 10.0])
+    fx, xt = _axis(allx.min(), allx.max(), xlog)
+    fy, yt = _axis(ally.min(), ally.max(), ylog)
+    L, R, T, B = 70, 10, 30, 40
+    x0, x1, y0, y1 = ox + L, ox + w - R, oy + T, oy + h - B
+
+    def px(x):
+        return x0 + fx(x) * (x1 - x0)
+
+    def py(y):
+        return y1 - fy(y) * (y1 - y0)
+
+    for v, lab, major in xt:
+        X = int(round(px(v)))
+        if major:
+            img[y0:y1, X] = grey
+        line(img, X, y1, X, y1 + (7 if major else 3), ink, 1)
+        if lab:
+            text(img, X - 2 * len(lab), y1 + 10, lab, ink)
+    for v, lab, major in yt:
+        Y = int(round(py(v)))
+        if major:
+            img[Y, x0:x1] = grey
+        line(img, x0 - (7 if major else 3), Y, x0, Y, ink, 1)
+        if lab:
+            text(img, x0 - 10 - 8 * len(lab), Y - 5, lab, ink)
+    for a, b, c, d in ((x0, y1, x1, y1), (x0, y0, x0, y1), (x1, y0, x1, y1), (x0, y0, x1, y0)):
+        line(img, a, b, c, d, ink, 1)
+    text(img, x0, oy + 8, ylabel, ink)
+    text(img, (x0 + x1) // 2 - 4 * len(xlabel), y1 + 24, xlabel, ink)
+    for k, (x, color, label) in enumerate(vlines):
+        X = px(x)
+        dashed(img, X, y0, X, y1, color)
+        if label:
+            text(img, int(X) - 4 * len(label) - 3, y0 + 4 + 9 * k, label, color, scale=1)
+    ly = y0 + 8 if legend == "tl" else y1 - 8 - 16 * len(series)
+    for xs, ys, color, is_dashed, label, plabels in series:
+        keep = [k for k, (x, y) in enumerate(zip(xs, ys))
+                if np.isfinite(x) and np.isfinite(y) and (x > 0 or not xlog)
+                and (y > 0 or not ylog)]
+        pts = [(px(xs[k]), py(ys[k])) for k in keep]
+        for (a, b), (c, d) in zip(pts, pts[1:]):
+            (dashed if is_dashed else line)(img, a, b, c, d, color)
+        for k, (a, b) in zip(keep, pts):
+            img[max(0, int(b) - 3):int(b) + 4, max(0, int(a) - 3):int(a) + 4] = color
+            if plabels is not None and plabels[k]:
+                text(img, int(a) + 5, int(b) - 9, plabels[k], color, scale=1)
         line(img, x0 + 8, ly + 4, x0 + 28, ly + 4, color, 1 if is_dashed else 2)
         text(img, x0 + 34, ly, label, color)
         ly += 16
