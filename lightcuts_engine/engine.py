@@ -71,10 +71,17 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
             return np.ascontiguousarray(image.reshape(rh, rw, -1)[::-1].reshape(rw * rh, -1),
                                         np.float32)
 
+        shown = [0.0]
+
         def on_tile(done, total, tile, images, stats):
-            # Show the image as it grows: Combined after every tile.
-            passes["Combined"].rect = rect(images["Combined"])
-            self.update_result(result)
+            # Show the image as it grows: Combined, at most every 3 s (copying the frame's rect
+            # into Blender costs ~0.2 s at 640x480, measured; tile-sized results opened beside
+            # the frame's crash Blender 4.2).
+            now = time.perf_counter()
+            if now - shown[0] >= 3.0 or done == total:
+                passes["Combined"].rect = rect(images["Combined"])
+                self.update_result(result)
+                shown[0] = time.perf_counter()
             self.update_progress(done / total)
             cuts = images["Cut Size"][:, 0]
             cuts = cuts[cuts > 0]

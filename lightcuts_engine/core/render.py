@@ -316,6 +316,7 @@ def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
         lap("passes")
         if on_tile is not None:
             on_tile(done, len(tiles), (tx, ty, tw, th), images, stats)
+            lap("display")
         if should_stop is not None and done < len(tiles) and should_stop():
             stats["cancelled"] = True
             stats["tiles_done"] = done
