@@ -176,7 +176,7 @@ def tiles_of(scene: Scene, size: int):
 
 
 def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
-           should_stop=None, tile_size: int = 64) -> RenderOutput:
+           should_stop=None, tile_size: int = 128) -> RenderOutput:
     """Render the scene's crop. Work goes tile by tile (rows top-down); after each tile
     on_tile(done, total, (x0, y0, w, h), images, stats) is called with the images filled so far,
     and should_stop() is polled: when it returns True the finished tiles are kept, the rest stay
