@@ -9,6 +9,7 @@ import numpy as np
 import OpenEXR
 import pytest
 
+from ..core.builders import sky_image
 from . import scenes
 
 pytestmark = pytest.mark.cycles
@@ -82,19 +83,9 @@ def _world_constant():
 
 
 def write_hdri(path, w=128, h=64):
-    """An equirectangular sky: a blue gradient and a bright warm blob 40 degrees up, towards
-    -X +Y (an asymmetric image, so a wrong orientation cannot pass)."""
-    v = (np.arange(h) + 0.5) / h  # row 0 = zenith
-    u = (np.arange(w) + 0.5) / w
-    theta = v[:, None] * np.pi
-    phi = (0.5 - u[None, :]) * 2 * np.pi
-    d = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi),
-                  np.cos(theta) * np.ones_like(phi)], axis=-1)
-    sky = np.clip(d[..., 2:3], 0, 1) * np.array([0.2, 0.35, 0.8]) + 0.05
-    sun_dir = np.array([-np.cos(np.radians(40)) * 0.6, np.cos(np.radians(40)) * 0.8,
-                        np.sin(np.radians(40))])
-    blob = np.exp((d @ sun_dir - 1.0) / 0.01)[..., None] * np.array([40.0, 30.0, 20.0])
-    img = np.ascontiguousarray((sky + blob).astype(np.float32))
+    """An equirectangular sky with a bright warm blob 40 degrees up towards -X +Y (asymmetric,
+    so a wrong orientation cannot pass), written as an EXR."""
+    img = sky_image(w, h)
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     OpenEXR.File(header, {"RGB": img}).write(str(path))
     return path

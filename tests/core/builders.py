@@ -90,3 +90,19 @@ def sun(direction, irradiance):
 def direct_only(**kw):
     """Render settings for direct light only (these tests check direct lighting)."""
     return RenderSettings(indirect=False, **kw)
+
+
+def sky_image(w, h):
+    """Equirectangular sky (rows top-down, row 0 = zenith): a blue gradient, a dim ground and a
+    bright warm sun blob 40 degrees up towards -X +Y (the HDRI parity test and benchmarks/trade.py)."""
+    v = (np.arange(h) + 0.5) / h
+    u = (np.arange(w) + 0.5) / w
+    theta = v[:, None] * np.pi
+    phi = (0.5 - u[None, :]) * 2 * np.pi
+    d = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi),
+                  np.cos(theta) * np.ones_like(phi)], axis=-1)
+    sky = np.clip(d[..., 2:3], 0, 1) * np.array([0.2, 0.35, 0.8]) + 0.05
+    sun = np.array([-np.cos(np.radians(40)) * 0.6, np.cos(np.radians(40)) * 0.8,
+                    np.sin(np.radians(40))])
+    blob = np.exp((d @ sun - 1.0) / 0.01)[..., None] * np.array([40.0, 30.0, 20.0])
+    return np.ascontiguousarray((sky + blob).astype(np.float32))
