@@ -13,7 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from lightcuts_engine.core import exact, forest as forest_mod, lightcuts, lightset
+from lightcuts_engine.core import exact, forest as forest_mod, lightcuts
+from lightcuts_engine.core.conversion import direct_light_sets
+from lightcuts_engine.core.render import RenderSettings
 from lightcuts_engine.core import raytracer, surface
 
 from .scenes import bunny_scene
@@ -33,7 +35,7 @@ def main(argv=None):
     scene = bunny_scene(args.lights, (w, h), kinds=tuple(args.kinds.split(",")))
     tracer = raytracer.RayTracer(scene.vertices, scene.triangles)
     points = surface.camera_points(scene, tracer)
-    sets = lightset.build_light_sets(scene)
+    sets = direct_light_sets(scene, RenderSettings())
     lo, hi = scene.bounds
     diag = float(np.linalg.norm(hi - lo))
     sub = points.take(np.random.default_rng(0).choice(len(points), args.exact_points, False))

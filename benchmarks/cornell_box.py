@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import tempfile
 import time
@@ -67,7 +66,7 @@ def main(argv=None):
     import lightcuts_engine
     from lightcuts_engine.core.lightcuts import LUMINANCE
     from tests.blender import scenes
-    from tests.blender.test_light_parity import binned, compare
+    from tests.blender.test_light_parity import compare
 
     if not CORNELL.exists():
         sys.exit(f"cornell_box: {CORNELL} not found (shared/data must sit beside the repo)")

@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import resource
@@ -56,13 +55,7 @@ from lightcuts_engine.core.camera import generate_rays  # noqa: E402
 from lightcuts_engine.core.exact import exact_direct  # noqa: E402
 from lightcuts_engine.core.forest import build_forest  # noqa: E402
 from lightcuts_engine.core.lightcuts import LUMINANCE, lightcuts_direct  # noqa: E402
-from lightcuts_engine.core.lightset import build_light_sets  # noqa: E402
-
-try:  # newer core: every emitter kind converted to light sets (point/spot/sun here)
-    from lightcuts_engine.core.conversion import direct_light_sets  # noqa: E402
-except ImportError:  # older core
-    def direct_light_sets(scene, settings):
-        return build_light_sets(scene)
+from lightcuts_engine.core.conversion import direct_light_sets  # noqa: E402
 from lightcuts_engine.core.raytracer import RayTracer, _f32, _FAR  # noqa: E402
 from lightcuts_engine.core.render import RenderSettings, render  # noqa: E402
 from lightcuts_engine.core.surface import shading_points  # noqa: E402

@@ -16,7 +16,6 @@ import math
 import os
 import platform
 import sys
-import time
 import tracemalloc
 
 import numpy as np

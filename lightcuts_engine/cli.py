@@ -184,9 +184,10 @@ def _tree(args) -> int:
     bpy, scene = _open_scene(args)
     from . import unregister
     from .core.forest import build_forest
-    from .core.lightset import build_light_sets
     from .core.lighttree import dump_tree, tree_stats
+    from .core.conversion import direct_light_sets
     from .engine import LightcutsRenderEngine
+    from .properties import render_settings
 
     try:
         # Nothing is rendered: keep Blender's buffers tiny (the lights do not depend on it).
@@ -201,9 +202,12 @@ def _tree(args) -> int:
         core = LightcutsRenderEngine.last_scene
         if core is None:
             raise CliError(LightcutsRenderEngine.last_error or "export failed")
-        sets = build_light_sets(core)
+        # The render's direct light sets (area, emissive, world and sun-disc lights too; the
+        # VPL tree depends on tracing and is left out of the dump).
+        settings = render_settings(scene.lightcuts, scene.render)
+        sets = direct_light_sets(core, settings)
         lo, hi = core.bounds
-        forest = build_forest(sets, float(np.linalg.norm(hi - lo)), scene.lightcuts.seed)
+        forest = build_forest(sets, float(np.linalg.norm(hi - lo)), settings.seed)
     finally:
         unregister()
     if forest is None:

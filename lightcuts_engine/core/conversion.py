@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .lightset import NO_CONE, LightSet
+from .lightset import NO_CONE, LightSet, omni_lights
 from .raytracer import shadow_ray_offset
 from .scene import ELLIPSE, SUN, Scene
 
@@ -250,11 +250,8 @@ def concat_sets(sets):
 
 def direct_light_sets(scene: Scene, settings) -> dict:
     """Every emitter of the scene as light sets by kind; kinds with nothing are left out."""
-    from .lightset import build_light_sets
-
     seed = settings.seed
-    point_like = build_light_sets(scene)  # omni: point and spot lights
-    sets = {"omni": point_like.get("omni")}
+    sets = {"omni": omni_lights(scene)}
     sets["oriented"] = concat_sets([
         area_lights(scene, settings.area_density, settings.area_min_samples, seed),
         emissive_lights(scene, settings.emission_lights, seed)])

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scene import POINT, SPOT, SUN, Scene
+from .scene import POINT, SPOT, Scene
 
 KINDS = ("omni", "oriented", "directional")
 # Named light sets of a render, in forest order: direct light by kind, then indirect (VPLs).
@@ -92,32 +92,19 @@ def spot_factor(cos_angle, cos_outer, blend_width):
     return t * t * (3.0 - 2.0 * t)
 
 
-def _empty(kind):
-    z3, z = np.zeros((0, 3)), np.zeros(0)
-    return LightSet(kind, z3, z3.copy(), z3.copy(), z, z.copy(), np.zeros(0, np.int64))
-
-
-def build_light_sets(scene: Scene) -> dict[str, LightSet]:
-    """The scene's lights grouped by kind; kinds with no light (or only zero-power lights) are
-    left out entirely, so nothing downstream builds for them."""
-    sets = {}
+def omni_lights(scene: Scene) -> LightSet | None:
+    """The scene's point and spot lights with non-zero power as one omni set (None if none).
+    Every other emitter kind is converted in conversion.py."""
     live = scene.light_color.max(axis=1) > 0.0 if len(scene.light_color) else np.zeros(0, bool)
     omni = np.nonzero(live & np.isin(scene.light_type, (POINT, SPOT)))[0]
-    if len(omni):
-        spot = scene.light_type[omni] == SPOT
-        sets["omni"] = LightSet(
-            "omni",
-            scene.light_position[omni].astype(np.float64),
-            np.where(spot[:, None], scene.light_direction[omni], 0.0),
-            scene.light_color[omni].astype(np.float64),
-            np.where(spot, scene.light_spot_cos_outer[omni], NO_CONE),
-            np.where(spot, scene.light_spot_blend_width[omni], 0.0),
-            omni.astype(np.int64))
-    sun = np.nonzero(live & (scene.light_type == SUN))[0]
-    if len(sun):
-        d = scene.light_direction[sun].astype(np.float64)
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        sets["directional"] = LightSet(
-            "directional", np.zeros((len(sun), 3)), d, scene.light_color[sun].astype(np.float64),
-            np.full(len(sun), NO_CONE), np.zeros(len(sun)), sun.astype(np.int64))
-    return sets
+    if len(omni) == 0:
+        return None
+    spot = scene.light_type[omni] == SPOT
+    return LightSet(
+        "omni",
+        scene.light_position[omni].astype(np.float64),
+        np.where(spot[:, None], scene.light_direction[omni], 0.0),
+        scene.light_color[omni].astype(np.float64),
+        np.where(spot, scene.light_spot_cos_outer[omni], NO_CONE),
+        np.where(spot, scene.light_spot_blend_width[omni], 0.0),
+        omni.astype(np.int64))

@@ -45,7 +45,7 @@ for the other kinds. Two builders:
   ever-growing gaps), the leftover clusters are also merged with their Morton-order neighbour, so
   the number of rounds stays O(log N).
 
-N = 0 raises ValueError: callers build only kinds that have lights (build_light_sets).
+N = 0 raises ValueError: callers build only kinds that have lights (conversion.direct_light_sets).
 """
 from __future__ import annotations
 

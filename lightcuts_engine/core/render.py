@@ -168,6 +168,22 @@ def _reconstruct_tile(forest, points, hit, full, S, th, tw, anchor_cut, tracer, 
     return rays + r2
 
 
+def all_light_sets(scene: Scene, settings: RenderSettings, tracer, stats, lap):
+    """Every light set a render uses: the converted emitters by kind, plus the VPLs when
+    indirect light is on. VPL statistics go to `stats`; `lap(stage)` times each stage."""
+    light_sets = direct_light_sets(scene, settings)
+    lap("light_conversion")
+    if settings.indirect and settings.max_bounces > 0 and settings.vpl_count > 0:
+        vpls, vstats = trace_vpls(scene, light_sets, tracer, settings.vpl_count,
+                                  settings.max_bounces, settings.vpl_clamp, settings.seed)
+        stats.update(vstats)
+        if vpls is not None:
+            light_sets["vpl"] = vpls
+        lap("vpl_tracing")
+    stats["lights"] = {kind: len(s) for kind, s in light_sets.items()}
+    return light_sets
+
+
 def tiles_of(scene: Scene, size: int):
     """Tiles (x0, y0, w, h) of the crop in image coordinates (row 0 = top), top row first."""
     w, h = scene.crop_size
@@ -198,16 +214,7 @@ def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
     lap("embree_build")
 
     # --- lights: the same for every tile ------------------------------------------------
-    light_sets = direct_light_sets(scene, settings)
-    lap("light_conversion")
-    if settings.indirect and settings.max_bounces > 0 and settings.vpl_count > 0:
-        vpls, vstats = trace_vpls(scene, light_sets, tracer, settings.vpl_count,
-                                  settings.max_bounces, settings.vpl_clamp, settings.seed)
-        stats.update(vstats)
-        if vpls is not None:
-            light_sets["vpl"] = vpls
-        lap("vpl_tracing")
-    stats["lights"] = {kind: len(s) for kind, s in light_sets.items()}
+    light_sets = all_light_sets(scene, settings, tracer, stats, lap)
     direct_sets = {k: v for k, v in light_sets.items() if k != "vpl"}
     forest = None
     if settings.integrator == "lightcuts":

@@ -1,5 +1,4 @@
 """Registration, panels, passes, border render, resolution % (Blender layer)."""
-import math
 
 import bpy
 from mathutils import Vector

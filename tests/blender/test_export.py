@@ -5,7 +5,6 @@ import math
 import bmesh
 import bpy
 import numpy as np
-import pytest
 
 from lightcuts_engine.engine import LightcutsRenderEngine
 

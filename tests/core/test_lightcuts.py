@@ -2,9 +2,10 @@
 import numpy as np
 import pytest
 
-from lightcuts_engine.core import exact, forest as forest_mod, lightcuts, lightset
+from lightcuts_engine.core import exact, forest as forest_mod, lightcuts
+from lightcuts_engine.core.conversion import direct_light_sets
 from lightcuts_engine.core import raytracer, surface
-from lightcuts_engine.core.render import render
+from lightcuts_engine.core.render import RenderSettings, render
 
 from .builders import direct_only, mesh_scene, point, quad, spot, sun, top_camera
 
@@ -120,7 +121,7 @@ def test_cut_size_cap_is_respected():
 def _setup(s):
     tr = raytracer.RayTracer(s.vertices, s.triangles)
     pts = surface.camera_points(s, tr)
-    sets = lightset.build_light_sets(s)
+    sets = direct_light_sets(s, RenderSettings())
     lo, hi = s.bounds
     return tr, pts, sets, forest_mod.build_forest(sets, float(np.linalg.norm(hi - lo)), 0)
 
