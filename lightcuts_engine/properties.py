@@ -61,7 +61,12 @@ class LightcutsSceneSettings(bpy.types.PropertyGroup):
         "(importance-sampled from an environment texture)", default=2048, min=0)
     sun_samples: IntProperty(
         name="Sun Samples", description="Directional lights over the disc of a sun whose angle "
-        "is above 0 (soft shadows)", default=16, min=1, soft_max=256)
+        "is above 0 (soft shadows), at least", default=16, min=1, soft_max=256)
+    soft_spacing: FloatProperty(
+        name="Soft Light Spacing", description="Angular spacing of the samples of soft lights "
+        "(sun discs, area lights, point and spot radius) as seen from the nearest geometry: "
+        "smaller gives smoother penumbrae for more shadow rays (0: fixed counts)",
+        default=1.0, min=0.0, soft_min=0.25, soft_max=5.0, precision=2)
     # Indirect light
     indirect: BoolProperty(
         name="Indirect Light", description="Bounced light from virtual point lights (instant "
@@ -96,7 +101,8 @@ def render_settings(props, render=None) -> RenderSettings:
         heatmap_scale=props.heatmap_scale.lower(), seed=props.seed, threads=threads,
         area_density=props.area_density, area_min_samples=props.area_min_samples,
         emission_lights=props.emission_lights, world_lights=props.world_lights,
-        sun_samples=props.sun_samples, indirect=props.indirect, max_bounces=props.max_bounces,
+        sun_samples=props.sun_samples, soft_spacing=props.soft_spacing,
+        indirect=props.indirect, max_bounces=props.max_bounces,
         vpl_count=props.vpl_count, vpl_clamp=props.vpl_clamp, samples=props.samples,
         filter_type=props.filter_type.lower(), filter_width=props.filter_width,
         reconstruction=props.reconstruction)

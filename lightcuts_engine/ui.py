@@ -80,7 +80,7 @@ class LIGHTCUTS_PT_lights(_LightcutsPanel, bpy.types.Panel):
     def draw(self, context):
         self.draw_props(context.scene.lightcuts, ("area_density", "area_min_samples",
                                                   "emission_lights", "world_lights",
-                                                  "sun_samples"))
+                                                  "sun_samples", "soft_spacing"))
 
 
 class LIGHTCUTS_PT_indirect(_LightcutsPanel, bpy.types.Panel):

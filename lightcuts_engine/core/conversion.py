@@ -7,8 +7,17 @@
                    per sample point;
 - world         -> directional lights: a constant world over a Fibonacci sphere, an environment
                    image importance-sampled by luminance x solid angle;
-- sun angle > 0 -> `sun_samples` directional lights spread uniformly over the sun's disc (soft
-                   shadows at no structural cost: they form one tight cluster in the tree).
+- sun angle > 0 -> directional lights spread uniformly over the sun's disc (they form one tight
+                   cluster in the tree);
+- point/spot radius > 0 -> isotropic point (or spot) lights spread through the light's ball, so that
+                   from every direction they look like a uniform disc of that radius facing the
+                   shading point, which is what Cycles renders (see ball_points).
+Soft lights (sun discs, area lights, lights with a radius) get their sample count from their solid
+angle as seen from the scene (soft_counts): one sample per `spacing`² of solid angle, so a large
+emitter becomes many samples and a small one few. With fixed counts a 15° sun made 16 copies of
+every shadow edge; with enough samples the lightcut itself decides how many clusters a pixel pays
+for (about 1/epsilon where the light dominates), so the staircase's steps shrink to the ε the user
+chose instead of 1/16 of the light.
 Units: an oriented light's intensity is W/sr along its normal (I(w) = I max(0, n.w)); a small
 patch of area a and radiance L is such a light with I = L a. A directional light's intensity is
 irradiance at normal incidence; a patch of sky of solid angle W and radiance L gives E = L W.
@@ -19,12 +28,63 @@ import numpy as np
 
 from .lightset import NO_CONE, LightSet, omni_lights
 from .raytracer import shadow_ray_offset
-from .scene import ELLIPSE, SUN, Scene
+from .scene import ELLIPSE, POINT, SPOT, SUN, Scene
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 _R2 = (0.7548776662466927, 0.5698402909980532)  # Roberts' R2 sequence constants
 # Most samples an area light gets from the per-m² density (a per-light override may ask more).
 MAX_AUTO_AREA_SAMPLES = 1 << 16
+# Most samples a soft light gets from its solid angle (lights larger than that, as seen from the
+# scene, keep this many: past ~1/epsilon samples the cut, not the count, limits the structure).
+MAX_SOFT_SAMPLES = 512
+_R3 = (0.8191725133961645, 0.6710436067037893, 0.5497004779019703)  # 1/phi3^k, phi3^4 = phi3 + 1
+
+
+def soft_counts(solid_angle, spacing, minimum=1, maximum=MAX_SOFT_SAMPLES):
+    """Samples for soft lights of the given solid angles (sr): one per spacing² of solid angle
+    (spacing in radians), clamped to [minimum, max(minimum, maximum)]; spacing <= 0: minimum."""
+    solid_angle = np.asarray(solid_angle, np.float64)
+    if not spacing > 0:
+        return np.full(solid_angle.shape, int(minimum), np.int64)
+    auto = np.ceil(np.minimum(solid_angle, 4 * np.pi) / spacing ** 2)
+    return np.clip(auto, minimum, max(minimum, maximum)).astype(np.int64)
+
+
+def cap_solid_angle(half_angle):
+    """Solid angle of a cone of the given half-angle."""
+    return 2.0 * np.pi * (1.0 - np.cos(np.minimum(half_angle, np.pi)))
+
+
+def geometry_distance(scene: Scene, centre, normal=None, max_triangles=200_000):
+    """Distance from each centre (n, 3) to the nearest triangle bounding box (a lower bound of the
+    distance to the geometry, so soft lights are never given too few samples); with normals, only
+    triangles with a vertex in front of the emitting side count (the ceiling a light hangs from
+    does not see it). inf where there is no such geometry. Large meshes are strided down to
+    max_triangles boxes (deterministic), which can only overestimate the distance a little."""
+    centre = np.asarray(centre, np.float64)
+    n = len(centre)
+    if len(scene.triangles) == 0 or n == 0:
+        return np.full(n, np.inf)
+    tri = scene.triangles[::max(1, -(-len(scene.triangles) // max_triangles))]
+    v = scene.vertices[tri]  # (T, 3, 3)
+    lo, hi = v.min(axis=1), v.max(axis=1)
+    out = np.empty(n)
+    for k in range(n):  # few soft lights; each is one vectorised pass over the boxes
+        c = centre[k]
+        gap = np.maximum(np.maximum(lo - c, c - hi), 0.0)
+        d = np.sqrt(np.einsum("ij,ij->i", gap, gap))
+        if normal is not None:
+            size = np.abs(c).max() + 1.0
+            front = ((v - c) @ normal[k]).max(axis=1) > 1e-9 * size
+            d = d[front]
+        out[k] = d.min() if len(d) else np.inf
+    return out
+
+
+def r3_points(count, rng):
+    """count points of the R3 sequence in [0, 1)^3 with a random (seeded) rotation."""
+    i = np.arange(count, dtype=np.float64)[:, None]
+    return (rng.random(3) + i * np.array(_R3)) % 1.0
 
 
 def r2_points(count, rng):
@@ -59,15 +119,26 @@ def directional_set(travel, irradiance, source):
                     np.full(n, NO_CONE), np.zeros(n), np.asarray(source, np.int64))
 
 
-def area_light_counts(scene: Scene, per_m2: float, minimum: int) -> np.ndarray:
-    """Samples per area light: its override, else max(minimum, per_m2 x area), at most
-    MAX_AUTO_AREA_SAMPLES."""
+def area_light_counts(scene: Scene, per_m2: float, minimum: int, spacing: float = 0.0
+                      ) -> np.ndarray:
+    """Samples per area light: its override, else the larger of max(minimum, per_m2 x area)
+    (at most MAX_AUTO_AREA_SAMPLES) and the solid-angle count (soft_counts) of the light seen
+    from the nearest geometry in front of it."""
     area = area_light_areas(scene)
     # The density is per m², an absolute unit: without a cap, the same scene modelled at 1e5
     # scale asked for 3.2e11 samples for a 0.5 m² light (a 2.3 TiB allocation, measured).
     # Capped in float, before the int cast (which would wrap for areas past ~1e17).
     auto = np.minimum(np.maximum(minimum, np.ceil(per_m2 * area)),
                       MAX_AUTO_AREA_SAMPLES).astype(np.int64)
+    if spacing > 0 and len(area):
+        normal = scene.area_normal / np.linalg.norm(scene.area_normal, axis=1, keepdims=True)
+        d = geometry_distance(scene, scene.area_position, normal)
+        # The light as a disc of the same area seen on axis from distance d (the whole
+        # hemisphere when geometry touches it): the solid angle its shadows spread over.
+        radius = np.sqrt(area / np.pi)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            half = np.where(d > 0, np.arctan(radius / d), np.pi / 2)
+        auto = np.maximum(auto, soft_counts(cap_solid_angle(half), spacing))
     return np.where(scene.area_samples > 0, scene.area_samples, auto)
 
 
@@ -76,10 +147,10 @@ def area_light_areas(scene: Scene) -> np.ndarray:
     return np.where(scene.area_shape == ELLIPSE, a * np.pi / 4.0, a)
 
 
-def area_lights(scene: Scene, per_m2=64.0, minimum=16, seed=0) -> LightSet | None:
+def area_lights(scene: Scene, per_m2=64.0, minimum=16, seed=0, spacing=0.0) -> LightSet | None:
     if len(scene.area_position) == 0:
         return None
-    counts = area_light_counts(scene, per_m2, minimum)
+    counts = area_light_counts(scene, per_m2, minimum, spacing)
     live = (scene.area_radiance.max(axis=1) > 0) & (counts > 0)
     if not live.any():
         return None
@@ -210,14 +281,16 @@ def world_lights(scene: Scene, count=2048, seed=0) -> LightSet | None:
     return directional_set(-dirs, e, np.full(count, -1))
 
 
-def sun_disc_lights(scene: Scene, samples=16, seed=0) -> LightSet | None:
-    """Suns as directional lights; a sun with angle > 0 becomes `samples` lights uniformly over
-    its disc (a cone of half-angle angle/2), each with 1/samples of the irradiance."""
+def sun_disc_lights(scene: Scene, samples=16, seed=0, spacing=0.0) -> LightSet | None:
+    """Suns as directional lights; a sun with angle > 0 becomes k lights uniformly over its disc
+    (a cone of half-angle angle/2), each with 1/k of the irradiance: k = `samples`, or with
+    spacing > 0 the disc's solid-angle count (soft_counts) when that is larger."""
     sun = np.nonzero((scene.light_type == SUN) & (scene.light_color.max(axis=1) > 0))[0]
     if len(sun) == 0:
         return None
     rng = np.random.default_rng([seed, 404])
-    k = np.where(scene.light_angle[sun] > 0, max(1, samples), 1)
+    half = scene.light_angle[sun] / 2.0
+    k = np.where(half > 0, soft_counts(cap_solid_angle(half), spacing, max(1, samples)), 1)
     idx = np.repeat(sun, k)
     d = scene.light_direction[idx] / np.linalg.norm(scene.light_direction[idx], axis=1,
                                                     keepdims=True)
@@ -233,6 +306,63 @@ def sun_disc_lights(scene: Scene, samples=16, seed=0) -> LightSet | None:
     travel = (cos_t[:, None] * d + (sin_t * np.cos(phi))[:, None] * t1
               + (sin_t * np.sin(phi))[:, None] * t2)
     return directional_set(travel, scene.light_color[idx] / np.repeat(k, k)[:, None], idx)
+
+
+# ---------------------------------------------------------------------------------- radius
+def ball_points(xyz):
+    """[0, 1)^3 -> points in the unit ball with density prop. to 1 / sqrt(1 - |x|²): the uniform
+    distribution on the 3-sphere in R^4 with one coordinate dropped. Dropping one more coordinate,
+    along *any* axis, leaves the uniform unit disc (Archimedes, one dimension up), so isotropic
+    point lights placed this way look like a uniform disc facing every viewer: Cycles' point and
+    spot light with a radius (an emitting disc that always faces the shading point, its default
+    'soft falloff'), at distances well above the radius. (u, a) give the disc seen along z
+    exactly as a stratified concentric-polar map, b the depth."""
+    u, a, b = xyz[:, 0], 2 * np.pi * xyz[:, 1], 2 * np.pi * xyz[:, 2]
+    r = np.sqrt(u)
+    return np.stack([r * np.cos(a), r * np.sin(a), np.sqrt(1.0 - u) * np.cos(b)], axis=1)
+
+
+def radius_counts(scene: Scene, idx, spacing, minimum=1):
+    """Samples for the point/spot lights idx with a radius: their disc's solid angle seen from
+    the nearest geometry (soft_counts, at least `minimum`; `minimum` when spacing <= 0)."""
+    radius = scene.light_radius[idx]
+    d = geometry_distance(scene, scene.light_position[idx])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        half = np.where(d > radius, np.arcsin(np.minimum(1.0, radius / d)), np.pi / 2)
+    return soft_counts(cap_solid_angle(half), spacing, minimum)
+
+
+def radius_lights(scene: Scene, spacing=0.0, seed=0, fixed=16) -> LightSet | None:
+    """Point and spot lights with a radius as omni lights through the ball (ball_points), each
+    with 1/k of the intensity (the total matches Cycles: I = S / 4 pi either way). A spot's
+    samples keep its axis and cone: Cycles attenuates each sample by the direction from the
+    sampled point on the light, as each of these omni spots does. Without a spacing (<= 0) each
+    gets `fixed` samples."""
+    live = scene.light_color.max(axis=1) > 0.0 if len(scene.light_color) else np.zeros(0, bool)
+    idx = np.nonzero(live & np.isin(scene.light_type, (POINT, SPOT))
+                     & (scene.light_radius > 0))[0]
+    if len(idx) == 0:
+        return None
+    k = radius_counts(scene, idx, spacing, 1 if spacing > 0 else max(1, fixed))
+    rng = np.random.default_rng([seed, 505])
+    rep = np.repeat(idx, k)
+    pts = np.concatenate([ball_points(r3_points(int(c), rng)) for c in k])
+    spot = scene.light_type[rep] == SPOT
+    return LightSet(
+        "omni", scene.light_position[rep] + pts * scene.light_radius[rep, None],
+        np.where(spot[:, None], scene.light_direction[rep], 0.0),
+        scene.light_color[rep] / np.repeat(k, k)[:, None],
+        np.where(spot, scene.light_spot_cos_outer[rep], NO_CONE),
+        np.where(spot, scene.light_spot_blend_width[rep], 0.0), rep.astype(np.int64))
+
+
+def hard_omni_lights(scene: Scene) -> LightSet | None:
+    """The point and spot lights without a radius (lightset.omni_lights, the others removed)."""
+    omni = omni_lights(scene)
+    if omni is None:
+        return None
+    hard = scene.light_radius[omni.source] <= 0
+    return omni if hard.all() else (omni.subset(np.nonzero(hard)[0]) if hard.any() else None)
 
 
 # ---------------------------------------------------------------------------------- all of it
@@ -251,11 +381,14 @@ def concat_sets(sets):
 def direct_light_sets(scene: Scene, settings) -> dict:
     """Every emitter of the scene as light sets by kind; kinds with nothing are left out."""
     seed = settings.seed
-    sets = {"omni": omni_lights(scene)}
+    spacing = np.radians(settings.soft_spacing)
+    sets = {"omni": concat_sets([
+        hard_omni_lights(scene),
+        radius_lights(scene, spacing, seed)])}
     sets["oriented"] = concat_sets([
-        area_lights(scene, settings.area_density, settings.area_min_samples, seed),
+        area_lights(scene, settings.area_density, settings.area_min_samples, seed, spacing),
         emissive_lights(scene, settings.emission_lights, seed)])
     sets["directional"] = concat_sets([
-        sun_disc_lights(scene, settings.sun_samples, seed),
+        sun_disc_lights(scene, settings.sun_samples, seed, spacing),
         world_lights(scene, settings.world_lights, seed)])
     return {k: v for k, v in sets.items() if v is not None and len(v)}

@@ -57,7 +57,10 @@ class RenderSettings:
     area_min_samples: int = 16  # ... but at least this many per light (per-light override wins)
     emission_lights: int = 4096  # oriented lights on emissive meshes (two per sample point)
     world_lights: int = 2048  # directional lights for a world that emits
-    sun_samples: int = 16  # directional lights over the disc of a sun with angle > 0
+    sun_samples: int = 16  # directional lights over the disc of a sun with angle > 0, at least
+    # Soft lights (sun discs, area lights, point/spot radius): one sample per soft_spacing² (degrees)
+    # of the light's solid angle seen from the nearest geometry (0: fixed counts).
+    soft_spacing: float = 1.0
     # Indirect light (vpl.py)
     indirect: bool = True
     max_bounces: int = 2
@@ -94,7 +97,7 @@ class RenderSettings:
                      "max_bounces", "vpl_count"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, not {getattr(self, name)}")
-        for name in ("area_density", "vpl_clamp"):
+        for name in ("area_density", "vpl_clamp", "soft_spacing"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, not {v}")

@@ -49,6 +49,7 @@ class Scene:
     light_spot_cos_outer: np.ndarray = _f64(0)  # cos(spot_size / 2)
     light_spot_blend_width: np.ndarray = _f64(0)  # spot_blend * (1 - cos_outer)
     light_angle: np.ndarray = _f64(0)  # sun: angular diameter in radians (others: 0)
+    light_radius: np.ndarray = _f64(0)  # point/spot: radius of the emitting sphere, m (0: a point)
     light_names: np.ndarray = field(default_factory=lambda: np.zeros(0, "U64"))
 
     # --- area lights (one-sided, emitting along area_normal) ---
@@ -114,9 +115,14 @@ class Scene:
             raise ValueError(f"object '{name}': normal is not finite (NaN or inf)")
         if len(self.light_angle) != len(self.light_type):
             self.light_angle = np.zeros(len(self.light_type))
+        if len(self.light_radius) != len(self.light_type):  # scenes saved before the radius
+            self.light_radius = np.zeros(len(self.light_type))
         self._check_rows("light", self.light_names, "light_", (
             "light_position", "light_direction", "light_color", "light_spot_cos_outer",
-            "light_spot_blend_width", "light_angle"))
+            "light_spot_blend_width", "light_angle", "light_radius"))
+        if (self.light_radius < 0).any():
+            i = int(np.argmax(self.light_radius < 0))
+            raise ValueError(f"light '{self.light_names[i]}': negative radius")
         if (self.light_color < 0).any():
             i = int(np.argmax((self.light_color < 0).any(axis=1)))
             raise ValueError(f"light '{self.light_names[i]}': negative power")

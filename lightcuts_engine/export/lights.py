@@ -6,7 +6,8 @@ the core spreads it over the sun's disc); area: radiance L = S / (pi A), one-sid
 light's -Z, A the world-space area (x pi/4 for disk and ellipse): S is the emitted power in watts.
 (Measured against Cycles 4.2 and 5.3 in the same bpy, square and disk: S / (4 A) -- what our
 shared GUIDE says -- renders pi/4 too dark.) With `normalize` off, L = S / pi.
-Point-light radius is treated as 0 (documented, warned when non-zero).
+Point and spot radius (`shadow_soft_size`) is kept: the core spreads the light through its ball
+(conversion.radius_lights), which looks like Cycles' emitting disc facing the shading point.
 """
 from __future__ import annotations
 
@@ -53,14 +54,14 @@ def export_light(obj, matrix, warnings):
         angle = float(getattr(light, "angle", 0.0))
     else:
         color = s / (4.0 * math.pi)
-        if radius > 0.0:
-            warnings.append(f"light '{obj.name}': radius is treated as 0 (hard shadows)")
+        radius = max(0.0, float(radius))
     cos_outer, width = 0.0, 0.0
     if kind == SPOT:
         cos_outer = math.cos(light.spot_size / 2.0)
         width = light.spot_blend * (1.0 - cos_outer)
     return dict(type=kind, position=m[:3, 3].copy(), direction=direction, color=color,
-                cos_outer=cos_outer, blend_width=width, angle=angle, name=obj.name)
+                cos_outer=cos_outer, blend_width=width, angle=angle,
+                radius=radius if kind != SUN else 0.0, name=obj.name)
 
 
 def export_area_light(obj, matrix, warnings):
@@ -113,5 +114,5 @@ def pack_lights(lights):
         light_type=col("type", dtype=np.int8), light_position=col("position", (3,)),
         light_direction=col("direction", (3,)), light_color=col("color", (3,)),
         light_spot_cos_outer=col("cos_outer"), light_spot_blend_width=col("blend_width"),
-        light_angle=col("angle"),
+        light_angle=col("angle"), light_radius=col("radius"),
         light_names=np.array([l["name"] for l in lights], "U64").reshape(n))

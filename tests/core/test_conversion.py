@@ -28,11 +28,12 @@ def _stats(s, **kw):
 
 
 def test_area_light_counts_and_power():
+    # The density counts alone (soft_spacing 0: no solid-angle count; see test_soft_lights.py).
     s = with_area(mesh_scene([quad((0, 0, 0), 6.0)], []))
-    assert _stats(s, indirect=False, area_density=64, area_min_samples=16)["lights"] == \
-        {"oriented": 32}  # 0.5 m² x 64
-    assert _stats(s, indirect=False, area_density=1, area_min_samples=16)["lights"] == \
-        {"oriented": 16}
+    assert _stats(s, indirect=False, area_density=64, area_min_samples=16,
+                  soft_spacing=0)["lights"] == {"oriented": 32}  # 0.5 m² x 64
+    assert _stats(s, indirect=False, area_density=1, area_min_samples=16,
+                  soft_spacing=0)["lights"] == {"oriented": 16}
     s.area_samples[:] = 7  # the per-light override wins
     assert _stats(s, indirect=False)["lights"] == {"oriented": 7}
     for shape, area in ((RECTANGLE, 0.5), (ELLIPSE, 0.5 * np.pi / 4)):

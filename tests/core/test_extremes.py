@@ -580,11 +580,14 @@ def test_what_the_door_still_lets_through_renders_finite():
     s.area_normal = s.area_normal * 2.0
     np.testing.assert_array_equal(_render(s, integrator="exact", vpl_count=300)
                                   .passes["Combined"], unit)
-    _against_exact(s, indirect=False)
+    # Fixed sun counts for the comparisons: from its solid angle a hemisphere-sized sun gets
+    # MAX_SOFT_SAMPLES lights, a sky of equal clusters where the per-cluster criterion adds up
+    # past this helper's 97%-within-2% (see README, Accuracy); finiteness is checked above.
+    _against_exact(s, indirect=False, soft_spacing=0)
     s.mat_diffuse = np.full((1, 3), 3.0)
     s.mat_specular, s.mat_exponent = np.full((1, 3), 0.5), np.array([1e300])
-    _against_exact(s, indirect=False)
-    _against_exact(s, vpl_count=300)
+    _against_exact(s, indirect=False, soft_spacing=0)
+    _against_exact(s, vpl_count=300, soft_spacing=0)
 
 
 def test_light_too_bright_for_float32_is_counted_not_silent():
