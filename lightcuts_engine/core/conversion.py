@@ -37,6 +37,8 @@ MAX_AUTO_AREA_SAMPLES = 1 << 16
 # Most samples a soft light gets from its solid angle (lights larger than that, as seen from the
 # scene, keep this many: past ~1/epsilon samples the cut, not the count, limits the structure).
 MAX_SOFT_SAMPLES = 512
+# At least this many samples for a spot light with a radius (see radius_lights).
+SPOT_RADIUS_MIN_SAMPLES = 512
 _R3 = (0.8191725133961645, 0.6710436067037893, 0.5497004779019703)  # 1/phi3^k, phi3^4 = phi3 + 1
 
 
@@ -283,8 +285,9 @@ def world_lights(scene: Scene, count=2048, seed=0) -> LightSet | None:
 
 def sun_disc_lights(scene: Scene, samples=16, seed=0, spacing=0.0) -> LightSet | None:
     """Suns as directional lights; a sun with angle > 0 becomes k lights uniformly over its disc
-    (a cone of half-angle angle/2), each with 1/k of the irradiance: k = `samples`, or with
-    spacing > 0 the disc's solid-angle count (soft_counts) when that is larger."""
+    (a cone of half-angle angle/2), each with 1/k of the irradiance (over the disc's mean
+    cosine): k = `samples`, or with spacing > 0 the disc's solid-angle count (soft_counts) when
+    that is larger."""
     sun = np.nonzero((scene.light_type == SUN) & (scene.light_color.max(axis=1) > 0))[0]
     if len(sun) == 0:
         return None
@@ -296,16 +299,25 @@ def sun_disc_lights(scene: Scene, samples=16, seed=0, spacing=0.0) -> LightSet |
                                                     keepdims=True)
     half = scene.light_angle[idx] / 2.0
     xy = np.concatenate([r2_points(int(c), rng) for c in k])
-    cos_t = 1.0 - xy[:, 0] * (1.0 - np.cos(half))  # uniform in solid angle over the cap
+    # Concentric disc, then radius² -> 1 - cos: uniform in solid angle over the cap and as evenly
+    # spread across any shadow edge as the square's points (the polar map, cos from x and the
+    # azimuth from y, bunched their projections: 2.8% vs 0.9% off Cycles along a penumbra).
+    disc = _concentric_disc(xy)
+    rho2 = np.einsum("ij,ij->i", disc, disc)
+    cos_t = 1.0 - rho2 * (1.0 - np.cos(half))
     sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t**2))
-    phi = 2 * np.pi * xy[:, 1]
+    phi = np.arctan2(disc[:, 1], disc[:, 0])
     a = np.where(np.abs(d[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
     t1 = np.cross(d, a)
     t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
     t2 = np.cross(d, t1)
     travel = (cos_t[:, None] * d + (sin_t * np.cos(phi))[:, None] * t1
               + (sin_t * np.sin(phi))[:, None] * t2)
-    return directional_set(travel, scene.light_color[idx] / np.repeat(k, k)[:, None], idx)
+    # Cycles' sun strength is the irradiance on a surface facing the sun, the whole disc
+    # included: spread uniformly over the cap that surface gets E <cos> = E (1 + cos(half)) / 2,
+    # so each sample carries 1/<cos> more (measured: 0.43% too dark at 15° without it).
+    share = 2.0 / (1.0 + np.cos(half)) / np.repeat(k, k)
+    return directional_set(travel, scene.light_color[idx] * share[:, None], idx)
 
 
 # ---------------------------------------------------------------------------------- radius
@@ -344,6 +356,11 @@ def radius_lights(scene: Scene, spacing=0.0, seed=0, fixed=16) -> LightSet | Non
     if len(idx) == 0:
         return None
     k = radius_counts(scene, idx, spacing, 1 if spacing > 0 else max(1, fixed))
+    if spacing > 0:
+        # A spot's radius also blurs its cone's edge, and the faint rim outside the cone is lit
+        # by the outermost samples only: with the 103 its solid angle asked for, a 0.3 m spot
+        # was 30% off Cycles on that rim (2.9% mean on 4x4 bins), with 256 1.9%, with 512 1.1%.
+        k = np.where(scene.light_type[idx] == SPOT, np.maximum(k, SPOT_RADIUS_MIN_SAMPLES), k)
     rng = np.random.default_rng([seed, 505])
     rep = np.repeat(idx, k)
     pts = np.concatenate([ball_points(r3_points(int(c), rng)) for c in k])

@@ -90,7 +90,9 @@ def test_sun_with_angle_is_spread_over_its_disc():
     s.light_angle = np.array([np.radians(10.0)])
     ls = conversion.sun_disc_lights(s, samples=16)
     assert len(ls) == 16
-    np.testing.assert_allclose(ls.intensity.sum(axis=0), 3.0)
+    # Cycles' strength is the irradiance on a surface facing the sun, whole disc included.
+    np.testing.assert_allclose((ls.intensity * -ls.direction[:, 2:]).sum(axis=0), 3.0,
+                               rtol=1e-3)
     cos = -ls.direction[:, 2]
     assert np.all(cos >= np.cos(np.radians(5.0)) - 1e-12) and cos.min() < 0.9999
 
