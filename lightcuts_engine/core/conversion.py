@@ -367,10 +367,19 @@ def radius_lights(scene: Scene, spacing=0.0, seed=0, fixed=16) -> LightSet | Non
     spot = scene.light_type[rep] == SPOT
     return LightSet(
         "omni", scene.light_position[rep] + pts * scene.light_radius[rep, None],
-        np.where(spot[:, None], scene.light_direction[rep], 0.0),
+        np.where(spot[:, None], _unit_axes(scene.light_direction[rep]), 0.0),
         scene.light_color[rep] / np.repeat(k, k)[:, None],
         np.where(spot, scene.light_spot_cos_outer[rep], NO_CONE),
         np.where(spot, scene.light_spot_blend_width[rep], 0.0), rep.astype(np.int64))
+
+
+def _unit_axes(direction):
+    """Spot axes as unit vectors (point lights' zero axes stay 0). The spot factor takes the
+    axis as given while the tree's cone bound normalises it: a core scene with a spot axis of
+    length 1.06 had a cluster bounded to 0 where its representative lit the pixel (11x too
+    bright there, found by benchmarks/soft_shadows.py)."""
+    n = np.linalg.norm(direction, axis=1, keepdims=True)
+    return np.where(n > 0, direction / np.where(n > 0, n, 1.0), 0.0)
 
 
 def hard_omni_lights(scene: Scene) -> LightSet | None:
@@ -378,6 +387,7 @@ def hard_omni_lights(scene: Scene) -> LightSet | None:
     omni = omni_lights(scene)
     if omni is None:
         return None
+    omni.direction = _unit_axes(omni.direction)
     hard = scene.light_radius[omni.source] <= 0
     return omni if hard.all() else (omni.subset(np.nonzero(hard)[0]) if hard.any() else None)
 

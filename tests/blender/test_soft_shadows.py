@@ -142,3 +142,22 @@ def _cycles(scene, tmp_path, samples=256):
         scenes.render_exr(scene, path, engine="CYCLES")
         scene.render.engine = engine
     return scenes.read_exr(path)["Combined"]
+
+
+def test_point_and_spot_radius_are_exported_without_a_warning(addon, tmp_path):
+    from lightcuts_engine.engine import LightcutsRenderEngine
+
+    scene = scenes.empty_scene()
+    scenes.add_plane(size=6.0)
+    scenes.add_camera()
+    scenes.add_light("POINT", name="P", location=(0, 0, 3), shadow_soft_size=0.35)
+    scenes.add_light("SPOT", name="S", location=(1, 0, 3), shadow_soft_size=0.2)
+    scenes.add_light("SUN", name="Sun", energy=1.0, angle=math.radians(5.0))
+    scene.lightcuts.indirect = False
+    scenes.render_exr(scene, tmp_path / "r.exr")
+    core, stats = LightcutsRenderEngine.last_scene, LightcutsRenderEngine.last_stats
+    radius = dict(zip(core.light_names, core.light_radius))
+    assert radius == pytest.approx({"P": 0.35, "S": 0.2, "Sun": 0.0})
+    assert not any("radius" in w for w in stats["warnings"])
+    # Each light with a radius is many omni lights now, the sun many directional ones.
+    assert stats["lights"]["omni"] > 2 and stats["lights"]["directional"] >= 16

@@ -11,7 +11,7 @@ from lightcuts_engine.core.lightset import NO_CONE
 from lightcuts_engine.core.render import RenderSettings, render
 from lightcuts_engine.core.scene import Scene
 
-from .builders import mesh_scene, point, quad, spot, sun
+from .builders import mesh_scene, point, quad, spot, sun, top_camera
 from .test_conversion import with_area
 
 SPACING = np.radians(1.0)
@@ -137,3 +137,23 @@ def test_radius_is_checked_and_survives_the_npz(tmp_path):
     for bad, message in ((-0.1, "negative radius"), (np.nan, "radius is not finite")):
         with pytest.raises(ValueError, match=f"^light 'light0': {message}"):
             dataclasses.replace(s, light_radius=np.array([bad]))
+
+
+@pytest.mark.parametrize("radius", [0.0, 0.2])
+def test_spot_axis_length_does_not_matter(radius):
+    """A core scene's spot axis of length 1.06 (the exporter gives unit ones): the same image as
+    the unit axis, and lightcuts within its bound (the cone bound normalised the axis, the spot
+    factor did not: 11% mean error against Exact, 170% at the rim, before)."""
+    s = mesh_scene([quad((0, 0, 0), 8.0)], [spot((-0.5, -0.8, 2.5), (0.2, 0.3, -1.0), 40.0,
+                                                 0.8, 0.1)], resolution=(24, 24),
+                   camera=top_camera(height=4.0, half_width=0.6))
+    s.light_radius = np.array([radius])
+    kw = dict(indirect=False, soft_spacing=0.0, threads=1)
+    long_axis = render(s, RenderSettings(**kw)).passes["Combined"]
+    exact = render(s, RenderSettings(integrator="exact", **kw)).passes["Combined"]
+    s.light_direction = s.light_direction / np.linalg.norm(s.light_direction)
+    unit = render(s, RenderSettings(integrator="exact", **kw)).passes["Combined"]
+    np.testing.assert_allclose(exact, unit, rtol=1e-12, atol=1e-15)
+    lit = exact[..., 0] > 1e-3 * exact[..., 0].max()
+    rel = np.abs(long_axis[..., 0] - exact[..., 0])[lit] / exact[..., 0][lit]
+    assert rel.max() <= 0.05 and rel.mean() <= 0.01
