@@ -15,15 +15,25 @@ def render_size(render):
 
 
 def crop_region(render, width, height):
-    """(x0, y0, x1, y1) of a border render, Blender pixel coordinates (y from the bottom)."""
+    """(x0, y0, x1, y1) of a border render, Blender pixel coordinates (y from the bottom).
+
+    Blender's own rounding: it multiplies the border (stored as float32) by the pixel size in
+    float32 arithmetic and truncates (`disprect.xmin = rd->border.xmin * winx`). Doing the same
+    product in float64 gave 0.7 x 160 = 111.99999809 -> 111 where Blender has 112.0f -> 112, and
+    the engine then refused the region Blender handed it (tests/blender/test_border.py sweeps
+    rectangles x resolutions x percentages against the region Blender gives the engine).
+    """
     if not render.use_border:
         return 0, 0, width, height
-    x0 = int(render.border_min_x * width)
-    x1 = int(render.border_max_x * width)
-    y0 = int(render.border_min_y * height)
-    y1 = int(render.border_max_y * height)
-    x1, y1 = max(x1, x0 + 1), max(y1, y0 + 1)
-    return x0, y0, min(x1, width), min(y1, height)
+    f32 = np.float32
+    x0, x1, y0, y1 = (int(f32(b) * f32(n)) for b, n in (
+        (render.border_min_x, width), (render.border_max_x, width),
+        (render.border_min_y, height), (render.border_max_y, height)))
+    if x1 - x0 < 1 or y1 - y0 < 1:
+        # Blender refuses such a render itself ("Image too small"); say it the same way.
+        raise CameraError(f"render border is {max(x1 - x0, 0)}x{max(y1 - y0, 0)} pixels "
+                          f"of {width}x{height}: image too small")
+    return x0, y0, x1, y1
 
 
 def image_plane(cam, width, height, aspect_x=1.0, aspect_y=1.0):
