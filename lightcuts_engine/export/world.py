@@ -32,7 +32,27 @@ def read_equirect(image, warnings, owner):
             and not image.is_float:
         warnings.append(f"world '{owner}': colour space '{space}' read as sRGB")
         rgb = _srgb_to_linear(rgb)
-    return np.ascontiguousarray(np.nan_to_num(rgb, nan=0.0, posinf=0.0), np.float32)
+    return sanitize_radiance(rgb, warnings, f"world '{owner}': image '{image.name}'")
+
+
+def sanitize_radiance(rgb, warnings, what):
+    """Radiance with negative and non-finite values set to 0, counted in one warning.
+
+    Real HDRIs hold a few slightly negative pixels (all 8 in Blender's own studiolights do, down
+    to -0.003); a negative channel reached the light tree as a negative intensity and the render
+    failed mid-way (issue #9.6). Negative radiance emits nothing, so 0 is also the physical value.
+    """
+    rgb = np.asarray(rgb, np.float32)
+    finite = np.isfinite(rgb)
+    bad_nan = int(np.isnan(rgb).sum())
+    bad_inf = int((~finite).sum()) - bad_nan
+    neg = int((rgb[finite] < 0).sum())
+    if bad_nan or bad_inf or neg:
+        parts = [f"{n} {label}" for n, label in ((neg, "negative"), (bad_nan, "NaN"),
+                                                 (bad_inf, "infinite")) if n]
+        warnings.append(f"{what}: {', '.join(parts)} of {rgb.size} channel values set to 0")
+        rgb = np.where(finite & (rgb > 0), rgb, np.float32(0.0))
+    return np.ascontiguousarray(rgb, np.float32)
 
 
 def export_world(world, warnings):
