@@ -75,8 +75,16 @@ def export_camera(scene, depsgraph, resolution=None):
     if width < 1 or height < 1:
         raise CameraError(f"resolution {width}x{height} is empty")
     m = np.array(cam_obj.matrix_world, np.float64)
-    # Strip scale (Blender cameras ignore it) so the rotation is orthonormal.
-    m[:3, :3] /= np.linalg.norm(m[:3, :3], axis=0, keepdims=True)
+    # Strip scale (Blender cameras ignore it) so the rotation is orthonormal. An axis scaled to
+    # 0 has no direction left to recover: 0/0 gave a NaN matrix (or a flat image), so refuse.
+    scale = np.linalg.norm(m[:3, :3], axis=0)
+    if not (np.isfinite(m).all() and (scale > 0).all()):
+        raise CameraError(f"camera '{cam_obj.name}' is scaled to zero (scale "
+                          f"{', '.join(f'{v:g}' for v in scale)}): it sees no image")
+    m[:3, :3] /= scale
+    if cam.type == "ORTHO" and not cam.ortho_scale > 0:
+        raise CameraError(f"camera '{cam_obj.name}': orthographic scale is 0, "
+                          "the image would be a single point")
     if cam.clip_start <= 0 or cam.clip_end <= cam.clip_start:
         raise CameraError(f"camera '{cam_obj.name}': clip start must be > 0 and < clip end")
     fields = dict(

@@ -45,6 +45,11 @@ def export_scene(depsgraph, resolution=None):
     except CameraError as e:
         raise ExportError(str(e)) from None
     warnings += cam_warnings
+    if not scene.frame_start <= scene.frame_current <= scene.frame_end:
+        # Rendered anyway (a user may mean it), but never silently: farms render ranges, and a
+        # frame outside the range is usually a wrong --frame or a wrong file.
+        warnings.append(f"frame {scene.frame_current} is outside the scene's frame range "
+                        f"{scene.frame_start}..{scene.frame_end}")
     materials = _MaterialTable(warnings)
     geometry = GeometryCollector(materials)
     lights, areas = [], []

@@ -81,9 +81,14 @@ def export_world(world, warnings):
         k = 1.0
     else:
         k = float(strength.default_value)
+    if not k >= 0:  # Blender accepts a negative Strength; negative light is not modelled
+        warnings.append(f"world '{world.name}': Strength {k:g} is negative or not a number, "
+                        "using 0")
+        k = 0.0
     if not color.is_linked:
-        c = np.array(color.default_value[:3], np.float64) * k
-        return dict(none, world_color=c, world_lighting=bool(c.max() > 0))
+        c = sanitize_radiance(np.array(color.default_value[:3]), warnings,
+                              f"world '{world.name}': background colour") * np.float64(k)
+        return dict(none, world_color=c.astype(np.float64), world_lighting=bool(c.max() > 0))
     src = color.links[0].from_node
     if src.bl_idname == "ShaderNodeTexEnvironment" and src.image is not None:
         if src.projection != "EQUIRECTANGULAR":

@@ -1,0 +1,77 @@
+"""No silent damage (issue #9.8, camera and world part): a camera that sees no image is refused in
+one line; values that are clamped or ignored, and frames outside the scene's range, warn."""
+from __future__ import annotations
+
+import bpy
+import numpy as np
+import pytest
+
+from lightcuts_engine.engine import LightcutsRenderEngine
+from lightcuts_engine.export import ExportError, export_scene
+
+from . import scenes
+
+
+def _scene(empty_scene, **camera):
+    scenes.add_plane(material=scenes.diffuse_material())
+    scenes.add_light("POINT", energy=300)
+    empty_scene.render.resolution_x, empty_scene.render.resolution_y = 8, 6
+    empty_scene.lightcuts.indirect = False
+    return scenes.add_camera(**camera)
+
+
+def _export(scene):
+    return export_scene(bpy.context.evaluated_depsgraph_get())
+
+
+@pytest.mark.parametrize("scale", [(0, 0, 0), (1, 0, 1), (1, 1, 0)])
+def test_camera_scaled_to_zero_is_refused_in_one_line(empty_scene, tmp_path, scale):
+    cam = _scene(empty_scene)
+    cam.scale = scale
+    with pytest.raises(ExportError, match=r"^camera 'Camera' is scaled to zero .*no image$"):
+        _export(empty_scene)
+    # Through Blender: the render fails with that line (no traceback, no flat image).
+    LightcutsRenderEngine.last_error = None
+    with pytest.raises(RuntimeError):
+        scenes.render_exr(empty_scene, tmp_path / "x.exr")
+    assert "scaled to zero" in LightcutsRenderEngine.last_error
+    assert "\n" not in LightcutsRenderEngine.last_error
+
+
+def test_camera_scale_is_otherwise_ignored(empty_scene):
+    """A tiny or non-uniform camera scale still has a direction per axis: rendered as Blender
+    does (scale ignored), no refusal."""
+    cam = _scene(empty_scene)
+    ref = _export(empty_scene)[0].camera_to_world
+    cam.scale = (1e-6, 3.0, 0.5)
+    np.testing.assert_allclose(_export(empty_scene)[0].camera_to_world, ref, atol=1e-9)
+
+
+def test_orthographic_scale_zero_is_refused(empty_scene):
+    _scene(empty_scene, type="ORTHO", ortho_scale=0.0)
+    with pytest.raises(ExportError, match="orthographic scale is 0"):
+        _export(empty_scene)
+    bpy.context.scene.camera.data.ortho_scale = 1e-4  # tiny but an image: renders
+    _export(empty_scene)
+
+
+def test_frame_outside_the_range_renders_with_a_warning(empty_scene, tmp_path):
+    _scene(empty_scene)
+    empty_scene.frame_start, empty_scene.frame_end = 1, 10
+    empty_scene.frame_set(5)
+    assert not [w for w in _export(empty_scene)[1] if "frame" in w]
+    empty_scene.frame_set(42)
+    img = scenes.render_exr(empty_scene, tmp_path / "f.exr")["Combined"]
+    assert img[..., :3].mean() > 0
+    assert "frame 42 is outside the scene's frame range 1..10" in \
+        LightcutsRenderEngine.last_stats["warnings"]
+
+
+def test_negative_world_strength_is_clamped_with_a_warning(empty_scene):
+    _scene(empty_scene)
+    bg = empty_scene.world.node_tree.nodes["Background"]
+    bg.inputs["Color"].default_value = (0.5, 0.5, 0.5, 1)
+    bg.inputs["Strength"].default_value = -2.0
+    core, warnings = _export(empty_scene)
+    assert not core.world_lighting and not core.world_color.any()
+    assert any("Strength -2 is negative" in w for w in warnings), warnings
