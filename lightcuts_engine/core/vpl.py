@@ -108,6 +108,80 @@ def _emit(ls, idx, xy, center, radius):
     return o, d.copy(), np.ones(k)
 
 
+def _trace_particles(scene, tracer, emitters, cdf, owners, local, power, total, n, max_bounces,
+                     rng, center, radius, stats):
+    """Traces n particles whole (stratified choice of light over the n); returns their deposits
+    (position, normal, unnormalised intensity: divide by the particles traced), in the order
+    bounce-major within the batch, light-CDF order within a bounce."""
+    pos_l, nrm_l, int_l = [], [], []
+    # Stratified choice of light: particle i of the batch at CDF position (i + u) / n. All n
+    # particles are kept, so the order of the lights does not matter (issue 10).
+    u = (np.arange(n) + rng.random(n)) / n
+    pick = np.minimum(np.searchsorted(cdf, u, side="right"), len(cdf) - 1)
+    origins = np.empty((n, 3))
+    dirs = np.empty((n, 3))
+    flux = np.empty((n, 3))
+    xy = rng.random((n, 2))
+    for k, (ls, _) in enumerate(emitters):
+        sel = np.nonzero(owners[pick] == k)[0]
+        if len(sel) == 0:
+            continue
+        o, d, wgt = _emit(ls, local[pick[sel]], xy[sel], center, radius)
+        origins[sel], dirs[sel] = o, d
+        # Unnormalised flux: power / probability of the light (divided by particles later).
+        p = power[pick[sel]]
+        flux[sel] = p * (total / np.maximum(p @ LUMINANCE, 1e-300))[:, None] * wgt[:, None]
+    # Oriented emitters sit on surfaces: start their particles just off them (the surface is
+    # unknown here: the floor is the whole geometry's magnitude, see shadow_ray_offset).
+    origins = origins + dirs * shadow_ray_offset(origins, tracer.magnitude)[:, None]
+    alive = np.ones(n, bool)
+    for _ in range(max_bounces):
+        idx = np.nonzero(alive)[0]
+        if len(idx) == 0:
+            break
+        prim, _, hu, hv = tracer.intersect(origins[idx], dirs[idx])
+        stats["vpl_rays"] += len(idx)
+        hit = prim >= 0
+        idx = idx[hit]
+        alive[:] = False
+        if len(idx) == 0:
+            break
+        sp = shading_points(scene, idx, prim[hit], hu[hit], hv[hit], origins[idx], dirs[idx])
+        kd = sp.kd
+        dep = kd.max(axis=1) > 0
+        pos_l.append(sp.position[dep])
+        nrm_l.append(sp.normal[dep])
+        int_l.append(flux[idx[dep]] * kd[dep] / np.pi)
+        # Continue diffusely with Russian roulette on the albedo.
+        q = np.minimum(1.0, kd.max(axis=1))
+        go = (rng.random(len(idx)) < q) & dep
+        cont = idx[go]
+        flux[cont] *= kd[go] / q[go][:, None]
+        origins[cont] = sp.position[go] + sp.geo_normal[go] * sp.ray_offset[go][:, None]
+        dirs[cont] = cosine_directions(sp.normal[go], rng.random((len(cont), 2)))
+        # A diffuse direction below the geometric surface (shading-normal tilt) is lost.
+        below = np.einsum("ij,ij->i", dirs[cont], sp.geo_normal[go]) <= 0
+        alive[cont[~below]] = True
+    if not pos_l:
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
+    return np.concatenate(pos_l), np.concatenate(nrm_l), np.concatenate(int_l)
+
+
+def _exactly(count, pos, nrm, inten, u):
+    """`count` VPLs from D deposits with the same expected sum (and, when D <= count, the same
+    sum exactly). Systematic selection along the deposit order: deposit floor((k + u) D / count)
+    for k < count. D >= count: each deposit is chosen at most once, with probability count / D,
+    and weighted D / count (Horvitz-Thompson). D < count: every deposit is chosen floor or
+    ceil(count / D) times and each copy carries 1 / (its copies) of it (a split)."""
+    d = len(pos)
+    sel = np.minimum(((np.arange(count) + u) * (d / count)).astype(np.int64), d - 1)
+    if d >= count:
+        w = np.full(count, d / count)
+    else:
+        w = 1.0 / np.bincount(sel, minlength=d)[sel]
+    return pos[sel], nrm[sel], inten[sel] * w[:, None]
+
+
 def trace_vpls(scene, light_sets, tracer, count=100_000, max_bounces=2, clamp=0.02, seed=0):
     """Returns (LightSet of `count` VPLs or None, stats)."""
     stats = {"vpls": 0, "particles": 0, "vpl_rays": 0}
@@ -129,78 +203,26 @@ def trace_vpls(scene, light_sets, tracer, count=100_000, max_bounces=2, clamp=0.
     local = np.concatenate([np.arange(len(ls)) for ls, _ in emitters])
     power = np.concatenate([p for _, p in emitters])
     rng = np.random.default_rng([seed, 505])
-    pos_l, nrm_l, int_l, pid_l = [], [], [], []
-    emitted, kept = 0, 0
-    batch = count
-    while kept < count and emitted < 50 * count:
-        # Stratified choice of light: particle i of the batch at CDF position (i + u) / batch.
-        u = (np.arange(batch) + rng.random(batch)) / batch
-        pick = np.minimum(np.searchsorted(cdf, u, side="right"), len(cdf) - 1)
-        origins = np.empty((batch, 3))
-        dirs = np.empty((batch, 3))
-        flux = np.empty((batch, 3))
-        xy = rng.random((batch, 2))
-        for k, (ls, _) in enumerate(emitters):
-            sel = np.nonzero(owners[pick] == k)[0]
-            if len(sel) == 0:
-                continue
-            li = local[pick[sel]]
-            o, d, wgt = _emit(ls, li, xy[sel], center, radius)
-            origins[sel], dirs[sel] = o, d
-            # Unnormalised flux: power / probability of the light (divided by particles later).
-            p = power[pick[sel]]
-            flux[sel] = p * (total / np.maximum(p @ LUMINANCE, 1e-300))[:, None] * wgt[:, None]
-        pid = emitted + np.arange(batch)
-        # Oriented emitters sit on surfaces: start their particles just off them (the surface is
-        # unknown here: the floor is the whole geometry's magnitude, see shadow_ray_offset).
-        origins = origins + dirs * shadow_ray_offset(origins, tracer.magnitude)[:, None]
-        alive = np.ones(batch, bool)
-        for bounce in range(max_bounces):
-            idx = np.nonzero(alive)[0]
-            if len(idx) == 0:
-                break
-            prim, _, hu, hv = tracer.intersect(origins[idx], dirs[idx])
-            stats["vpl_rays"] += len(idx)
-            hit = prim >= 0
-            idx = idx[hit]
-            alive[:] = False
-            if len(idx) == 0:
-                break
-            sp = shading_points(scene, idx, prim[hit], hu[hit], hv[hit], origins[idx], dirs[idx])
-            kd = sp.kd
-            dep = kd.max(axis=1) > 0
-            pos_l.append(sp.position[dep])
-            nrm_l.append(sp.normal[dep])
-            int_l.append(flux[idx[dep]] * kd[dep] / np.pi)
-            pid_l.append(pid[idx[dep]] * (max_bounces + 1) + bounce)
-            # Continue diffusely with Russian roulette on the albedo.
-            q = np.minimum(1.0, kd.max(axis=1))
-            go = rng.random(len(idx)) < q
-            cont = idx[go & dep]
-            flux[cont] *= (kd[go & dep] / q[go & dep][:, None])
-            origins[cont] = sp.position[go & dep] + sp.geo_normal[go & dep] * \
-                sp.ray_offset[go & dep][:, None]
-            dirs[cont] = cosine_directions(sp.normal[go & dep], rng.random((len(cont), 2)))
-            # A diffuse direction below the geometric surface (shading-normal tilt) is lost.
-            below = np.einsum("ij,ij->i", dirs[cont], sp.geo_normal[go & dep]) <= 0
-            alive[cont[~below]] = True
-        emitted += batch
-        kept = sum(len(p) for p in pos_l)
-        # At most 4 x count a batch: when (almost) no particle hits anything (geometry that rays
-        # never hit, e.g. only zero-area triangles), kept ~ 0 made this emitted x count = 1e10
-        # particles (an 89 GiB allocation, measured); the 50 x count budget still ends the loop.
-        batch = min(max(1024, int(1.2 * (count - kept) * emitted / max(kept, 1))), 4 * count)
-    if kept == 0:
+    args = (scene, tracer, emitters, cdf, owners, local, power, total)
+    # Pilot: the deposits per particle, to size the batch. Its deposits are not used (using them
+    # would tie the batch size to their flux: see the module docstring).
+    pilot = int(min(max(256, count // 16), 4096))
+    d0 = len(_trace_particles(*args, pilot, max_bounces, rng, center, radius, stats)[0])
+    # Particles for `count` deposits on average (at most 50 x count, the budget for scenes whose
+    # particles almost never hit), traced in chunks of at most 4 x count (memory).
+    particles = int(min(np.ceil(count * pilot / max(d0, 0.5)), 50 * count))
+    chunk = max(4 * count, 65536)
+    parts = [_trace_particles(*args, min(chunk, particles - s), max_bounces, rng, center,
+                              radius, stats) for s in range(0, particles, chunk)]
+    pos, nrm, inten = (np.concatenate([p[k] for p in parts]) for k in range(3))
+    if len(pos) == 0:
         return None, stats
-    order = np.argsort(np.concatenate(pid_l), kind="stable")[:count]
-    keys = np.concatenate(pid_l)[order]
-    particles = int(keys[-1] // (max_bounces + 1)) + 1  # particles that contributed
-    pos = np.concatenate(pos_l)[order]
-    nrm = np.concatenate(nrm_l)[order]
-    inten = np.concatenate(int_l)[order] / particles
+    deposits = len(pos)
+    pos, nrm, inten = _exactly(count, pos, nrm, inten / particles, rng.random())
     vpls = oriented_set(pos, nrm, inten, np.full(len(pos), -1))
     vpls.clamp2 = (clamp * diag) ** 2
-    stats.update(vpls=len(pos), particles=particles, clamp_distance=clamp * diag)
+    stats.update(vpls=len(pos), particles=particles, vpl_deposits=deposits,
+                 clamp_distance=clamp * diag)
     return vpls, stats
 
 
