@@ -26,12 +26,11 @@ sys.path.insert(0, str(ROOT))
 
 from benchmarks.plotting import text, tonemap, write_png  # noqa: E402
 
-CORNELL = ROOT.parent / "shared" / "data" / "cornell_box" / "CornellBox-Original.obj"
 RESULTS = ROOT / "benchmarks" / "results"
 
 
 def build(bpy, scenes, w, h, vpls, bounces, clamp=0.02):
-    from tests.blender.test_light_parity import cornell_scene
+    from tests.blender.test_cornell_gi import cornell_scene
 
     scene = cornell_scene(vpls=vpls)
     scene.render.resolution_x, scene.render.resolution_y = w, h
@@ -66,6 +65,7 @@ def main(argv=None):
     import lightcuts_engine
     from lightcuts_engine.core.lightcuts import LUMINANCE
     from tests.blender import scenes
+    from tests.blender.test_cornell_gi import CORNELL
     from tests.blender.test_light_parity import compare
 
     if not CORNELL.exists():

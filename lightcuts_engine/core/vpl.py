@@ -8,9 +8,30 @@ deposits, with Russian roulette (survival prob. min(1, max albedo)). A VPL depos
 hit carries light that reflected k times before the shading point's own reflection: deposits
 1..B match Cycles' `max_bounces` = B for diffuse scenes.
 
-Exactly `count` VPLs are produced: particles are emitted in order and traced whole; the first
-`count` deposits in particle order are kept, and the flux is normalised by the number of particles
-that contributed them.
+Exactly `count` VPLs, unbiased whatever the order of the lights (issue 10):
+- Estimator. With M particles fixed in advance, the VPL set of all their deposits with the
+  particle flux divided by M is an unbiased estimate of the indirect light: it is the mean of M
+  independent particles, E[(1/M) sum_i X_i] = E[X], X_i all deposits of particle i. So every
+  traced particle is kept whole and the flux normalised by the particles traced (M), hits or not.
+- M is chosen by a pilot batch (<= 4096 particles) as count / (deposits per pilot particle),
+  so that the deposits D come to about `count`. The pilot's deposits are dropped: M depends on
+  them, and weighting them by 1/(pilot + M) would tie their weight to their own outcome.
+  M depends only on the pilot, which is independent of the main batch, so E[. | M] above holds.
+- What it replaces: particle i took the light at CDF position (i + u)/batch (light-list order),
+  and the first `count` deposits in particle order were kept, normalised by the particles up to
+  the last kept one. With more than one deposit per particle (max_bounces >= 2) the cut fell
+  in the middle of the batch, so only the lights early in the list kept their particles (two
+  equal rooms: room 0 had 0.75-1.0 of the flux at 2-4 bounces). Even in random order that
+  estimator is biased: the number of particles N is a stopping time of their deposit counts
+  (particles with many deposits end the batch sooner: E[(1/N) sum_{i<=N} X_i] != E[X]), and
+  the last particle's path is cut short.
+- Exactly `count` from D deposits (`_exactly`): systematic selection along the deposit order,
+  deposit floor((k + u) D / count) for k < count, u uniform. D >= count: each deposit is chosen
+  at most once with probability count/D and weighted D/count (Horvitz-Thompson: E[sum] = sum).
+  D < count: each is chosen floor or ceil(count/D) times and every copy carries its share
+  (a split: the sum is exact). Deposits are ordered by bounce and light-CDF position, so each
+  light and bounce keeps its share of the VPLs (to about one VPL).
+The random stream is fixed by the seed: same scene + seed -> same VPLs, bit for bit.
 
 The 1/d^2 of a VPL spikes where it lies close to the shading point (corners). The documented clamp:
 a VPL's falloff uses max(d^2, r^2) with r = clamp x scene diagonal (LightSet.clamp2); the energy

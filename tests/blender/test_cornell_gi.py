@@ -20,7 +20,7 @@ CORNELL = next((d / "shared" / "data" / "cornell_box" / "CornellBox-Original.obj
                 if (d / "shared" / "data" / "cornell_box" / "CornellBox-Original.obj").exists()),
                ROOT.parent / "shared" / "data" / "cornell_box" / "CornellBox-Original.obj")
 # Cycles samples per pixel at 32x32 (LC_CORNELL_SPP to measure the reference's own noise).
-SPP = int(os.environ.get("LC_CORNELL_SPP", "1024"))
+SPP = int(os.environ.get("LC_CORNELL_SPP", "2048"))
 
 
 def cornell_scene(resolution=32, vpls=30000):

@@ -1,8 +1,7 @@
 """Every Blender light type through lightcuts vs Cycles in the same bpy (issue 4): area lights of
 each shape, an emissive mesh, a constant world and an HDRI world, direct light only, Exact and
-Lightcuts at 2%; and the Cornell box with full global illumination."""
+Lightcuts at 2%. (The Cornell box with full global illumination: test_cornell_gi.py.)"""
 import math
-from pathlib import Path
 
 import bpy
 import numpy as np
@@ -13,9 +12,6 @@ from ..core.builders import sky_image
 from . import scenes
 
 pytestmark = pytest.mark.cycles
-
-ROOT = Path(__file__).resolve().parents[2]
-CORNELL = ROOT.parent / "shared" / "data" / "cornell_box" / "CornellBox-Original.obj"
 
 
 def _stage(floor_size=12.0):
@@ -126,37 +122,3 @@ def test_direct_light_matches_cycles(addon, tmp_path, case):
     for per_pixel, on_bins in figures.values():
         assert on_bins <= 0.03
 
-
-def cornell_scene(resolution=32, vpls=30000):
-    scene = scenes.empty_scene()
-    bpy.ops.wm.obj_import(filepath=str(CORNELL), up_axis="Y", forward_axis="NEGATIVE_Z")
-    # Blender 4.2's OBJ importer puts MTL Ke into Emission Color but leaves Emission Strength 0
-    # (5.x normalises the colour and sets the strength): give the light its Ke as radiance.
-    for mat in bpy.data.materials:
-        node = mat.node_tree.nodes.get("Principled BSDF") if mat.node_tree else None
-        if node is not None and node.inputs["Emission Strength"].default_value == 0.0 \
-                and max(node.inputs["Emission Color"].default_value[:3]) > 0.0:
-            node.inputs["Emission Strength"].default_value = 1.0
-    scene.render.resolution_x = scene.render.resolution_y = resolution
-    scenes.add_camera(location=(0, -3.9, 1.0), rotation=(math.radians(90), 0, 0), lens=38.0)
-    scene.lightcuts.vpl_count = vpls
-    return scene
-
-
-@pytest.mark.skipif(not CORNELL.exists(), reason="shared/data/cornell_box is not beside the repo")
-@pytest.mark.parametrize("bounces", [1, 2])
-def test_cornell_box_global_illumination_matches_cycles(addon, tmp_path, bounces):
-    """Full GI with the same bounce count as Cycles (4096 samples per pixel at 32x32, so the
-    reference's noise is small against the tolerances). Measured: 1 bounce: image mean -0.3%,
-    2.4% on 4x4 bins; 2 bounces: image mean +4%, 12% on 4x4 bins (see the README)."""
-    scene = cornell_scene()
-    ours, ref = _run(scene, tmp_path, samples=4096, bounces=bounces)
-    per_pixel, on_bins = compare(ours, ref, k=4)
-    mean_ours, mean_ref = ours[..., :3].mean(), ref[..., :3].mean()
-    print(f"cornell {bounces} bounce(s): image mean {mean_ours:.4f} vs Cycles {mean_ref:.4f} "
-          f"({100 * (mean_ours / mean_ref - 1):+.1f}%), mean relative difference "
-          f"{100 * per_pixel:.1f}% per pixel, {100 * on_bins:.1f}% on 4x4 bins")
-    assert mean_ref > 0.01 and (ref[..., :3].mean(axis=-1) > 0).mean() > 0.5  # the box is lit
-    assert abs(mean_ours - mean_ref) <= 0.10 * mean_ref
-    if bounces == 1:
-        assert on_bins <= 0.05

@@ -50,3 +50,30 @@ def test_vpls_are_exact_in_count_and_deterministic():
     c, _ = _vpls(s, 4321, 3, seed=5)
     assert c.position.tobytes() != a.position.tobytes()
     assert np.isfinite(a.intensity).all() and (a.intensity >= 0).all()
+
+
+def test_unequal_lights_share_as_their_power_whatever_their_order():
+    """Room 1's light is 3x room 0's and listed second: room 1 holds 3/4 of the flux."""
+    s = _two_rooms()
+    s.light_color[1] *= 3.0
+    vp, _ = _vpls(s, 20_000, 3)
+    flux = vp.intensity @ LUMINANCE
+    assert flux[vp.position[:, 0] > 0].sum() / flux.sum() == pytest.approx(0.75, abs=0.01)
+
+
+@pytest.mark.parametrize("d, count", [(1000, 300), (300, 1000), (1, 5), (777, 777)])
+def test_exactly_count_keeps_the_sum(d, count):
+    """Selection (D > count) keeps the sum on average over the offset u; splitting (D < count)
+    keeps it exactly; either way every deposit is chosen floor or ceil(count / D) times."""
+    rng = np.random.default_rng(1)
+    pos, nrm, inten = rng.random((d, 3)), rng.random((d, 3)), rng.random((d, 3))
+    sums = []
+    for u in (np.arange(64) + 0.5) / 64:
+        p, n, i = vpl._exactly(count, pos, nrm, inten, u)
+        assert len(p) == len(n) == len(i) == count
+        sums.append(i.sum(axis=0))
+        copies = np.unique(p, axis=0, return_counts=True)[1]
+        assert set(copies) <= {count // d, -(-count // d)} and copies.sum() == count
+        if d <= count:
+            np.testing.assert_allclose(sums[-1], inten.sum(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(np.mean(sums, axis=0), inten.sum(axis=0), rtol=2e-3)
