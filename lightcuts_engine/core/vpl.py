@@ -247,19 +247,52 @@ def trace_vpls(scene, light_sets, tracer, count=100_000, max_bounces=2, clamp=0.
     return vpls, stats
 
 
+def _near_pairs(points, vpls, per_batch=1 << 20):
+    """(VPL index, point index) of the pairs closer than the clamp radius, VPLs in blocks."""
+    n = len(points)
+    step = max(1, per_batch // max(n, 1))
+    li, pi = [], []
+    for s in range(0, len(vpls), step):
+        d = vpls.position[s:s + step, None, :] - points[None, :, :]
+        l, p = np.nonzero(np.einsum("cnk,cnk->cn", d, d) < vpls.clamp2)
+        li.append(l + s)
+        pi.append(p)
+    return np.concatenate(li), np.concatenate(pi)
+
+
 def clamp_loss(points, vpls, tracer, seed=0, samples=32):
     """Fraction of the indirect light the VPL clamp removes, estimated with the exact sum over all
     VPLs (with visibility) at `samples` random shading points: (unclamped - clamped) / unclamped.
+
+    The clamp changes only the pairs closer than its radius (0.28% of them in the Cornell box,
+    issue 11), and a pair's visibility does not depend on the clamp: so the clamped sum is traced
+    once over every pair, and unclamped = clamped + the difference over the near pairs, which are
+    traced once more (it used to trace every pair twice: same figure, about half the rays).
     """
     from .exact import exact_direct
+    from .raytracer import shadow_rays
+    from .shading import bsdf_cos
 
     if vpls.clamp2 <= 0 or len(points) == 0:
         return 0.0
     rng = np.random.default_rng([seed, 606])
     sub = points.take(rng.choice(len(points), min(samples, len(points)), replace=False))
     clamped, _ = exact_direct(sub, {"vpl": vpls}, tracer)
-    free = vpls.subset(np.arange(len(vpls)))
-    free.clamp2 = 0.0
-    unclamped, _ = exact_direct(sub, {"vpl": free}, tracer)
-    a, b = float((unclamped @ LUMINANCE).sum()), float((clamped @ LUMINANCE).sum())
-    return (a - b) / a if a > 0 else 0.0
+    b = float((clamped @ LUMINANCE).sum())
+    li, pi = _near_pairs(sub.position, vpls)
+    extra = 0.0
+    if len(li):
+        free = vpls.subset(np.arange(len(vpls)))
+        free.clamp2 = 0.0
+        pos = sub.position[pi]
+        rad_free, wi, dist = free.incident(li, pos)
+        rad_clamped, _, _ = vpls.incident(li, pos)
+        f = bsdf_cos(sub.kd[pi], sub.ks[pi], sub.exponent[pi], sub.normal[pi], sub.refl[pi], wi)
+        diff = (rad_free - rad_clamped) * f
+        live = np.nonzero((rad_free * f).max(axis=-1) > 0.0)[0]  # the pairs exact_direct traces
+        origins, dists = shadow_rays(pos[live], sub.geo_normal[pi[live]], wi[live], dist[live],
+                                     sub.ray_offset[pi[live]])
+        visible = ~tracer.occluded(origins, wi[live], dists)
+        extra = float((diff[live[visible]] @ LUMINANCE).sum())
+    a = b + extra
+    return extra / a if a > 0 else 0.0

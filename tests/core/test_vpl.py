@@ -5,7 +5,9 @@ import pytest
 
 from lightcuts_engine.core import conversion, raytracer, vpl
 from lightcuts_engine.core.conversion import LUMINANCE
+from lightcuts_engine.core.exact import exact_direct
 from lightcuts_engine.core.render import RenderSettings
+from lightcuts_engine.core.surface import shading_points
 
 from .builders import mesh_scene, point
 from .test_lightcuts import box
@@ -77,3 +79,48 @@ def test_exactly_count_keeps_the_sum(d, count):
         if d <= count:
             np.testing.assert_allclose(sums[-1], inten.sum(axis=0), rtol=1e-12)
     np.testing.assert_allclose(np.mean(sums, axis=0), inten.sum(axis=0), rtol=2e-3)
+
+
+class _CountingTracer:
+    """The scene's tracer, counting the shadow rays it is asked for."""
+
+    def __init__(self, tracer):
+        self.tracer, self.rays = tracer, 0
+
+    def __getattr__(self, name):
+        return getattr(self.tracer, name)
+
+    def occluded(self, origins, dirs, dists):
+        self.rays += len(origins)
+        return self.tracer.occluded(origins, dirs, dists)
+
+
+def test_clamp_loss_is_the_two_exact_sums_with_the_near_pairs_traced_once_more():
+    """Issue 11: the clamp-loss estimate traced every (point, VPL) pair twice. Same figure as the
+    definition (both exact sums, traced in full), with one pass plus the near pairs."""
+    # A block in the floor-wall corner hides near pairs from each other (visibility matters).
+    room, block = box((0, 0, 0), 2.0), box((0, 0.75, -0.85), 0.3)
+    s = mesh_scene([room, block], [point((0.1, 0.2, 0.5), 10.0)], albedo=0.7)
+    tr = raytracer.RayTracer(s.vertices, s.triangles)
+    sets = conversion.direct_light_sets(s, RenderSettings())
+    vp, _ = vpl.trace_vpls(s, sets, tr, 3000, 2, 0.25, 0)  # a wide clamp: 10% of the pairs
+    rng = np.random.default_rng(3)
+    dirs = rng.normal(size=(400, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    origins = np.tile([[0.0, 0.2, -0.5]], (400, 1))
+    prim, _, u, v = tr.intersect(origins, dirs)
+    hit = np.nonzero(prim >= 0)[0]
+    pts = shading_points(s, hit, prim[hit], u[hit], v[hit], origins[hit], dirs[hit])
+    counting = _CountingTracer(tr)
+    loss = vpl.clamp_loss(pts, vp, counting, seed=2, samples=40)
+    # The definition: the same 40 points, every pair with and without the clamp.
+    sub = pts.take(np.random.default_rng([2, 606]).choice(len(pts), 40, replace=False))
+    clamped, st = exact_direct(sub, {"vpl": vp}, tr)
+    free = vp.subset(np.arange(len(vp)))
+    free.clamp2 = 0.0
+    unclamped, _ = exact_direct(sub, {"vpl": free}, tr)
+    a, b = (unclamped @ LUMINANCE).sum(), (clamped @ LUMINANCE).sum()
+    assert 0.001 < loss == pytest.approx((a - b) / a, rel=1e-9)
+    near = len(vpl._near_pairs(sub.position, vp)[0])
+    assert 0 < near < 0.2 * st["shadow_rays"]
+    assert counting.rays <= st["shadow_rays"] + near
