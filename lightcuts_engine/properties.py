@@ -4,7 +4,15 @@ RenderSettings. The command line's --set name=value addresses these same propert
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, PointerProperty
 
-from .core.render import RenderSettings
+from .core.conversion import MAX_AREA_SAMPLES
+from .core.render import RANGES, RenderSettings
+
+
+def _hard(name):
+    """min/max of a setting: the core's hard range (render.RANGES), so --set, which checks RNA's
+    hard_min/hard_max, refuses exactly what RenderSettings would."""
+    lo, hi = RANGES[name]
+    return dict(min=lo, max=hi)
 
 
 class LightcutsSceneSettings(bpy.types.PropertyGroup):
@@ -20,21 +28,21 @@ class LightcutsSceneSettings(bpy.types.PropertyGroup):
     epsilon: FloatProperty(
         name="Error Bound", description="Refine a pixel's cut until every cluster's error bound "
         "is below this fraction of the pixel's estimate (the paper's 2%: Weber's law)",
-        default=0.02, min=0.0, max=1.0, soft_max=0.2, precision=3, subtype="FACTOR")
+        default=0.02, **_hard("epsilon"), soft_max=0.2, precision=3, subtype="FACTOR")
     max_cut: IntProperty(
         name="Max Cut", description="Largest number of clusters per pixel (0: no limit)",
-        default=1000, min=0)
+        default=1000, **_hard("max_cut"), soft_max=100_000)
     heatmap_scale: EnumProperty(
         name="Heatmap Scale", description="How the Cut Heatmap pass maps cut sizes to colours",
         items=[("LOG", "Log", "Logarithmic in the cut size"),
                ("LINEAR", "Linear", "Linear in the cut size")], default="LOG")
     seed: IntProperty(
         name="Seed", description="Seed of every random choice; same scene and seed give the "
-        "same image, bit for bit", default=0, min=0)
+        "same image, bit for bit", default=0, **_hard("seed"))
     # Anti-aliasing
     samples: IntProperty(
         name="Samples", description="Samples per pixel (1: the pixel centre, no anti-aliasing)",
-        default=1, min=1, soft_max=64)
+        default=1, **_hard("samples"), soft_max=64)
     filter_type: EnumProperty(
         name="Pixel Filter", description="Pixel filter of the samples (importance sampled)",
         items=[("BLACKMAN_HARRIS", "Blackman-Harris", "Smooth, like Cycles' default"),
@@ -42,46 +50,50 @@ class LightcutsSceneSettings(bpy.types.PropertyGroup):
         default="BLACKMAN_HARRIS")
     filter_width: FloatProperty(
         name="Filter Width", description="Width of the pixel filter, in pixels", default=1.5,
-        min=0.01, soft_max=3.0, subtype="PIXEL")
+        **_hard("filter_width"), soft_max=3.0, subtype="PIXEL")
     reconstruction: BoolProperty(
         name="Reconstruction Cuts", description="One full lightcut per pixel; the other samples "
         "reuse their neighbours' cuts and shadow-test only where those disagree", default=True)
     # Light conversion
     area_density: FloatProperty(
         name="Area Samples / m²", description="Point samples per square metre of area light "
-        "(a light's own Samples setting overrides it)", default=64.0, min=0.0, soft_max=1024.0)
+        "(a light's own Samples setting overrides it)", default=64.0, **_hard("area_density"),
+        soft_max=1024.0)
     area_min_samples: IntProperty(
         name="Min Area Samples", description="Samples per area light at least", default=16,
-        min=1, soft_max=4096)
+        min=1, max=RANGES["area_min_samples"][1], soft_max=4096)
     emission_lights: IntProperty(
         name="Emission Lights", description="Lights on emissive meshes, spread in proportion "
-        "to area x brightness (two per point: faces emit on both sides)", default=4096, min=0)
+        "to area x brightness (two per point: faces emit on both sides)", default=4096,
+        **_hard("emission_lights"), soft_max=1_000_000)
     world_lights: IntProperty(
         name="World Lights", description="Directional lights for a world that emits "
-        "(importance-sampled from an environment texture)", default=2048, min=0)
+        "(importance-sampled from an environment texture)", default=2048,
+        **_hard("world_lights"), soft_max=100_000)
     sun_samples: IntProperty(
         name="Sun Samples", description="Directional lights over the disc of a sun whose angle "
-        "is above 0 (soft shadows)", default=16, min=1, soft_max=256)
+        "is above 0 (soft shadows)", default=16, min=1, max=RANGES["sun_samples"][1],
+        soft_max=256)
     # Indirect light
     indirect: BoolProperty(
         name="Indirect Light", description="Bounced light from virtual point lights (instant "
         "radiosity)", default=True)
     max_bounces: IntProperty(
         name="Max Bounces", description="Diffuse bounces of indirect light (0: direct only)",
-        default=2, min=0, soft_max=8)
+        default=2, **_hard("max_bounces"), soft_max=8)
     vpl_count: IntProperty(
         name="VPLs", description="Virtual point lights for indirect light", default=100_000,
-        min=0, soft_max=1_000_000)
+        **_hard("vpl_count"), soft_max=1_000_000)
     vpl_clamp: FloatProperty(
         name="VPL Clamp", description="A VPL's 1/d² uses at least this distance, as a fraction "
         "of the scene's diagonal (removes bright blotches in corners; the energy it removes is "
-        "in the render stats)", default=0.02, min=0.0, max=1.0, precision=3, subtype="FACTOR")
+        "in the render stats)", default=0.02, **_hard("vpl_clamp"), precision=3, subtype="FACTOR")
 
 
 class LightcutsLightSettings(bpy.types.PropertyGroup):
     samples: IntProperty(
         name="Samples", description="Point samples for this area light (0: from the scene's "
-        "density)", default=0, min=0, soft_max=4096)
+        "density)", default=0, min=0, max=MAX_AREA_SAMPLES, soft_max=4096)
 
 
 # A plain function, not a method: a PropertyGroup with Python methods makes bpy 4.2 (module)

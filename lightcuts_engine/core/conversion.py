@@ -25,6 +25,9 @@ LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 _R2 = (0.7548776662466927, 0.5698402909980532)  # Roberts' R2 sequence constants
 # Most samples an area light gets from the per-m² density (a per-light override may ask more).
 MAX_AUTO_AREA_SAMPLES = 1 << 16
+# Most samples a light's own Samples override gets (a .blend can hold 2^31 - 1: 100 GiB of
+# lights); render() warns when it caps one.
+MAX_AREA_SAMPLES = 1 << 20
 
 
 def r2_points(count, rng):
@@ -68,7 +71,8 @@ def area_light_counts(scene: Scene, per_m2: float, minimum: int) -> np.ndarray:
     # Capped in float, before the int cast (which would wrap for areas past ~1e17).
     auto = np.minimum(np.maximum(minimum, np.ceil(per_m2 * area)),
                       MAX_AUTO_AREA_SAMPLES).astype(np.int64)
-    return np.where(scene.area_samples > 0, scene.area_samples, auto)
+    own = np.minimum(scene.area_samples, MAX_AREA_SAMPLES)
+    return np.where(scene.area_samples > 0, own, auto)
 
 
 def area_light_areas(scene: Scene) -> np.ndarray:

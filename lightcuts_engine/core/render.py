@@ -11,8 +11,9 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from . import budget
 from .camera import generate_rays
-from .conversion import direct_light_sets, lookup_environment
+from .conversion import MAX_AREA_SAMPLES, direct_light_sets, lookup_environment
 from .exact import exact_direct
 from .forest import build_forest
 from .heatmap import heatmap
@@ -42,6 +43,28 @@ BACKGROUND_DEPTH = 1.0e10
 
 INTEGRATORS = ("lightcuts", "exact")
 HEATMAP_SCALES = ("log", "linear")
+F32_MAX = float(np.finfo(np.float32).max)
+
+# Hard ranges of the numeric settings (the UI's min/max in properties.py are the same, so the
+# CLI's --set refuses what the core would). Beyond them a setting is no longer a choice but a
+# typo or an attack: vpl_count=2147483647 asked for 128 GiB. Within them, budget.check()
+# refuses a render that does not fit in memory.
+RANGES = {
+    "epsilon": (0.0, 1.0),
+    "max_cut": (0, 10_000_000),
+    "seed": (0, 2**31 - 1),
+    "threads": (0, 1024),
+    "area_density": (0.0, 1e6),
+    "area_min_samples": (0, 1 << 16),
+    "emission_lights": (0, 10_000_000),
+    "world_lights": (0, 10_000_000),
+    "sun_samples": (0, 1 << 16),
+    "max_bounces": (0, 64),
+    "vpl_count": (0, 10_000_000),
+    "vpl_clamp": (0.0, 1.0),
+    "samples": (1, 4096),
+    "filter_width": (0.01, 100.0),
+}
 
 
 @dataclass
@@ -83,6 +106,10 @@ class RenderSettings:
             raise ValueError(f"epsilon must be a finite number >= 0, not {self.epsilon}")
         if self.max_cut < 0:
             raise ValueError(f"max_cut must be >= 0 (0: no cap), not {self.max_cut}")
+        for name, (lo, hi) in RANGES.items():
+            v = getattr(self, name)
+            if not (lo <= v <= hi):  # (NaN fails too)
+                raise ValueError(f"{name} must be in [{lo:g}, {hi:g}], not {v:g}")
         if self.filter_type not in ("blackman_harris", "box"):
             raise ValueError(f"filter_type must be blackman_harris or box, not "
                              f"'{self.filter_type}'")
@@ -108,6 +135,35 @@ class RenderSettings:
 class RenderOutput:
     passes: dict
     stats: dict = field(default_factory=dict)
+    # One line per value the render clamped, zeroed or ignored (the engine reports each).
+    warnings: list = field(default_factory=list)
+
+
+class _Store:
+    """Writes float64 results into the float32 passes and keeps the numerics promise there:
+    NaN/inf (a bug, counted) and finite values past float32's range (a legitimately huge
+    light 1 mm from a wall, counted and warned) become 0, per pass. Checking per tile keeps
+    the full-frame images float32 (4 bytes a channel, not 8 + a converted copy)."""
+
+    def __init__(self, images):
+        self.images = images
+        self.nonfinite = dict.fromkeys(images, 0)
+        self.overflow = dict.fromkeys(images, 0)
+
+    def __call__(self, name, index, values):
+        v = np.asarray(values, np.float64)
+        with np.errstate(over="ignore", invalid="ignore"):
+            v32 = v.astype(np.float32)
+        bad = ~np.isfinite(v32)
+        if bad.any():
+            nonfinite = int((~np.isfinite(v)).sum())
+            self.nonfinite[name] += nonfinite
+            self.overflow[name] += int(bad.sum()) - nonfinite
+            v32[bad] = 0.0
+        if index is None:
+            self.images[name][...] = v32
+        else:
+            self.images[name][index] = v32
 
 
 def _reconstruct_tile(forest, points, hit, full, S, th, tw, anchor_cut, tracer, direct,
@@ -179,9 +235,26 @@ def all_light_sets(scene: Scene, settings: RenderSettings, tracer, stats, lap):
         stats.update(vstats)
         if vpls is not None:
             light_sets["vpl"] = vpls
+        if vstats["vpls"] < settings.vpl_count and vstats.get("particles", 0) > 0:
+            stats.setdefault("warnings", []).append(
+                f"vpl_count={settings.vpl_count}: only {vstats['vpls']} VPLs landed (light "
+                "that hits no surface makes none)")
         lap("vpl_tracing")
     stats["lights"] = {kind: len(s) for kind, s in light_sets.items()}
     return light_sets
+
+
+def render_warnings(scene: Scene, settings: RenderSettings) -> list:
+    """What the render will cap or ignore in this scene, known before it starts."""
+    out = []
+    over = np.nonzero(scene.area_samples > MAX_AREA_SAMPLES)[0]
+    for i in over[:3]:
+        name = scene.area_names[i] if i < len(scene.area_names) else str(i)
+        out.append(f"light '{name}': Samples {int(scene.area_samples[i])} capped to "
+                   f"{MAX_AREA_SAMPLES}")
+    if len(over) > 3:
+        out.append(f"{len(over) - 3} more area lights: Samples capped to {MAX_AREA_SAMPLES}")
+    return out
 
 
 def tiles_of(scene: Scene, size: int):
@@ -200,6 +273,10 @@ def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
     settings = settings or RenderSettings()
     stats = {"seconds": {}}
     clock = time.perf_counter()
+    # Refuse what cannot fit before allocating any of it (ResourceLimitError, one line).
+    tile_size = budget.tile_side(settings.samples, tile_size)
+    stats["memory_estimate"] = budget.check(scene, settings, tile_size).total
+    warnings = render_warnings(scene, settings)
 
     def lap(stage):
         nonlocal clock
@@ -227,12 +304,12 @@ def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
     max_cut = settings.max_cut if settings.max_cut > 0 else np.iinfo(np.int64).max
 
     # --- images, filled tile by tile ----------------------------------------------------------
-    images = {"Combined": np.zeros((n, 4)), "Depth": np.full((n, 1), BACKGROUND_DEPTH),
-              "Normal": np.zeros((n, 3)), "Albedo": np.zeros((n, 3)), "Direct": np.zeros((n, 3)),
-              "Indirect": np.zeros((n, 3)), "Cut Size": np.zeros((n, 1)),
-              "Cut Heatmap": np.zeros((n, 3)), "Error Bound": np.zeros((n, 1))}
+    # float32 from the start: a 7680x4320 frame is 2.9 GB of passes, not 5.8 GB + a copy.
+    images = {name: np.zeros((n, ch), np.float32) for name, ch, _, _ in PASSES}
+    images["Depth"][:] = BACKGROUND_DEPTH
+    store = _Store(images)
     if not scene.film_transparent:
-        images["Combined"][:, :3] = scene.world_color
+        images["Combined"][:, :3] = scene.world_color  # (<= RAD_MAX: fits float32)
         images["Combined"][:, 3] = 1.0
     stats["shadow_rays"] = 0
     hits_total, cut_sizes, clamp_points = 0, [], None
@@ -310,15 +387,15 @@ def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
             arr[hit] = value
             per_sample[name] = arr
         for name, arr in per_sample.items():
-            images[name][flat] = arr.reshape(len(flat), S, -1).mean(axis=1)
+            store(name, flat, arr.reshape(len(flat), S, -1).mean(axis=1))
         first = hit[hit % S == 0]
         fi = np.nonzero(hit % S == 0)[0]
         px = flat[first // S]
-        images["Depth"][px, 0] = scene.camera_clip[0] + t[first] * depth_per_t[first]
-        images["Cut Size"][px, 0] = cut_size[fi]
+        store("Depth", (px, 0), scene.camera_clip[0] + t[first] * depth_per_t[first])
+        store("Cut Size", (px, 0), cut_size[fi])
         # Error Bound: the final largest node bound / the estimate. inf (a pixel lit only by
         # bounds, with a zero estimate) is written as the largest float32: no inf in a pixel.
-        images["Error Bound"][px, 0] = np.minimum(bound_ratio[fi], np.finfo(np.float32).max)
+        store("Error Bound", (px, 0), np.minimum(bound_ratio[fi], F32_MAX))
         hits_total += n_hit
         lap("passes")
         if on_tile is not None:
@@ -341,27 +418,39 @@ def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
         stats["vpl_clamp_energy_removed"] = clamp_loss(clamp_points, light_sets["vpl"], tracer,
                                                        settings.seed)
         lap("clamp_estimate")
-    heat, heat_range = heatmap(images["Cut Size"][:, 0], settings.heatmap_scale)
-    images["Cut Heatmap"] = heat
+    # The heatmap's range from the whole frame, its colours a chunk at a time (bounded
+    # temporaries: the colour map holds ~15 float64 values per pixel).
+    sizes = images["Cut Size"][:, 0]
+    positive = sizes[sizes > 0]
+    lo = float(positive.min()) if len(positive) else None
+    hi = float(positive.max()) if len(positive) else None
+    del positive
+    heat_range = heatmap(np.zeros(0), settings.heatmap_scale, lo, hi)[1]
+    for start in range(0, n, 1 << 20):
+        part = slice(start, min(n, start + (1 << 20)))
+        store("Cut Heatmap", part, heatmap(sizes[part], settings.heatmap_scale, lo, hi)[0])
     stats["heatmap_range"] = {"scale": settings.heatmap_scale, "min": heat_range[0],
                               "max": heat_range[1]}
 
-    # The numerics promise: nothing non-finite reaches a pixel. A violation is a bug to fix at
-    # its cause, so it is counted (tests assert 0) as well as kept out of the image.
-    stats["nonfinite_values"] = 0
-    passes = {}
-    for name, img in images.items():
-        # Checked after the float32 conversion, not before: a finite float64 past float32's
-        # range (a 1e300 W/sr light) used to become inf in the pass uncounted.
-        with np.errstate(over="ignore"):
-            img = np.asarray(img).astype(np.float32)
-        bad = ~np.isfinite(img)
-        stats["nonfinite_values"] += int(bad.sum())
-        passes[name] = np.where(bad, np.float32(0.0), img).reshape(h, w, -1)
+    # The numerics promise: nothing non-finite reaches a pixel. NaN/inf is a bug to fix at its
+    # cause, so it is counted (tests assert 0) as well as kept out of the image; finite values
+    # past float32 (a huge light next to a wall) are counted apart and warned about.
+    stats["nonfinite_values"] = sum(store.nonfinite.values())
+    stats["overflow_values"] = sum(store.overflow.values())
+    for name in images:
+        if store.overflow[name]:
+            warnings.append(f"{store.overflow[name]} pixel values exceeded float32 and were "
+                            f"set to 0 in pass {name}")
+        if store.nonfinite[name]:
+            warnings.append(f"{store.nonfinite[name]} NaN/inf pixel values were set to 0 in "
+                            f"pass {name} (a bug: please report the scene)")
+    warnings.extend(stats.pop("warnings", []))
+    passes = {name: img.reshape(h, w, -1) for name, img in images.items()}
     stats["pixels"] = n
     stats["hits"] = int(hits_total)
     stats["embree_seconds"] = tracer.seconds
     stats["embree_rays"] = tracer.rays
     lap("passes")
     stats["seconds"]["total"] = sum(stats["seconds"].values())
-    return RenderOutput(passes, stats)
+    stats["warnings"] = list(warnings)
+    return RenderOutput(passes, stats, warnings)

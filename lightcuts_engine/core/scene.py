@@ -7,7 +7,10 @@ Pixel coordinates follow Blender: column i from the left, row j from the *bottom
 from __future__ import annotations
 
 import dataclasses
+import zipfile
+import zlib
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -18,6 +21,138 @@ LIGHT_TYPE_NAMES = {POINT: "point", SPOT: "spot", SUN: "sun"}
 RECTANGLE, ELLIPSE = 0, 1
 
 FORMAT_VERSION = 1
+
+# Sane magnitudes (README, "Untrusted scenes"). Positions and extents past POS_MAX cannot be
+# ray traced in Embree's float32 anyway (it misses from ~1e12); radiometric values past RAD_MAX
+# (W/sr, W/m², W/(m² sr)) are no physical scene (the Sun emits 3.8e26 W) and would overflow the
+# float64 bound arithmetic (a 1e300 W/sr light became inf in the bounds and NaN in a pixel).
+POS_MAX = 1e15
+RAD_MAX = 1e30
+# Blender's own resolution limit per axis.
+RESOLUTION_MAX = 65536
+# A name is at most this many characters (Blender's are 63 bytes).
+NAME_MAX = 1024
+# Scene.load refuses files that decompress to more than this (a 1 MB zip of zeros declared a
+# 1 GiB array; an 11 KB file declared 7.45 GiB). A 10M-triangle scene is ~0.7 GB.
+MAX_SCENE_BYTES = 1 << 30
+
+
+class Member(NamedTuple):
+    """One declared member of a scene: what `Scene.validate` and `Scene.load` accept.
+
+    kind: numpy dtype kinds accepted ('f' float, 'i' int, 'b' bool, 'U' text); dtype: what a
+    loaded float member is converted to. shape: ints and symbolic dims; a dim is bound by the
+    first member (in table order) that uses it, every later use must agree. lo/hi: the closed
+    range every value must lie in (floats are also required finite). index: a dim whose size
+    bounds the values (0 <= value < size). empty_ok: a zero-length first axis is accepted
+    instead of the declared size (names, and fields older files lack). what/names/label: how a
+    bad row is named in the error ("light 'Key': color ...")."""
+    kind: str
+    shape: tuple
+    lo: float | None = None
+    hi: float | None = None
+    index: str | None = None
+    empty_ok: bool = False
+    what: str | None = None
+    names: str | None = None
+    dtype: str | None = None
+
+
+_F = dict(kind="f", dtype="float64")
+_POS = dict(_F, lo=-POS_MAX, hi=POS_MAX)
+_RAD = dict(_F, lo=0.0, hi=RAD_MAX)
+_LIGHT = dict(what="light", names="light_names")
+_AREA = dict(what="light", names="area_names")
+_MAT = dict(what="material", names="mat_names")
+_NAMES = dict(kind="U", empty_ok=True)
+
+# Every Scene field, in dataclass order (tests/core/test_scene_load.py fails when a field has
+# no entry). Dims: V vertices, T triangles, O objects, M materials, L lights, A area lights,
+# H x W environment image.
+SCHEMA = {
+    "vertices": Member(shape=("V", 3), **_POS),
+    "triangles": Member("i", ("T", 3), index="V"),
+    "corner_normals": Member(shape=("T", 3, 3), **dict(_F, lo=-1e6, hi=1e6, dtype="float32")),
+    "tri_material": Member("i", ("T",), index="M"),
+    "tri_object": Member("i", ("T",), index="O"),
+    "object_names": Member(shape=("O",), **_NAMES),
+    "mat_diffuse": Member(shape=("M", 3), **dict(_F, lo=0.0, hi=100.0), **_MAT),
+    "mat_specular": Member(shape=("M", 3), **dict(_F, lo=0.0, hi=100.0), **_MAT),
+    # (e + 2) / 2pi multiplies radiance in the Phong lobe: 1e10 x RAD_MAX stays finite.
+    "mat_exponent": Member(shape=("M",), **dict(_F, lo=0.0, hi=1e10), **_MAT),
+    "mat_emission": Member(shape=("M", 3), **_RAD, **_MAT, empty_ok=True),
+    "mat_names": Member(shape=("M",), **_NAMES),
+    "light_type": Member("i", ("L",), lo=POINT, hi=SUN, **_LIGHT),
+    "light_position": Member(shape=("L", 3), **_POS, **_LIGHT),
+    "light_direction": Member(shape=("L", 3), **_POS, **_LIGHT),
+    "light_color": Member(shape=("L", 3), **_RAD, **_LIGHT),
+    "light_spot_cos_outer": Member(shape=("L",), **dict(_F, lo=-1.0, hi=1.0), **_LIGHT),
+    "light_spot_blend_width": Member(shape=("L",), **dict(_F, lo=0.0, hi=2.0), **_LIGHT),
+    "light_angle": Member(shape=("L",), **dict(_F, lo=0.0, hi=4 * np.pi), **_LIGHT,
+                          empty_ok=True),
+    "light_names": Member(shape=("L",), **_NAMES),
+    "area_position": Member(shape=("A", 3), **_POS, **_AREA),
+    "area_u": Member(shape=("A", 3), **_POS, **_AREA),
+    "area_v": Member(shape=("A", 3), **_POS, **_AREA),
+    "area_normal": Member(shape=("A", 3), **_POS, **_AREA),
+    "area_shape": Member("i", ("A",), lo=RECTANGLE, hi=ELLIPSE, **_AREA),
+    # Any count a .blend can hold is accepted here; conversion caps it (MAX_AREA_SAMPLES, with
+    # a warning) and the memory estimate (budget.py) counts the capped value.
+    "area_samples": Member("i", ("A",), lo=0, hi=2**31 - 1, **_AREA),
+    "area_radiance": Member(shape=("A", 3), **_RAD, **_AREA),
+    "area_names": Member(shape=("A",), **_NAMES),
+    "camera_to_world": Member(shape=(4, 4), **_POS),
+    "camera_ortho": Member("b", ()),
+    "camera_plane": Member(shape=(4,), **_POS),
+    "camera_clip": Member(shape=(2,), **dict(_F, lo=0.0, hi=RAD_MAX)),
+    "resolution": Member("i", (2,), lo=1, hi=RESOLUTION_MAX),
+    "crop": Member("i", (4,), lo=0, hi=RESOLUTION_MAX),
+    "world_color": Member(shape=(3,), **_RAD),
+    "world_image": Member(shape=("H", "W", 3), **dict(_RAD, dtype="float32")),
+    "world_lighting": Member("b", ()),
+    "film_transparent": Member("b", ()),
+}
+_KIND_NAMES = {"f": "floats", "i": "integers", "b": "a boolean", "U": "text"}
+
+
+def _accepts(member: Member, dtype: np.dtype) -> bool:
+    """Integers may stand for floats (exact enough); unsigned for signed; nothing else mixes."""
+    kind = {"u": "i"}.get(dtype.kind, dtype.kind)
+    if member.kind == "f" and kind == "i":
+        return True
+    return kind == member.kind and not (kind == "U" and dtype.itemsize > 4 * NAME_MAX)
+
+
+def check_layout(layout: dict, where: str = "scene") -> dict:
+    """Check dtype kinds and shapes of {name: (dtype, shape)} against SCHEMA, binding symbolic
+    dims. Returns the dims. Raises a one-line ValueError. Reads no array data, so Scene.load
+    runs it on the .npy headers before allocating anything."""
+    dims = {}
+    for name, member in SCHEMA.items():
+        if name not in layout:
+            continue
+        dtype, shape = layout[name]
+        if not _accepts(member, dtype):
+            raise ValueError(f"{where}: '{name}' must be {_KIND_NAMES[member.kind]}, not "
+                             f"{dtype.str}")
+        want = member.shape
+        if member.empty_ok and len(shape) >= 1 and shape[0] == 0 and len(want) >= 1:
+            want = (0,) + want[1:]
+        ok = len(shape) == len(want)
+        for got, w in zip(shape, want):
+            if not ok:
+                break
+            if isinstance(w, str):
+                ok = dims.setdefault(w, got) == got
+            else:
+                ok = got == w
+        if not ok:
+            bound = ", ".join(f"{d} = {dims[d]}" for d in want if isinstance(d, str) and d in dims)
+            pattern = "(" + ", ".join(str(d) for d in member.shape) + ("," if len(member.shape)
+                                                                       == 1 else "") + ")"
+            raise ValueError(f"{where}: '{name}' has shape {tuple(shape)}, expected {pattern}"
+                             + (f" with {bound}" if bound else ""))
+    return dims
 
 
 def _f64(*shape):
@@ -88,19 +223,19 @@ class Scene:
         """Raise ValueError with a one-line message naming the first bad thing found.
 
         Non-finite inputs are refused here, at the door, so that no NaN/inf can reach a pixel and
-        the user learns which object to fix instead of getting a render of garbage.
-        """
+        the user learns which object to fix instead of getting a render of garbage. Layout,
+        ranges and index bounds follow SCHEMA (the same checks Scene.load makes on a file)."""
+        dims = check_layout({f.name: (np.asarray(getattr(self, f.name)).dtype,
+                                      np.shape(getattr(self, f.name)))
+                             for f in dataclasses.fields(self)})
         t = self.triangles
-        if t.ndim != 2 or t.shape[1] != 3:
-            raise ValueError("triangles must have shape (T, 3)")
-        if len(t) and (t.min() < 0 or t.max() >= len(self.vertices)):
-            raise ValueError("triangle index out of range")
         bad = ~np.isfinite(self.vertices).all(axis=1)
         if bad.any():
             vi = int(np.argmax(bad))
             tri = np.nonzero((t == vi).any(axis=1))[0]
             name = (self.object_names[self.tri_object[tri[0]]]
-                    if len(tri) and len(self.object_names) else "<unknown>")
+                    if len(tri) and len(self.object_names)
+                    and 0 <= self.tri_object[tri[0]] < len(self.object_names) else "<unknown>")
             raise ValueError(f"object '{name}': vertex position is not finite (NaN or inf)")
         # Corner normals too (they were not checked): an inf normal normalises to inf/inf = NaN,
         # which passes surface.py's degenerate-normal fallback (NaN < 0.5 is False) and became
@@ -110,7 +245,8 @@ class Scene:
         if bad.any():
             ti = int(np.argmax(bad))
             name = (self.object_names[self.tri_object[ti]]
-                    if ti < len(self.tri_object) and len(self.object_names) else "<unknown>")
+                    if ti < len(self.tri_object) and len(self.object_names)
+                    and 0 <= self.tri_object[ti] < len(self.object_names) else "<unknown>")
             raise ValueError(f"object '{name}': normal is not finite (NaN or inf)")
         if len(self.light_angle) != len(self.light_type):
             self.light_angle = np.zeros(len(self.light_type))
@@ -119,7 +255,7 @@ class Scene:
             "light_spot_blend_width", "light_angle"))
         if (self.light_color < 0).any():
             i = int(np.argmax((self.light_color < 0).any(axis=1)))
-            raise ValueError(f"light '{self.light_names[i]}': negative power")
+            raise ValueError(f"light '{self._name(self.light_names, i)}': negative power")
         self._check_rows("light", self.area_names, "area_", (
             "area_position", "area_u", "area_v", "area_normal", "area_radiance"))
         # Axes that must exist (found by the extremes suite): a zero sun direction was normalised
@@ -143,10 +279,69 @@ class Scene:
                     "camera_clip"):
             if not np.isfinite(getattr(self, key)).all():
                 raise ValueError(f"{key} is not finite (NaN or inf)")
+        self._check_ranges(dims)
+        self._check_camera()
         x0, y0, x1, y1 = (int(v) for v in self.crop)
         w, h = (int(v) for v in self.resolution)
         if not (0 <= x0 < x1 <= w and 0 <= y0 < y1 <= h):
             raise ValueError(f"crop region {x0, y0, x1, y1} is empty or outside {w}x{h}")
+
+    @staticmethod
+    def _name(names, i):
+        return str(names[i]) if i < len(names) else str(i)
+
+    def _check_ranges(self, dims):
+        """SCHEMA's ranges and index bounds (out-of-range material or triangle indices crashed
+        mid-render; a light of type 7 or a 1e300 W/sr light rendered silently wrong)."""
+        for key, m in SCHEMA.items():
+            arr = np.asarray(getattr(self, key))
+            if m.kind not in "fi" or arr.size == 0:
+                continue
+            lo, hi = m.lo, m.hi
+            if m.index is not None:
+                if m.index not in dims or (m.index == "O" and dims["O"] == 0):
+                    continue  # no names: object indices only name things
+                lo, hi = 0, dims[m.index] - 1
+            if lo is None:
+                continue
+            bad = (arr < lo) | (arr > hi)
+            if not bad.any():
+                continue
+            flat = int(np.argmax(bad.ravel()))
+            value = arr.ravel()[flat]
+            pos = np.unravel_index(flat, arr.shape)
+            shown = f"{value:.6g}" if m.kind == "f" else str(int(value))
+            if m.index is not None:
+                raise ValueError(f"{key}[{', '.join(map(str, pos))}] = {shown} is out of range: "
+                                 f"{m.index} = {dims[m.index]}")
+            label = key.split("_", 1)[1] if m.what else key
+            what = (f"{m.what} '{self._name(getattr(self, m.names), pos[0])}': {label}"
+                    if m.what else f"{key}[{', '.join(map(str, pos))}]")
+            if key == "light_type":
+                raise ValueError(f"{what} {shown} is unknown (0 point, 1 spot, 2 sun)")
+            raise ValueError(f"{what} = {shown} is outside [{lo:g}, {hi:g}]")
+
+    def _check_camera(self):
+        """An image the camera can form: a proper frame, a non-empty image plane and clip
+        range. Scaled to 0, ortho_scale 0 or an inverted clip used to render a flat or empty
+        image without a word."""
+        m = np.asarray(self.camera_to_world, np.float64)
+        if np.abs(m[3] - (0.0, 0.0, 0.0, 1.0)).max() > 1e-6:
+            raise ValueError("camera_to_world: last row must be (0, 0, 0, 1)")
+        rot = m[:3, :3]
+        norms = np.linalg.norm(rot, axis=0)
+        if not (norms.min() > 1e-100
+                and abs(np.linalg.det(rot / norms)) > 1e-9):
+            raise ValueError("camera_to_world is singular (a camera scaled to 0?): no image")
+        xmin, xmax, ymin, ymax = (float(v) for v in self.camera_plane)
+        for a, b, axis in ((xmin, xmax, "width"), (ymin, ymax, "height")):
+            if not b - a > 1e-12 * max(abs(a), abs(b)):
+                raise ValueError(f"camera image plane has zero {axis} ({a:g} .. {b:g}; "
+                                 "ortho scale or sensor 0?): no image")
+        near, far = (float(v) for v in self.camera_clip)
+        if not far > near:
+            raise ValueError(f"camera clip end {far:g} is not beyond clip start {near:g}: "
+                             "no image")
 
     def _check_rows(self, what, names, prefix, keys):
         """ValueError naming the first row (light, material) with a non-finite value."""
@@ -172,7 +367,9 @@ class Scene:
     @staticmethod
     def _check_nonzero(what, names, label, vectors, rows=None):
         """ValueError naming the first row (of `rows`, default all) whose vector is zero."""
-        bad = ~(np.abs(vectors).max(axis=1) > 0) if len(vectors) else np.zeros(0, bool)
+        # "Zero" includes vectors too short to normalise in float64 (1e-200 squared is 0).
+        bad = (~(np.abs(vectors).max(axis=1) > 1e-100) if len(vectors)
+               else np.zeros(0, bool))
         if rows is not None:
             bad &= rows
         if bad.any():
@@ -199,14 +396,102 @@ class Scene:
         np.savez_compressed(path, format_version=FORMAT_VERSION, **arrays)
 
     @classmethod
-    def load(cls, path) -> "Scene":
-        with np.load(path, allow_pickle=False) as data:
-            version = int(data["format_version"]) if "format_version" in data else -1
-            if version != FORMAT_VERSION:
-                raise ValueError(f"{path}: scene format {version}, expected {FORMAT_VERSION}")
-            kwargs = {}
-            for f in dataclasses.fields(cls):
-                if f.name in data:
-                    value = data[f.name]
-                    kwargs[f.name] = value.item() if value.ndim == 0 else value
+    def load(cls, path, max_bytes: int | None = None) -> "Scene":
+        """Read a scene written by `save`, trusting nothing in it (workers load files from
+        elsewhere). Every member's dtype and shape is checked against SCHEMA from the .npy
+        headers and the zip's declared sizes first, so nothing large is allocated for a file
+        that lies; the total decompressed size is capped (`max_bytes`, default MAX_SCENE_BYTES);
+        then values, ranges and index bounds are checked by validate(). Any problem: a one-line
+        ValueError. Never unpickles (allow_pickle=False)."""
+        limit = MAX_SCENE_BYTES if max_bytes is None else int(max_bytes)
+        try:
+            with zipfile.ZipFile(path) as zf:
+                return cls._load_zip(zf, path, limit)
+        except ValueError:
+            raise
+        except (OSError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error,
+                NotImplementedError, RuntimeError, KeyError) as e:
+            # (NotImplementedError / RuntimeError: unsupported compression or encryption.)
+            raise ValueError(f"{path}: not a readable scene file "
+                             f"({type(e).__name__}: {_one_line(e)})") from None
+
+    @classmethod
+    def _load_zip(cls, zf, path, limit):
+        infos = {}
+        total = 0
+        for info in zf.infolist():
+            key = info.filename[:-4] if info.filename.endswith(".npy") else None
+            if key is None or (key not in SCHEMA and key != "format_version"):
+                raise ValueError(f"{path}: unknown member '{info.filename[:80]}'")
+            if key in infos:
+                raise ValueError(f"{path}: member '{key}' appears twice")
+            infos[key] = info
+            total += info.file_size
+        if total > limit:
+            raise ValueError(f"{path}: decompresses to {total / 2**20:.0f} MiB, more than the "
+                             f"{limit / 2**20:.0f} MiB a scene may hold")
+        # Headers only: dtype, shape and the size they imply against the zip's declared size
+        # (zipfile never returns more than the declared size, so the data cannot exceed it).
+        layout = {}
+        for key, info in infos.items():
+            with zf.open(info) as f:
+                dtype, shape = _read_npy_header(f, key, info.file_size, path)
+            layout[key] = (dtype, shape)
+        if "format_version" not in layout:
+            raise ValueError(f"{path}: not a Lightcuts scene (no format_version)")
+        dtype, shape = layout.pop("format_version")
+        if shape != () or dtype.kind not in "iu":
+            raise ValueError(f"{path}: format_version must be one integer")
+        version = int(_read_member(zf, infos["format_version"]))
+        if version != FORMAT_VERSION:
+            raise ValueError(f"{path}: scene format {version}, expected {FORMAT_VERSION}")
+        check_layout(layout, where=str(path))
+        kwargs = {}
+        for key in layout:
+            value = _read_member(zf, infos[key])
+            member = SCHEMA[key]
+            if member.dtype is not None:
+                value = value.astype(member.dtype)
+            elif member.kind == "i" and value.dtype.kind == "u" and value.dtype.itemsize == 8:
+                # uint64 past int64 would wrap negative in int64 arithmetic: refuse, not wrap.
+                if value.size and value.max() > np.iinfo(np.int64).max:
+                    raise ValueError(f"{path}: '{key}' holds integers past int64")
+                value = value.astype(np.int64)
+            kwargs[key] = value.item() if value.ndim == 0 else value
+        try:
             return cls(**kwargs)
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from None
+
+
+def _one_line(e) -> str:
+    return " ".join(str(e).split())[:200]
+
+
+def _read_npy_header(f, key, declared, path):
+    """(dtype, shape) of a .npy stream, checked against the member's declared size."""
+    try:
+        version = np.lib.format.read_magic(f)
+        if version == (1, 0):
+            shape, fortran, dtype = np.lib.format.read_array_header_1_0(f)
+        elif version in ((2, 0), (3, 0)):
+            shape, fortran, dtype = np.lib.format.read_array_header_2_0(f)
+        else:
+            raise ValueError(f"npy format {version}")
+        header = f.tell()
+    except ValueError as e:
+        raise ValueError(f"{path}: member '{key}' is not a valid array ({_one_line(e)})") from None
+    if dtype.hasobject or dtype.fields is not None or dtype.subdtype is not None:
+        raise ValueError(f"{path}: member '{key}' has an unsupported dtype {dtype.str}")
+    count = 1
+    for d in shape:
+        count *= int(d)  # Python ints: a declared 2^40 x 2^40 shape does not wrap
+    if count * dtype.itemsize != declared - header:
+        raise ValueError(f"{path}: member '{key}' declares {tuple(shape)} of {dtype.str} "
+                         f"({count * dtype.itemsize} bytes) but holds {declared - header}")
+    return dtype, tuple(int(d) for d in shape)
+
+
+def _read_member(zf, info):
+    with zf.open(info) as f:
+        return np.lib.format.read_array(f, allow_pickle=False)

@@ -1,7 +1,8 @@
 """The extremes suite: scenes at the edges of what the core accepts (no Blender).
 
-Every case renders without an exception, with stats["nonfinite_values"] == 0 and every pass
-finite, and matches an exact answer where one is known: a scaled copy of the scene (up to the
+Every case renders without an exception, with stats["nonfinite_values"] == 0 (NaN/inf the render
+produced, then zeroed: the passes are finite by construction, so the counter is the check) and
+stats["overflow_values"] == 0, and matches an exact answer where one is known: a scaled copy of the scene (up to the
 physical factor), the Exact integrator on the same lights, or plain 0. Non-finite inputs are
 refused at Scene construction with a one-line message naming what to fix.
 
@@ -13,6 +14,7 @@ import numpy as np
 import pytest
 
 from lightcuts_engine.core import conversion, raytracer, vpl
+from lightcuts_engine.core import render as render_mod
 from lightcuts_engine.core.camera import generate_rays
 from lightcuts_engine.core.render import BACKGROUND_DEPTH, RenderSettings, render
 
@@ -28,8 +30,12 @@ def _lum(img):
 
 
 def _finite(out):
-    """The numerics promise of render(): nothing non-finite was produced, none reached a pass."""
-    assert out.stats["nonfinite_values"] == 0
+    """The numerics promise of render(): nothing non-finite was produced, nothing overflowed
+    float32. render() zeroes such values before the passes are returned, so the passes' own
+    isfinite check below holds by construction (it guards the zeroing); the counters are what
+    can fail (test_an_injected_nan_is_counted_and_fails_the_suite proves they do)."""
+    assert out.stats["nonfinite_values"] == 0, out.warnings
+    assert out.stats["overflow_values"] == 0, out.warnings
     for name, img in out.passes.items():
         assert np.isfinite(img).all(), name
     return out
@@ -570,7 +576,8 @@ def test_invalid_finite_input_is_refused_at_the_door(field, index, value, messag
 def test_what_the_door_still_lets_through_renders_finite():
     """Degenerate but meaningful settings: a non-unit area normal (normalised now: a length of 2
     gave twice the light and broke the bounds), point lights with any direction, spot cones of
-    zero and full width, an albedo above 1, a huge Phong exponent, suns with a huge disc."""
+    zero and full width, an albedo above 1, a huge Phong exponent (1e10), suns with a huge
+    disc."""
     s = with_area(mesh_scene([quad((0, 0, 0), 6.0), box((0.4, 0.2, 0.5), 1.0)], [
         dict(point((0, 0, 2), 1.0), direction=(0, 0, 0)),
         spot((1, 0, 2), (0, 0, -3.0), 1.0, 1.0, 0.0), spot((-1, 0, 2), (0, 0, -1.0), 1.0, -1.0, 0),
@@ -582,17 +589,83 @@ def test_what_the_door_still_lets_through_renders_finite():
                                   .passes["Combined"], unit)
     _against_exact(s, indirect=False)
     s.mat_diffuse = np.full((1, 3), 3.0)
-    s.mat_specular, s.mat_exponent = np.full((1, 3), 0.5), np.array([1e300])
+    # (the largest exponent the door accepts: (e + 2) / 2pi scales radiance, and 1e300 made it
+    # overflow float64 with a bright light)
+    s.mat_specular, s.mat_exponent = np.full((1, 3), 0.5), np.array([1e10])
     _against_exact(s, indirect=False)
     _against_exact(s, vpl_count=300)
 
 
-def test_light_too_bright_for_float32_is_counted_not_silent():
-    """A 1e300 W/sr light is finite and accepted, but its pixels are past float32's range.
-    They were checked before the float32 conversion, so passes held inf with
-    nonfinite_values == 0. Now they are counted (and kept out of the image) like any other."""
-    s = mesh_scene([quad((0, 0, 0), 6.0)], [point((0, 0, 2), 1e300)], resolution=(8, 8))
-    out = render(s, RenderSettings(indirect=False, threads=1))
-    assert out.stats["nonfinite_values"] > 0
-    for name, img in out.passes.items():
-        assert np.isfinite(img).all(), name
+def _overflow_scene(watts_per_sr):
+    """A light 10 um over a small tile on the floor, right above one pixel's hit point: that
+    pixel's irradiance (I / d^2 = 1e40 at 1e30 W/sr, the largest intensity the door accepts) is
+    past float32; every other pixel is far below it."""
+    z = 1e-3
+    c = 0.078125 * (5 - z) / 5  # the centre of pixel (16, 16) on the tile (camera at height 5)
+    return mesh_scene([quad((0, 0, 0), 6.0), quad((c, c, z), 0.01)],
+                      [point((c, c, z + 1e-5), watts_per_sr)], resolution=(32, 32))
+
+
+@pytest.mark.parametrize("integrator", ["lightcuts", "exact"])
+def test_pixels_past_float32_are_zeroed_with_a_warning(integrator):
+    """Such pixels used to be zeroed with no warning (only the JSON counted them, and as
+    "non-finite", like a bug). Now: counted as overflow, one warning per pass, and only those
+    pixels touched -- every other one is 100x the same scene with a 100x dimmer light."""
+    kw = dict(indirect=False, threads=1, integrator=integrator)
+    out = render(_overflow_scene(1e30), RenderSettings(**kw))
+    assert out.stats["nonfinite_values"] == 0
+    assert out.stats["overflow_values"] == 6  # RGB of one pixel in Combined and in Direct
+    assert out.warnings == [
+        "3 pixel values exceeded float32 and were set to 0 in pass Combined",
+        "3 pixel values exceeded float32 and were set to 0 in pass Direct"]
+    comb = out.passes["Combined"][..., :3]
+    zeroed = np.argwhere((comb == 0).all(axis=-1))
+    assert zeroed.tolist() == [[15, 16]]  # row 15 from the top = pixel row 16 from the bottom
+    dim = _render(_overflow_scene(1e28), **kw).passes["Combined"][..., :3]
+    assert dim[15, 16].max() > 1e36  # (the dim one fits)
+    keep = np.ones((32, 32), bool)
+    keep[15, 16] = False
+    np.testing.assert_allclose(comb[keep], 100 * dim[keep], rtol=1e-5)
+
+
+def _inject(monkeypatch, value, where="lightcuts_direct"):
+    """Make the integrator return `value` at the first shading point of every call."""
+    real = getattr(render_mod, where)
+
+    def spoiled(*args, **kw):
+        result = real(*args, **kw)
+        total = np.array(result[0])
+        if len(total):
+            total[0, 1] = value
+        return (total,) + tuple(result[1:])
+
+    monkeypatch.setattr(render_mod, where, spoiled)
+
+
+@pytest.mark.parametrize("integrator", ["lightcuts", "exact"])
+def test_an_injected_nan_is_counted_and_fails_the_suite(monkeypatch, integrator):
+    """The counter is the only check here that can see a NaN (the passes are zeroed). One NaN
+    per tile injected into the integrator's result: counted in Combined and Direct (Combined =
+    emission + direct + indirect), warned about, zeroed -- and the suite's own check fails."""
+    s = mesh_scene([quad((0, 0, 0), 6.0)], [point((0, 0, 2), 1.0)], resolution=(40, 8))
+    kw = dict(indirect=False, threads=1, integrator=integrator)
+    clean = render(s, RenderSettings(**kw))
+    _inject(monkeypatch, np.nan, "lightcuts_direct" if integrator == "lightcuts"
+            else "exact_direct")
+    out = render(s, RenderSettings(**kw), tile_size=16)  # 3 tiles
+    assert out.stats["tiles"] == 3
+    assert out.stats["nonfinite_values"] == 2 * 3 and out.stats["overflow_values"] == 0
+    assert out.warnings == [
+        "3 NaN/inf pixel values were set to 0 in pass Combined (a bug: please report the scene)",
+        "3 NaN/inf pixel values were set to 0 in pass Direct (a bug: please report the scene)"]
+    g = out.passes["Combined"][..., 1]
+    assert np.isfinite(g).all() and (g == 0).sum() == 3 and (clean.passes["Combined"][..., 1]
+                                                              > 0).all()
+    with pytest.raises(AssertionError):
+        _finite(out)
+    # inf is a non-finite value too; a finite float64 past float32 is an overflow
+    _inject(monkeypatch, 1e300)
+    over = render(s, RenderSettings(indirect=False, threads=1))
+    assert over.stats["nonfinite_values"] == 0 and over.stats["overflow_values"] == 2
+    with pytest.raises(AssertionError):
+        _finite(over)

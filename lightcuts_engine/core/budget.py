@@ -1,0 +1,186 @@
+"""Peak memory of a render, estimated from the scene and settings before anything is allocated.
+
+A setting that asks for too much (`vpl_count=2147483647`, `samples=2e9`, a 20000x20000 frame, an
+area light whose own Samples is 2^31-1) used to allocate 12-128 GiB and crash. `check()` refuses
+such a render with one line naming the biggest consumer, its estimate and the memory available.
+
+The model is a sum of parts, each (count x bytes per item), the per-item costs measured with
+/usr/bin/time-style peak RSS on this code (README, "Memory"): light sets and trees per light,
+VPL tracing per VPL, the per-tile working set per camera sample (the reconstruction cuts' pairs
+per sample dominate when samples > 1), Embree per triangle, and the float32 passes per pixel.
+Work that is already chunked (the Exact integrator's light x point blocks, the heatmap) costs a
+fixed working set.
+"""
+from __future__ import annotations
+
+import os
+from typing import NamedTuple
+
+import numpy as np
+
+from .scene import SUN, Scene
+
+# Bytes per item (measured, rounded up; see the module docstring).
+PASS_BYTES_PER_PIXEL = 4 * 22  # nine float32 passes, 22 channels
+LIGHT_BYTES = 700  # a converted light: light set + its share of the tree and the build
+VPL_BYTES = 1500  # a VPL: particle batches, the VPL light set and tree
+TRIANGLE_BYTES = 200  # Embree's BVH and its float32 copies
+WORLD_PIXEL_BYTES = 64  # importance sampling an environment image
+SAMPLE_BYTES = 2000  # a camera sample in a tile: rays, hits, shading point, per-sample passes
+PAIR_BYTES = 60  # a (sample, cluster) pair of a cut (the wavefront, the kept anchor cuts)
+# The Exact integrator's (lights x points) blocks of PAIRS_PER_BATCH pairs.
+EXACT_WORKING_BYTES = 300 << 20
+# The estimate assumes cuts of at most this many clusters on average (measured means 60-320;
+# max_cut caps it below). A reconstructed sample holds the pairs of its 6 voters' cuts.
+TYPICAL_CUT = 400
+VOTERS = 6
+# Samples per render tile: larger S shrinks the tile (render.tile_side) so this holds.
+SAMPLES_PER_TILE = 128 * 128
+
+
+class ResourceLimitError(ValueError):
+    """The render would not fit in memory. One line: what asks for it, the estimate, what is
+    available. A ValueError: the engine and CLI report it as bad input (exit 2)."""
+
+
+class Estimate(NamedTuple):
+    total: int
+    parts: dict  # label -> bytes, the label names the setting or object responsible
+
+
+def available_memory() -> int | None:
+    """Bytes this process may still allocate: the least of the system's available memory, the
+    cgroup's limit and the address-space rlimit; None where none of these can be read."""
+    limits = []
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    limits.append(int(line.split()[1]) * 1024)
+    except OSError:
+        try:
+            limits.append(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (ValueError, OSError, AttributeError):
+            pass
+    try:
+        with open("/sys/fs/cgroup/memory.max") as f:
+            cap = f.read().strip()
+        if cap != "max":
+            with open("/sys/fs/cgroup/memory.current") as f:
+                limits.append(int(cap) - int(f.read()))
+    except (OSError, ValueError):
+        pass
+    try:
+        import resource
+
+        soft, _ = resource.getrlimit(resource.RLIMIT_AS)
+        if soft != resource.RLIM_INFINITY:
+            with open("/proc/self/status") as f:
+                vm = next(int(line.split()[1]) * 1024 for line in f
+                          if line.startswith("VmSize:"))
+            limits.append(soft - vm)
+    except (ImportError, OSError, ValueError, StopIteration):
+        pass
+    return max(0, min(limits)) if limits else None
+
+
+def tile_side(samples: int, tile_size: int) -> int:
+    """Side of the render tiles: tile_size, shrunk so a tile holds at most SAMPLES_PER_TILE
+    camera samples (the per-tile working set grows with samples x pixels)."""
+    side = int(np.sqrt(SAMPLES_PER_TILE / max(1, samples)))
+    return max(1, min(tile_size, side))
+
+
+def light_counts(scene: Scene, settings) -> dict:
+    """Lights a render converts, by label, without converting any (counts only)."""
+    from .conversion import area_light_counts, emissive_triangles
+
+    counts = {}
+    not_sun = int((scene.light_type != SUN).sum())
+    if not_sun:
+        counts[f"{not_sun} point/spot lights"] = not_sun
+    suns = (scene.light_type == SUN) & (scene.light_color.max(axis=1, initial=0) > 0)
+    discs = int((suns & (scene.light_angle > 0)).sum())
+    if suns.any():
+        counts[f"sun_samples={settings.sun_samples}"] = (
+            int(suns.sum()) - discs + discs * max(1, settings.sun_samples))
+    if len(scene.area_position):
+        per_light = area_light_counts(scene, settings.area_density, settings.area_min_samples)
+        live = scene.area_radiance.max(axis=1) > 0
+        per_light = np.where(live, per_light, 0)
+        if per_light.sum():
+            big = int(np.argmax(per_light))
+            name = scene.area_names[big] if big < len(scene.area_names) else str(big)
+            own = int(scene.area_samples[big])
+            label = (f"area light '{name}' Samples={own}" if own > 0 and
+                     per_light[big] * 2 >= per_light.sum() else
+                     f"area lights (area_density={settings.area_density:g}, "
+                     f"area_min_samples={settings.area_min_samples})")
+            counts[label] = int(per_light.sum())
+    if settings.emission_lights and len(scene.triangles):
+        if (scene.mat_emission.max(axis=1, initial=0) > 0).any():
+            if len(emissive_triangles(scene)[0]):
+                counts[f"emission_lights={settings.emission_lights}"] = \
+                    2 * (settings.emission_lights // 2)
+    if scene.world_lighting and settings.world_lights:
+        counts[f"world_lights={settings.world_lights}"] = settings.world_lights
+    return counts
+
+
+def estimate(scene: Scene, settings, tile_size: int = 128) -> Estimate:
+    """Peak bytes the render of `scene` with `settings` allocates beyond the scene itself."""
+    parts = {}
+    w, h = scene.crop_size
+    parts[f"resolution {w}x{h}"] = w * h * PASS_BYTES_PER_PIXEL
+    lights = light_counts(scene, settings)
+    for label, n in lights.items():
+        parts[label] = n * LIGHT_BYTES
+    n_lights = sum(lights.values())
+    vpls = 0
+    if settings.indirect and settings.max_bounces > 0 and settings.vpl_count > 0 \
+            and len(scene.triangles) and n_lights:
+        vpls = settings.vpl_count
+        parts[f"vpl_count={vpls}"] = vpls * VPL_BYTES
+    if len(scene.triangles):
+        parts[f"{len(scene.triangles)} triangles"] = len(scene.triangles) * TRIANGLE_BYTES
+    if scene.world_image.size and scene.world_lighting:
+        ih, iw = scene.world_image.shape[:2]
+        parts[f"world image {iw}x{ih}"] = ih * iw * WORLD_PIXEL_BYTES
+    s = settings.samples
+    side = tile_side(s, tile_size)
+    tile_px = min(side * side, w * h)
+    tile_samples = tile_px * s
+    per_tile = tile_samples * SAMPLE_BYTES
+    nodes = 2 * (n_lights + vpls)
+    cut = min(settings.max_cut or nodes, nodes, TYPICAL_CUT)
+    if settings.integrator == "exact":
+        per_tile += EXACT_WORKING_BYTES
+    elif s > 1 and settings.reconstruction:
+        anchors = min(tile_samples, 2 * tile_px)
+        per_tile += (anchors + (tile_samples - anchors) * VOTERS) * cut * PAIR_BYTES
+    else:
+        per_tile += tile_samples * cut * PAIR_BYTES
+    parts[f"samples={s}"] = per_tile
+    return Estimate(int(sum(parts.values())), parts)
+
+
+def _gib(n: float) -> str:
+    for unit, size in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20)):
+        if n >= size:
+            return f"{n / size:.1f} {unit}"
+    return f"{n / 2**20:.2f} MiB"
+
+
+def check(scene: Scene, settings, tile_size: int = 128, available: int | None = None
+          ) -> Estimate:
+    """The estimate, or ResourceLimitError when it exceeds the memory available (default:
+    available_memory(); no check where that is unknown)."""
+    est = estimate(scene, settings, tile_size)
+    if available is None:
+        available = available_memory()
+    if available is not None and est.total > available:
+        label, part = max(est.parts.items(), key=lambda kv: kv[1])
+        raise ResourceLimitError(
+            f"not enough memory: {label} needs ~{_gib(part)} (the render ~{_gib(est.total)}), "
+            f"{_gib(available)} available")
+    return est

@@ -1,0 +1,38 @@
+"""The UI's hard ranges are the core's (render.RANGES): the CLI's --set checks RNA's hard_min /
+hard_max, so what the core would refuse is refused there, before any render starts."""
+import pytest
+
+from lightcuts_engine.core.conversion import MAX_AREA_SAMPLES
+from lightcuts_engine.core.render import RANGES, RenderSettings
+
+
+def test_ui_ranges_are_within_the_core_ranges(addon):
+    import bpy
+
+    rna = bpy.types.Scene.bl_rna.properties["lightcuts"].fixed_type.properties
+    numeric = [p.identifier for p in rna if p.type in ("INT", "FLOAT")]
+    core = set(RenderSettings.names())
+    assert set(RANGES) - {"threads"} == {n for n in numeric if n in core}
+    for name in numeric:
+        lo, hi = RANGES[name]
+        p = rna[name]
+        tol = 1e-6 * max(abs(lo), abs(hi)) if p.type == "FLOAT" else 0  # (RNA floats: float32)
+        assert lo - tol <= p.hard_min and p.hard_max <= hi + tol, (name, p.hard_min, p.hard_max)
+        assert p.hard_max == pytest.approx(hi, rel=1e-6), name  # the same top: no gap
+    light = bpy.types.Light.bl_rna.properties["lightcuts"].fixed_type.properties["samples"]
+    assert light.hard_max == MAX_AREA_SAMPLES
+
+
+@pytest.mark.parametrize("item", ["vpl_count=2147483647", "world_lights=2e9", "samples=2000000000",
+                                  "emission_lights=100000000", "max_bounces=1000"])
+def test_cli_set_refuses_values_past_the_hard_range(addon, item):
+    import bpy
+
+    from lightcuts_engine import cli
+
+    scene = bpy.data.scenes.new("ranges")
+    try:
+        with pytest.raises(cli.CliError, match="expected between|not a valid"):
+            cli.apply_settings(scene.lightcuts, [item])
+    finally:
+        bpy.data.scenes.remove(scene)

@@ -1,0 +1,108 @@
+"""Memory is estimated before it is allocated: hard ranges on the settings, and budget.check()
+refusing, in one line naming the setting or object, a render that cannot fit."""
+import dataclasses
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from lightcuts_engine.core import budget, conversion
+from lightcuts_engine.core.render import RANGES, RenderSettings, render, render_warnings
+
+from .builders import mesh_scene, point, quad
+from .test_conversion import with_area
+
+GIB = 1 << 30
+
+
+@pytest.mark.parametrize("name,value", [
+    ("vpl_count", 2147483647), ("world_lights", 2e9), ("samples", 2e9), ("samples", 0),
+    ("emission_lights", 10**8), ("max_bounces", 1000), ("area_min_samples", 2**31 - 1),
+    ("sun_samples", 10**9), ("epsilon", float("nan")), ("filter_width", 1e9),
+    ("area_density", 1e300), ("threads", -1)])
+def test_settings_outside_their_hard_range_are_refused(name, value):
+    with pytest.raises(ValueError, match=f"^{name} must be"):
+        RenderSettings(**{name: value})
+
+
+def test_every_range_holds_its_default():
+    d = RenderSettings()
+    for name, (lo, hi) in RANGES.items():
+        assert lo <= getattr(d, name) <= hi, name
+
+
+def _scene(res=(32, 32)):
+    return mesh_scene([quad((0, 0, 0), 6.0)], [point((0, 0, 2), 1.0)], resolution=res)
+
+
+def _refused_before_allocating(monkeypatch, scene, settings, *words, available=4 * GIB):
+    """render() raises ResourceLimitError (a ValueError) with one line containing `words`, and
+    allocates (nearly) nothing first."""
+    monkeypatch.setattr(budget, "available_memory", lambda: available)
+    tracemalloc.start()
+    try:
+        with pytest.raises(budget.ResourceLimitError) as err:
+            render(scene, settings)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    msg = str(err.value)
+    assert isinstance(err.value, ValueError) and "\n" not in msg
+    for w in words:
+        assert w in msg, msg
+    assert peak < 64 << 20, (peak, msg)
+    return msg
+
+
+def test_huge_resolution_is_refused(monkeypatch):
+    s = _scene((20000, 20000))
+    msg = _refused_before_allocating(monkeypatch, s, RenderSettings(), "resolution 20000x20000",
+                                     "32.8 GiB", "4.0 GiB available")
+    assert msg.startswith("not enough memory: ")
+
+
+def test_vpl_count_at_its_hard_maximum_is_refused_when_it_does_not_fit(monkeypatch):
+    s = _scene()
+    _refused_before_allocating(monkeypatch, s, RenderSettings(vpl_count=10_000_000),
+                               "vpl_count=10000000 needs ~14.0 GiB", available=2 * GIB)
+
+
+def test_an_area_lights_own_samples_are_capped_with_a_warning(monkeypatch):
+    """A .blend can hold Samples = 2^31 - 1 (it asked for 128 GiB): capped to MAX_AREA_SAMPLES
+    with a warning naming the light, and the estimate counts the capped value -- which is then
+    refused by name where even that does not fit."""
+    s = with_area(_scene(), samples=1)
+    s.area_names = np.array(["Panel"])
+    s.area_samples = np.array([2**31 - 1])
+    assert conversion.area_light_counts(s, 64.0, 16).tolist() == [conversion.MAX_AREA_SAMPLES]
+    assert render_warnings(s, RenderSettings()) == [
+        f"light 'Panel': Samples 2147483647 capped to {conversion.MAX_AREA_SAMPLES}"]
+    est = budget.estimate(s, RenderSettings(indirect=False))
+    assert est.parts["area light 'Panel' Samples=2147483647"] == \
+        conversion.MAX_AREA_SAMPLES * budget.LIGHT_BYTES
+    _refused_before_allocating(monkeypatch, s, RenderSettings(indirect=False),
+                               "area light 'Panel' Samples=2147483647 needs ~700.0 MiB",
+                               available=512 << 20)
+
+
+def test_large_samples_shrink_the_tiles():
+    """The per-tile working set grows with pixels x samples: more samples, smaller tiles, so
+    samples=4096 stays within the same bound as samples=1 (bounded chunks, not a refusal)."""
+    assert [budget.tile_side(s, 128) for s in (1, 2, 4, 16, 64, 4096)] == [128, 90, 64, 32, 16, 2]
+    big = _scene((256, 256))
+    one = budget.estimate(big, RenderSettings(samples=1))
+    many = budget.estimate(big, RenderSettings(samples=4096))
+    # (a reconstructed sample holds its 6 voters' cuts: at most 6x a full cut's pairs)
+    assert one.parts["samples=1"] < many.parts["samples=4096"] <= 6 * one.parts["samples=1"]
+    s = _scene((40, 40))
+    out = render(dataclasses.replace(s, resolution=np.array([40, 40]),
+                                     crop=np.array([0, 0, 40, 40])),
+                 RenderSettings(samples=16, indirect=False, threads=1))
+    assert out.stats["tiles"] == 4  # 32 x 32 tiles over 40 x 40
+
+
+def test_render_reports_its_estimate_and_fits():
+    out = render(_scene(), RenderSettings(vpl_count=300, threads=1))
+    est = budget.estimate(_scene(), RenderSettings(vpl_count=300, threads=1))
+    assert out.stats["memory_estimate"] == est.total > 0
+    assert budget.available_memory() is None or budget.available_memory() > 0
