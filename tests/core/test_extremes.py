@@ -257,8 +257,12 @@ def million():
     return s
 
 
-def _bounded(render_it, seconds=20.0, megabytes=2000.0):
-    """Run render_it() and check its time and (on Linux) its peak memory above the start."""
+def _bounded(render_it, seconds=180.0, megabytes=2000.0):
+    """Run render_it() and check its time and (on Linux) its peak memory above the start.
+
+    The time limit only catches a hang or a blow-up (a render that took minutes): it is ~10x
+    what an idle machine needs, because the machine is shared (speed is measured by the
+    benchmarks, not here; 20 s failed at 20.02 s under a load of 11 on 2 cores)."""
     tracked = _peak_rss_reset()
     before = _peak_rss_mb() if tracked else 0.0
     out = render_it()
