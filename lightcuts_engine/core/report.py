@@ -40,6 +40,8 @@ def render_report(stats: dict, settings, warnings=(), extra=None) -> dict:
         "tiles": s.get("tiles"),
         "cancelled": s.get("cancelled", False),
         "nonfinite_values": s.get("nonfinite_values"),
+        "overflow_values": s.get("overflow_values"),
+        "memory_estimate": s.get("memory_estimate"),
         "warnings": list(warnings),
         "settings": dataclasses.asdict(settings) if dataclasses.is_dataclass(settings) else {},
         "python": platform.python_version(),

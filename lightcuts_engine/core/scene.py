@@ -123,17 +123,18 @@ def _accepts(member: Member, dtype: np.dtype) -> bool:
     return kind == member.kind and not (kind == "U" and dtype.itemsize > 4 * NAME_MAX)
 
 
-def check_layout(layout: dict, where: str = "scene") -> dict:
+def check_layout(layout: dict, where: str | None = None) -> dict:
     """Check dtype kinds and shapes of {name: (dtype, shape)} against SCHEMA, binding symbolic
     dims. Returns the dims. Raises a one-line ValueError. Reads no array data, so Scene.load
     runs it on the .npy headers before allocating anything."""
     dims = {}
+    pre = f"{where}: " if where else ""
     for name, member in SCHEMA.items():
         if name not in layout:
             continue
         dtype, shape = layout[name]
         if not _accepts(member, dtype):
-            raise ValueError(f"{where}: '{name}' must be {_KIND_NAMES[member.kind]}, not "
+            raise ValueError(f"{pre}'{name}' must be {_KIND_NAMES[member.kind]}, not "
                              f"{dtype.str}")
         want = member.shape
         if member.empty_ok and len(shape) >= 1 and shape[0] == 0 and len(want) >= 1:
@@ -150,7 +151,7 @@ def check_layout(layout: dict, where: str = "scene") -> dict:
             bound = ", ".join(f"{d} = {dims[d]}" for d in want if isinstance(d, str) and d in dims)
             pattern = "(" + ", ".join(str(d) for d in member.shape) + ("," if len(member.shape)
                                                                        == 1 else "") + ")"
-            raise ValueError(f"{where}: '{name}' has shape {tuple(shape)}, expected {pattern}"
+            raise ValueError(f"{pre}'{name}' has shape {tuple(shape)}, expected {pattern}"
                              + (f" with {bound}" if bound else ""))
     return dims
 

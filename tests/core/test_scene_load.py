@@ -267,7 +267,8 @@ def _mutate(arrays, plan):
             continue
         if how == "dtype":
             try:
-                arr = arr.astype(dtype)
+                with np.errstate(all="ignore"):  # (NaN to int: the mutation wants garbage)
+                    arr = arr.astype(dtype)
             except (ValueError, TypeError, OverflowError):
                 continue
         elif how == "shape":
