@@ -1,26 +1,42 @@
 """Command line: `python -m lightcuts_engine render [scene.blend] -o out.exr ...`.
 
-Runs the add-on inside the `bpy` module. Every user mistake ends in one line on stderr and exit
-code 2; files are written to a temporary name first and moved into place, so an existing file is
-never half-overwritten (and never overwritten at all without --overwrite).
+Two processes. This one checks the arguments and the output names, then runs the add-on inside
+the `bpy` module in a supervised child (supervisor.py) and finally checks and moves what the
+child wrote into place (outputs.py). Exit codes: 0 done; 2 bad input (one line on stderr);
+1 internal error or a failed write (one line; a bug's traceback goes to a log file it names);
+130 on SIGINT, 143 on SIGTERM (129 on SIGHUP). An existing file is never overwritten without
+--overwrite (not even by a concurrent render), never half-written, and temporary files are
+removed on every exit but SIGKILL (a later render removes those of dead processes).
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import signal
 import sys
-import tempfile
+import traceback
 from pathlib import Path
 
-import numpy as np
+from . import outputs, supervisor
 
 EXIT_USAGE = 2
 EXIT_FAILED = 1
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
 
 
 class CliError(Exception):
     """A user-facing error: printed as one line, exit code 2."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM / SIGHUP in the Blender process. A KeyboardInterrupt, so the engine stops as on
+    Esc and everything on the way out runs its cleanup; the exit code is 128 + the signal."""
+
+    def __init__(self, signum):
+        super().__init__(signum)
+        self.signum = signum
 
 
 def _parser():
@@ -36,7 +52,8 @@ def _parser():
     r.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="set a Lightcuts setting (scene.lightcuts.NAME), repeatable")
     r.add_argument("--overwrite", action="store_true", help="replace existing output files")
-    r.add_argument("--save-scene", metavar="NPZ", help="also save the exported core scene")
+    r.add_argument("--save-scene", metavar="NPZ", help="also save the exported core scene "
+                   "(*.npz; the same no-overwrite rule as -o)")
     t = sub.add_parser("tree", help="build the light trees of a .blend file (or the demo) and "
                        "print them (Figure 2 format) with statistics")
     t.add_argument("blend", nargs="?", help=".blend file; omitted: the built-in demo scene")
@@ -121,7 +138,254 @@ def apply_settings(settings, assignments) -> None:
         setattr(settings, name, value)
 
 
-def _open_scene(args):
+# ---------------------------------------------------------------------------------------------
+# This process: checks before any work, the supervised child, the move into place.
+
+def _render_outputs(args):
+    out = Path(args.output)
+    if out.suffix.lower() != ".exr":
+        raise CliError(f"{args.output}: output must be an .exr file")
+    finals = {"exr": out, "png": out.with_suffix(".png"), "json": out.with_suffix(".json")}
+    if args.save_scene:
+        npz = Path(args.save_scene)
+        if npz.suffix.lower() != ".npz":
+            raise CliError(f"--save-scene {args.save_scene}: the scene file must end in .npz")
+        if npz.resolve() in {p.resolve() for p in finals.values()}:
+            raise CliError(f"--save-scene {args.save_scene}: is one of the render's outputs")
+        finals["npz"] = npz
+    # All of them before the render: a render must never be lost to a name checked after it.
+    for path in finals.values():
+        _check_output(path, args.overwrite)
+    return finals
+
+
+def _supervised(args, argv, finals=None) -> int:
+    blend = args.blend
+    if blend is not None:
+        _check_blend(blend)
+    finals = finals or {}
+    for folder in {p.parent if str(p.parent) else Path(".") for p in finals.values()}:
+        outputs.remove_stale_temps(folder)
+    temps = {k: outputs.temp_name(p) for k, p in finals.items()}
+    log = supervisor.new_log_path()
+    job = {"command": args.command, "args": vars(args), "log": str(log),
+           "temps": {k: str(p) for k, p in temps.items()}}
+    try:
+        return _after_child(supervisor.run_child(job), args, argv, log, temps, finals)
+    finally:
+        outputs.unlink_quietly(*temps.values())  # whatever was not moved into place
+
+
+def _after_child(child, args, argv, log, temps, finals) -> int:
+    blend = args.blend
+    if child.signals:  # interrupted here: nothing is moved into place, whatever the child did
+        sig = child.signals[0]
+        if child.exit_code is None:
+            print(f"lightcuts: {'interrupted' if sig == signal.SIGINT else 'terminated'}",
+                  file=sys.stderr)
+        _drop_empty_log(log)
+        return supervisor.EXIT_FOR_SIGNAL.get(sig, 128 + int(sig))
+    code = child.exit_code
+    if code is None:  # died without saying how it meant to end
+        code, line = supervisor.describe_death(child, blend, log, argv)
+        print(f"lightcuts: error: {line}" if code == EXIT_USAGE else f"lightcuts: {line}",
+              file=sys.stderr)
+        return code
+    _drop_empty_log(log)
+    # An exit-time crash (bpy 4.2, GUIDE section 7) after the child said it exits with `code`
+    # is absorbed: what it wrote is checked below all the same.
+    if code != 0 or not finals:
+        return code
+    ready = child.messages.get("ready")
+    if not ready:
+        print("lightcuts: internal error: the render process wrote no output", file=sys.stderr)
+        return EXIT_FAILED
+    return _check_and_place(ready, temps, finals, args.overwrite)
+
+
+def _drop_empty_log(log: Path) -> None:
+    try:
+        if log.stat().st_size == 0:
+            log.unlink()
+    except OSError:
+        pass
+
+
+def _check_and_place(ready, temps, finals, overwrite) -> int:
+    try:
+        outputs.check_exr(temps["exr"], ready["width"], ready["height"], ready["channels"])
+        outputs.check_png(temps["png"], ready["width"], ready["height"])
+        outputs.check_json(temps["json"])
+        if "npz" in temps:
+            outputs.check_npz(temps["npz"])
+        # The move: a signal now would leave some files placed and others not; hold them.
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, supervisor.FORWARDED)
+        try:
+            outputs.commit([(temps[k], finals[k]) for k in finals], overwrite)
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+    except outputs.OutputError as e:
+        print(f"lightcuts: error: {e}{_space_hint(finals['exr'])}; nothing was replaced",
+              file=sys.stderr)
+        return EXIT_FAILED
+    except outputs.Exists as e:
+        print(f"lightcuts: error: {e.args[0]} appeared while rendering (another render?); "
+              "nothing was replaced (use --overwrite to replace it)", file=sys.stderr)
+        return EXIT_FAILED
+    except OSError as e:
+        print(f"lightcuts: error: cannot move the output into place: {e.strerror} "
+              f"({e.filename}); nothing was replaced", file=sys.stderr)
+        return EXIT_FAILED
+    print(f"lightcuts: wrote {finals['exr']}, {finals['png']} and {finals['json'].name}"
+          + (f", saved the scene to {finals['npz']}" if "npz" in finals else "")
+          + f" ({ready['summary']})")
+    return 0
+
+
+def _space_hint(path: Path) -> str:
+    try:
+        st = os.statvfs(path.parent if str(path.parent) else ".")
+        free = st.f_bavail * st.f_frsize
+    except OSError:
+        return ""
+    return f" (disk full? {free / 2**20:.0f} MiB free)" if free < 64 * 2**20 else ""
+
+
+def _render(args, argv) -> int:
+    finals = _render_outputs(args)
+    if args.resolution:
+        _parse_resolution(args.resolution)
+    return _supervised(args, argv, finals)
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["_worker"] and len(argv) == 2:
+        return _worker(json.loads(argv[1]))
+    parser = _parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # argparse already printed its one-line usage error
+        return EXIT_USAGE if e.code else 0
+    try:
+        if args.command == "render":
+            return _render(args, argv)
+        if args.command == "tree":
+            return _supervised(args, argv)
+    except CliError as e:
+        print(f"lightcuts: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:  # before the child started, or while moving files
+        print("lightcuts: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as e:  # a bug of this process: one line, the traceback in a log
+        return _internal_error(e, supervisor.new_log_path())
+    return EXIT_USAGE
+
+
+def _internal_error(exc, log: Path) -> int:
+    if os.environ.get("LIGHTCUTS_DEBUG"):
+        raise exc
+    engine = isinstance(exc, EngineError)
+    tb = exc.tb if engine else traceback.format_exc()
+    kept = supervisor.write_log(log, [tb.rstrip()])
+    where = f"traceback in {kept}" if kept else "the traceback could not be written to a log"
+    what = str(exc) if engine else f"{type(exc).__name__}: {_first_line(exc)}"
+    print(f"lightcuts: internal error: {what} ({where})", file=sys.stderr)
+    return EXIT_FAILED
+
+
+def _first_line(exc) -> str:
+    text = str(exc).strip().splitlines()
+    return text[-1][:300] if text else ""
+
+
+# ---------------------------------------------------------------------------------------------
+# The supervised child: Blender's work.
+
+def _worker(job) -> int:
+    fd = job["message_fd"]
+
+    def send(**msg):
+        try:
+            os.write(fd, (json.dumps(msg) + "\n").encode())
+        except OSError:  # the supervisor is gone; the work ends with the SIGTERM it causes
+            pass
+
+    def on_terminate(signum, frame):
+        signal.signal(signum, signal.SIG_IGN)  # one is enough: do not break the cleanup
+        raise Terminated(signum)
+
+    for s in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(s, on_terminate)
+    _die_with_parent(job["parent_pid"])
+    log = Path(job["log"])
+    import faulthandler
+
+    try:  # a crash's Python stack goes into the log the supervisor names
+        log_file = open(log, "w")
+        faulthandler.enable(log_file)
+    except OSError:
+        log_file = None
+    args = argparse.Namespace(**job["args"])
+    temps = {k: Path(v) for k, v in job.get("temps", {}).items()}
+    send(stage="start")
+    try:
+        code = _worker_command(job["command"], args, temps, send)
+    except CliError as e:
+        print(f"lightcuts: error: {e}", file=sys.stderr)
+        code = EXIT_USAGE
+    except Terminated as e:
+        print("lightcuts: terminated", file=sys.stderr)
+        code = 128 + int(e.signum)
+    except KeyboardInterrupt:
+        print("lightcuts: interrupted", file=sys.stderr)
+        code = EXIT_INTERRUPTED
+    except outputs.OutputError as e:
+        print(f"lightcuts: error: {e}", file=sys.stderr)
+        code = EXIT_FAILED
+    except Exception as e:
+        if log_file is not None:
+            log_file.flush()
+        code = _internal_error(e, log)
+    finally:
+        if code != 0:
+            outputs.unlink_quietly(*temps.values())
+    sys.stdout.flush()
+    send(exit=code)
+    if log_file is not None:
+        faulthandler.disable()
+        log_file.close()
+    return code
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """SIGTERM when the supervisor dies (Linux), so a kill -9 of the command line still removes
+    the temporary files; elsewhere the next render removes them (outputs.remove_stale_temps)."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, int(signal.SIGTERM), 0, 0, 0)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != parent_pid:  # it died before prctl took effect
+        raise Terminated(signal.SIGTERM)
+
+
+def _worker_command(command, args, temps, send) -> int:
+    bpy, scene = _open_scene(args, send)
+    from . import unregister
+
+    try:
+        if command == "render":
+            return _render_files(bpy, scene, args, temps, send)
+        return _tree(bpy, scene, args, send)
+    finally:
+        unregister()
+
+
+def _open_scene(args, send):
     """bpy, the scene to work on (the .blend's or the demo's), with the add-on registered and
     the --set/--frame options applied. The caller must call unregister()."""
     blend = _check_blend(args.blend) if args.blend else None
@@ -130,11 +394,13 @@ def _open_scene(args):
     except ImportError:
         raise CliError("the bpy module is not installed (see README: tools/run_tests.sh "
                        "and tools/render_demo.sh create an environment with it)") from None
+    send(blender_tempdir=bpy.app.tempdir.rstrip("/\\"))
 
     from . import demo, register, unregister
     from .engine import LightcutsRenderEngine
 
     if blend is not None:
+        send(stage="open")  # a crash from here to the end of the export: a damaged file
         try:
             bpy.ops.wm.open_mainfile(filepath=str(blend), load_ui=False)
         except RuntimeError as e:
@@ -142,6 +408,7 @@ def _open_scene(args):
                 from None
         scene = bpy.context.scene
     else:
+        send(stage="demo")
         scene = demo.build_demo_scene()
     register()
     try:
@@ -151,65 +418,131 @@ def _open_scene(args):
             scene.frame_set(args.frame)
         if scene.camera is None:
             raise CliError(f"scene '{scene.name}' has no active camera")
+        if getattr(args, "resolution", None):
+            scene.render.resolution_x, scene.render.resolution_y = _parse_resolution(
+                args.resolution)
+            scene.render.resolution_percentage = 100
     except BaseException:
         unregister()
         raise
+    # The engine says when the export (still reading the file's data) ends and the render
+    # starts.
+    LightcutsRenderEngine.stage = staticmethod(lambda name: send(stage=name))
     return bpy, scene
 
 
-def _render(args) -> int:
-    out = Path(args.output)
-    if out.suffix.lower() != ".exr":
-        raise CliError(f"{args.output}: output must be an .exr file")
-    png = out.with_suffix(".png")
-    report = out.with_suffix(".json")
-    for path in (out, png, report):
-        _check_output(path, args.overwrite)
-    resolution = _parse_resolution(args.resolution) if args.resolution else None
-    bpy, scene = _open_scene(args)
-    from . import unregister
+def _run_engine(bpy, scene, **kwargs):
+    """bpy.ops.render.render, with the engine's failure turned into this process's: a bad
+    input -> CliError, an interrupt -> raised again, a bug -> RuntimeError with its traceback
+    in the log."""
+    from .engine import LightcutsRenderEngine as E
 
+    E.last_stats = E.last_error = E.last_error_kind = E.last_interrupt = None
     try:
-        if resolution:
-            scene.render.resolution_x, scene.render.resolution_y = resolution
-            scene.render.resolution_percentage = 100
-        return _render_files(bpy, scene, out, png, report, args)
+        bpy.ops.render.render(scene=scene.name, **kwargs)
+    except RuntimeError as e:
+        if E.last_error_kind is None:
+            raise CliError(f"render failed: {str(e).strip().splitlines()[-1]}") from None
+    if E.last_error_kind == "interrupted":
+        raise E.last_interrupt
+    if E.last_error_kind == "input":
+        raise CliError(E.last_error)
+    if E.last_error_kind == "internal":
+        raise EngineError(E.last_error, E.last_traceback)
+    if E.last_stats is None:
+        raise CliError(E.last_error or "render failed")
+    return E.last_stats
+
+
+class EngineError(Exception):
+    """A bug inside the render engine; its traceback (from inside Blender) goes to the log."""
+
+    def __init__(self, message, tb):
+        super().__init__(message)
+        self.tb = tb
+
+
+def _render_files(bpy, scene, args, temps, send) -> int:
+    from .core.render import PASSES
+    from .engine import LightcutsRenderEngine as E
+
+    settings = scene.render.image_settings
+    if bpy.app.version >= (5, 0, 0):
+        settings.media_type = "MULTI_LAYER_IMAGE"
+    settings.file_format = "OPEN_EXR_MULTILAYER"
+    settings.color_depth = "32"
+    settings.exr_codec = "ZIP"
+    scene.render.use_file_extension = False
+    scene.render.filepath = str(temps["exr"])
+    E.progress = ProgressBar()
+    try:
+        stats = _run_engine(bpy, scene, write_still=True)
     finally:
-        unregister()
+        E.progress = None
+    send(stage="write")
+    core = E.last_scene
+    r = scene.render
+    if r.use_border and not r.use_crop_to_border:  # Blender writes the whole frame
+        width, height = (int(v) for v in core.resolution)
+    else:
+        width, height = (int(v) for v in core.crop_size)
+    layer = bpy.context.view_layer.name
+    channels = [f"{layer}.{name}.{c}" for name, _, ids, _ in PASSES for c in ids]
+    try:
+        if "npz" in temps:
+            core.save(str(temps["npz"]))
+        # The PNG preview goes through the scene's view transform (save_render applies it).
+        if bpy.app.version >= (5, 0, 0):
+            settings.media_type = "IMAGE"
+        settings.file_format = "PNG"
+        settings.color_depth = "8"
+        bpy.data.images["Render Result"].save_render(str(temps["png"]), scene=scene)
+        with open(temps["json"], "w") as f:
+            json.dump(E.last_report, f, indent=2)
+    except OSError as e:
+        raise outputs.OutputError(f"cannot write {e.filename or 'the output'}: "
+                                  f"{e.strerror}") from None
+    except RuntimeError as e:  # save_render's own failure
+        raise outputs.OutputError(f"cannot write the PNG: {_first_line(e)}") from None
+    for w in stats.get("warnings", []):
+        print(f"lightcuts: warning: {w}", file=sys.stderr)
+    secs = stats["seconds"]["total"]
+    send(ready={"width": width, "height": height, "channels": channels,
+                "summary": f"{stats['pixels']} pixels, {secs:.2f} s, Embree "
+                           f"{stats['embree_seconds']:.2f} s"})
+    return 0
 
 
-def _tree(args) -> int:
+def _tree(bpy, scene, args, send) -> int:
     """Export through a render (the render depsgraph: what the render sees), build the trees,
     print statistics and the Figure-2 dump."""
-    bpy, scene = _open_scene(args)
-    from . import unregister
+    import numpy as np
+
+    from .core.conversion import direct_light_sets
     from .core.forest import build_forest
     from .core.lighttree import dump_tree, tree_stats
-    from .core.conversion import direct_light_sets
-    from .engine import LightcutsRenderEngine
+    from .engine import LightcutsRenderEngine as E
     from .properties import render_settings
 
+    # Nothing is rendered: keep Blender's buffers tiny (the lights do not depend on it).
+    scene.render.resolution_x = scene.render.resolution_y = 4
+    scene.render.resolution_percentage = 100
+    E.export_only = True
+    E.last_scene = None
     try:
-        # Nothing is rendered: keep Blender's buffers tiny (the lights do not depend on it).
-        scene.render.resolution_x = scene.render.resolution_y = 4
-        scene.render.resolution_percentage = 100
-        LightcutsRenderEngine.export_only = True
-        LightcutsRenderEngine.last_scene = LightcutsRenderEngine.last_error = None
-        try:
-            bpy.ops.render.render(scene=scene.name)
-        finally:
-            LightcutsRenderEngine.export_only = False
-        core = LightcutsRenderEngine.last_scene
-        if core is None:
-            raise CliError(LightcutsRenderEngine.last_error or "export failed")
-        # The render's direct light sets (area, emissive, world and sun-disc lights too; the
-        # VPL tree depends on tracing and is left out of the dump).
-        settings = render_settings(scene.lightcuts, scene.render)
-        sets = direct_light_sets(core, settings)
-        lo, hi = core.bounds
-        forest = build_forest(sets, float(np.linalg.norm(hi - lo)), settings.seed)
+        _run_engine(bpy, scene)
     finally:
-        unregister()
+        E.export_only = False
+    core = E.last_scene
+    if core is None:
+        raise CliError(E.last_error or "export failed")
+    send(stage="tree")
+    # The render's direct light sets (area, emissive, world and sun-disc lights too; the VPL
+    # tree depends on tracing and is left out of the dump).
+    settings = render_settings(scene.lightcuts, scene.render)
+    sets = direct_light_sets(core, settings)
+    lo, hi = core.bounds
+    forest = build_forest(sets, float(np.linalg.norm(hi - lo)), settings.seed)
     if forest is None:
         print("lightcuts: the scene has no lights (with non-zero power): no tree")
         return 0
@@ -243,79 +576,3 @@ class ProgressBar:
         self.stream.flush()
 
 
-def _render_files(bpy, scene, out: Path, png: Path, report: Path, args) -> int:
-    from .engine import LightcutsRenderEngine
-
-    settings = scene.render.image_settings
-    if bpy.app.version >= (5, 0, 0):
-        settings.media_type = "MULTI_LAYER_IMAGE"
-    settings.file_format = "OPEN_EXR_MULTILAYER"
-    settings.color_depth = "32"
-    settings.exr_codec = "ZIP"
-    scene.render.use_file_extension = False
-    fd, tmp_exr = tempfile.mkstemp(prefix=".lightcuts-", suffix=".exr", dir=out.parent or ".")
-    os.close(fd)
-    tmp_png = tmp_exr[:-4] + ".png"
-    try:
-        scene.render.filepath = tmp_exr
-        LightcutsRenderEngine.last_stats = LightcutsRenderEngine.last_error = None
-        LightcutsRenderEngine.progress = ProgressBar()
-        try:
-            bpy.ops.render.render(write_still=True, scene=scene.name)
-        except RuntimeError as e:
-            if LightcutsRenderEngine.last_error is None:
-                raise CliError(f"render failed: {str(e).strip().splitlines()[-1]}") from None
-        stats = LightcutsRenderEngine.last_stats
-        if stats is None:
-            raise CliError(LightcutsRenderEngine.last_error or "render failed")
-        if args.save_scene:
-            LightcutsRenderEngine.last_scene.save(args.save_scene)
-        # The PNG preview goes through the scene's view transform (save_render applies it).
-        if bpy.app.version >= (5, 0, 0):
-            settings.media_type = "IMAGE"
-        settings.file_format = "PNG"
-        settings.color_depth = "8"
-        bpy.data.images["Render Result"].save_render(tmp_png, scene=scene)
-        tmp_json = tmp_exr[:-4] + ".json"
-        with open(tmp_json, "w") as f:
-            json.dump(LightcutsRenderEngine.last_report, f, indent=2)
-        os.replace(tmp_exr, out)
-        os.replace(tmp_png, png)
-        os.replace(tmp_json, report)
-    finally:
-        LightcutsRenderEngine.progress = None
-        for tmp in (tmp_exr, tmp_png, tmp_exr[:-4] + ".json"):
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-    secs = stats["seconds"]["total"]
-    print(f"lightcuts: wrote {out}, {png} and {report.name} ({stats['pixels']} pixels, "
-          f"{secs:.2f} s, Embree {stats['embree_seconds']:.2f} s)")
-    for w in stats.get("warnings", []):
-        print(f"lightcuts: warning: {w}")
-    return 0
-
-
-def main(argv=None) -> int:
-    parser = _parser()
-    try:
-        args = parser.parse_args(argv)
-    except SystemExit as e:  # argparse already printed its one-line usage error
-        return EXIT_USAGE if e.code else 0
-    try:
-        if args.command == "render":
-            return _render(args)
-        if args.command == "tree":
-            return _tree(args)
-    except CliError as e:
-        print(f"lightcuts: error: {e}", file=sys.stderr)
-        return EXIT_USAGE
-    except KeyboardInterrupt:
-        print("lightcuts: interrupted", file=sys.stderr)
-        return 130
-    except Exception as e:  # an internal bug: still one line, unless debugging
-        if os.environ.get("LIGHTCUTS_DEBUG"):
-            raise
-        print(f"lightcuts: internal error: {type(e).__name__}: {e} "
-              "(set LIGHTCUTS_DEBUG=1 for a traceback)", file=sys.stderr)
-        return EXIT_FAILED
-    return EXIT_USAGE

@@ -1,14 +1,41 @@
-"""The RenderEngine: a thin facade. Export the depsgraph, run the core, write the passes."""
+"""The RenderEngine: a thin facade. Export the depsgraph, run the core, write the passes.
+
+Nothing raised from export to the last pass may escape `render`: an exception leaving a
+RenderEngine callback makes Blender write a half-built result and crash (exit 139, measured on
+4.2 and 5.3). Every failure therefore ends here in one report line, `error_set` and a cleanly
+ended result; an interrupt (Ctrl-C, or the command line's SIGTERM) behaves like Esc.
+"""
 
 import time
+import traceback
 
 import bpy
 import numpy as np
 
+from .core.heatmap import heatmap
 from .core.render import PASSES, render
 from .core.report import render_report
-from .export import ExportError, export_scene
+from .export import export_scene
 from .properties import render_settings
+
+
+def _rect_flat(image, rw, rh):
+    """A core image (top-down rows) as the flat float32 sequence Blender's bottom-up rect takes.
+    foreach_set with it costs ~0.7 ms per 640x480 pass; `pass.rect = array` 117 ms (4.2) /
+    540 ms (5.3), measured (GUIDE section 7)."""
+    img = np.asarray(image).reshape(rh, rw, -1)[::-1]
+    with np.errstate(over="ignore", invalid="ignore"):
+        flat = np.ascontiguousarray(img, np.float32).ravel()
+    # Only the finished-tiles path of an interrupt hands us unchecked float64 images; the core's
+    # passes are already finite.
+    if not np.isfinite(flat).all():
+        flat = np.where(np.isfinite(flat), flat, np.float32(0.0))
+    return flat
+
+
+def _one_line(exc) -> str:
+    text = str(exc).strip().splitlines()
+    return text[-1] if text else type(exc).__name__
 
 
 class LightcutsRenderEngine(bpy.types.RenderEngine):
@@ -24,10 +51,19 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
     last_stats = None
     last_error = None
     last_report = None
+    # How the last render failed, for the command line's exit code: None, "input" (a ValueError:
+    # bad scene or settings, over-budget memory), "internal" (anything else; the traceback is in
+    # last_traceback) or "interrupted" (the KeyboardInterrupt itself is in last_interrupt).
+    last_error_kind = None
+    last_traceback = None
+    last_interrupt = None
     # Set by the command line's `tree`: export through the render depsgraph, then stop.
     export_only = False
     # Set by the command line: called as progress(done, total, seconds) after every tile.
     progress = None
+    # Set by the command line: called as stage(name) when the export ("export": still reading
+    # the file's data) and the render ("render") begin; its supervisor names a crash by it.
+    stage = None
 
     def __init__(self, *args, **kwargs):
         # Blender 4.4+: a RenderEngine that defines __init__ must pass everything on.
@@ -38,48 +74,95 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
             self.register_pass(scene, renderlayer, name, channels, chan_id, kind)
 
     def render(self, depsgraph):
-        scene = depsgraph.scene
+        cls = type(self)
+        cls.last_error = cls.last_error_kind = cls.last_traceback = cls.last_interrupt = None
+        # State the failure paths need: the open result and the images of the finished tiles.
+        self._result, self._tiles = None, None
         try:
-            core_scene, warnings = export_scene(depsgraph)
-            settings = render_settings(scene.lightcuts, scene.render)
-        except (ExportError, ValueError) as e:
-            type(self).last_error = str(e)
-            self.report({"ERROR"}, f"Lightcuts: {e}")
-            self.error_set(f"Lightcuts: {e}")
-            return
+            self._render(depsgraph)
+        except KeyboardInterrupt as e:
+            cls.last_interrupt, cls.last_error_kind = e, "interrupted"
+            kept = self._end_with_finished_tiles()
+            self.report({"WARNING"}, f"Lightcuts: interrupted ({kept})")
+            self.update_stats("", f"Lightcuts | interrupted ({kept})")
+        except Exception as e:
+            user = isinstance(e, ValueError)  # bad input / refused settings: the user's to fix
+            cls.last_error_kind = "input" if user else "internal"
+            cls.last_error = _one_line(e) if user else f"{type(e).__name__}: {_one_line(e)}"
+            if not user:
+                cls.last_traceback = traceback.format_exc()
+            self._end_result(cancel=True)
+            message = f"Lightcuts: {'' if user else 'internal error: '}{cls.last_error}"
+            self.report({"ERROR"}, message)
+            self.error_set(message)
+        except BaseException:  # SystemExit and the like: end cleanly, then let it go
+            self._end_result(cancel=True)
+            raise
+
+    def _stage(self, name):
+        if type(self).stage is not None:
+            type(self).stage(name)
+
+    def _end_result(self, cancel=False):
+        result, self._result = self._result, None
+        if result is not None:
+            self.end_result(result, cancel=cancel)
+
+    def _end_with_finished_tiles(self) -> str:
+        """Esc semantics for an interrupt: write what the finished tiles hold, end the result.
+        A tile's pixels are written only after the whole tile is computed, so an interrupt
+        inside a tile leaves that tile empty (background)."""
+        if self._result is None:
+            return "nothing rendered"
+        done, total = 0, 0
+        if self._tiles is not None:
+            done, total, images, passes, rw, rh, scale = self._tiles
+            try:
+                images = dict(images)
+                images["Cut Heatmap"] = heatmap(images["Cut Size"][:, 0], scale)[0]
+                for name, image in images.items():
+                    if name in passes:
+                        passes[name].rect.foreach_set(_rect_flat(image, rw, rh))
+            except KeyboardInterrupt:  # a second Ctrl-C: give up on the pixels, still end
+                pass
+        self._end_result()
+        return f"{done} of {total} tiles kept" if total else "nothing rendered"
+
+    def _render(self, depsgraph):
+        cls = type(self)
+        scene = depsgraph.scene
+        self._stage("export")
+        core_scene, warnings = export_scene(depsgraph)
+        settings = render_settings(scene.lightcuts, scene.render)
         for w in warnings:
             self.report({"WARNING"}, f"Lightcuts: {w}")
         self.update_stats("", "Lightcuts | rendering")
-        type(self).last_scene = core_scene
-        if type(self).export_only:
-            type(self).last_stats = {"warnings": warnings}
+        cls.last_scene = core_scene
+        if cls.export_only:
+            cls.last_stats = {"warnings": warnings}
             return
 
         width, height = (int(v) for v in core_scene.resolution)
-        result = self.begin_result(0, 0, width, height, layer=depsgraph.view_layer.name)
+        self._result = result = self.begin_result(0, 0, width, height,
+                                                  layer=depsgraph.view_layer.name)
         rw, rh = result.resolution_x, result.resolution_y
         passes = {p.name: p for p in result.layers[0].passes}
         if (rh, rw) != tuple(int(v) for v in core_scene.crop_size[::-1]):
-            self.report({"ERROR"}, f"Lightcuts: internal error, render region {rw}x{rh} is not "
-                        f"the exported crop {core_scene.crop_size}")
-            self.end_result(result)
-            return
+            raise RuntimeError(f"render region {rw}x{rh} is not the exported crop "
+                               f"{core_scene.crop_size}")
+        # Headless (command line, farms) nothing shows the growing image: copying it into
+        # Blender after tiles cost 124 s of a 456 s 1920x1080 render, measured.
+        display = not bpy.app.background
         t0 = time.perf_counter()
-
-        def rect(image):
-            # Core images are top-down rows; Blender's rect is bottom-up.
-            return np.ascontiguousarray(image.reshape(rh, rw, -1)[::-1].reshape(rw * rh, -1),
-                                        np.float32)
-
         shown = [0.0]
 
         def on_tile(done, total, tile, images, stats):
-            # Show the image as it grows: Combined, at most every 3 s (copying the frame's rect
-            # into Blender costs ~0.2 s at 640x480, measured; tile-sized results opened beside
-            # the frame's crash Blender 4.2).
+            self._tiles = (done, total, images, passes, rw, rh, settings.heatmap_scale)
             now = time.perf_counter()
-            if now - shown[0] >= 3.0 or done == total:
-                passes["Combined"].rect = rect(images["Combined"])
+            if display and (now - shown[0] >= 3.0 or done == total):
+                # At most every 3 s: update_result redraws the image editor (tile-sized
+                # results opened beside the frame's crash Blender 4.2).
+                passes["Combined"].rect.foreach_set(_rect_flat(images["Combined"], rw, rh))
                 self.update_result(result)
                 shown[0] = time.perf_counter()
             self.update_progress(done / total)
@@ -89,20 +172,29 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
             if len(cuts):
                 line += f" | mean cut {cuts.mean():.0f}"
             self.update_stats("", line + f" | {time.perf_counter() - t0:.1f} s")
-            if type(self).progress is not None:
-                type(self).progress(done, total, time.perf_counter() - t0)
+            if cls.progress is not None:
+                cls.progress(done, total, time.perf_counter() - t0)
 
+        self._stage("render")
         output = render(core_scene, settings, on_tile=on_tile, should_stop=self.test_break)
+        # The core's own notes (values it clamped or zeroed), reported like export warnings.
+        core_warnings = list(getattr(output, "warnings", None) or [])
+        for w in core_warnings:
+            self.report({"WARNING"}, f"Lightcuts: {w}")
+        warnings = list(warnings) + core_warnings
         output.stats["warnings"] = warnings
-        type(self).last_stats = output.stats
-        type(self).last_report = render_report(output.stats, settings, warnings, {
+        t_copy = time.perf_counter()
+        for name, image in output.passes.items():
+            if name in passes:
+                passes[name].rect.foreach_set(_rect_flat(image, rw, rh))
+        output.stats["seconds"]["pass_copy"] = time.perf_counter() - t_copy
+        self._tiles = None
+        self._end_result()
+        cls.last_stats = output.stats
+        cls.last_report = render_report(output.stats, settings, warnings, {
             "blender": bpy.app.version_string, "scene": scene.name,
             "frame": scene.frame_current, "resolution": [width, height],
             "crop": [int(v) for v in core_scene.crop]})
-        for name, image in output.passes.items():
-            if name in passes:
-                passes[name].rect = rect(image)
-        self.end_result(result)
         st = output.stats
         line = f"Lightcuts | {st['seconds']['total']:.2f} s"
         if "cut_mean" in st:
