@@ -327,6 +327,7 @@ def _worker(job) -> int:
         faulthandler.enable(log_file)
     except OSError:
         log_file = None
+    _log_file[0] = log_file
     args = argparse.Namespace(**job["args"])
     temps = {k: Path(v) for k, v in job.get("temps", {}).items()}
     send(stage="start")
@@ -356,7 +357,20 @@ def _worker(job) -> int:
     if log_file is not None:
         faulthandler.disable()
         log_file.close()
+        _drop_empty_log(log)  # also when the supervisor is gone (killed) and cannot
     return code
+
+
+_log_file = [None]  # the worker's open log (faulthandler writes into it)
+
+
+def read_timeout() -> float:
+    """Seconds a .blend may take to read (LIGHTCUTS_READ_TIMEOUT, default 300)."""
+    try:
+        value = float(os.environ.get("LIGHTCUTS_READ_TIMEOUT", "300"))
+    except ValueError:
+        value = 300.0
+    return value if value > 0 else 300.0
 
 
 def _die_with_parent(parent_pid: int) -> None:
@@ -400,12 +414,21 @@ def _open_scene(args, send):
     from .engine import LightcutsRenderEngine
 
     if blend is not None:
-        send(stage="open")  # a crash from here to the end of the export: a damaged file
+        import faulthandler
+
+        # A crash from here to the end of the export: a damaged file. Some damaged files make
+        # 4.2's reader loop forever, holding the GIL: faulthandler's own C thread ends the
+        # process (exit 1, its stack in the log) if reading does not finish in time.
+        timeout = read_timeout()
+        send(stage="open", read_timeout=timeout)
+        faulthandler.dump_traceback_later(timeout, exit=True, file=_log_file[0] or sys.stderr)
         try:
             bpy.ops.wm.open_mainfile(filepath=str(blend), load_ui=False)
         except RuntimeError as e:
             raise CliError(f"{args.blend}: cannot open ({str(e).strip().splitlines()[-1]})") \
                 from None
+        finally:
+            faulthandler.cancel_dump_traceback_later()
         scene = bpy.context.scene
     else:
         send(stage="demo")

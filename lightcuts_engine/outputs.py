@@ -102,8 +102,11 @@ def check_exr(path: Path, width: int, height: int, channels) -> None:
         _check_exr_magic(path, size)
         return
     try:
-        f = OpenEXR.File(str(path), separate_channels=True)
+        with _quiet_stderr():  # OpenEXR prints its complaints; the caller says it in one line
+            f = OpenEXR.File(str(path), separate_channels=True)
         found, shape = set(), None
+        if not f.parts:  # what OpenEXR 3.5 returns for a file whose pixels cannot be read
+            raise OutputError("its pixels cannot be read")
         for part in f.parts:
             (x0, y0), (x1, y1) = (tuple(int(v) for v in p) for p in part.header["dataWindow"])
             shape = (x1 - x0 + 1, y1 - y0 + 1)
@@ -125,6 +128,26 @@ def check_exr(path: Path, width: int, height: int, channels) -> None:
     if missing:
         raise OutputError(f"the EXR Blender wrote lacks {len(missing)} channel(s) "
                           f"({', '.join(missing[:4])}...)")
+
+
+class _quiet_stderr:
+    """File descriptor 2 to /dev/null for a while (C libraries write there directly)."""
+
+    def __enter__(self):
+        import sys
+
+        sys.stderr.flush()
+        self.saved = os.dup(2)
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, 2)
+        os.close(null)
+
+    def __exit__(self, *exc):
+        import sys
+
+        sys.stderr.flush()
+        os.dup2(self.saved, 2)
+        os.close(self.saved)
 
 
 def _check_exr_magic(path, size) -> None:

@@ -64,9 +64,7 @@ def run_child(job: dict) -> ChildResult:
     job = dict(job, message_fd=write_fd, parent_pid=os.getpid())
     result = ChildResult()
     cmd = [sys.executable, "-m", "lightcuts_engine", "_worker", json.dumps(job)]
-    env = dict(os.environ)
-    # The child's stderr is this process's; the progress bar rewrites a line only on a terminal.
-    env["LIGHTCUTS_STDERR_TTY"] = "1" if sys.stderr.isatty() else "0"
+    env = dict(os.environ, LIGHTCUTS_WORKER="1")  # stdout/stderr are shared with this process
     # Python path: the child must import this very package.
     pkg_root = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = os.pathsep.join([pkg_root] + [p for p in env.get(
@@ -136,6 +134,13 @@ def _remove_blender_tempdir(result: ChildResult) -> None:
         shutil.rmtree(p, ignore_errors=True)
 
 
+def _unlink(path: Path) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
+
+
 def write_log(path: Path, lines) -> Path | None:
     try:
         with open(path, "a") as f:
@@ -151,11 +156,15 @@ def describe_death(result: ChildResult, blend: str | None, log: Path, argv) -> t
     sig = -rc if rc is not None and rc < 0 else None
     what = signal_name(sig) if sig else f"exit code {rc}"
     reading = result.stage in ("open", "export")
-    if sig in CRASH_SIGNALS and reading and blend is not None:
-        kept = write_log(log, [f"lightcuts: Blender crashed ({what}) while reading {blend} "
-                               f"(stage: {result.stage})", f"command: {' '.join(argv)}"])
-        return 2, f"cannot read {blend}: damaged or not a .blend file" + (
-            f" (Blender crashed reading it; details in {kept})" if kept else "")
+    if reading and blend is not None and (sig in CRASH_SIGNALS or (
+            result.stage == "open" and rc == 1)):
+        # The file's fault, not ours: no log (its only content would be Blender's C stack).
+        _unlink(log)
+        if sig is None:  # exit 1 at "open": the read watchdog (cli.read_timeout) fired
+            timeout = result.messages.get("read_timeout") or 0
+            return 2, (f"cannot read {blend}: damaged or not a .blend file (reading it did "
+                       f"not end within {timeout:g} s; LIGHTCUTS_READ_TIMEOUT sets the limit)")
+        return 2, f"cannot read {blend}: damaged or not a .blend file"
     hint = "; out of memory? (the kernel's OOM killer sends SIGKILL)" if sig == signal.SIGKILL \
         else ""
     kept = write_log(log, [f"lightcuts: the Blender process ended with {what} while at stage "
