@@ -71,6 +71,12 @@ def export_camera(scene, depsgraph, resolution=None):
         warnings.append(f"camera '{cam_obj.name}': panoramic cameras are not supported, "
                         "rendered as perspective")
     render = scene.render
+    # Ignored, so said: a pinhole camera at one instant.
+    if getattr(cam, "dof", None) is not None and cam.dof.use_dof:
+        warnings.append(f"camera '{cam_obj.name}': depth of field is not supported, "
+                        "rendered in focus")
+    if render.use_motion_blur:
+        warnings.append("motion blur is not supported, rendered at the frame's instant")
     width, height = resolution or render_size(render)
     if width < 1 or height < 1:
         raise CameraError(f"resolution {width}x{height} is empty")

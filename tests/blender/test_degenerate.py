@@ -75,3 +75,13 @@ def test_negative_world_strength_is_clamped_with_a_warning(empty_scene):
     core, warnings = _export(empty_scene)
     assert not core.world_lighting and not core.world_color.any()
     assert any("Strength -2 is negative" in w for w in warnings), warnings
+
+
+def test_depth_of_field_and_motion_blur_are_not_ignored_silently(empty_scene):
+    cam = _scene(empty_scene)
+    assert not [w for w in _export(empty_scene)[1] if "depth of field" in w or "motion" in w]
+    cam.data.dof.use_dof = True
+    empty_scene.render.use_motion_blur = True
+    warnings = _export(empty_scene)[1]
+    assert "camera 'Camera': depth of field is not supported, rendered in focus" in warnings
+    assert "motion blur is not supported, rendered at the frame's instant" in warnings
