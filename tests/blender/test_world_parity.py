@@ -130,8 +130,8 @@ def test_rotated_hdri_matches_cycles(addon, tmp_path):
 def test_sky_texture_matches_cycles(addon, tmp_path):
     scene = _stage()
     tree = scene.world.node_tree
-    sky = tree.nodes.new("ShaderNodeTexSky")
-    sky.sun_disc = False  # a 0.5 degree disc is Monte Carlo noise in both renderers
+    sky = tree.nodes.new("ShaderNodeTexSky")  # with its sun disc (the default)
+    assert sky.sun_disc
     sky.sun_elevation = math.radians(35)
     sky.sun_rotation = math.radians(60)
     tree.links.new(sky.outputs["Color"], tree.nodes["Background"].inputs["Color"])
