@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import spread as _spread
+
 EPS = np.finfo(np.float64).eps
 # Margins, in units of eps. They only need to dominate the few roundings of each formula.
 _ABS_MARGIN = 32.0 * EPS  # times the box's magnitude, on rotated coordinates
@@ -227,19 +229,26 @@ def omni_bound(p, bmin, bmax, spot_axis=None, spot_cos_beta=None, spot_cos_outer
     return np.where(dark, 0.0, inv)
 
 
-def oriented_bound(p, bmin, bmax, axis, cos_beta):
+def oriented_bound(p, bmin, bmax, axis, cos_beta, spread=None):
     """Bound of the cosine-emitter falloff max(0, n_i . (p - x_i)/|p - x_i|) / |p - x_i|^2.
 
     axis (k, 3), cos_beta (k,): a cone containing every emitter normal n_i of the cluster.
     Why: the emitter cosine is the cosine between n_i and a vector of the box p - [box]; cos_bound
     bounds it for the fixed axis, widen for any normal of the cone; 1/d^2 <= 1/d_min^2, and the
     product of the two maxima bounds the max of the product (both factors are >= 0).
+    spread: optional (lambert (k,), t_max (k,), n_max (k,)), the cluster's spread terms
+    (spread.py): the falloff is then also times the spread attenuation, which decreases with the
+    angle to the normal, so it is bounded at the smallest angle the cosine bound allows
+    (spread.bound_factor); 0 where every light's cone misses p.
     Returns +inf where p is on or inside the box (the apex box then contains 0: cosine bound 1).
     """
     p, bmin, bmax = _f64(p), _f64(bmin), _f64(bmax)
     lo, hi = _box_to_point(p, bmin, bmax)
     c = np.clip(widen(cos_bound(axis, lo, hi), cos_beta), 0.0, 1.0)
-    return _times_inv_d2(c, _inv_d2(distance2_min(p, bmin, bmax)))
+    factor = c
+    if spread is not None:
+        factor = c * _spread.bound_factor(c, *spread)
+    return _times_inv_d2(factor, _inv_d2(distance2_min(p, bmin, bmax)))
 
 
 def directional_bound(p):

@@ -20,6 +20,8 @@ import numpy as np
 from .lightset import NO_CONE, LightSet, omni_lights
 from .raytracer import shadow_ray_offset
 from .scene import ELLIPSE, SUN, Scene
+from .spread import spread_parameters
+from .visibility import split_by_class
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 _R2 = (0.7548776662466927, 0.5698402909980532)  # Roberts' R2 sequence constants
@@ -95,7 +97,21 @@ def area_lights(scene: Scene, per_m2=64.0, minimum=16, seed=0) -> LightSet | Non
     # twice the light and broke the bounds, which assume unit axes (the scene documents a unit
     # normal; Scene.validate refuses a zero one).
     normal = scene.area_normal / np.linalg.norm(scene.area_normal, axis=1, keepdims=True)
-    return oriented_set(pos, normal[idx], scene.area_radiance[idx] * power_share[:, None], idx)
+    out = oriented_set(pos, normal[idx], scene.area_radiance[idx] * power_share[:, None], idx)
+    return with_area_properties(out, scene)
+
+
+def with_area_properties(ls, scene: Scene):
+    """An area light's samples inherit its spread (spread.py) and visibility flags."""
+    src = ls.source
+    n = len(scene.area_position)
+    # (Arrays of another length: a scene edited after construction without them -> defaults.)
+    spread = scene.area_spread[src] if len(scene.area_spread) == n else np.full(len(src), np.pi)
+    if (spread < np.pi - 1e-6).any():
+        ls.spread_tan, ls.spread_norm = spread_parameters(spread)
+    if len(scene.area_flags) == n:
+        ls.flags = scene.area_flags[src].copy()
+    return ls
 
 
 def emissive_triangles(scene: Scene):
@@ -232,7 +248,10 @@ def sun_disc_lights(scene: Scene, samples=16, seed=0) -> LightSet | None:
     t2 = np.cross(d, t1)
     travel = (cos_t[:, None] * d + (sin_t * np.cos(phi))[:, None] * t1
               + (sin_t * np.sin(phi))[:, None] * t2)
-    return directional_set(travel, scene.light_color[idx] / np.repeat(k, k)[:, None], idx)
+    out = directional_set(travel, scene.light_color[idx] / np.repeat(k, k)[:, None], idx)
+    if len(scene.light_flags) == len(scene.light_type):
+        out.flags = scene.light_flags[idx].copy()
+    return out
 
 
 # ---------------------------------------------------------------------------------- all of it
@@ -245,6 +264,13 @@ def concat_sets(sets):
         return sets[0]
     cat = {f: np.concatenate([getattr(x, f) for x in sets])
            for f in ("position", "direction", "intensity", "cos_outer", "blend_width", "source")}
+    # Optional per-light arrays: a set without them has their neutral value.
+    for f, neutral in (("spread_tan", np.inf), ("spread_norm", 0.0), ("flags", 0)):
+        if any(getattr(x, f) is not None for x in sets):
+            cat[f] = np.concatenate([getattr(x, f) if getattr(x, f) is not None
+                                     else np.full(len(x), neutral) for x in sets])
+    if "flags" in cat:
+        cat["flags"] = cat["flags"].astype(np.int8)
     return LightSet(sets[0].kind, clamp2=sets[0].clamp2, **cat)
 
 
@@ -258,4 +284,5 @@ def direct_light_sets(scene: Scene, settings) -> dict:
     sets["directional"] = concat_sets([
         sun_disc_lights(scene, settings.sun_samples, seed),
         world_lights(scene, settings.world_lights, seed)])
-    return {k: v for k, v in sets.items() if v is not None and len(v)}
+    # One set per kind and visibility class (visibility.py): "omni", "omni/noshadow", ...
+    return {name: ls for kind, v in sets.items() for name, ls in split_by_class(kind, v).items()}

@@ -28,10 +28,15 @@ def exact_direct(points, light_sets, tracer):
             lidx = np.arange(start, min(start + per_batch, len(lights)))[:, None]
             # (c, n) blocks by broadcasting: no per-pair copies of the shading points.
             radiant, wi, dist = lights.incident(lidx, points.position)
-            value = radiant * bsdf_cos(points.kd, points.ks, points.exponent, points.normal,
-                                       points.refl, wi)
+            kd, ks = lights.material(points.kd, points.ks)  # the set's visibility class
+            value = radiant * bsdf_cos(kd, ks, points.exponent, points.normal, points.refl, wi)
             live_l, live_p = np.nonzero(value.max(axis=-1) > 0.0)
             if len(live_p) == 0:
+                continue
+            if not lights.shadow:  # Cast Shadow off: no shadow rays, every pair is visible
+                v = value[live_l, live_p]
+                for c in range(3):
+                    out[:, c] += np.bincount(live_p, weights=v[:, c], minlength=n)
                 continue
             wi_live = np.broadcast_to(wi, value.shape)[live_l, live_p]
             dist_live = np.broadcast_to(dist, value.shape[:2])[live_l, live_p]

@@ -14,6 +14,7 @@ import numpy as np
 
 from .lightset import INDIRECT_SETS, SET_NAMES, LightSet
 from .lighttree import LightTree, build_tree
+from .visibility import base_kind, class_code
 
 
 @dataclass
@@ -29,6 +30,9 @@ class Forest:
     has_spot: np.ndarray
     cos_outer_min: np.ndarray
     intensity: np.ndarray  # (M, 3)
+    spread_lambert: np.ndarray  # (M,) spread terms of oriented nodes (lighttree.py)
+    spread_tan: np.ndarray
+    spread_norm: np.ndarray
     rep: np.ndarray  # (M,) global light index
     left: np.ndarray  # (M,) global node index, -1 for leaves
     right: np.ndarray
@@ -73,19 +77,28 @@ class Forest:
         return [k for k, n in enumerate(self.names) if n in INDIRECT_SETS]
 
 
+def _or(value, default):
+    return default if value is None else value
+
+
 def build_forest(light_sets: dict, scene_diagonal: float, seed: int = 0,
                  method: str = "fast") -> Forest | None:
     """One tree per light set present (None when the scene has no light)."""
     t0 = time.perf_counter()
     trees, parts, names = {}, [], []
     node_off, light_off, light_offset = 0, 0, {}
-    for name in SET_NAMES:
+    # Forest order: by kind (SET_NAMES), then visibility class (visibility.py).
+    ordered = sorted((n for n in light_sets if base_kind(n) in SET_NAMES),
+                     key=lambda n: (SET_NAMES.index(base_kind(n)), class_code(n)))
+    for name in ordered:
         lights: LightSet | None = light_sets.get(name)
         if lights is None or len(lights) == 0:
             continue
-        # Seed per set, so adding a sun does not reshuffle the point lights' representatives.
-        tree: LightTree = build_tree(lights, scene_diagonal=scene_diagonal,
-                                     seed=seed * 7919 + SET_NAMES.index(name), method=method)
+        # Seed per set, so adding a sun does not reshuffle the point lights' representatives
+        # (the ordinary class keeps the seed it always had).
+        set_seed = seed * 7919 + SET_NAMES.index(base_kind(name)) + 4 * class_code(name)
+        tree: LightTree = build_tree(lights, scene_diagonal=scene_diagonal, seed=set_seed,
+                                     method=method)
         trees[name] = tree
         light_offset[name] = light_off
 
@@ -96,6 +109,9 @@ def build_forest(light_sets: dict, scene_diagonal: float, seed: int = 0,
             node_set=np.full(len(tree), len(names), np.int8), bmin=tree.bmin, bmax=tree.bmax,
             cone_axis=tree.cone_axis, cone_cos=tree.cone_cos, has_spot=tree.has_spot,
             cos_outer_min=tree.cos_outer_min, intensity=tree.intensity,
+            spread_lambert=_or(tree.spread_lambert, np.ones(len(tree), bool)),
+            spread_tan=_or(tree.spread_tan, np.zeros(len(tree))),
+            spread_norm=_or(tree.spread_norm, np.zeros(len(tree))),
             rep=tree.rep + light_off, left=shift(tree.left, node_off),
             right=shift(tree.right, node_off), root=tree.root + node_off))
         names.append(name)

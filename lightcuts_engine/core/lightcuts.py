@@ -64,7 +64,12 @@ def node_bounds(forest, node, points, pidx):
                                             forest.has_spot[ns])
             rel_lo, rel_hi = lo - p, hi - p
         elif kind == "oriented":
-            g = bounds.oriented_bound(p, lo, hi, forest.cone_axis[nd], forest.cone_cos[nd])
+            spread = None
+            if lights.spread_tan is not None:
+                spread = (forest.spread_lambert[nd], forest.spread_tan[nd],
+                          forest.spread_norm[nd])
+            g = bounds.oriented_bound(p, lo, hi, forest.cone_axis[nd], forest.cone_cos[nd],
+                                      spread)
             if lights.clamp2 > 0.0:
                 # Clamped falloff cos / max(d^2, r^2) <= min(cos / d_min^2, 1 / r^2).
                 g = np.minimum(g, 1.0 / lights.clamp2)
@@ -72,8 +77,9 @@ def node_bounds(forest, node, points, pidx):
         else:
             g = bounds.directional_bound(p)
             rel_lo, rel_hi = bounds.to_light_box(lo, hi)
-        m = bounds.material_bound(points.kd[pi], points.ks[pi], points.exponent[pi],
-                                  points.normal[pi], points.refl[pi], rel_lo, rel_hi)
+        kd, ks = lights.material(points.kd[pi], points.ks[pi])  # the set's visibility class
+        m = bounds.material_bound(kd, ks, points.exponent[pi], points.normal[pi],
+                                  points.refl[pi], rel_lo, rel_hi)
         mi = _lum(m * forest.intensity[nd])
         pos = mi > 0.0  # inf * 0 must give 0 (see docstring): multiply only where mi > 0
         out[sel[pos]] = g[pos] * mi[pos]
@@ -100,11 +106,15 @@ def rep_contributions(forest, light, points, pidx, offset, tracer, known=None):
             continue
         pi = pidx[sel]
         fall, wi, dist = lights.falloff(light[sel] - off, points.position[pi])
-        val = fall[:, None] * bsdf_cos(points.kd[pi], points.ks[pi], points.exponent[pi],
-                                       points.normal[pi], points.refl[pi], wi)
+        kd, ks = lights.material(points.kd[pi], points.ks[pi])
+        val = fall[:, None] * bsdf_cos(kd, ks, points.exponent[pi], points.normal[pi],
+                                       points.refl[pi], wi)
         live = val.max(axis=1) > 0.0
         sel, pi, wi, dist, val = sel[live], pi[live], wi[live], dist[live], val[live]
         u[sel] = val
+        if not lights.shadow:  # Cast Shadow off: visible by definition, no shadow ray
+            vis[sel] = 1
+            continue
         if known is not None:
             kv = known[sel]
             vis[sel] = kv

@@ -4,7 +4,8 @@ Three kinds, because each has its own geometric bound (Walter et al. 2005, sec. 
 - omni:        point lights, and spot lights (a point light with a cone falloff);
 - oriented:    cosine emitters (area-light samples, emissive triangles, VPLs), I(w) = I max(0, n.w);
 - directional: sun (and environment) lights, I = irradiance at normal incidence, no distance falloff.
-Only kinds the scene has are built.
+Only kinds the scene has are built. Oriented lights may carry a spread (Cycles' area-light
+`spread`, spread.py); a set may exclude shadows or BSDF closures (visibility.py).
 """
 from __future__ import annotations
 
@@ -12,10 +13,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import spread as _spread
 from .scene import POINT, SPOT, Scene
 
 KINDS = ("omni", "oriented", "directional")
 # Named light sets of a render, in forest order: direct light by kind, then indirect (VPLs).
+# A set of lights with other visibility is named "<kind>/<tags>" (visibility.py) and sorts with
+# its kind.
 SET_NAMES = ("omni", "oriented", "directional", "vpl")
 INDIRECT_SETS = ("vpl",)
 
@@ -34,13 +38,33 @@ class LightSet:
     source: np.ndarray  # (N,) index of the scene light this came from (-1: none)
     # Squared distance below which the 1/d^2 falloff is clamped (VPLs: see vpl.py; 0: none).
     clamp2: float = 0.0
+    # Oriented only: Cycles' spread per light as (tan of the half-angle, normalisation), inf / 0
+    # for none (spread.py); None: no light of the set has a spread.
+    spread_tan: np.ndarray | None = None
+    spread_norm: np.ndarray | None = None
+    # Per-light visibility flags (scene.NO_* bits) until visibility.split_by_class turns them
+    # into the set's class below; None: all ordinary.
+    flags: np.ndarray | None = None
+    # The set's class: shadow rays are traced; the diffuse / glossy closures see its lights.
+    shadow: bool = True
+    diffuse: bool = True
+    glossy: bool = True
 
     def __len__(self):
         return len(self.intensity)
 
     def subset(self, idx) -> "LightSet":
+        def pick(a):
+            return None if a is None else a[idx]
         return LightSet(self.kind, self.position[idx], self.direction[idx], self.intensity[idx],
-                        self.cos_outer[idx], self.blend_width[idx], self.source[idx], self.clamp2)
+                        self.cos_outer[idx], self.blend_width[idx], self.source[idx], self.clamp2,
+                        pick(self.spread_tan), pick(self.spread_norm), pick(self.flags),
+                        self.shadow, self.diffuse, self.glossy)
+
+    def material(self, kd, ks):
+        """The (kd, ks) this set's lights see: a closure its lights are invisible to is 0."""
+        return (kd if self.diffuse else np.zeros_like(kd),
+                ks if self.glossy else np.zeros_like(ks))
 
     # ------------------------------------------------------------------ evaluation
     def incident(self, idx, points):
@@ -77,6 +101,9 @@ class LightSet:
             fall = fall * spot_factor(cos_e, self.cos_outer[idx], self.blend_width[idx])
         else:  # oriented: cosine emitter, one-sided along its normal
             fall = fall * np.maximum(cos_e, 0.0)
+            if self.spread_tan is not None:
+                fall = fall * _spread.attenuation(cos_e, self.spread_tan[idx],
+                                                  self.spread_norm[idx])
         return fall, wi, dist
 
 
@@ -107,4 +134,6 @@ def omni_lights(scene: Scene) -> LightSet | None:
         scene.light_color[omni].astype(np.float64),
         np.where(spot, scene.light_spot_cos_outer[omni], NO_CONE),
         np.where(spot, scene.light_spot_blend_width[omni], 0.0),
-        omni.astype(np.int64))
+        omni.astype(np.int64), flags=(scene.light_flags[omni].copy()
+                                      if len(scene.light_flags) == len(scene.light_type)
+                                      else None))

@@ -12,7 +12,10 @@ cut needs to bound and estimate the cluster:
   irrelevant;
 - `has_spot`: True iff every light under the node is a spot (cos_outer > NO_CONE), and
   `cos_outer_min` the widest spot cone under it, so a spot bound can use both cones;
-- `intensity`: summed RGB; `rep`: the representative light (index into the LightSet).
+- `intensity`: summed RGB; `rep`: the representative light (index into the LightSet);
+- `spread_lambert, spread_tan, spread_norm` (oriented lights with a spread, spread.py): whether
+  any light under the node has no spread, and the largest tan(half-angle) and normalisation of
+  those that have one -- what bounds.oriented_bound needs to bound the spread attenuation.
 
 Layout: nodes 0..N-1 are the leaves, node k being light k; internal nodes N..2N-2 follow in
 creation order, so a child's id is always smaller than its parent's and the root is 2N-2.
@@ -55,6 +58,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .lightset import NO_CONE, LightSet
+from .spread import leaf_terms
 
 METHODS = ("fast", "greedy")
 DEFAULT_WINDOW = 8
@@ -84,6 +88,10 @@ class LightTree:
     scene_diagonal: float = 1.0  # the c of the metric for oriented trees (unused otherwise)
     seed: int = 0
     build_info: dict = field(default_factory=dict)  # builder figures (fast: rounds, forced_rounds)
+    # Spread terms (see the module doc); None: no light has a spread (build_tree always sets them).
+    spread_lambert: np.ndarray | None = None  # (M,) bool: some light under it has no spread
+    spread_tan: np.ndarray | None = None  # (M,) max tan(spread / 2) of its spread lights (0: none)
+    spread_norm: np.ndarray | None = None  # (M,) max normalisation of its spread lights (0: none)
 
     def __len__(self):
         return len(self.rep)
@@ -274,6 +282,12 @@ class _Nodes:
         self.theta[:n] = theta
         self.intensity = np.empty((m, 3))
         self.intensity[:n] = lights.intensity
+        self.spread_lambert = np.ones(m, bool)
+        self.spread_tan = np.zeros(m)
+        self.spread_norm = np.zeros(m)
+        if lights.spread_tan is not None:
+            (self.spread_lambert[:n], self.spread_tan[:n],
+             self.spread_norm[:n]) = leaf_terms(lights.spread_tan, lights.spread_norm)
         self.weight = np.empty(m)
         self.weight[:n] = lights.intensity.sum(axis=1)
         cos_outer = np.asarray(lights.cos_outer, np.float64)
@@ -304,6 +318,9 @@ class _Nodes:
         self.bmin[new] = bmin.T
         self.bmax[new] = bmax.T
         self.intensity[new] = self.intensity[left] + self.intensity[right]
+        self.spread_lambert[new] = self.spread_lambert[left] | self.spread_lambert[right]
+        self.spread_tan[new] = np.maximum(self.spread_tan[left], self.spread_tan[right])
+        self.spread_norm[new] = np.maximum(self.spread_norm[left], self.spread_norm[right])
         if wl is None:
             wl, wr = self.weight[left], self.weight[right]
         tot = wl + wr
@@ -527,6 +544,7 @@ def build_tree(lights: LightSet, scene_diagonal: float = 1.0, seed: int = 0, met
     return LightTree(
         kind=lights.kind, bmin=nodes.bmin, bmax=nodes.bmax, cone_axis=nodes.axis,
         cone_cos=cone_cos, has_spot=nodes.has_spot, cos_outer_min=nodes.cos_outer_min,
-        intensity=nodes.intensity, rep=nodes.rep, left=nodes.left, right=nodes.right,
+        intensity=nodes.intensity, spread_lambert=nodes.spread_lambert,
+        spread_tan=nodes.spread_tan, spread_norm=nodes.spread_norm, rep=nodes.rep, left=nodes.left, right=nodes.right,
         light=nodes.light, root=2 * n - 2, build_seconds=time.perf_counter() - t0, method=method,
         scene_diagonal=float(scene_diagonal), seed=seed, build_info=info)

@@ -16,6 +16,10 @@ POINT, SPOT, SUN = 0, 1, 2
 LIGHT_TYPE_NAMES = {POINT: "point", SPOT: "spot", SUN: "sun"}
 # Area-light shapes as stored in `Scene.area_shape`.
 RECTANGLE, ELLIPSE = 0, 1
+# Per-light flags (`Scene.light_flags`, `Scene.area_flags`), bits set where a light departs from
+# Cycles' defaults: no shadow rays (Cast Shadow off), not seen by diffuse / glossy reflection
+# (the object's ray visibility). 0 = an ordinary light. See core/visibility.py.
+NO_SHADOW, NO_DIFFUSE, NO_GLOSSY = 1, 2, 4
 
 FORMAT_VERSION = 1
 
@@ -49,6 +53,7 @@ class Scene:
     light_spot_cos_outer: np.ndarray = _f64(0)  # cos(spot_size / 2)
     light_spot_blend_width: np.ndarray = _f64(0)  # spot_blend * (1 - cos_outer)
     light_angle: np.ndarray = _f64(0)  # sun: angular diameter in radians (others: 0)
+    light_flags: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # NO_* bits
     light_names: np.ndarray = field(default_factory=lambda: np.zeros(0, "U64"))
 
     # --- area lights (one-sided, emitting along area_normal) ---
@@ -59,6 +64,9 @@ class Scene:
     area_shape: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
     area_radiance: np.ndarray = _f64(0, 3)  # W/(m² sr), RGB
     area_samples: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # 0: auto
+    # Full spread angle in radians (Cycles' `spread`; pi: an ordinary cosine emitter).
+    area_spread: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    area_flags: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # NO_* bits
     area_names: np.ndarray = field(default_factory=lambda: np.zeros(0, "U64"))
 
     # --- camera ---
@@ -114,6 +122,13 @@ class Scene:
             raise ValueError(f"object '{name}': normal is not finite (NaN or inf)")
         if len(self.light_angle) != len(self.light_type):
             self.light_angle = np.zeros(len(self.light_type))
+        # Fields added later default to "as before" (scenes saved without them, older callers).
+        if len(self.light_flags) != len(self.light_type):
+            self.light_flags = np.zeros(len(self.light_type), np.int8)
+        if len(self.area_flags) != len(self.area_position):
+            self.area_flags = np.zeros(len(self.area_position), np.int8)
+        if len(self.area_spread) != len(self.area_position):
+            self.area_spread = np.full(len(self.area_position), np.pi)
         self._check_rows("light", self.light_names, "light_", (
             "light_position", "light_direction", "light_color", "light_spot_cos_outer",
             "light_spot_blend_width", "light_angle"))
@@ -121,7 +136,12 @@ class Scene:
             i = int(np.argmax((self.light_color < 0).any(axis=1)))
             raise ValueError(f"light '{self.light_names[i]}': negative power")
         self._check_rows("light", self.area_names, "area_", (
-            "area_position", "area_u", "area_v", "area_normal", "area_radiance"))
+            "area_position", "area_u", "area_v", "area_normal", "area_radiance", "area_spread"))
+        bad = (self.area_spread <= 0.0) | (self.area_spread > np.pi)
+        if bad.any():
+            i = int(np.argmax(bad))
+            name = self.area_names[i] if i < len(self.area_names) else str(i)
+            raise ValueError(f"light '{name}': spread must be in (0, pi] radians")
         # Axes that must exist (found by the extremes suite): a zero sun direction was normalised
         # to 0/0 = NaN and the light tree refused it mid-render; a zero spot axis or area normal
         # carries no direction at all (a zero normal made NaN particle directions).

@@ -22,6 +22,7 @@ import numpy as np
 
 from .conversion import LUMINANCE, oriented_set
 from .raytracer import shadow_ray_offset
+from .spread import emission_directions
 from .surface import shading_points
 
 
@@ -70,7 +71,9 @@ def _emitters(light_sets, center, radius):
     """Per light: RGB power and a sampler of (origin, direction, weight) for particles."""
     out = []
     for name, ls in light_sets.items():
-        if len(ls) == 0:
+        # A light diffuse rays do not see lights no diffuse surface: nothing to bounce
+        # (visibility.py).
+        if len(ls) == 0 or not ls.diffuse:
             continue
         if ls.kind == "omni":
             power = ls.intensity * _spot_power_factor(ls.cos_outer, ls.blend_width)[:, None]
@@ -98,6 +101,10 @@ def _emit(ls, idx, xy, center, radius):
         mean = _spot_power_factor(ls.cos_outer[idx], ls.blend_width[idx]) / (4 * np.pi)
         return ls.position[idx], d, f / np.maximum(mean, 1e-300)
     if ls.kind == "oriented":
+        if ls.spread_tan is not None:  # area-light spread: directions inside its cone
+            d, wgt = emission_directions(ls.spread_tan[idx], ls.spread_norm[idx],
+                                         ls.direction[idx], xy, cosine_directions)
+            return ls.position[idx], d, wgt
         return ls.position[idx], cosine_directions(ls.direction[idx], xy), np.ones(k)
     d = ls.direction[idx]
     t1, t2 = _tangent_frame(d)
