@@ -7,6 +7,9 @@ light's -Z, A the world-space area (x pi/4 for disk and ellipse): S is the emitt
 (Measured against Cycles 4.2 and 5.3 in the same bpy, square and disk: S / (4 A) -- what our
 shared GUIDE says -- renders pi/4 too dark.) With `normalize` off, L = S / pi.
 Point-light radius is treated as 0 (documented, warned when non-zero).
+A light's node tree scales S by its constant emission (light_nodes.py); an area light's `spread`
+is kept (core/spread.py); Cast Shadow and the object's diffuse / glossy ray visibility become
+per-light flags (core/visibility.py).
 """
 from __future__ import annotations
 
@@ -14,18 +17,36 @@ import math
 
 import numpy as np
 
-from ..core.scene import POINT, SPOT, SUN
+from ..core.scene import NO_DIFFUSE, NO_GLOSSY, NO_SHADOW, POINT, SPOT, SUN
+from ..core.spread import MIN_SPREAD
 from .blackbody import blackbody_rgb
+from .light_nodes import node_factor
 
 _TYPES = {"POINT": POINT, "SPOT": SPOT, "SUN": SUN}
 
 
-def light_power(light):
-    """RGB S of a light: colour x energy x temperature colour x 2^exposure."""
+def light_power(light, name=None, warnings=None):
+    """RGB S of a light: colour x energy x temperature colour x 2^exposure x its node tree's
+    constant emission (when `warnings` is given: what cannot be evaluated is warned there)."""
     s = np.array(light.color[:3], np.float64) * light.energy
     if getattr(light, "use_temperature", False):
         s = s * blackbody_rgb(light.temperature)
+    if warnings is not None:
+        s = s * node_factor(light, name or light.name, warnings)
     return s * 2.0 ** getattr(light, "exposure", 0.0)
+
+
+def light_flags(obj):
+    """Cycles' Cast Shadow and the object's diffuse / glossy ray visibility as scene NO_* bits."""
+    light = obj.data
+    flags = 0
+    if not getattr(light, "use_shadow", True):
+        flags |= NO_SHADOW
+    if not getattr(obj, "visible_diffuse", True):
+        flags |= NO_DIFFUSE
+    if not getattr(obj, "visible_glossy", True):
+        flags |= NO_GLOSSY
+    return flags
 
 
 def export_light(obj, matrix, warnings):
@@ -45,7 +66,7 @@ def export_light(obj, matrix, warnings):
         warnings.append(f"light '{obj.name}': degenerate transform, ignored")
         return None
     direction /= norm
-    s = light_power(light)
+    s = light_power(light, obj.name, warnings)
     radius = getattr(light, "shadow_soft_size", 0.0)
     angle = 0.0
     if kind == SUN:
@@ -60,7 +81,8 @@ def export_light(obj, matrix, warnings):
         cos_outer = math.cos(light.spot_size / 2.0)
         width = light.spot_blend * (1.0 - cos_outer)
     return dict(type=kind, position=m[:3, 3].copy(), direction=direction, color=color,
-                cos_outer=cos_outer, blend_width=width, angle=angle, name=obj.name)
+                cos_outer=cos_outer, blend_width=width, angle=angle, name=obj.name,
+                flags=light_flags(obj))
 
 
 def export_area_light(obj, matrix, warnings):
@@ -78,16 +100,17 @@ def export_area_light(obj, matrix, warnings):
     if not (n_len > 0 and area > 0):
         warnings.append(f"light '{obj.name}': zero-size area light, ignored")
         return None
-    s = light_power(light)
+    s = light_power(light, obj.name, warnings)
     radiance = s / np.pi / (area if getattr(light, "normalize", True) else 1.0)
-    spread = getattr(light, "spread", np.pi)
-    if spread < np.pi - 1e-6:
-        warnings.append(f"light '{obj.name}': spread {np.degrees(spread):.0f}° is not modelled, "
-                        "rendered as 180°")
+    spread = float(getattr(light, "spread", np.pi))
+    if spread < MIN_SPREAD:
+        warnings.append(f"light '{obj.name}': spread {np.degrees(spread):.2f}° rendered as "
+                        f"{np.degrees(MIN_SPREAD):.0f}° (a collimated beam has no point samples)")
+        spread = float(MIN_SPREAD)
     override = getattr(getattr(light, "lightcuts", None), "samples", 0)
     return dict(area=True, position=m[:3, 3].copy(), u=u, v=v, normal=normal / n_len,
                 shape=1 if ellipse else 0, radiance=radiance, samples=int(override),
-                name=obj.name)
+                name=obj.name, spread=min(spread, np.pi), flags=light_flags(obj))
 
 
 def pack_area_lights(lights):
@@ -99,6 +122,7 @@ def pack_area_lights(lights):
     return dict(area_position=col("position", (3,)), area_u=col("u", (3,)), area_v=col("v", (3,)),
                 area_normal=col("normal", (3,)), area_shape=col("shape", dtype=np.int8),
                 area_radiance=col("radiance", (3,)), area_samples=col("samples", dtype=np.int64),
+                area_spread=col("spread"), area_flags=col("flags", dtype=np.int8),
                 area_names=np.array([l["name"] for l in lights], "U64").reshape(n))
 
 
@@ -113,5 +137,5 @@ def pack_lights(lights):
         light_type=col("type", dtype=np.int8), light_position=col("position", (3,)),
         light_direction=col("direction", (3,)), light_color=col("color", (3,)),
         light_spot_cos_outer=col("cos_outer"), light_spot_blend_width=col("blend_width"),
-        light_angle=col("angle"),
+        light_angle=col("angle"), light_flags=col("flags", dtype=np.int8),
         light_names=np.array([l["name"] for l in lights], "U64").reshape(n))

@@ -108,7 +108,9 @@ def test_materials_map_onto_the_model_and_warn_about_what_is_approximated(addon,
     warnings = stats["warnings"]
     assert "material 'Glass': Transmission not supported, ignored" in warnings
     assert any("material 'Textured': Base Color linked to nodes" in w for w in warnings)
-    assert "light 'Panel': spread 90° is not modelled, rendered as 180°" in warnings
+    # The spread is modelled now (core/spread.py): kept, not warned.
+    np.testing.assert_allclose(core.area_spread, [math.radians(90)], rtol=1e-6)
+    assert not any("spread" in w for w in warnings)
     assert not any("'Plain'" in w or "'Metal'" in w for w in warnings)
     names = list(core.mat_names)
     p, m = names.index("Plain"), names.index("Metal")
