@@ -20,7 +20,7 @@ import numpy as np
 from .lightset import NO_CONE, LightSet, omni_lights
 from .raytracer import shadow_ray_offset
 from .scene import ELLIPSE, SUN, Scene
-from .spread import spread_parameters
+from .spread import sample_factor, spread_parameters
 from .visibility import split_by_class
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
@@ -68,6 +68,9 @@ def area_light_counts(scene: Scene, per_m2: float, minimum: int) -> np.ndarray:
     # The density is per m², an absolute unit: without a cap, the same scene modelled at 1e5
     # scale asked for 3.2e11 samples for a 0.5 m² light (a 2.3 TiB allocation, measured).
     # Capped in float, before the int cast (which would wrap for areas past ~1e17).
+    # Narrow spreads need denser samples (spread.sample_factor).
+    if len(scene.area_spread) == len(area):
+        area = area * sample_factor(scene.area_spread)
     auto = np.minimum(np.maximum(minimum, np.ceil(per_m2 * area)),
                       MAX_AUTO_AREA_SAMPLES).astype(np.int64)
     return np.where(scene.area_samples > 0, scene.area_samples, auto)

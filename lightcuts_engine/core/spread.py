@@ -37,6 +37,23 @@ def spread_parameters(spread):
     return np.where(full, np.inf, t), np.where(full, 0.0, norm)
 
 
+# Automatic sample counts of spread lights scale by SAMPLE_K / tan^2(a), at most SAMPLE_MAX x.
+# Why: each sample lights a disc of radius ~ d tan(a) on a receiver at distance d, with an edge;
+# the image shows the discs' edges until the sample spacing is small against d tan(a), so the
+# samples needed grow as 1 / tan^2(a) (measured on the parity scene, 4x4 bins vs Cycles: a 30
+# degree spread at the plain 64 / m2 was 11.6% off, at 1024 / m2 0.76%; 90 degrees 2.4% -> 0.2%).
+SAMPLE_K = 4.0
+SAMPLE_MAX = 256.0
+
+
+def sample_factor(spread):
+    """Per area light: the factor on its automatic sample count (1 without spread)."""
+    spread = np.asarray(spread, np.float64)
+    a = 0.5 * np.clip(spread, MIN_SPREAD, np.pi - 1e-3)
+    f = np.clip(SAMPLE_K / np.tan(a) ** 2, 1.0, SAMPLE_MAX)
+    return np.where(spread >= np.pi - 1e-6, 1.0, f)
+
+
 def attenuation(cos_e, tan_half, norm):
     """att(theta) for emitter cosines cos_e (any shape), per-light tan_half, norm (broadcast).
     1 where tan_half is inf; 0 behind the emitter (the cosine factor is 0 there anyway)."""
