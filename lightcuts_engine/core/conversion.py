@@ -29,11 +29,16 @@ import numpy as np
 from .lightset import NO_CONE, LightSet, omni_lights
 from .raytracer import shadow_ray_offset
 from .scene import ELLIPSE, POINT, SPOT, SUN, Scene
+from .spread import sample_factor, spread_parameters
+from .visibility import split_by_class
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 _R2 = (0.7548776662466927, 0.5698402909980532)  # Roberts' R2 sequence constants
 # Most samples an area light gets from the per-m² density (a per-light override may ask more).
 MAX_AUTO_AREA_SAMPLES = 1 << 16
+# Most samples a light's own Samples override gets (a .blend can hold 2^31 - 1: 100 GiB of
+# lights); render() warns when it caps one.
+MAX_AREA_SAMPLES = 1 << 20
 # Most samples a soft light gets from its solid angle (lights larger than that, as seen from the
 # scene, keep this many: past ~1/epsilon samples the cut, not the count, limits the structure).
 MAX_SOFT_SAMPLES = 512
@@ -127,6 +132,9 @@ def area_light_counts(scene: Scene, per_m2: float, minimum: int, spacing: float 
     (at most MAX_AUTO_AREA_SAMPLES) and the solid-angle count (soft_counts) of the light seen
     from the nearest geometry in front of it."""
     area = area_light_areas(scene)
+    # Narrow spreads need denser samples (spread.sample_factor).
+    if len(scene.area_spread) == len(area):
+        area = area * sample_factor(scene.area_spread)
     # The density is per m², an absolute unit: without a cap, the same scene modelled at 1e5
     # scale asked for 3.2e11 samples for a 0.5 m² light (a 2.3 TiB allocation, measured).
     # Capped in float, before the int cast (which would wrap for areas past ~1e17).
@@ -141,7 +149,8 @@ def area_light_counts(scene: Scene, per_m2: float, minimum: int, spacing: float 
         with np.errstate(divide="ignore", invalid="ignore"):
             half = np.where(d > 0, np.arctan(radius / d), np.pi / 2)
         auto = np.maximum(auto, soft_counts(cap_solid_angle(half), spacing))
-    return np.where(scene.area_samples > 0, scene.area_samples, auto)
+    own = np.minimum(scene.area_samples, MAX_AREA_SAMPLES)
+    return np.where(scene.area_samples > 0, own, auto)
 
 
 def area_light_areas(scene: Scene) -> np.ndarray:
@@ -168,7 +177,21 @@ def area_lights(scene: Scene, per_m2=64.0, minimum=16, seed=0, spacing=0.0) -> L
     # twice the light and broke the bounds, which assume unit axes (the scene documents a unit
     # normal; Scene.validate refuses a zero one).
     normal = scene.area_normal / np.linalg.norm(scene.area_normal, axis=1, keepdims=True)
-    return oriented_set(pos, normal[idx], scene.area_radiance[idx] * power_share[:, None], idx)
+    out = oriented_set(pos, normal[idx], scene.area_radiance[idx] * power_share[:, None], idx)
+    return with_area_properties(out, scene)
+
+
+def with_area_properties(ls, scene: Scene):
+    """An area light's samples inherit its spread (spread.py) and visibility flags."""
+    src = ls.source
+    n = len(scene.area_position)
+    # (Arrays of another length: a scene edited after construction without them -> defaults.)
+    spread = scene.area_spread[src] if len(scene.area_spread) == n else np.full(len(src), np.pi)
+    if (spread < np.pi - 1e-6).any():
+        ls.spread_tan, ls.spread_norm = spread_parameters(spread)
+    if len(scene.area_flags) == n:
+        ls.flags = scene.area_flags[src].copy()
+    return ls
 
 
 def emissive_triangles(scene: Scene):
@@ -283,6 +306,13 @@ def world_lights(scene: Scene, count=2048, seed=0) -> LightSet | None:
     return directional_set(-dirs, e, np.full(count, -1))
 
 
+def sun_disc_counts(scene: Scene, sun, samples=16, spacing=0.0):
+    """Directional lights per sun of `sun`: 1 without an angle, else `samples` or, with
+    spacing > 0, the disc's solid-angle count (soft_counts) when that is larger."""
+    half = scene.light_angle[sun] / 2.0
+    return np.where(half > 0, soft_counts(cap_solid_angle(half), spacing, max(1, samples)), 1)
+
+
 def sun_disc_lights(scene: Scene, samples=16, seed=0, spacing=0.0) -> LightSet | None:
     """Suns as directional lights; a sun with angle > 0 becomes k lights uniformly over its disc
     (a cone of half-angle angle/2), each with 1/k of the irradiance (over the disc's mean
@@ -292,8 +322,7 @@ def sun_disc_lights(scene: Scene, samples=16, seed=0, spacing=0.0) -> LightSet |
     if len(sun) == 0:
         return None
     rng = np.random.default_rng([seed, 404])
-    half = scene.light_angle[sun] / 2.0
-    k = np.where(half > 0, soft_counts(cap_solid_angle(half), spacing, max(1, samples)), 1)
+    k = sun_disc_counts(scene, sun, samples, spacing)
     idx = np.repeat(sun, k)
     d = scene.light_direction[idx] / np.linalg.norm(scene.light_direction[idx], axis=1,
                                                     keepdims=True)
@@ -317,7 +346,15 @@ def sun_disc_lights(scene: Scene, samples=16, seed=0, spacing=0.0) -> LightSet |
     # included: spread uniformly over the cap that surface gets E <cos> = E (1 + cos(half)) / 2,
     # so each sample carries 1/<cos> more (measured: 0.43% too dark at 15° without it).
     share = 2.0 / (1.0 + np.cos(half)) / np.repeat(k, k)
-    return directional_set(travel, scene.light_color[idx] * share[:, None], idx)
+    out = directional_set(travel, scene.light_color[idx] * share[:, None], idx)
+    return with_light_flags(out, scene)
+
+
+def with_light_flags(ls, scene: Scene):
+    """Samples of scene lights (suns, lights with a radius) inherit their visibility flags."""
+    if len(scene.light_flags) == len(scene.light_type):
+        ls.flags = scene.light_flags[ls.source].copy()
+    return ls
 
 
 # ---------------------------------------------------------------------------------- radius
@@ -334,43 +371,50 @@ def ball_points(xyz):
     return np.stack([r * np.cos(a), r * np.sin(a), np.sqrt(1.0 - u) * np.cos(b)], axis=1)
 
 
-def radius_counts(scene: Scene, idx, spacing, minimum=1):
+def radius_counts(scene: Scene, idx, spacing, fixed=16):
     """Samples for the point/spot lights idx with a radius: their disc's solid angle seen from
-    the nearest geometry (soft_counts, at least `minimum`; `minimum` when spacing <= 0)."""
+    the nearest geometry (soft_counts, at least 1; spots at least SPOT_RADIUS_MIN_SAMPLES), or
+    `fixed` each when spacing <= 0."""
+    idx = np.asarray(idx, np.int64)
+    if not spacing > 0:
+        return np.full(len(idx), max(1, int(fixed)), np.int64)
     radius = scene.light_radius[idx]
     d = geometry_distance(scene, scene.light_position[idx])
     with np.errstate(divide="ignore", invalid="ignore"):
         half = np.where(d > radius, np.arcsin(np.minimum(1.0, radius / d)), np.pi / 2)
-    return soft_counts(cap_solid_angle(half), spacing, minimum)
+    k = soft_counts(cap_solid_angle(half), spacing, 1)
+    # A spot's radius also blurs its cone's edge, and the faint rim outside the cone is lit by
+    # the outermost samples only: with the 103 its solid angle asked for, a 0.3 m spot was 30%
+    # off Cycles on that rim (2.9% mean on 4x4 bins), with 256 1.9%, with 512 1.1%.
+    return np.where(scene.light_type[idx] == SPOT, np.maximum(k, SPOT_RADIUS_MIN_SAMPLES), k)
+
+
+def radius_light_indices(scene: Scene):
+    """The live point and spot lights with a radius > 0."""
+    live = scene.light_color.max(axis=1) > 0.0 if len(scene.light_color) else np.zeros(0, bool)
+    return np.nonzero(live & np.isin(scene.light_type, (POINT, SPOT))
+                      & (scene.light_radius > 0))[0]
 
 
 def radius_lights(scene: Scene, spacing=0.0, seed=0, fixed=16) -> LightSet | None:
     """Point and spot lights with a radius as omni lights through the ball (ball_points), each
     with 1/k of the intensity (the total matches Cycles: I = S / 4 pi either way). A spot's
     samples keep its axis and cone: Cycles attenuates each sample by the direction from the
-    sampled point on the light, as each of these omni spots does. Without a spacing (<= 0) each
-    gets `fixed` samples."""
-    live = scene.light_color.max(axis=1) > 0.0 if len(scene.light_color) else np.zeros(0, bool)
-    idx = np.nonzero(live & np.isin(scene.light_type, (POINT, SPOT))
-                     & (scene.light_radius > 0))[0]
+    sampled point on the light, as each of these omni spots does. k from radius_counts."""
+    idx = radius_light_indices(scene)
     if len(idx) == 0:
         return None
-    k = radius_counts(scene, idx, spacing, 1 if spacing > 0 else max(1, fixed))
-    if spacing > 0:
-        # A spot's radius also blurs its cone's edge, and the faint rim outside the cone is lit
-        # by the outermost samples only: with the 103 its solid angle asked for, a 0.3 m spot
-        # was 30% off Cycles on that rim (2.9% mean on 4x4 bins), with 256 1.9%, with 512 1.1%.
-        k = np.where(scene.light_type[idx] == SPOT, np.maximum(k, SPOT_RADIUS_MIN_SAMPLES), k)
+    k = radius_counts(scene, idx, spacing, fixed)
     rng = np.random.default_rng([seed, 505])
     rep = np.repeat(idx, k)
     pts = np.concatenate([ball_points(r3_points(int(c), rng)) for c in k])
     spot = scene.light_type[rep] == SPOT
-    return LightSet(
+    return with_light_flags(LightSet(
         "omni", scene.light_position[rep] + pts * scene.light_radius[rep, None],
         np.where(spot[:, None], _unit_axes(scene.light_direction[rep]), 0.0),
         scene.light_color[rep] / np.repeat(k, k)[:, None],
         np.where(spot, scene.light_spot_cos_outer[rep], NO_CONE),
-        np.where(spot, scene.light_spot_blend_width[rep], 0.0), rep.astype(np.int64))
+        np.where(spot, scene.light_spot_blend_width[rep], 0.0), rep.astype(np.int64)), scene)
 
 
 def _unit_axes(direction):
@@ -402,6 +446,13 @@ def concat_sets(sets):
         return sets[0]
     cat = {f: np.concatenate([getattr(x, f) for x in sets])
            for f in ("position", "direction", "intensity", "cos_outer", "blend_width", "source")}
+    # Optional per-light arrays: a set without them has their neutral value.
+    for f, neutral in (("spread_tan", np.inf), ("spread_norm", 0.0), ("flags", 0)):
+        if any(getattr(x, f) is not None for x in sets):
+            cat[f] = np.concatenate([getattr(x, f) if getattr(x, f) is not None
+                                     else np.full(len(x), neutral) for x in sets])
+    if "flags" in cat:
+        cat["flags"] = cat["flags"].astype(np.int8)
     return LightSet(sets[0].kind, clamp2=sets[0].clamp2, **cat)
 
 
@@ -418,4 +469,5 @@ def direct_light_sets(scene: Scene, settings) -> dict:
     sets["directional"] = concat_sets([
         sun_disc_lights(scene, settings.sun_samples, seed, spacing),
         world_lights(scene, settings.world_lights, seed)])
-    return {k: v for k, v in sets.items() if v is not None and len(v)}
+    # One set per kind and visibility class (visibility.py): "omni", "omni/noshadow", ...
+    return {name: ls for kind, v in sets.items() for name, ls in split_by_class(kind, v).items()}
