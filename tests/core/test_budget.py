@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from lightcuts_engine.core import budget, conversion
+from lightcuts_engine.core import render as render_mod
 from lightcuts_engine.core.render import RANGES, RenderSettings, render, render_warnings
 
 from .builders import mesh_scene, point, quad
@@ -39,6 +40,11 @@ def _refused_before_allocating(monkeypatch, scene, settings, *words, available=4
     """render() raises ResourceLimitError (a ValueError) with one line containing `words`, and
     allocates (nearly) nothing first."""
     monkeypatch.setattr(budget, "available_memory", lambda: available)
+
+    def went_on(*args, **kw):  # the render's first allocation: it must not get there
+        raise AssertionError("the render went on to allocate")
+
+    monkeypatch.setattr(render_mod, "RayTracer", went_on)
     tracemalloc.start()
     try:
         with pytest.raises(budget.ResourceLimitError) as err:
