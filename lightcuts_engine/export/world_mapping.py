@@ -117,11 +117,24 @@ def vector_chain(socket, what):
     raise Unsupported(f"{what}: node '{node.name}' on the texture vector")
 
 
+CHUNK_TEXELS = 1 << 18  # resampled per block of rows: bounded temporaries for 8K images
+
+
 def resample(image, lookup, nearest=False):
     """The equirect map seen through `lookup`: output texel with direction D takes the source
     image at direction normalize(lookup(D)) (bilinear, wrapping in longitude, as Cycles)."""
     h, w = image.shape[:2]
-    r, c = np.mgrid[0:h, 0:w]
+    out = np.empty((h, w, image.shape[2]), np.float32)
+    step = max(1, CHUNK_TEXELS // w)
+    for r0 in range(0, h, step):
+        r1 = min(h, r0 + step)
+        out[r0:r1] = _resample_rows(image, lookup, nearest, r0, r1)
+    return out
+
+
+def _resample_rows(image, lookup, nearest, r0, r1):
+    h, w = image.shape[:2]
+    r, c = np.mgrid[r0:r1, 0:w]
     d = equirect_direction((c.ravel() + 0.5) / w, 1.0 - (r.ravel() + 0.5) / h)
     v = lookup(d)
     n = np.linalg.norm(v, axis=1, keepdims=True)
@@ -133,12 +146,11 @@ def resample(image, lookup, nearest=False):
     if nearest:
         xi = np.floor(x + 0.5).astype(np.int64) % w
         yi = np.clip(np.floor(y + 0.5).astype(np.int64), 0, h - 1)
-        return image[yi, xi].reshape(h, w, -1)
+        return image[yi, xi].reshape(r1 - r0, w, -1)
     x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
     fx, fy = (x - x0)[:, None], (y - y0)[:, None]
     xa, xb = x0 % w, (x0 + 1) % w
     ya, yb = np.clip(y0, 0, h - 1), np.clip(y0 + 1, 0, h - 1)
-    img = image.astype(np.float64)
-    out = ((img[ya, xa] * (1 - fx) + img[ya, xb] * fx) * (1 - fy)
-           + (img[yb, xa] * (1 - fx) + img[yb, xb] * fx) * fy)
-    return np.ascontiguousarray(out.reshape(h, w, -1), np.float32)
+    out = ((image[ya, xa] * (1 - fx) + image[ya, xb] * fx) * (1 - fy)
+           + (image[yb, xa] * (1 - fx) + image[yb, xb] * fx) * fy)
+    return out.reshape(r1 - r0, w, -1)
