@@ -137,3 +137,26 @@ def test_sky_texture_matches_cycles(addon, tmp_path):
     tree.links.new(sky.outputs["Color"], tree.nodes["Background"].inputs["Color"])
     for per_pixel, on_bins, mean in _parity(scene, tmp_path, "sky texture").values():
         assert on_bins <= 0.02
+
+
+def test_without_the_bake_the_fallback_names_world_and_node(empty_scene, monkeypatch):
+    """Where Cycles cannot bake (the interactive UI), the viewport colour, with a warning that
+    names the world and the node it could not evaluate."""
+    import lightcuts_engine.export.world as world_mod
+    from lightcuts_engine.export.world_bake import BakeUnavailable
+
+    def refuse(*a, **k):
+        raise BakeUnavailable("the Cycles world bake runs only in background renders")
+
+    monkeypatch.setattr(world_mod, "bake_world", refuse)
+    world = empty_scene.world
+    world.color = (0.1, 0.2, 0.3)
+    tree = world.node_tree
+    grad = tree.nodes.new("ShaderNodeTexGradient")
+    tree.links.new(grad.outputs["Color"], tree.nodes["Background"].inputs["Color"])
+    warnings = []
+    out = export_world(world, warnings)
+    np.testing.assert_allclose(out["world_color"], (0.1, 0.2, 0.3), rtol=1e-6)
+    assert warnings == [f"world '{world.name}': '{grad.name}' on the background colour not "
+                        "supported (the Cycles world bake runs only in background renders), "
+                        "using the viewport colour"], warnings
