@@ -39,7 +39,7 @@ class BakeUnavailable(Exception):
 
 def _hot_box(img):
     """(row0, row1, col0, col1) inclusive around the texels far brighter than the rest, padded
-    by one texel; None when there are none, too many, or they straddle the longitude seam."""
+    by one texel; None when there are none, too many, or their box is over 1% of the map."""
     lum = img @ np.array([0.2126, 0.7152, 0.0722], np.float32)
     med = float(np.median(lum))
     hot = lum > HOT * max(med, 1e-30)
@@ -47,10 +47,12 @@ def _hot_box(img):
         return None
     rows, cols = np.nonzero(hot)
     h, w = lum.shape
-    if cols.max() - cols.min() > w // 4:
+    box = (max(rows.min() - 1, 0), min(rows.max() + 1, h - 1),
+           max(cols.min() - 1, 0), min(cols.max() + 1, w - 1))
+    # Spread-out hot texels (two suns, the seam) would make the border most of the map: skip.
+    if (box[1] - box[0] + 1) * (box[3] - box[2] + 1) > 0.01 * h * w:
         return None
-    return (max(rows.min() - 1, 0), min(rows.max() + 1, h - 1),
-            max(cols.min() - 1, 0), min(cols.max() + 1, w - 1))
+    return box
 
 
 def bake_world(world, width, height, samples=BAKE_SAMPLES, refine=True):

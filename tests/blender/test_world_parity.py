@@ -160,3 +160,14 @@ def test_without_the_bake_the_fallback_names_world_and_node(empty_scene, monkeyp
     assert warnings == [f"world '{world.name}': '{grad.name}' on the background colour not "
                         "supported (the Cycles world bake runs only in background renders), "
                         "using the viewport colour"], warnings
+
+
+def test_hot_box_finds_a_sun_disc_and_only_a_compact_one():
+    from lightcuts_engine.export.world_bake import _hot_box
+
+    img = np.ones((256, 512, 3), np.float32)
+    assert _hot_box(img) is None
+    img[40:42, 100] = 1e6
+    assert _hot_box(img) == (39, 42, 99, 101)
+    img[200, 400] = 1e6  # a second hot spot far away: the border would be most of the map
+    assert _hot_box(img) is None
