@@ -83,8 +83,10 @@ def export_camera(scene, depsgraph, resolution=None):
     m = np.array(cam_obj.matrix_world, np.float64)
     # Strip scale (Blender cameras ignore it) so the rotation is orthonormal. An axis scaled to
     # 0 has no direction left to recover: 0/0 gave a NaN matrix (or a flat image), so refuse.
+    if not np.isfinite(m).all():
+        raise CameraError(f"camera '{cam_obj.name}': its transform is not finite (NaN or inf)")
     scale = np.linalg.norm(m[:3, :3], axis=0)
-    if not (np.isfinite(m).all() and (scale > 0).all()):
+    if not (scale > 0).all():
         raise CameraError(f"camera '{cam_obj.name}' is scaled to zero (scale "
                           f"{', '.join(f'{v:g}' for v in scale)}): it sees no image")
     m[:3, :3] /= scale
