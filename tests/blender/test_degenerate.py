@@ -85,3 +85,10 @@ def test_depth_of_field_and_motion_blur_are_not_ignored_silently(empty_scene):
     warnings = _export(empty_scene)[1]
     assert "camera 'Camera': depth of field is not supported, rendered in focus" in warnings
     assert "motion blur is not supported, rendered at the frame's instant" in warnings
+
+
+def test_camera_with_a_non_finite_transform_is_refused(empty_scene):
+    cam = _scene(empty_scene)
+    cam.location = (float("nan"), 0.0, 4.0)
+    with pytest.raises(ExportError, match=r"^camera 'Camera': its transform is not finite"):
+        _export(empty_scene)
