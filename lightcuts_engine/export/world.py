@@ -110,7 +110,7 @@ def _simple(world, node, warnings, none):
     src = color.links[0].from_node
     if src.bl_idname != "ShaderNodeTexEnvironment" or color.links[0].from_socket.name != "Color":
         raise Unsupported(f"{what}: '{src.name}' on the background colour")
-    if src.image is None:  # Cycles shows the missing-texture magenta; so does the bake
+    if src.image is None:  # whatever Cycles shows for it, the bake shows too
         raise Unsupported(f"{what}: '{src.name}' has no image")
     if src.projection != "EQUIRECTANGULAR":
         raise Unsupported(f"{what}: {src.projection.lower()} projection of '{src.name}'")

@@ -91,29 +91,33 @@ def _vector_rotate(node, v, what):
     return (v - center) @ axis_angle(axis / length, angle).T + center
 
 
-def vector_chain(socket, what):
+def vector_chain(socket, what, implicit=True):
     """f(D) -> the vector reaching `socket` for view directions D (n, 3), or raise Unsupported.
 
-    An unlinked Environment Texture Vector is the view direction itself; so is Texture
-    Coordinate's Generated (and Object without an object) in a world."""
-    if not socket.is_linked:
-        return lambda d: d
-    link = socket.links[0]
+    An unlinked Environment Texture Vector (implicit=True) is the view direction itself, as is
+    Texture Coordinate's Generated (and Object without an object) in a world; an unlinked
+    Mapping / Vector Rotate input is its constant default (Cycles gives those no implicit
+    coordinates). A muted link counts as no link, a muted node passes its Vector through."""
+    link = next((k for k in socket.links if not k.is_muted), None) if socket.is_linked else None
+    if link is None:
+        if implicit:
+            return lambda d: d
+        const = np.array(socket.default_value[:3], np.float64)
+        return lambda d: np.broadcast_to(const, d.shape)
     node, out = link.from_node, link.from_socket.name
+    if node.bl_idname == "NodeReroute":
+        return vector_chain(node.inputs[0], what, implicit)
     if node.bl_idname == "ShaderNodeTexCoord":
         if out == "Generated" or (out == "Object" and node.object is None):
             return lambda d: d
         raise Unsupported(f"{what}: Texture Coordinate output '{out}'")
-    if node.bl_idname == "ShaderNodeMapping":
-        inner = vector_chain(node.inputs["Vector"], what)
-        _mapping(node, np.zeros((1, 3)), what)  # raise now if a socket is linked
-        return lambda d: _mapping(node, inner(d), what)
-    if node.bl_idname == "ShaderNodeVectorRotate":
-        inner = vector_chain(node.inputs["Vector"], what)
-        _vector_rotate(node, np.zeros((1, 3)), what)
-        return lambda d: _vector_rotate(node, inner(d), what)
-    if node.bl_idname == "NodeReroute":
-        return vector_chain(node.inputs[0], what)
+    if node.bl_idname in ("ShaderNodeMapping", "ShaderNodeVectorRotate"):
+        inner = vector_chain(node.inputs["Vector"], what, implicit=False)
+        if node.mute:
+            return inner
+        step = _mapping if node.bl_idname == "ShaderNodeMapping" else _vector_rotate
+        step(node, np.zeros((1, 3)), what)  # raise now if a socket is linked
+        return lambda d: step(node, inner(d), what)
     raise Unsupported(f"{what}: node '{node.name}' on the texture vector")
 
 

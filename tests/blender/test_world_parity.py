@@ -171,3 +171,19 @@ def test_hot_box_finds_a_sun_disc_and_only_a_compact_one():
     assert _hot_box(img) == (39, 42, 99, 101)
     img[200, 400] = 1e6  # a second hot spot far away: the border would be most of the map
     assert _hot_box(img) is None
+
+
+def test_muted_mapping_and_unlinked_mapping_vector_as_cycles(empty_scene, tmp_path):
+    """A muted Mapping passes its vector through; a Mapping whose Vector is unlinked maps the
+    constant (0, 0, 0) (no implicit coordinates), i.e. one texel everywhere."""
+    world, tree, env = _env_world(write_hdri(tmp_path / "sky.exr", 128, 64))
+    plain = export_world(world, [])["world_image"]
+    m = _mapping(tree, "POINT", loc=(0.0, 1.0, 0.0))
+    _chain(tree, env, m)
+    m.mute = True
+    np.testing.assert_allclose(export_world(world, [])["world_image"], plain, atol=1e-6)
+    m.mute = False
+    tree.links.remove(m.inputs["Vector"].links[0])
+    ours = export_world(world, [])["world_image"]
+    assert np.ptp(ours.reshape(-1, 3), axis=0).max() < 1e-6  # constant
+    np.testing.assert_allclose(ours, bake_world(world, 128, 64), rtol=0.02)
