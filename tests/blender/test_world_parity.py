@@ -137,3 +137,53 @@ def test_sky_texture_matches_cycles(addon, tmp_path):
     tree.links.new(sky.outputs["Color"], tree.nodes["Background"].inputs["Color"])
     for per_pixel, on_bins, mean in _parity(scene, tmp_path, "sky texture").values():
         assert on_bins <= 0.02
+
+
+def test_without_the_bake_the_fallback_names_world_and_node(empty_scene, monkeypatch):
+    """Where Cycles cannot bake (the interactive UI), the viewport colour, with a warning that
+    names the world and the node it could not evaluate."""
+    import lightcuts_engine.export.world as world_mod
+    from lightcuts_engine.export.world_bake import BakeUnavailable
+
+    def refuse(*a, **k):
+        raise BakeUnavailable("the Cycles world bake runs only in background renders")
+
+    monkeypatch.setattr(world_mod, "bake_world", refuse)
+    world = empty_scene.world
+    world.color = (0.1, 0.2, 0.3)
+    tree = world.node_tree
+    grad = tree.nodes.new("ShaderNodeTexGradient")
+    tree.links.new(grad.outputs["Color"], tree.nodes["Background"].inputs["Color"])
+    warnings = []
+    out = export_world(world, warnings)
+    np.testing.assert_allclose(out["world_color"], (0.1, 0.2, 0.3), rtol=1e-6)
+    assert warnings == [f"world '{world.name}': '{grad.name}' on the background colour not "
+                        "supported (the Cycles world bake runs only in background renders), "
+                        "using the viewport colour"], warnings
+
+
+def test_hot_box_finds_a_sun_disc_and_only_a_compact_one():
+    from lightcuts_engine.export.world_bake import _hot_box
+
+    img = np.ones((256, 512, 3), np.float32)
+    assert _hot_box(img) is None
+    img[40:42, 100] = 1e6
+    assert _hot_box(img) == (39, 42, 99, 101)
+    img[200, 400] = 1e6  # a second hot spot far away: the border would be most of the map
+    assert _hot_box(img) is None
+
+
+def test_muted_mapping_and_unlinked_mapping_vector_as_cycles(empty_scene, tmp_path):
+    """A muted Mapping passes its vector through; a Mapping whose Vector is unlinked maps the
+    constant (0, 0, 0) (no implicit coordinates), i.e. one texel everywhere."""
+    world, tree, env = _env_world(write_hdri(tmp_path / "sky.exr", 128, 64))
+    plain = export_world(world, [])["world_image"]
+    m = _mapping(tree, "POINT", loc=(0.0, 1.0, 0.0))
+    _chain(tree, env, m)
+    m.mute = True
+    np.testing.assert_allclose(export_world(world, [])["world_image"], plain, atol=1e-6)
+    m.mute = False
+    tree.links.remove(m.inputs["Vector"].links[0])
+    ours = export_world(world, [])["world_image"]
+    assert np.ptp(ours.reshape(-1, 3), axis=0).max() < 1e-6  # constant
+    np.testing.assert_allclose(ours, bake_world(world, 128, 64), rtol=0.02)
