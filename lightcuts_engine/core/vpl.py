@@ -170,7 +170,15 @@ def _trace_particles(scene, tracer, emitters, cdf, owners, local, power, total, 
         sp = shading_points(scene, idx, prim[hit], hu[hit], hv[hit], origins[idx], dirs[idx])
         kd = sp.kd
         dep = kd.max(axis=1) > 0
-        pos_l.append(sp.position[dep])
+        # Each VPL sits a hair off its surface, on the side the particle came from (as emitter
+        # samples do, conversion.emissive_lights): the shadow ray to a VPL on the surface, from
+        # a receiver that sees the surface at a grazing angle, is shifted by the receiver's
+        # offset and so crosses the surface just before its end (measured: 99.98% of the rays
+        # from the Cornell box's ceiling to the VPLs on top of its light were blocked). 4x the
+        # VPL's own offset clears receivers whose offset (their triangle's magnitude) is up to
+        # 4x larger; beyond that the fix belongs in shadow_rays (aim from the moved origin).
+        lift = 4.0 * sp.ray_offset[dep][:, None] * sp.geo_normal[dep]
+        pos_l.append(sp.position[dep] + lift)
         nrm_l.append(sp.normal[dep])
         int_l.append(flux[idx[dep]] * kd[dep] / np.pi)
         # Continue diffusely with Russian roulette on the albedo.

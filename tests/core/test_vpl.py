@@ -7,9 +7,10 @@ from lightcuts_engine.core import conversion, raytracer, vpl
 from lightcuts_engine.core.conversion import LUMINANCE
 from lightcuts_engine.core.exact import exact_direct
 from lightcuts_engine.core.render import RenderSettings
+from lightcuts_engine.core.shading import bsdf_cos
 from lightcuts_engine.core.surface import shading_points
 
-from .builders import mesh_scene, point
+from .builders import mesh_scene, point, quad
 from .test_lightcuts import box
 
 
@@ -124,3 +125,30 @@ def test_clamp_loss_is_the_two_exact_sums_with_the_near_pairs_traced_once_more()
     near = len(vpl._near_pairs(sub.position, vp)[0])
     assert 0 < near < 0.2 * st["shadow_rays"]
     assert counting.rays <= st["shadow_rays"] + near
+
+
+def test_vpls_on_a_surface_seen_at_a_grazing_angle_are_not_shadowed_by_it():
+    """A floor tile under a ceiling 5 cm above it (the Cornell box's light under its ceiling):
+    nothing stands between the ceiling and the VPLs on top of the tile, so the shadowed sum is
+    the unshadowed one (VPLs on their surface lost 99.98% of those pairs to the tile itself).
+    (The tile's coordinates are of the ceiling's magnitude: a VPL is lifted by 4x its own ray
+    offset, which must exceed the receiver's, see vpl.py.)"""
+    tile, ceiling = quad((2.0, 0, 0), 1.0), quad((0, 0, 0.05), 6.0)
+    s = mesh_scene([tile, ceiling], [point((2.0, 0.0, 0.045), 10.0)], albedo=0.7)
+    tr = raytracer.RayTracer(s.vertices, s.triangles)
+    sets = conversion.direct_light_sets(s, RenderSettings())
+    vp, _ = vpl.trace_vpls(s, sets, tr, 2000, 1, 0.0, 0)
+    on_tile = vp.subset(np.nonzero(vp.position[:, 2] < 0.025)[0])
+    assert len(on_tile) > 500
+    k = 20  # ceiling points beyond the tile's edge, seeing its top at 1-9 degrees
+    origins = np.stack([np.linspace(-1.0, 1.2, k), np.zeros(k), np.full(k, 0.03)], axis=1)
+    up = np.tile([[0.0, 0.0, 1.0]], (k, 1))
+    prim, _, u, v = tr.intersect(origins, up)
+    pts = shading_points(s, np.arange(k), prim, u, v, origins, up)
+    shadowed, _ = exact_direct(pts, {"vpl": on_tile}, tr)
+    li, pi = np.repeat(np.arange(len(on_tile)), k), np.tile(np.arange(k), len(on_tile))
+    rad, wi, _ = on_tile.incident(li, pts.position[pi])
+    f = bsdf_cos(pts.kd[pi], pts.ks[pi], pts.exponent[pi], pts.normal[pi], pts.refl[pi], wi)
+    free = np.stack([np.bincount(pi, (rad * f)[:, c], minlength=k) for c in range(3)], axis=1)
+    assert free.min() > 0
+    np.testing.assert_allclose(shadowed, free, rtol=1e-9)
