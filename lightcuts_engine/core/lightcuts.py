@@ -24,6 +24,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from . import bounds
+from . import kernels as _kernels
 from .raytracer import shadow_rays
 from .shading import bsdf_cos
 
@@ -254,21 +255,29 @@ def _per_point(p, rgb, n):
 
 
 def lightcuts_direct(points, forest, tracer, epsilon=0.02, max_cut=1000, threads=1,
-                     indirect_out=None, keep_cut=False):
+                     indirect_out=None, keep_cut=False, kernels=None):
     """Lighting (n, 3) by lightcuts from every tree of the forest, plus per-point cut size and
     error-bound ratio. One cut covers all trees (the paper's single cut); the part from the
     indirect (VPL) tree is also written to indirect_out (n, 3) when given.
 
     Shading points are cut in tiles (bounded memory); with threads > 1 tiles run concurrently:
     Embree and NumPy's large-array kernels release the GIL, so both cores are used. Results do
-    not depend on the thread count (each tile is computed independently, then placed)."""
+    not depend on the thread count (each tile is computed independently, then placed).
+
+    kernels: None (the default path: compiled where numba loaded, kernels.py), "numpy" or
+    "numba" (tests and benchmarks compare the two); stats["kernels"] says which ran."""
     n = len(points)
     out = np.zeros((n, 3))
     cut = np.zeros(n, np.int64)
     ratio = np.zeros(n)
-    stats = {"shadow_rays": 0}
+    compiled = _kernels.compiled if (kernels or _kernels.KERNELS) == "numba" else None
+    if compiled is not None and forest is not None and not compiled.supports(forest):
+        compiled = None  # a light feature the kernels do not cover: NumPy for this render
+    stats = {"shadow_rays": 0, "kernels": "numba" if compiled is not None else "numpy"}
     if n == 0 or forest is None:
         return out, cut, ratio, stats
+    if compiled is not None:
+        pack, pt_f = compiled.pack_forest(forest), compiled.pack_points(points)
     offset = points.ray_offset
     # Tile so entries (points x expected cut) stay bounded in memory, and so there are enough
     # tiles to keep every thread busy.
@@ -279,6 +288,9 @@ def lightcuts_direct(points, forest, tracer, epsilon=0.02, max_cut=1000, threads
 
     def work(start):
         pidx = np.arange(start, min(n, start + per_tile))
+        if compiled is not None:
+            return pidx, compiled.cut_tile(forest, pack, pt_f, pidx, tracer, epsilon, max_cut,
+                                           keep_cut)
         return pidx, _cut_tile(forest, points, pidx, tracer, epsilon, max_cut, offset, keep_cut)
 
     if threads > 1 and len(starts) > 1:

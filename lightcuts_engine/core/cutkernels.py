@@ -1,0 +1,611 @@
+"""Compiled (numba) lightcut kernels: the same cut as lightcuts._cut_tile, per entry in a loop.
+
+Why: the NumPy path pays per element for temporaries, gathers and tiny reductions (~585 ns per
+bounded entry, issue #11); a loop over entries does the same arithmetic in registers. The rounds
+are the NumPy path's, unchanged: every round selects the entries whose bound is above
+epsilon x the point's running total (the 1/8 quota where the size cap binds, largest bound first,
+ties in entry order), splits them (left child in place, right child appended, a child inherits
+its parent's representative), and traces the new representatives' shadow rays in ONE Embree call
+from Python (embreex releases the GIL; the kernels are `nogil` too, so tiles run on threads).
+Each round is two kernel calls around that Embree call: `_expand` (children, their bounds, their
+unshadowed contributions and shadow rays) and `_apply` (visibility, running totals, entries).
+
+Formulas mirror bounds.py, lightset.py (falloff), spread.py and shading.py term by term, in the
+same order of operations; they differ from NumPy only where NumPy itself does not round as plain
+C does (einsum and `@` use FMA / BLAS kernels, np.power uses SIMD pow): at most an ulp or two, so
+pixels agree to ~1e-15 and cut decisions are identical unless a bound ties its threshold to the
+last bit. The bounds stay conservative either way (their margins are many ulps).
+
+Inner-loop helpers take scalars only: a numba helper taking arrays pays ~110 ns of reference
+counting per call (GUIDE section 7). error_model="numpy": IEEE division (x / 0 = inf) as NumPy.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+_JIT = dict(nogil=True, cache=True, error_model="numpy")
+
+EPS = np.finfo(np.float64).eps
+_ABS_MARGIN = 32.0 * EPS
+_REL_MARGIN = 16.0 * EPS
+_PI = np.pi
+_TWO_PI = 2.0 * np.pi
+L0, L1, L2 = 0.2126, 0.7152, 0.0722  # lightcuts.LUMINANCE
+
+# Column layout of the packed arrays (pack_forest / pack_points).
+# node_f: bmin 0-2, bmax 3-5, cone axis 6-8, cone cos 9, cos_outer_min 10, intensity 11-13,
+#         spread tan 14, spread norm 15;   node_i: set 0, has_spot 1, spread lambert 2, rep 3,
+#         left 4, right 5
+# light_f: position 0-2, direction 3-5, cos_outer 6, blend 7, spread tan 8, spread norm 9
+# set_f: kind 0 (0 omni, 1 oriented, 2 directional), clamp2 1, shadow 2, diffuse 3, glossy 4,
+#        has spread 5, indirect 6
+# pt_f: position 0-2, normal 3-5, geo normal 6-8, refl 9-11, kd 12-14, ks 15-17, exponent 18,
+#       ray offset 19
+KIND_CODE = {"omni": 0, "oriented": 1, "directional": 2}
+
+
+# ----------------------------------------------------------------------- scalar helpers
+@njit(**_JIT)
+def _mx(a, b):  # np.maximum's choice (a on ties and NaN)
+    return a if (a >= b or a != a) else b
+
+
+@njit(**_JIT)
+def _mn(a, b):  # np.minimum's choice
+    return a if (a <= b or a != a) else b
+
+
+@njit(**_JIT)
+def _clip(a, lo, hi):
+    return _mn(_mx(a, lo), hi)
+
+
+@njit(**_JIT)
+def _cos_bound(ax, ay, az, l0, l1, l2, h0, h1, h2):
+    """bounds.cos_bound for one row (see there for why it holds)."""
+    norm = math.sqrt(ax * ax + ay * ay + az * az)
+    if not norm > 0.0:
+        return 1.0
+    inv = 1.0 / norm
+    ax, ay, az = ax * inv, ay * inv, az * inv
+    if l0 <= 0.0 and l1 <= 0.0 and l2 <= 0.0 and h0 >= 0.0 and h1 >= 0.0 and h2 >= 0.0:
+        return 1.0
+    sign = math.copysign(1.0, az)
+    fa = -1.0 / (sign + az)
+    fb = ax * ay * fa
+    t10, t11, t12 = 1.0 + sign * ax * ax * fa, sign * fb, -sign * ax
+    t20, t21, t22 = fb, sign + ay * ay * fa, -ay
+    m0 = _mx(abs(l0), abs(h0))
+    m1 = _mx(abs(l1), abs(h1))
+    m2 = _mx(abs(l2), abs(h2))
+    big = _mx(_mx(m0, m1), m2)
+    if not (math.isfinite(big) and big > 0.0):
+        big = 1.0
+    e = math.frexp(big)[1]
+    s = math.ldexp(1.0, -e)
+    l0, l1, l2, h0, h1, h2 = l0 * s, l1 * s, l2 * s, h0 * s, h1 * s, h2 * s
+    m0, m1, m2 = m0 * s, m1 * s, m2 * s
+    u0, u1, u2 = t10 * l0, t11 * l1, t12 * l2
+    v0, v1, v2 = t10 * h0, t11 * h1, t12 * h2
+    x_lo = _mn(u0, v0) + _mn(u1, v1) + _mn(u2, v2)
+    x_hi = _mx(u0, v0) + _mx(u1, v1) + _mx(u2, v2)
+    u0, u1, u2 = t20 * l0, t21 * l1, t22 * l2
+    v0, v1, v2 = t20 * h0, t21 * h1, t22 * h2
+    y_lo = _mn(u0, v0) + _mn(u1, v1) + _mn(u2, v2)
+    y_hi = _mx(u0, v0) + _mx(u1, v1) + _mx(u2, v2)
+    z_hi = _mx(ax * l0, ax * h0) + _mx(ay * l1, ay * h1) + _mx(az * l2, az * h2)
+    delta = _ABS_MARGIN * math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+    xm = _mx(_mx(x_lo, -x_hi) - delta, 0.0)
+    ym = _mx(_mx(y_lo, -y_hi) - delta, 0.0)
+    zm = z_hi + delta
+    if not zm > 0.0:
+        return 0.0
+    c = zm / math.sqrt(xm * xm + ym * ym + zm * zm) * (1.0 + _REL_MARGIN)
+    return _clip(c, 0.0, 1.0)
+
+
+@njit(**_JIT)
+def _widen(ct, cb):
+    ct = _clip(ct, -1.0, 1.0)
+    cb = _clip(cb, -1.0, 1.0)
+    if ct >= cb:
+        return 1.0
+    st = math.sqrt(_mx((1.0 - ct) * (1.0 + ct), 0.0))
+    sb = math.sqrt(_mx((1.0 - cb) * (1.0 + cb), 0.0))
+    return _clip(ct * cb + st * sb + 4.0 * EPS, -1.0, 1.0)
+
+
+@njit(**_JIT)
+def _inv_d2(d2):
+    return (1.0 + _REL_MARGIN) / d2 if d2 > 0.0 else np.inf
+
+
+@njit(**_JIT)
+def _spread_bound(c, lambert, t_max, n_max):
+    """spread.bound_factor for one row."""
+    c = _clip(c, 0.0, 1.0)
+    if not c > 0.0:
+        return 0.0
+    tan_lo = math.sqrt(_mx(1.0 - c * c, 0.0)) / c
+    spread = _mx((t_max - tan_lo) * n_max, 0.0) * (1.0 + 64.0 * EPS)
+    return _mx(spread, 1.0 if lambert else 0.0)
+
+
+@njit(**_JIT)
+def _spot_factor(cos_e, cos_outer, blend):
+    if blend > 0.0:
+        t = _clip((cos_e - cos_outer) / blend, 0.0, 1.0)
+    else:
+        t = 1.0 if cos_e > cos_outer else 0.0
+    return t * t * (3.0 - 2.0 * t)
+
+
+@njit(**_JIT)
+def _attenuation(c, tan_half, norm):
+    if not math.isfinite(tan_half):
+        return 1.0
+    if not c > 0.0:
+        return 0.0
+    tan_e = math.sqrt(_mx(1.0 - c * c, 0.0)) / c
+    return _mx((tan_half - tan_e) * norm, 0.0)
+
+
+# ------------------------------------------------------------------------- array kernels
+@njit(**_JIT)
+def _bounds(nodes, pts, out, node_f, node_i, set_f, pt_f):
+    """out[k] = lightcuts.node_bounds for node nodes[k] at point row pts[k]."""
+    for k in range(len(nodes)):
+        nd = nodes[k]
+        if node_i[nd, 4] < 0:
+            out[k] = 0.0
+            continue
+        s = node_i[nd, 0]
+        kind = set_f[s, 0]
+        pi = pts[k]
+        p0, p1, p2 = pt_f[pi, 0], pt_f[pi, 1], pt_f[pi, 2]
+        lo0, lo1, lo2 = node_f[nd, 0], node_f[nd, 1], node_f[nd, 2]
+        hi0, hi1, hi2 = node_f[nd, 3], node_f[nd, 4], node_f[nd, 5]
+        if kind == 2.0:
+            g = 1.0
+            rl0, rl1, rl2, rh0, rh1, rh2 = -hi0, -hi1, -hi2, -lo0, -lo1, -lo2
+        else:
+            d0 = _mx(_mx(lo0 - p0, p0 - hi0), 0.0)
+            d1 = _mx(_mx(lo1 - p1, p1 - hi1), 0.0)
+            d2 = _mx(_mx(lo2 - p2, p2 - hi2), 0.0)
+            inv = _inv_d2(d0 * d0 + d1 * d1 + d2 * d2)
+            if kind == 0.0:
+                g = inv
+                if node_i[nd, 1] != 0:
+                    c = _widen(_cos_bound(node_f[nd, 6], node_f[nd, 7], node_f[nd, 8],
+                                          p0 - hi0, p1 - hi1, p2 - hi2,
+                                          p0 - lo0, p1 - lo1, p2 - lo2), node_f[nd, 9])
+                    co = node_f[nd, 10]
+                    if co >= -1.0 and c <= co:
+                        g = 0.0
+            else:
+                c = _clip(_widen(_cos_bound(node_f[nd, 6], node_f[nd, 7], node_f[nd, 8],
+                                            p0 - hi0, p1 - hi1, p2 - hi2,
+                                            p0 - lo0, p1 - lo1, p2 - lo2), node_f[nd, 9]),
+                          0.0, 1.0)
+                factor = c
+                if set_f[s, 5] != 0.0:
+                    factor = c * _spread_bound(c, node_i[nd, 2] != 0, node_f[nd, 14],
+                                               node_f[nd, 15])
+                g = factor * inv if factor > 0.0 else 0.0
+                if set_f[s, 1] > 0.0:
+                    g = _mn(g, 1.0 / set_f[s, 1])
+            rl0, rl1, rl2 = lo0 - p0, lo1 - p1, lo2 - p2
+            rh0, rh1, rh2 = hi0 - p0, hi1 - p1, hi2 - p2
+        dif = set_f[s, 3] != 0.0
+        glo = set_f[s, 4] != 0.0
+        kd0 = pt_f[pi, 12] if dif else 0.0
+        kd1 = pt_f[pi, 13] if dif else 0.0
+        kd2 = pt_f[pi, 14] if dif else 0.0
+        ks0 = pt_f[pi, 15] if glo else 0.0
+        ks1 = pt_f[pi, 16] if glo else 0.0
+        ks2 = pt_f[pi, 17] if glo else 0.0
+        cb_n = _cos_bound(pt_f[pi, 3], pt_f[pi, 4], pt_f[pi, 5],
+                          rl0, rl1, rl2, rh0, rh1, rh2)
+        m0 = kd0 / _PI * cb_n
+        m1 = kd1 / _PI * cb_n
+        m2 = kd2 / _PI * cb_n
+        if _mx(_mx(ks0, ks1), ks2) > 0.0:
+            e = pt_f[pi, 18]
+            cb_r = _cos_bound(pt_f[pi, 9], pt_f[pi, 10], pt_f[pi, 11],
+                              rl0, rl1, rl2, rh0, rh1, rh2)
+            lc = (e + 2.0) / _TWO_PI * cb_r ** e * cb_n
+            m0 += ks0 * lc
+            m1 += ks1 * lc
+            m2 += ks2 * lc
+        mi = (m0 * node_f[nd, 11]) * L0 + (m1 * node_f[nd, 12]) * L1 + (m2 * node_f[nd, 13]) * L2
+        out[k] = g * mi if mi > 0.0 else 0.0
+
+
+@njit(**_JIT)
+def _contrib(lights, pts, rows, u, vis, ray_o, ray_d, ray_t, ray_row, n_rays,
+             light_f, light_set, set_f, pt_f):
+    """lightcuts.rep_contributions before Embree: for pair j (light lights[j], point pts[j]) write
+    the unshadowed unit contribution to u[rows[j]], vis[rows[j]] (-1 dark, 1 visible without a
+    shadow ray, else left for the ray) and append a shadow ray (float32, as RayTracer wants).
+    Returns the new ray count."""
+    for j in range(len(lights)):
+        li = lights[j]
+        pi = pts[j]
+        r = rows[j]
+        s = light_set[li]
+        kind = set_f[s, 0]
+        p0, p1, p2 = pt_f[pi, 0], pt_f[pi, 1], pt_f[pi, 2]
+        if kind == 2.0:
+            w0, w1, w2 = -light_f[li, 3], -light_f[li, 4], -light_f[li, 5]
+            fall = 1.0
+            dist = np.inf
+        else:
+            d0, d1, d2 = light_f[li, 0] - p0, light_f[li, 1] - p1, light_f[li, 2] - p2
+            dist2 = d0 * d0 + d1 * d1 + d2 * d2
+            ok = dist2 > 0.0
+            dist = math.sqrt(dist2)
+            inv = 1.0 / dist if ok else 0.0
+            w0, w1, w2 = d0 * inv, d1 * inv, d2 * inv
+            fall = inv * inv
+            clamp2 = set_f[s, 1]
+            if clamp2 > 0.0:
+                fall = 1.0 / _mx(dist2, clamp2) if ok else 0.0
+            cos_e = -(w0 * light_f[li, 3] + w1 * light_f[li, 4] + w2 * light_f[li, 5])
+            if kind == 0.0:
+                fall = fall * _spot_factor(cos_e, light_f[li, 6], light_f[li, 7])
+            else:
+                fall = fall * _mx(cos_e, 0.0)
+                if set_f[s, 5] != 0.0:
+                    fall = fall * _attenuation(cos_e, light_f[li, 8], light_f[li, 9])
+        dif = set_f[s, 3] != 0.0
+        glo = set_f[s, 4] != 0.0
+        cos_n = _mx(pt_f[pi, 3] * w0 + pt_f[pi, 4] * w1 + pt_f[pi, 5] * w2, 0.0)
+        cos_r = _mx(pt_f[pi, 9] * w0 + pt_f[pi, 10] * w1 + pt_f[pi, 11] * w2, 0.0)
+        e = pt_f[pi, 18]
+        lobe = (e + 2.0) / _TWO_PI * cos_r ** e
+        v0 = fall * (((pt_f[pi, 12] if dif else 0.0) / _PI
+                      + (pt_f[pi, 15] if glo else 0.0) * lobe) * cos_n)
+        v1 = fall * (((pt_f[pi, 13] if dif else 0.0) / _PI
+                      + (pt_f[pi, 16] if glo else 0.0) * lobe) * cos_n)
+        v2 = fall * (((pt_f[pi, 14] if dif else 0.0) / _PI
+                      + (pt_f[pi, 17] if glo else 0.0) * lobe) * cos_n)
+        if not _mx(_mx(v0, v1), v2) > 0.0:
+            u[r, 0] = 0.0
+            u[r, 1] = 0.0
+            u[r, 2] = 0.0
+            vis[r] = -1
+            continue
+        u[r, 0], u[r, 1], u[r, 2] = v0, v1, v2
+        if set_f[s, 2] == 0.0:  # Cast Shadow off: visible, no ray
+            vis[r] = 1
+            continue
+        vis[r] = -1
+        off = pt_f[pi, 19]
+        g0, g1, g2 = pt_f[pi, 6], pt_f[pi, 7], pt_f[pi, 8]
+        side = -off if (g0 * w0 + g1 * w1 + g2 * w2) < 0.0 else off
+        ray_o[n_rays, 0] = p0 + side * g0
+        ray_o[n_rays, 1] = p1 + side * g1
+        ray_o[n_rays, 2] = p2 + side * g2
+        ray_d[n_rays, 0], ray_d[n_rays, 1], ray_d[n_rays, 2] = w0, w1, w2
+        ray_t[n_rays] = _mx(dist - off, 0.0) * (1.0 - 1e-4)
+        ray_row[n_rays] = r
+        n_rays += 1
+    return n_rays
+
+
+@njit(**_JIT)
+def _set_vis(blocked, ray_row, n_rays, u, vis):
+    for j in range(n_rays):
+        r = ray_row[j]
+        if blocked[j]:
+            vis[r] = 0
+            u[r, 0] = 0.0
+            u[r, 1] = 0.0
+            u[r, 2] = 0.0
+        else:
+            vis[r] = 1
+
+
+@njit(**_JIT)
+def _init(roots, n, pidx, ent_p, ent_node, ent_u, ent_b, ent_v, ray_o, ray_d, ray_t, ray_row,
+          node_f, node_i, light_f, light_set, set_f, pt_f):
+    """The initial cut (every root at every point): entries, bounds, rays. Returns the rays."""
+    nr = len(roots)
+    k = n * nr
+    lights = np.empty(k, np.int64)
+    pts = np.empty(k, np.int64)
+    rows = np.arange(k)
+    for i in range(n):
+        for j in range(nr):
+            e = i * nr + j
+            ent_p[e] = i
+            ent_node[e] = roots[j]
+            lights[e] = node_i[roots[j], 3]
+            pts[e] = pidx[i]
+    _bounds(ent_node[:k], pts, ent_b, node_f, node_i, set_f, pt_f)
+    return _contrib(lights, pts, rows, ent_u, ent_v, ray_o, ray_d, ray_t, ray_row, 0,
+                    light_f, light_set, set_f, pt_f)
+
+
+@njit(**_JIT)
+def _init_total(k, ent_p, ent_node, ent_u, node_f, total):
+    for e in range(k):
+        p, nd = ent_p[e], ent_node[e]
+        for c in range(3):
+            total[p, c] += ent_u[e, c] * node_f[nd, 11 + c]
+
+
+@njit(**_JIT)
+def _select(n_ent, ent_p, ent_b, total, active, size, epsilon, max_cut):
+    """Candidates of this round (entry indices, entry order), as the NumPy path picks them;
+    updates `active`. Empty when the cut is final."""
+    n = len(size)
+    thr = np.empty(n)
+    for i in range(n):
+        thr[i] = epsilon * (total[i, 0] * L0 + total[i, 1] * L1 + total[i, 2] * L2) \
+            if active[i] else np.inf
+    n_cand = np.zeros(n, np.int64)
+    cand = np.empty(n_ent, np.int64)
+    k = 0
+    for e in range(n_ent):
+        if ent_b[e] > thr[ent_p[e]]:
+            cand[k] = e
+            k += 1
+            n_cand[ent_p[e]] += 1
+    cand = cand[:k]
+    if k == 0:
+        return cand
+    binding = False
+    for i in range(n):
+        if n_cand[i] > 0 and max_cut - size[i] < n_cand[i]:
+            binding = True
+            break
+    if binding:
+        # Quota: per point whose cap binds, only its min(room, max(1, room // 8)) largest bounds
+        # (stable: equal bounds in entry order, as np.lexsort).
+        start = np.zeros(n + 1, np.int64)
+        for i in range(n):
+            start[i + 1] = start[i] + n_cand[i]
+        fill = start[:n].copy()
+        grouped = np.empty(k, np.int64)
+        for j in range(k):
+            p = ent_p[cand[j]]
+            grouped[fill[p]] = j
+            fill[p] += 1
+        keep = np.ones(k, np.bool_)
+        for i in range(n):
+            room = max_cut - size[i]
+            if n_cand[i] == 0 or room >= n_cand[i]:
+                continue
+            quota = min(room, max(1, room // 8))
+            g = grouped[start[i]:start[i + 1]]
+            key = np.empty(len(g))
+            for j in range(len(g)):
+                key[j] = -ent_b[cand[g[j]]]
+            order = np.argsort(key, kind="mergesort")
+            for r in range(len(g)):
+                if r >= quota:
+                    keep[g[order[r]]] = False
+        m = 0
+        for j in range(k):
+            if keep[j]:
+                cand[m] = cand[j]
+                m += 1
+        cand = cand[:m]
+    active[:] = False
+    for j in range(len(cand)):
+        active[ent_p[cand[j]]] = True
+    return cand
+
+
+@njit(**_JIT)
+def _expand(cand, pidx, ent_p, ent_node, ent_u, ent_v, child, child_p, child_u, child_v,
+            child_b, ray_o, ray_d, ray_t, ray_row, node_f, node_i, light_f, light_set, set_f,
+            pt_f):
+    """Children of the candidates (left ones first, then right ones, as the NumPy path), their
+    bounds, and for children with a new representative the unshadowed contribution and shadow
+    ray. Returns the rays."""
+    k = len(cand)
+    pts = np.empty(2 * k, np.int64)
+    fresh_l = np.empty(2 * k, np.int64)
+    fresh_p = np.empty(2 * k, np.int64)
+    fresh_r = np.empty(2 * k, np.int64)
+    nf = 0
+    for j in range(2 * k):
+        e = cand[j % k]
+        parent = ent_node[e]
+        c = node_i[parent, 4] if j < k else node_i[parent, 5]
+        child[j] = c
+        child_p[j] = ent_p[e]
+        pts[j] = pidx[ent_p[e]]
+        if node_i[c, 3] != node_i[parent, 3]:
+            fresh_l[nf] = node_i[c, 3]
+            fresh_p[nf] = pts[j]
+            fresh_r[nf] = j
+            nf += 1
+        else:
+            child_u[j, 0], child_u[j, 1], child_u[j, 2] = ent_u[e, 0], ent_u[e, 1], ent_u[e, 2]
+            child_v[j] = ent_v[e]
+    _bounds(child, pts, child_b, node_f, node_i, set_f, pt_f)
+    return _contrib(fresh_l[:nf], fresh_p[:nf], fresh_r[:nf], child_u, child_v, ray_o, ray_d,
+                    ray_t, ray_row, 0, light_f, light_set, set_f, pt_f)
+
+
+@njit(**_JIT)
+def _apply(cand, n_ent, child, child_p, child_u, child_v, child_b, ent_p, ent_node, ent_u,
+           ent_b, ent_v, node_f, total, size, acc):
+    """Running totals (per-point sum of this round's deltas, then added, as np.bincount), cut
+    sizes, and the entries: left child over its parent, right child appended. Returns n_ent."""
+    k = len(cand)
+    acc[:] = 0.0
+    for j in range(2 * k):
+        p = child_p[j]
+        c = child[j]
+        if j < k:
+            e = cand[j]
+            par = ent_node[e]
+            for q in range(3):
+                acc[p, q] += child_u[j, q] * node_f[c, 11 + q] - ent_u[e, q] * node_f[par, 11 + q]
+        else:
+            for q in range(3):
+                acc[p, q] += child_u[j, q] * node_f[c, 11 + q]
+    for i in range(len(size)):
+        for q in range(3):
+            total[i, q] += acc[i, q]
+    for j in range(k):
+        size[child_p[j]] += 1
+        e = cand[j]
+        ent_node[e] = child[j]
+        ent_b[e] = child_b[j]
+        ent_v[e] = child_v[j]
+        ent_u[e, 0], ent_u[e, 1], ent_u[e, 2] = child_u[j, 0], child_u[j, 1], child_u[j, 2]
+        a = n_ent + j
+        jr = k + j
+        ent_p[a] = child_p[jr]
+        ent_node[a] = child[jr]
+        ent_b[a] = child_b[jr]
+        ent_v[a] = child_v[jr]
+        ent_u[a, 0], ent_u[a, 1], ent_u[a, 2] = child_u[jr, 0], child_u[jr, 1], child_u[jr, 2]
+    return n_ent + k
+
+
+@njit(**_JIT)
+def _finish(n_ent, ent_p, ent_node, ent_u, ent_b, node_f, node_i, set_f, total, indirect,
+            ratio):
+    """Final sums from the final cut (no accumulated rounding), indirect part, worst ratio."""
+    n = len(ratio)
+    worst = np.zeros(n)
+    total[:] = 0.0
+    indirect[:] = 0.0
+    for e in range(n_ent):
+        p, nd = ent_p[e], ent_node[e]
+        ind = set_f[node_i[nd, 0], 6] != 0.0
+        for q in range(3):
+            est = ent_u[e, q] * node_f[nd, 11 + q]
+            total[p, q] += est
+            if ind:
+                indirect[p, q] += est
+        worst[p] = _mx(worst[p], ent_b[e])
+    for i in range(n):
+        lum = total[i, 0] * L0 + total[i, 1] * L1 + total[i, 2] * L2
+        if lum > 0.0:
+            ratio[i] = worst[i] / lum
+        else:
+            ratio[i] = np.inf if worst[i] > 0.0 else 0.0
+
+
+# ---------------------------------------------------------------------------------- packing
+def pack_forest(forest):
+    """The forest's node, light and set arrays in the kernels' layout (cached on the forest)."""
+    cached = getattr(forest, "_kernel_pack", None)
+    if cached is not None:
+        return cached
+    m = len(forest.rep)
+    node_f = np.empty((m, 16))
+    node_f[:, 0:3], node_f[:, 3:6], node_f[:, 6:9] = forest.bmin, forest.bmax, forest.cone_axis
+    node_f[:, 9], node_f[:, 10] = forest.cone_cos, forest.cos_outer_min
+    node_f[:, 11:14] = forest.intensity
+    node_f[:, 14], node_f[:, 15] = forest.spread_tan, forest.spread_norm
+    node_i = np.stack([forest.node_set.astype(np.int64), forest.has_spot.astype(np.int64),
+                       forest.spread_lambert.astype(np.int64), forest.rep, forest.left,
+                       forest.right], axis=1).astype(np.int64)
+    sets = [forest.light_sets[name] for name in forest.names]
+    n_light = sum(len(ls) for ls in sets)
+    light_f = np.zeros((n_light, 10))
+    light_set = np.empty(n_light, np.int64)
+    set_f = np.zeros((len(sets), 7))
+    indirect = set(forest.indirect_ids)
+    for sid, (name, ls) in enumerate(zip(forest.names, sets)):
+        off = forest.light_offset[name]
+        sl = slice(off, off + len(ls))
+        if ls.kind != "directional":
+            light_f[sl, 0:3] = ls.position
+        light_f[sl, 3:6] = ls.direction
+        light_f[sl, 6], light_f[sl, 7] = ls.cos_outer, ls.blend_width
+        if ls.spread_tan is not None:
+            light_f[sl, 8], light_f[sl, 9] = ls.spread_tan, ls.spread_norm
+        light_set[sl] = sid
+        set_f[sid] = (KIND_CODE[ls.kind], ls.clamp2, ls.shadow, ls.diffuse, ls.glossy,
+                      ls.spread_tan is not None, sid in indirect)
+    pack = (node_f, node_i, light_f, light_set, set_f)
+    forest._kernel_pack = pack
+    return pack
+
+
+def supports(forest):
+    """Whether every light set of the forest is one the kernels cover (else: NumPy path)."""
+    return all(forest.light_sets[n].kind in KIND_CODE for n in forest.names)
+
+
+def pack_points(points):
+    pt_f = np.empty((len(points), 20))
+    pt_f[:, 0:3], pt_f[:, 3:6], pt_f[:, 6:9] = points.position, points.normal, points.geo_normal
+    pt_f[:, 9:12], pt_f[:, 12:15], pt_f[:, 15:18] = points.refl, points.kd, points.ks
+    pt_f[:, 18], pt_f[:, 19] = points.exponent, points.ray_offset
+    return pt_f
+
+
+# ------------------------------------------------------------------------------ the tile
+def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=False):
+    """lightcuts._cut_tile with the compiled kernels; same returns."""
+    node_f, node_i, light_f, light_set, set_f = pack
+    n = len(pidx_all)
+    pidx_all = np.ascontiguousarray(pidx_all, np.int64)
+    roots = np.ascontiguousarray(forest.roots, np.int64)
+    k0 = n * len(roots)
+    cap = max(16, 2 * k0)
+    ent_p = np.empty(cap, np.int64)
+    ent_node = np.empty(cap, np.int64)
+    ent_u = np.empty((cap, 3))
+    ent_b = np.empty(cap)
+    ent_v = np.empty(cap, np.int8)
+    ray_o, ray_d = np.empty((k0, 3), np.float32), np.empty((k0, 3), np.float32)
+    ray_t, ray_row = np.empty(k0, np.float32), np.empty(k0, np.int64)
+    nr = _init(roots, n, pidx_all, ent_p, ent_node, ent_u, ent_b, ent_v, ray_o, ray_d, ray_t,
+               ray_row, node_f, node_i, light_f, light_set, set_f, pt_f)
+    rays = nr
+    if nr:
+        _set_vis(tracer.occluded(ray_o[:nr], ray_d[:nr], ray_t[:nr]), ray_row, nr, ent_u, ent_v)
+    total = np.zeros((n, 3))
+    _init_total(k0, ent_p, ent_node, ent_u, node_f, total)
+    n_ent = k0
+    size = np.full(n, len(roots), np.int64)
+    active = np.ones(n, np.bool_)
+    acc = np.zeros((n, 3))
+    max_cut = int(min(max_cut, np.iinfo(np.int64).max // 2))
+    while True:
+        cand = _select(n_ent, ent_p, ent_b, total, active, size, float(epsilon), max_cut)
+        k = len(cand)
+        if k == 0:
+            break
+        if n_ent + k > cap:  # grow the entry arrays (amortised, as _Entries)
+            cap = max(int(1.5 * cap), n_ent + k)
+            ent_p, ent_node, ent_u, ent_b, ent_v = (
+                _grown(a, cap, n_ent) for a in (ent_p, ent_node, ent_u, ent_b, ent_v))
+        child, child_p = np.empty(2 * k, np.int64), np.empty(2 * k, np.int64)
+        child_u, child_v, child_b = np.empty((2 * k, 3)), np.empty(2 * k, np.int8), np.empty(2 * k)
+        ray_o, ray_d = np.empty((2 * k, 3), np.float32), np.empty((2 * k, 3), np.float32)
+        ray_t, ray_row = np.empty(2 * k, np.float32), np.empty(2 * k, np.int64)
+        nr = _expand(cand, pidx_all, ent_p, ent_node, ent_u, ent_v, child, child_p, child_u,
+                     child_v, child_b, ray_o, ray_d, ray_t, ray_row, node_f, node_i, light_f,
+                     light_set, set_f, pt_f)
+        rays += nr
+        if nr:  # one Embree call per round, from Python (embreex releases the GIL)
+            _set_vis(tracer.occluded(ray_o[:nr], ray_d[:nr], ray_t[:nr]), ray_row, nr,
+                     child_u, child_v)
+        n_ent = _apply(cand, n_ent, child, child_p, child_u, child_v, child_b, ent_p, ent_node,
+                       ent_u, ent_b, ent_v, node_f, total, size, acc)
+    indirect, ratio = np.zeros((n, 3)), np.zeros(n)
+    _finish(n_ent, ent_p, ent_node, ent_u, ent_b, node_f, node_i, set_f, total, indirect, ratio)
+    final = ((ent_p[:n_ent].copy(), ent_node[:n_ent].copy(), ent_v[:n_ent].copy())
+             if keep_cut else None)
+    return total, indirect, size, ratio, rays, final
+
+
+def _grown(a, cap, n):
+    out = np.empty((cap,) + a.shape[1:], a.dtype)
+    out[:n] = a[:n]
+    return out

@@ -1,0 +1,60 @@
+"""Which cut kernels run: compiled (numba) or NumPy, decided once at import, never fatal.
+
+The compiled kernels (cutkernels.py) are the default where numba loads; the NumPy path in
+lightcuts.py is the reference and the fallback. Why a separate module: importing numba must never
+break the add-on, and numba has three ways to fail at import that are not ImportError-only:
+  - numba / llvmlite absent (ImportError);
+  - numpy newer than numba supports (numba raises ImportError at import, e.g. numpy >= 2.6 for
+    numba 0.68);
+  - `cache=True` without a writable cache location: numba raises RuntimeError ("no locator
+    available") when the kernels are defined. NUMBA_CACHE_DIR is therefore pointed at a writable
+    user folder BEFORE numba is imported, and any exception while loading the kernels falls back.
+
+LIGHTCUTS_KERNELS=numpy (environment) forces the NumPy path; `KERNELS` is the path in use
+("numba" or "numpy") and `reason` says why NumPy was chosen when it was.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+
+
+def _cache_dir():
+    """A writable folder for numba's compiled-kernel cache (user cache dir, else the tempdir)."""
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    for root in (os.path.join(base, "lightcuts", "numba"),
+                 os.path.join(tempfile.gettempdir(), "lightcuts-numba")):
+        try:
+            os.makedirs(root, exist_ok=True)
+            probe = os.path.join(root, ".probe")
+            with open(probe, "w"):
+                pass
+            os.remove(probe)
+            return root
+        except OSError:
+            continue
+    return None
+
+
+def _load():
+    if os.environ.get("LIGHTCUTS_KERNELS", "").strip().lower() == "numpy":
+        return None, "forced by LIGHTCUTS_KERNELS=numpy"
+    if not os.environ.get("NUMBA_CACHE_DIR"):
+        d = _cache_dir()
+        if d is None:
+            return None, "no writable cache folder for numba"
+        os.environ["NUMBA_CACHE_DIR"] = d
+    try:
+        from . import cutkernels
+    except Exception as exc:  # ImportError, numpy too new, no cache locator, LLVM failure
+        return None, f"numba unavailable: {type(exc).__name__}: {str(exc).splitlines()[0][:120]}"
+    return cutkernels, ""
+
+
+compiled, reason = _load()
+KERNELS = "numba" if compiled is not None else "numpy"
+
+
+def use_numba():
+    """True when the compiled kernels are loaded and not disabled (module flag `KERNELS`)."""
+    return compiled is not None and KERNELS == "numba"
