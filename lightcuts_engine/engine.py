@@ -201,4 +201,6 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
             hr = st["heatmap_range"]
             line += (f" | mean cut {st['cut_mean']:.0f} (p99 {st['cut_p99']:.0f})"
                      f" | heatmap {hr['scale']} {hr['min']:.0f}..{hr['max']:.0f}")
+        if "kernels" in st:
+            line += f" | kernels {st['kernels']}"
         self.update_stats("", line)

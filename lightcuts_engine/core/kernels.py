@@ -10,13 +10,16 @@ break the add-on, and numba has three ways to fail at import that are not Import
     available") when the kernels are defined. NUMBA_CACHE_DIR is therefore pointed at a writable
     user folder BEFORE numba is imported, and any exception while loading the kernels falls back.
 
-LIGHTCUTS_KERNELS=numpy (environment) forces the NumPy path; `KERNELS` is the path in use
-("numba" or "numpy") and `reason` says why NumPy was chosen when it was.
+LIGHTCUTS_KERNELS=numpy (environment) forces the NumPy path; `KERNELS` is the preferred path
+("numba" or "numpy"), `compiled()` loads the kernels on first use (None when they cannot load) and
+`reason` says why NumPy was chosen when it was. Renders report the path that ran
+(stats["kernels"]).
 """
 from __future__ import annotations
 
 import os
 import tempfile
+import threading
 
 
 def _cache_dir():
@@ -37,8 +40,6 @@ def _cache_dir():
 
 
 def _load():
-    if os.environ.get("LIGHTCUTS_KERNELS", "").strip().lower() == "numpy":
-        return None, "forced by LIGHTCUTS_KERNELS=numpy"
     if not os.environ.get("NUMBA_CACHE_DIR"):
         d = _cache_dir()
         if d is None:
@@ -51,10 +52,23 @@ def _load():
     return cutkernels, ""
 
 
-compiled, reason = _load()
-KERNELS = "numba" if compiled is not None else "numpy"
+# The path lightcut renders take by default; tests and benchmarks may set it (or pass
+# kernels= to lightcuts_direct).
+KERNELS = ("numpy" if os.environ.get("LIGHTCUTS_KERNELS", "").strip().lower() == "numpy"
+           else "numba")
+reason = "forced by LIGHTCUTS_KERNELS=numpy" if KERNELS == "numpy" else ""
+_loaded = None
+_lock = threading.Lock()
 
 
-def use_numba():
-    """True when the compiled kernels are loaded and not disabled (module flag `KERNELS`)."""
-    return compiled is not None and KERNELS == "numba"
+def compiled():
+    """The compiled kernel module, or None (then `reason` says why). numba is imported on the
+    first call only (~1-2 s), not when the add-on loads: renders that never cut never pay it."""
+    global _loaded, reason
+    with _lock:
+        if _loaded is None:
+            mod, why = _load()
+            _loaded = (mod,)
+            if mod is None:
+                reason = why
+        return _loaded[0]

@@ -270,7 +270,7 @@ def lightcuts_direct(points, forest, tracer, epsilon=0.02, max_cut=1000, threads
     out = np.zeros((n, 3))
     cut = np.zeros(n, np.int64)
     ratio = np.zeros(n)
-    compiled = _kernels.compiled if (kernels or _kernels.KERNELS) == "numba" else None
+    compiled = _kernels.compiled() if (kernels or _kernels.KERNELS) == "numba" else None
     if compiled is not None and forest is not None and not compiled.supports(forest):
         compiled = None  # a light feature the kernels do not cover: NumPy for this render
     stats = {"shadow_rays": 0, "kernels": "numba" if compiled is not None else "numpy"}

@@ -367,6 +367,8 @@ def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
                     float(scene.camera_plane[1] - scene.camera_plane[0]) / float(
                         scene.resolution[0]), bool(scene.camera_ortho))
         stats["shadow_rays"] += istats["shadow_rays"]
+        if "kernels" in istats:  # which cut path ran: "numba" (compiled) or "numpy"
+            stats["kernels"] = istats["kernels"]
         lap("cuts" if settings.integrator == "lightcuts" else "exact")
         if clamp_points is None and n_hit:
             clamp_points = points

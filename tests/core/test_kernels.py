@@ -1,0 +1,195 @@
+"""Compiled (numba) cut kernels against the NumPy path, the reference: the same cuts, the same
+shadow rays and the same pixels (to 1e-12 relative) on scenes covering every light feature; and
+the fallback to NumPy when numba is forced off or cannot load."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from lightcuts_engine.core import kernels, lightcuts, raytracer, surface
+from lightcuts_engine.core.forest import build_forest
+from lightcuts_engine.core.render import RenderSettings, all_light_sets, render
+from lightcuts_engine.core.scene import NO_DIFFUSE, NO_GLOSSY, NO_SHADOW
+
+from .builders import mesh_scene, point, quad, spot, sun, top_camera
+from .test_lightcuts import many_light_scene
+from .test_conversion import with_area
+from .test_spread import spread_scene
+from .test_visibility import scene as visibility_scene
+from .test_vpl import _two_rooms
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+needs_numba = pytest.mark.skipif(
+    kernels.compiled() is None,
+    reason=f"numba not importable here ({kernels.reason}): only the NumPy path can run")
+
+
+def _both(s, settings, keep_cut=False):
+    """lightcuts_direct on the scene's camera points with each path; the two results."""
+    tracer = raytracer.RayTracer(s.vertices, s.triangles)
+    points = surface.camera_points(s, tracer)
+    sets = all_light_sets(s, settings, tracer, {}, lambda stage: None)
+    lo, hi = s.bounds
+    forest = build_forest(sets, float(np.linalg.norm(hi - lo)), settings.seed)
+    max_cut = settings.max_cut if settings.max_cut > 0 else np.iinfo(np.int64).max
+    out = {}
+    for path in ("numpy", "numba"):
+        ind = np.zeros((len(points), 3))
+        rgb, cut, ratio, st = lightcuts.lightcuts_direct(
+            points, forest, tracer, settings.epsilon, max_cut, 1, indirect_out=ind,
+            keep_cut=keep_cut, kernels=path)
+        assert st["kernels"] == path
+        out[path] = (rgb, cut, ratio, st, ind)
+    return out, forest
+
+
+def _assert_same(out):
+    a, b = out["numpy"], out["numba"]
+    np.testing.assert_array_equal(b[1], a[1])  # cut sizes
+    assert b[3]["shadow_rays"] == a[3]["shadow_rays"]
+    for k in (0, 4):  # lighting, and its indirect part
+        scale = np.abs(a[k]).max(axis=1, keepdims=True)
+        assert (np.abs(b[k] - a[k]) <= 1e-12 * scale).all()
+    assert np.isfinite(b[0]).all()
+    assert a[0].max() > 0
+
+
+def _visibility_classes():
+    lights = [point((0.1, 0.0, 2.0), 10.0), spot((-1.0, 0.5, 2.5), (0.3, -0.1, -1.0), 30.0, 0.7, 0.1),
+              sun((0.3, 0.2, -1.0), 2.0), point((0.4, -0.3, 1.5), 5.0)]
+    return visibility_scene([quad((0, 0, 0), 4.0), quad((0.2, 0.1, 0.5), 0.6)], lights,
+                            [NO_SHADOW, NO_DIFFUSE, 0, NO_GLOSSY], ks=0.3)
+
+
+def _soft():
+    parts = [quad((0, 0, 0), 6.0), quad((-1.5, 0, 1.0), 3.0)]
+    s = mesh_scene(parts, [point((0.3, 0.2, 2.5), 3.0),
+                           spot((-0.2, 0.1, 2.0), (0, 0, -1.0), 4.0, 0.7, 0.1),
+                           sun((0.1, 0, -1.0), 1.0)], resolution=(24, 24))
+    s.light_radius = np.array([0.3, 0.2, 0.0])
+    s.light_angle = np.array([0.0, 0.0, np.radians(10.0)])
+    return with_area(s, size=(1.0, 1.0))
+
+
+def _world():
+    return mesh_scene([quad((0, 0, 0), 6.0), quad((0.3, 0, 0.8), 1.0)],
+                      camera=top_camera(4.0, 1.0), resolution=(24, 24),
+                      world_color=np.array([0.4, 0.6, 1.0]), world_lighting=True)
+
+
+def _glossy_points():
+    s = many_light_scene(600, kinds=("point", "spot"), res=(32, 24))
+    s.mat_specular = np.full_like(s.mat_specular, 0.4)
+    s.mat_exponent = np.full_like(s.mat_exponent, 30.0)
+    return s
+
+
+CASES = {
+    "point+spot+sun": (lambda: many_light_scene(1500), dict(indirect=False)),
+    "glossy point+spot": (_glossy_points, dict(indirect=False)),
+    "capped small max_cut": (lambda: many_light_scene(800), dict(indirect=False, max_cut=12,
+                                                                 epsilon=0.001)),
+    "eps 0 uncapped": (lambda: many_light_scene(200, res=(20, 15)),
+                       dict(indirect=False, epsilon=0.0, max_cut=0)),
+    "area/radius/sun disc": (_soft, dict(indirect=False)),
+    "spread area lights": (spread_scene, dict(indirect=False, area_density=200.0)),
+    "world (directional)": (_world, dict(indirect=False, world_lights=256)),
+    "VPLs with clamp": (_two_rooms, dict(indirect=True, vpl_count=2000, vpl_clamp=0.05)),
+    "visibility classes": (_visibility_classes, dict(indirect=False)),
+}
+
+
+@needs_numba
+@pytest.mark.parametrize("case", list(CASES))
+def test_compiled_cut_is_the_numpy_cut(case):
+    build, kw = CASES[case]
+    out, forest = _both(build(), RenderSettings(threads=1, **kw))
+    _assert_same(out)
+    if case == "VPLs with clamp":
+        assert "vpl" in forest.names and forest.light_sets["vpl"].clamp2 > 0
+        assert np.abs(out["numba"][4]).max() > 0  # the indirect part is really there
+    if case == "spread area lights":
+        assert forest.light_sets["oriented"].spread_tan is not None
+    if case == "capped small max_cut":
+        assert out["numba"][1].max() == 12  # the cap binds: the quota path ran
+
+
+@needs_numba
+def test_final_cuts_for_reconstruction_are_identical_and_renders_agree():
+    s = many_light_scene(800, res=(16, 12))
+    out, _ = _both(s, RenderSettings(threads=1, indirect=False), keep_cut=True)
+    for a, b in zip(out["numpy"][3]["cut"], out["numba"][3]["cut"]):
+        np.testing.assert_array_equal(b, a)
+    # The whole render with reconstruction cuts (4 samples): same cut sizes and rays, and the
+    # float32 passes equal to a float32 rounding.
+    runs = {}
+    for path in ("numpy", "numba"):
+        old = kernels.KERNELS
+        kernels.KERNELS = path
+        try:
+            runs[path] = render(s, RenderSettings(threads=2, indirect=False, samples=4))
+        finally:
+            kernels.KERNELS = old
+        assert runs[path].stats["kernels"] == path
+    a, b = runs["numpy"], runs["numba"]
+    assert a.stats["shadow_rays"] == b.stats["shadow_rays"]
+    np.testing.assert_array_equal(b.passes["Cut Size"], a.passes["Cut Size"])
+    np.testing.assert_allclose(b.passes["Combined"], a.passes["Combined"], rtol=1e-6, atol=0)
+
+
+def test_forcing_numpy_reports_numpy(monkeypatch):
+    monkeypatch.setattr(kernels, "KERNELS", "numpy")
+    s = many_light_scene(100, res=(8, 6))
+    out = render(s, RenderSettings(threads=1, indirect=False))
+    assert out.stats["kernels"] == "numpy"
+
+
+def _child(code, env_extra):
+    env = dict(os.environ, **env_extra)
+    env.pop("LIGHTCUTS_KERNELS", None) if "LIGHTCUTS_KERNELS" not in env_extra else None
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return r.stdout.strip().splitlines()[-1]
+
+
+_RENDER = (
+    "import sys\n{pre}\n"
+    "from tests.core.test_lightcuts import many_light_scene\n"
+    "from lightcuts_engine.core.render import RenderSettings, render\n"
+    "from lightcuts_engine.core import kernels\n"
+    "st = render(many_light_scene(60, res=(6, 4)), RenderSettings(indirect=False)).stats\n"
+    "print(st['kernels'], '|', kernels.reason)\n")
+
+
+def test_numba_failing_to_import_falls_back_to_numpy():
+    # numba blocked at import (as absent, or refusing a too-new numpy): the render still runs.
+    line = _child(_RENDER.format(pre="sys.modules['numba'] = None"), {})
+    assert line.startswith("numpy |") and "ModuleNotFoundError" in line
+
+
+def test_env_var_forces_numpy():
+    line = _child(_RENDER.format(pre=""), {"LIGHTCUTS_KERNELS": "numpy"})
+    assert line.startswith("numpy |") and "LIGHTCUTS_KERNELS" in line
+
+
+def test_no_writable_cache_folder_falls_back():
+    # No NUMBA_CACHE_DIR and no folder can be created: NumPy, numba never imported (with
+    # cache=True and no locator numba would raise).
+    pre = ("import os; os.environ.pop('NUMBA_CACHE_DIR', None)\n"
+           "def _ro(*a, **k):\n    raise OSError('read-only')\n"
+           "os.makedirs = _ro")
+    line = _child(_RENDER.format(pre=pre), {})
+    assert line.startswith("numpy |") and "cache" in line
+
+
+def test_numba_raising_at_kernel_definition_falls_back():
+    # What numba does with cache=True and no usable cache locator: RuntimeError, not ImportError.
+    pre = ("import types\nfake = types.ModuleType('numba')\n"
+           "def njit(**k):\n    raise RuntimeError('cannot cache function: no locator available')\n"
+           "fake.njit = njit\nsys.modules['numba'] = fake")
+    line = _child(_RENDER.format(pre=pre), {})
+    assert line.startswith("numpy |") and "RuntimeError" in line
