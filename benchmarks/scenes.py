@@ -95,6 +95,7 @@ def bunny_scene(n_lights=1000, resolution=(640, 480), kinds=("point",), seed=0, 
         mat_diffuse=np.array([[0.7, 0.7, 0.7], [0.75, 0.55, 0.4], [0.45, 0.6, 0.75]]),
         mat_specular=np.array([[0, 0, 0], [spec] * 3, [spec] * 3]),
         mat_exponent=np.array([0.0, 60.0, 200.0]),
+        mat_emission=np.zeros((3, 3)),  # Scene checks one emission row per material
         mat_names=np.array(["floor", "bunny_a", "bunny_b"], "U64"),
         light_type=ltype, light_position=pos, light_direction=direction, light_color=color,
         light_spot_cos_outer=cos_outer, light_spot_blend_width=0.2 * (1 - cos_outer),

@@ -1,0 +1,210 @@
+"""Cut kernels: compiled (numba) vs NumPy, side by side in one run (issue #11 targets).
+
+    PYTHONPATH=<numba site> python -m benchmarks.kernels            # both scenes, 1 and 2 threads
+    python -m benchmarks.kernels --threads 1 2 4 --scaling-res 160x120 --demo-res 320x240
+
+Scenes: the scaling benchmark's bunny scene (benchmarks/scenes.py, 10k point+spot lights) and the
+built-in demo (lightcuts_engine/demo.py, needs bpy; exported as the engine would, with its
+default settings: VPL indirect light included). For each scene the shading points are every
+pixel centre's camera hit and the forest is built once; then, per path and thread count, the cut
+stage `lightcuts_direct` is timed (the best of --repeat runs). Reported per path:
+  cut seconds (wall), Embree seconds (the tracer's own timer over the same shadow rays: summed
+  over threads, so with T threads wall / Embree is a per-thread-second ratio), wall / Embree,
+  shadow rays per pixel, and whether cut sizes, ray counts and pixels (max relative difference)
+  match the NumPy path. Plus the whole core render per path (render(), same settings) at 1 thread.
+Targets (issue #11): cut wall / Embree <= 3; compiled >= 5x faster than NumPy on the demo.
+Writes --out (JSON).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+from lightcuts_engine.core import kernels  # noqa: E402
+from lightcuts_engine.core.forest import build_forest  # noqa: E402
+from lightcuts_engine.core.lightcuts import lightcuts_direct  # noqa: E402
+from lightcuts_engine.core.raytracer import RayTracer  # noqa: E402
+from lightcuts_engine.core.render import RenderSettings, all_light_sets, render  # noqa: E402
+from lightcuts_engine.core.surface import camera_points  # noqa: E402
+
+DEFAULT_OUT = os.path.join(HERE, "results", "kernels.json")
+RATIO_TARGET = 3.0
+DEMO_SPEEDUP_TARGET = 5.0
+
+
+def log(*a):
+    print(*a, file=sys.stderr, flush=True)
+
+
+def scaling_scene(res, n):
+    from pathlib import Path
+
+    from benchmarks import scenes
+    if not (scenes.DATA / "bunny").exists():  # a git worktree sits one folder deeper
+        for cand in (os.environ.get("LIGHTCUTS_DATA"), Path(ROOT).parents[1] / "shared" / "data"):
+            if cand and (Path(cand) / "bunny").exists():
+                scenes.DATA = Path(cand)
+                break
+    bunny_scene = scenes.bunny_scene
+    return bunny_scene(n, res, kinds=("point", "spot"), seed=0), RenderSettings(indirect=False)
+
+
+def demo_scene(res):
+    import bpy  # noqa: F401  (the demo is built in Blender, then exported as a render would)
+    from lightcuts_engine import demo, register
+    from lightcuts_engine.export.scene import export_scene
+    from lightcuts_engine.properties import render_settings
+    register()
+    scene = demo.build_demo_scene()
+    scene.render.resolution_x, scene.render.resolution_y = res
+    scene.render.resolution_percentage = 100
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    core, _ = export_scene(depsgraph)
+    return core, render_settings(scene.lightcuts)
+
+
+def measure(name, scene, settings, threads, repeat):
+    tracer = RayTracer(scene.vertices, scene.triangles)
+    points = camera_points(scene, tracer)
+    sets = all_light_sets(scene, settings, tracer, {}, lambda stage: None)
+    lo, hi = scene.bounds
+    forest = build_forest(sets, float(np.linalg.norm(hi - lo)), settings.seed)
+    max_cut = settings.max_cut if settings.max_cut > 0 else np.iinfo(np.int64).max
+    pixels = int(np.prod(scene.crop_size))
+    row = {"scene": name, "pixels": pixels, "hits": len(points),
+           "lights": {k: len(v) for k, v in sets.items()}, "epsilon": settings.epsilon,
+           "max_cut": settings.max_cut, "runs": []}
+    t0 = time.perf_counter()
+    lightcuts_direct(points.take(np.arange(min(64, len(points)))), forest, tracer,
+                     settings.epsilon, max_cut, 1, kernels="numba")
+    row["numba_load_seconds"] = time.perf_counter() - t0  # import + cache hit (or compile)
+    ref = None
+    for path in ("numpy", "numba"):
+        for t in threads:
+            best = None
+            for _ in range(repeat):
+                s0 = tracer.seconds
+                t0 = time.perf_counter()
+                rgb, cut, _, st = lightcuts_direct(points, forest, tracer, settings.epsilon,
+                                                   max_cut, t, kernels=path)
+                wall = time.perf_counter() - t0
+                emb = tracer.seconds - s0
+                if best is None or wall < best["cut_seconds"]:
+                    best = {"path": st["kernels"], "threads": t, "cut_seconds": wall,
+                            "embree_seconds": emb, "wall_over_embree": wall / max(emb, 1e-12),
+                            "shadow_rays": st["shadow_rays"],
+                            "rays_per_pixel": st["shadow_rays"] / pixels,
+                            "cut_mean": float(cut.mean()) if len(cut) else 0.0}
+            if ref is None:
+                ref = (rgb, cut, st["shadow_rays"])
+            scale = np.maximum(np.abs(ref[0]).max(axis=1, keepdims=True), 1e-300)
+            best["same_cuts_as_numpy"] = bool(np.array_equal(cut, ref[1]))
+            best["same_rays_as_numpy"] = st["shadow_rays"] == ref[2]
+            best["max_rel_diff_vs_numpy"] = float((np.abs(rgb - ref[0]) / scale).max())
+            row["runs"].append(best)
+            log(f"[{name}] {best['path']:5s} T={t}: cut {wall:.2f} s (best {best['cut_seconds']:.2f}),"
+                f" Embree {best['embree_seconds']:.2f} s, wall/Embree "
+                f"{best['wall_over_embree']:.2f}, rays/px {best['rays_per_pixel']:.1f}, "
+                f"same cuts {best['same_cuts_as_numpy']}, rel {best['max_rel_diff_vs_numpy']:.1e}")
+    by = {(r["path"], r["threads"]): r for r in row["runs"]}
+    row["cut_speedup"] = {str(t): by[("numpy", t)]["cut_seconds"] / by[("numba", t)]["cut_seconds"]
+                          for t in threads if ("numba", t) in by}
+    row["thread_scaling"] = {
+        p: by[(p, threads[0])]["cut_seconds"] / by[(p, threads[-1])]["cut_seconds"]
+        for p in ("numpy", "numba") if (p, threads[-1]) in by}
+    # The whole core render per path, 1 thread (includes camera rays, VPLs, trees, passes).
+    row["render"] = {}
+    for path in ("numpy", "numba"):
+        old = kernels.KERNELS
+        kernels.KERNELS = path
+        try:
+            s1 = RenderSettings(**{**settings.__dict__, "threads": 1})
+            t0 = time.perf_counter()
+            out = render(scene, s1)
+            row["render"][path] = {"seconds": time.perf_counter() - t0,
+                                   "cuts_seconds": out.stats["seconds"].get("cuts"),
+                                   "kernels": out.stats.get("kernels"),
+                                   "embree_seconds": out.stats["embree_seconds"]}
+        finally:
+            kernels.KERNELS = old
+    r = row["render"]
+    row["render_speedup"] = r["numpy"]["seconds"] / r["numba"]["seconds"]
+    log(f"[{name}] render 1 thread: numpy {r['numpy']['seconds']:.2f} s, numba "
+        f"{r['numba']['seconds']:.2f} s ({row['render_speedup']:.2f}x)")
+    return row
+
+
+def _res(text):
+    w, h = text.lower().split("x")
+    return int(w), int(h)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--scaling-lights", type=int, default=10_000)
+    ap.add_argument("--scaling-res", type=_res, default=(160, 120))
+    ap.add_argument("--demo-res", type=_res, default=(320, 240))
+    ap.add_argument("--scenes", default="scaling,demo")
+    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--out", default=DEFAULT_OUT)
+    args = ap.parse_args(argv)
+    if kernels.compiled() is None:
+        log(f"numba not available ({kernels.reason}): nothing to compare")
+        return 1
+    import numba
+    res = {"machine": platform.machine(), "python": platform.python_version(),
+           "numpy": np.__version__, "numba": numba.__version__, "cpus": os.cpu_count(),
+           "threads": args.threads, "scenes": []}
+    names = args.scenes.split(",")
+    if "scaling" in names:
+        sc, st = scaling_scene(args.scaling_res, args.scaling_lights)
+        row = measure(f"scaling {args.scaling_lights} lights", sc, st, args.threads, args.repeat)
+        row["resolution"] = list(args.scaling_res)
+        res["scenes"].append(row)
+    if "demo" in names:
+        sc, st = demo_scene(args.demo_res)
+        row = measure("demo", sc, st, args.threads, args.repeat)
+        row["resolution"] = list(args.demo_res)
+        res["scenes"].append(row)
+    print("| scene | path | threads | cut s | Embree s | wall/Embree | rays/px | same cuts+rays |")
+    print("|---|---|---|---|---|---|---|---|")
+    for row in res["scenes"]:
+        for r in row["runs"]:
+            print(f"| {row['scene']} {row['resolution'][0]}x{row['resolution'][1]} | {r['path']} "
+                  f"| {r['threads']} | {r['cut_seconds']:.2f} | {r['embree_seconds']:.2f} | "
+                  f"{r['wall_over_embree']:.2f} | {r['rays_per_pixel']:.1f} | "
+                  f"{r['same_cuts_as_numpy'] and r['same_rays_as_numpy']} |")
+    for row in res["scenes"]:
+        print(f"{row['scene']}: cut-stage speed-up numba/numpy {row['cut_speedup']}, "
+              f"thread scaling {row['thread_scaling']}, core render 1 thread "
+              f"{row['render_speedup']:.2f}x")
+        one = [r["wall_over_embree"] for r in row["runs"]
+               if r["path"] == "numba" and r["threads"] == 1]
+        if one:  # judged at 1 thread: there Embree's timer is wall time of the same rays
+            print(f"  {'PASS' if one[0] <= RATIO_TARGET else 'FAIL'} cut wall/Embree <= "
+                  f"{RATIO_TARGET} (numba, 1 thread: {one[0]:.2f})")
+        if row["scene"] == "demo":
+            sp = row["render_speedup"]
+            print(f"  {'PASS' if sp >= DEMO_SPEEDUP_TARGET else 'FAIL'} demo render >= "
+                  f"{DEMO_SPEEDUP_TARGET}x faster ({sp:.2f}x at {row['resolution']}, not 640x480)")
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+    with open(args.out, "w") as f:
+        json.dump(res, f, indent=1)
+    log(f"wrote {args.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
