@@ -97,7 +97,7 @@ CASES = {
     "area/radius/sun disc": (_soft, dict(indirect=False)),
     "spread area lights": (spread_scene, dict(indirect=False, area_density=200.0)),
     "world (directional)": (_world, dict(indirect=False, world_lights=256)),
-    "VPLs with clamp": (_two_rooms, dict(indirect=True, vpl_count=2000, vpl_clamp=0.05)),
+    "VPLs with clamp": (_two_rooms, dict(indirect=True, vpl_count=2000, vpl_clamp=0.3)),
     "visibility classes": (_visibility_classes, dict(indirect=False)),
 }
 
