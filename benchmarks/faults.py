@@ -87,7 +87,8 @@ class Case:
         left = sorted(p.name for p in self.dir.iterdir() if p.name not in expected)
         logs = sorted(set(Path(tempfile.gettempdir()).glob("lightcuts-error-*.log"))
                       - self.logs_before)
-        left += [f"log {p.name}" for p in logs]
+        left += [f"log {p.name} ({(p.read_text().splitlines() or ['empty'])[0][:60]})"
+                 for p in logs]
         for p in logs:
             p.unlink()
         if self.saved is None:
@@ -325,20 +326,22 @@ def _alive(pid):
 
 
 def disk_full(root: Path, small: Path) -> dict:
-    """A 192 KiB tmpfs: a good 32x24 render fits, a 128x96 one does not (ENOSPC, a real full
-    disk). Needs root and mount; otherwise the row says so."""
+    """A 1 MiB tmpfs holding a good render, then filled up: the next render's EXR does
+    not fit (ENOSPC, a real full disk). Needs root and mount; otherwise the row says so."""
     mnt = root / "tiny"
     mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=192k", "tmpfs", str(mnt)],
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)],
                       capture_output=True).returncode != 0:
         return {"item": 2, "case": "disk full (tmpfs)", "exit": "-",
                 "message": "skipped: cannot mount a tmpfs here", "left": "-",
                 "old_output_intact": "-"}
     try:
         c = Case(mnt, "disk_full", True, blend=small)
-        proc = cli(["render", small, "-o", c.out, "--overwrite", "--resolution", "128x96",
-                    "--set", "indirect=false"])
-        return c.result(2, "disk full: 192 KiB tmpfs, a 128x96 render", proc.returncode,
+        st = os.statvfs(mnt)
+        filler = mnt / "filler"
+        filler.write_bytes(b"\0" * max(0, st.f_bavail * st.f_frsize - 2048))
+        proc = cli(["render", small, "-o", c.out, "--overwrite", *FAST])
+        return c.result(2, "disk full: tmpfs, less than a page free", proc.returncode,
                         message(proc.stderr))
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True)

@@ -213,11 +213,12 @@ def _drop_empty_log(log: Path) -> None:
 
 def _check_and_place(ready, temps, finals, overwrite) -> int:
     try:
-        outputs.check_exr(temps["exr"], ready["width"], ready["height"], ready["channels"])
-        outputs.check_png(temps["png"], ready["width"], ready["height"])
-        outputs.check_json(temps["json"])
-        if "npz" in temps:
-            outputs.check_npz(temps["npz"])
+        # The Blender process checked each file right after writing it (outputs.check_*);
+        # here only that they are still the files it checked.
+        for key, size in ready["sizes"].items():
+            if not temps[key].is_file() or temps[key].stat().st_size != size:
+                raise outputs.OutputError(f"the {key.upper()} written changed before it was "
+                                          "moved into place")
         # The move: a signal now would leave some files placed and others not; hold them.
         blocked = signal.pthread_sigmask(signal.SIG_BLOCK, supervisor.FORWARDED)
         try:
@@ -225,8 +226,7 @@ def _check_and_place(ready, temps, finals, overwrite) -> int:
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
     except outputs.OutputError as e:
-        print(f"lightcuts: error: {e}{_space_hint(finals['exr'])}; nothing was replaced",
-              file=sys.stderr)
+        print(f"lightcuts: error: {e}; nothing was replaced", file=sys.stderr)
         return EXIT_FAILED
     except outputs.Exists as e:
         print(f"lightcuts: error: {e.args[0]} appeared while rendering (another render?); "
@@ -430,6 +430,7 @@ def _open_scene(args, send):
         finally:
             faulthandler.cancel_dump_traceback_later()
         scene = bpy.context.scene
+        send(stage="setup")  # read; from here a crash is ours (or Blender's), not the file's
     else:
         send(stage="demo")
         scene = demo.build_demo_scene()
@@ -445,6 +446,7 @@ def _open_scene(args, send):
             scene.render.resolution_x, scene.render.resolution_y = _parse_resolution(
                 args.resolution)
             scene.render.resolution_percentage = 100
+        _check_blender_buffers(scene.render)
     except BaseException:
         unregister()
         raise
@@ -452,6 +454,23 @@ def _open_scene(args, send):
     # starts.
     LightcutsRenderEngine.stage = staticmethod(lambda name: send(stage=name))
     return bpy, scene
+
+
+def _check_blender_buffers(render) -> None:
+    """Blender allocates the frame's render result (22 float channels per pixel) and the
+    images it writes before the engine runs, so the core's own estimate (core/budget.py) comes
+    too late for them: a 20000x20000 frame crashed inside Blender's allocation. Refuse it here,
+    in one line, when even those buffers cannot fit."""
+    from .core import budget
+
+    scale = render.resolution_percentage / 100.0
+    w, h = int(render.resolution_x * scale), int(render.resolution_y * scale)
+    # The result, plus as much again as an allowance for writing the EXR and the PNG.
+    need = 2 * w * h * budget.PASS_BYTES_PER_PIXEL
+    available = budget.available_memory()
+    if available is not None and need > available:
+        raise CliError(f"not enough memory: a {w}x{h} frame needs ~{budget._gib(need)} for "
+                       f"Blender's render buffers alone, {budget._gib(available)} available")
 
 
 def _run_engine(bpy, scene, **kwargs):
@@ -511,26 +530,48 @@ def _render_files(bpy, scene, args, temps, send) -> int:
         width, height = (int(v) for v in core.crop_size)
     layer = bpy.context.view_layer.name
     channels = [f"{layer}.{name}.{c}" for name, _, ids, _ in PASSES for c in ids]
+    out = Path(args.output)
+    # Each file is checked as soon as it is written, so the first failure is the one named
+    # (a full disk cuts the EXR short silently, then fails the report's write loudly).
     try:
-        if "npz" in temps:
-            core.save(str(temps["npz"]))
-        # The PNG preview goes through the scene's view transform (save_render applies it).
-        if bpy.app.version >= (5, 0, 0):
-            settings.media_type = "IMAGE"
-        settings.file_format = "PNG"
-        settings.color_depth = "8"
-        bpy.data.images["Render Result"].save_render(str(temps["png"]), scene=scene)
+        outputs.check_exr(temps["exr"], width, height, channels)
+    except outputs.OutputError as e:
+        raise outputs.OutputError(f"{e}{_space_hint(out)}; nothing was replaced") from None
+
+    def writing(what, final, write, check):
+        try:
+            write()
+            check()
+        except (OSError, RuntimeError) as e:  # RuntimeError: save_render's own failure
+            why = e.strerror if isinstance(e, OSError) and e.strerror else _first_line(e)
+            raise outputs.OutputError(f"cannot write {what} {final}: {why}; nothing was "
+                                      "replaced") from None
+        except outputs.OutputError as e:
+            raise outputs.OutputError(f"{e}{_space_hint(out)}; nothing was replaced") \
+                from None
+
+    if "npz" in temps:
+        writing("the scene", args.save_scene, lambda: core.save(str(temps["npz"])),
+                lambda: outputs.check_npz(temps["npz"]))
+    # The PNG preview goes through the scene's view transform (save_render applies it).
+    if bpy.app.version >= (5, 0, 0):
+        settings.media_type = "IMAGE"
+    settings.file_format = "PNG"
+    settings.color_depth = "8"
+    writing("the PNG", out.with_suffix(".png"), lambda: bpy.data.images[
+        "Render Result"].save_render(str(temps["png"]), scene=scene),
+        lambda: outputs.check_png(temps["png"], width, height))
+
+    def report():
         with open(temps["json"], "w") as f:
             json.dump(E.last_report, f, indent=2)
-    except OSError as e:
-        raise outputs.OutputError(f"cannot write {e.filename or 'the output'}: "
-                                  f"{e.strerror}") from None
-    except RuntimeError as e:  # save_render's own failure
-        raise outputs.OutputError(f"cannot write the PNG: {_first_line(e)}") from None
+
+    writing("the report", out.with_suffix(".json"), report,
+            lambda: outputs.check_json(temps["json"]))
     for w in stats.get("warnings", []):
         print(f"lightcuts: warning: {w}", file=sys.stderr)
     secs = stats["seconds"]["total"]
-    send(ready={"width": width, "height": height, "channels": channels,
+    send(ready={"sizes": {k: os.path.getsize(p) for k, p in temps.items()},
                 "summary": f"{stats['pixels']} pixels, {secs:.2f} s, Embree "
                            f"{stats['embree_seconds']:.2f} s"})
     return 0
