@@ -125,6 +125,16 @@ ENGINE_SCRIPT = textwrap.dedent("""
     scene.lightcuts.indirect = False
     original = engine.render
     E = engine.LightcutsRenderEngine
+    # Headless, nothing shows the growing image: no display copies (issue 9, item 9). Every
+    # pass copy into Blender goes through _rect_flat: count them.
+    copies = []
+    rect_flat = engine._rect_flat
+    engine._rect_flat = lambda *a: copies.append(1) or rect_flat(*a)
+    scenes.set_exr_output(scene, {out!r} + "clean.exr")
+    bpy.ops.render.render(write_still=True)
+    engine._rect_flat = rect_flat
+    print("DISPLAY " + json.dumps({{"background": bpy.app.background, "copies": len(copies),
+                                    "tiles": E.last_stats["tiles"]}}), flush=True)
     for exc in {excs!r}:
         def faulty(core_scene, settings, on_tile=None, should_stop=None, **kw):
             def hooked(done, total, *a):
@@ -161,6 +171,13 @@ def test_engine_catches_everything_raised_in_a_render(tmp_path):
     results = [json.loads(l[len("RESULT "):]) for l in proc.stdout.splitlines()
                if l.startswith("RESULT ")]
     assert [r["exc"] for r in results] == list(EXCEPTIONS)
+    display = next(json.loads(l[len("DISPLAY "):]) for l in proc.stdout.splitlines()
+                   if l.startswith("DISPLAY "))
+    from lightcuts_engine.core.render import PASSES
+
+    assert display == {"background": True, "copies": len(PASSES), "tiles": 3}  # the final ones
+    clean = scenes.read_exr(tmp_path / "r-clean.exr")["Direct"]
+    assert (clean.sum(axis=-1) > 0).mean() > 0.9  # every tile rendered, via foreach_set
     for r in results:
         assert r["kind"] == EXCEPTIONS[r["exc"]], r
         if r["kind"] != "interrupted":
