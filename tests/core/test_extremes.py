@@ -257,7 +257,13 @@ def million():
     return s
 
 
-def _bounded(render_it, seconds=20.0, megabytes=2000.0):
+# Time bounds here catch the old pathological cases (minutes, or a MemoryError), not speed:
+# speed targets live in benchmarks/. 20 s failed on an overloaded 2-core CI machine (load 11:
+# 33 s and 43 s for renders that take 5-10 s idle, measured on this branch and on main alike).
+HUNG = 120.0
+
+
+def _bounded(render_it, seconds=HUNG, megabytes=2000.0):
     """Run render_it() and check its time and (on Linux) its peak memory above the start."""
     tracked = _peak_rss_reset()
     before = _peak_rss_mb() if tracked else 0.0
@@ -454,10 +460,10 @@ def test_degenerate_triangles():
     only = mesh_scene([(dv, df)], [point((0, 0, 2), 1.0)], world_color=np.array([0.1, .2, .3]))
     # Default settings: 100k VPLs wanted, but no particle can hit anything. This used to ask for
     # a batch of 1e10 particles (MemoryError), and then took 60 s (a per-particle spot integral)
-    # before giving up after 50 x 100k particles; measured now: ~2.5 s.
+    # before giving up after 50 x 100k particles; measured now: ~2.5 s (idle).
     out = _render(only)
     assert out.stats["hits"] == 0 and out.stats["vpls"] == 0
-    assert out.stats["seconds"]["total"] < 20.0
+    assert out.stats["seconds"]["total"] < HUNG
     np.testing.assert_allclose(out.passes["Combined"][..., :3], np.broadcast_to([.1, .2, .3],
                                                                                 (32, 32, 3)))
 
