@@ -7,8 +7,17 @@
                    per sample point;
 - world         -> directional lights: a constant world over a Fibonacci sphere, an environment
                    image importance-sampled by luminance x solid angle;
-- sun angle > 0 -> `sun_samples` directional lights spread uniformly over the sun's disc (soft
-                   shadows at no structural cost: they form one tight cluster in the tree).
+- sun angle > 0 -> directional lights spread uniformly over the sun's disc (they form one tight
+                   cluster in the tree);
+- point/spot radius > 0 -> isotropic point (or spot) lights spread through the light's ball, so that
+                   from every direction they look like a uniform disc of that radius facing the
+                   shading point, which is what Cycles renders (see ball_points).
+Soft lights (sun discs, area lights, lights with a radius) get their sample count from their solid
+angle as seen from the scene (soft_counts): one sample per `spacing`² of solid angle, so a large
+emitter becomes many samples and a small one few. With fixed counts a 15° sun made 16 copies of
+every shadow edge; with enough samples the lightcut itself decides how many clusters a pixel pays
+for (about 1/epsilon where the light dominates), so the staircase's steps shrink to the ε the user
+chose instead of 1/16 of the light.
 Units: an oriented light's intensity is W/sr along its normal (I(w) = I max(0, n.w)); a small
 patch of area a and radiance L is such a light with I = L a. A directional light's intensity is
 irradiance at normal incidence; a patch of sky of solid angle W and radiance L gives E = L W.
@@ -19,7 +28,9 @@ import numpy as np
 
 from .lightset import NO_CONE, LightSet, omni_lights
 from .raytracer import shadow_ray_offset
-from .scene import ELLIPSE, SUN, Scene
+from .scene import ELLIPSE, POINT, SPOT, SUN, Scene
+from .spread import sample_factor, spread_parameters
+from .visibility import split_by_class
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 _R2 = (0.7548776662466927, 0.5698402909980532)  # Roberts' R2 sequence constants
@@ -28,6 +39,59 @@ MAX_AUTO_AREA_SAMPLES = 1 << 16
 # Most samples a light's own Samples override gets (a .blend can hold 2^31 - 1: 100 GiB of
 # lights); render() warns when it caps one.
 MAX_AREA_SAMPLES = 1 << 20
+# Most samples a soft light gets from its solid angle (lights larger than that, as seen from the
+# scene, keep this many: past ~1/epsilon samples the cut, not the count, limits the structure).
+MAX_SOFT_SAMPLES = 512
+# At least this many samples for a spot light with a radius (see radius_lights).
+SPOT_RADIUS_MIN_SAMPLES = 512
+_R3 = (0.8191725133961645, 0.6710436067037893, 0.5497004779019703)  # 1/phi3^k, phi3^4 = phi3 + 1
+
+
+def soft_counts(solid_angle, spacing, minimum=1, maximum=MAX_SOFT_SAMPLES):
+    """Samples for soft lights of the given solid angles (sr): one per spacing² of solid angle
+    (spacing in radians), clamped to [minimum, max(minimum, maximum)]; spacing <= 0: minimum."""
+    solid_angle = np.asarray(solid_angle, np.float64)
+    if not spacing > 0:
+        return np.full(solid_angle.shape, int(minimum), np.int64)
+    auto = np.ceil(np.minimum(solid_angle, 4 * np.pi) / spacing ** 2)
+    return np.clip(auto, minimum, max(minimum, maximum)).astype(np.int64)
+
+
+def cap_solid_angle(half_angle):
+    """Solid angle of a cone of the given half-angle."""
+    return 2.0 * np.pi * (1.0 - np.cos(np.minimum(half_angle, np.pi)))
+
+
+def geometry_distance(scene: Scene, centre, normal=None, max_triangles=200_000):
+    """Distance from each centre (n, 3) to the nearest triangle bounding box (a lower bound of the
+    distance to the geometry, so soft lights are never given too few samples); with normals, only
+    triangles with a vertex in front of the emitting side count (the ceiling a light hangs from
+    does not see it). inf where there is no such geometry. Large meshes are strided down to
+    max_triangles boxes (deterministic), which can only overestimate the distance a little."""
+    centre = np.asarray(centre, np.float64)
+    n = len(centre)
+    if len(scene.triangles) == 0 or n == 0:
+        return np.full(n, np.inf)
+    tri = scene.triangles[::max(1, -(-len(scene.triangles) // max_triangles))]
+    v = scene.vertices[tri]  # (T, 3, 3)
+    lo, hi = v.min(axis=1), v.max(axis=1)
+    out = np.empty(n)
+    for k in range(n):  # few soft lights; each is one vectorised pass over the boxes
+        c = centre[k]
+        gap = np.maximum(np.maximum(lo - c, c - hi), 0.0)
+        d = np.sqrt(np.einsum("ij,ij->i", gap, gap))
+        if normal is not None:
+            size = np.abs(c).max() + 1.0
+            front = ((v - c) @ normal[k]).max(axis=1) > 1e-9 * size
+            d = d[front]
+        out[k] = d.min() if len(d) else np.inf
+    return out
+
+
+def r3_points(count, rng):
+    """count points of the R3 sequence in [0, 1)^3 with a random (seeded) rotation."""
+    i = np.arange(count, dtype=np.float64)[:, None]
+    return (rng.random(3) + i * np.array(_R3)) % 1.0
 
 
 def r2_points(count, rng):
@@ -62,15 +126,29 @@ def directional_set(travel, irradiance, source):
                     np.full(n, NO_CONE), np.zeros(n), np.asarray(source, np.int64))
 
 
-def area_light_counts(scene: Scene, per_m2: float, minimum: int) -> np.ndarray:
-    """Samples per area light: its override, else max(minimum, per_m2 x area), at most
-    MAX_AUTO_AREA_SAMPLES."""
+def area_light_counts(scene: Scene, per_m2: float, minimum: int, spacing: float = 0.0
+                      ) -> np.ndarray:
+    """Samples per area light: its override, else the larger of max(minimum, per_m2 x area)
+    (at most MAX_AUTO_AREA_SAMPLES) and the solid-angle count (soft_counts) of the light seen
+    from the nearest geometry in front of it."""
     area = area_light_areas(scene)
+    # Narrow spreads need denser samples (spread.sample_factor).
+    if len(scene.area_spread) == len(area):
+        area = area * sample_factor(scene.area_spread)
     # The density is per m², an absolute unit: without a cap, the same scene modelled at 1e5
     # scale asked for 3.2e11 samples for a 0.5 m² light (a 2.3 TiB allocation, measured).
     # Capped in float, before the int cast (which would wrap for areas past ~1e17).
     auto = np.minimum(np.maximum(minimum, np.ceil(per_m2 * area)),
                       MAX_AUTO_AREA_SAMPLES).astype(np.int64)
+    if spacing > 0 and len(area):
+        normal = scene.area_normal / np.linalg.norm(scene.area_normal, axis=1, keepdims=True)
+        d = geometry_distance(scene, scene.area_position, normal)
+        # The light as a disc of the same area seen on axis from distance d (the whole
+        # hemisphere when geometry touches it): the solid angle its shadows spread over.
+        radius = np.sqrt(area / np.pi)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            half = np.where(d > 0, np.arctan(radius / d), np.pi / 2)
+        auto = np.maximum(auto, soft_counts(cap_solid_angle(half), spacing))
     own = np.minimum(scene.area_samples, MAX_AREA_SAMPLES)
     return np.where(scene.area_samples > 0, own, auto)
 
@@ -80,10 +158,10 @@ def area_light_areas(scene: Scene) -> np.ndarray:
     return np.where(scene.area_shape == ELLIPSE, a * np.pi / 4.0, a)
 
 
-def area_lights(scene: Scene, per_m2=64.0, minimum=16, seed=0) -> LightSet | None:
+def area_lights(scene: Scene, per_m2=64.0, minimum=16, seed=0, spacing=0.0) -> LightSet | None:
     if len(scene.area_position) == 0:
         return None
-    counts = area_light_counts(scene, per_m2, minimum)
+    counts = area_light_counts(scene, per_m2, minimum, spacing)
     live = (scene.area_radiance.max(axis=1) > 0) & (counts > 0)
     if not live.any():
         return None
@@ -99,7 +177,21 @@ def area_lights(scene: Scene, per_m2=64.0, minimum=16, seed=0) -> LightSet | Non
     # twice the light and broke the bounds, which assume unit axes (the scene documents a unit
     # normal; Scene.validate refuses a zero one).
     normal = scene.area_normal / np.linalg.norm(scene.area_normal, axis=1, keepdims=True)
-    return oriented_set(pos, normal[idx], scene.area_radiance[idx] * power_share[:, None], idx)
+    out = oriented_set(pos, normal[idx], scene.area_radiance[idx] * power_share[:, None], idx)
+    return with_area_properties(out, scene)
+
+
+def with_area_properties(ls, scene: Scene):
+    """An area light's samples inherit its spread (spread.py) and visibility flags."""
+    src = ls.source
+    n = len(scene.area_position)
+    # (Arrays of another length: a scene edited after construction without them -> defaults.)
+    spread = scene.area_spread[src] if len(scene.area_spread) == n else np.full(len(src), np.pi)
+    if (spread < np.pi - 1e-6).any():
+        ls.spread_tan, ls.spread_norm = spread_parameters(spread)
+    if len(scene.area_flags) == n:
+        ls.flags = scene.area_flags[src].copy()
+    return ls
 
 
 def emissive_triangles(scene: Scene):
@@ -214,29 +306,134 @@ def world_lights(scene: Scene, count=2048, seed=0) -> LightSet | None:
     return directional_set(-dirs, e, np.full(count, -1))
 
 
-def sun_disc_lights(scene: Scene, samples=16, seed=0) -> LightSet | None:
-    """Suns as directional lights; a sun with angle > 0 becomes `samples` lights uniformly over
-    its disc (a cone of half-angle angle/2), each with 1/samples of the irradiance."""
+def sun_disc_counts(scene: Scene, sun, samples=16, spacing=0.0):
+    """Directional lights per sun of `sun`: 1 without an angle, else `samples` or, with
+    spacing > 0, the disc's solid-angle count (soft_counts) when that is larger."""
+    half = scene.light_angle[sun] / 2.0
+    return np.where(half > 0, soft_counts(cap_solid_angle(half), spacing, max(1, samples)), 1)
+
+
+def sun_disc_lights(scene: Scene, samples=16, seed=0, spacing=0.0) -> LightSet | None:
+    """Suns as directional lights; a sun with angle > 0 becomes k lights uniformly over its disc
+    (a cone of half-angle angle/2), each with 1/k of the irradiance (over the disc's mean
+    cosine): k = `samples`, or with spacing > 0 the disc's solid-angle count (soft_counts) when
+    that is larger."""
     sun = np.nonzero((scene.light_type == SUN) & (scene.light_color.max(axis=1) > 0))[0]
     if len(sun) == 0:
         return None
     rng = np.random.default_rng([seed, 404])
-    k = np.where(scene.light_angle[sun] > 0, max(1, samples), 1)
+    k = sun_disc_counts(scene, sun, samples, spacing)
     idx = np.repeat(sun, k)
     d = scene.light_direction[idx] / np.linalg.norm(scene.light_direction[idx], axis=1,
                                                     keepdims=True)
     half = scene.light_angle[idx] / 2.0
     xy = np.concatenate([r2_points(int(c), rng) for c in k])
-    cos_t = 1.0 - xy[:, 0] * (1.0 - np.cos(half))  # uniform in solid angle over the cap
+    # Concentric disc, then radius² -> 1 - cos: uniform in solid angle over the cap and as evenly
+    # spread across any shadow edge as the square's points (the polar map, cos from x and the
+    # azimuth from y, bunched their projections: 2.8% vs 0.9% off Cycles along a penumbra).
+    disc = _concentric_disc(xy)
+    rho2 = np.einsum("ij,ij->i", disc, disc)
+    cos_t = 1.0 - rho2 * (1.0 - np.cos(half))
     sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t**2))
-    phi = 2 * np.pi * xy[:, 1]
+    phi = np.arctan2(disc[:, 1], disc[:, 0])
     a = np.where(np.abs(d[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
     t1 = np.cross(d, a)
     t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
     t2 = np.cross(d, t1)
     travel = (cos_t[:, None] * d + (sin_t * np.cos(phi))[:, None] * t1
               + (sin_t * np.sin(phi))[:, None] * t2)
-    return directional_set(travel, scene.light_color[idx] / np.repeat(k, k)[:, None], idx)
+    # Cycles' sun strength is the irradiance on a surface facing the sun, the whole disc
+    # included: spread uniformly over the cap that surface gets E <cos> = E (1 + cos(half)) / 2,
+    # so each sample carries 1/<cos> more (measured: 0.43% too dark at 15° without it).
+    share = 2.0 / (1.0 + np.cos(half)) / np.repeat(k, k)
+    out = directional_set(travel, scene.light_color[idx] * share[:, None], idx)
+    return with_light_flags(out, scene)
+
+
+def with_light_flags(ls, scene: Scene):
+    """Samples of scene lights (suns, lights with a radius) inherit their visibility flags."""
+    if len(scene.light_flags) == len(scene.light_type):
+        ls.flags = scene.light_flags[ls.source].copy()
+    return ls
+
+
+# ---------------------------------------------------------------------------------- radius
+def ball_points(xyz):
+    """[0, 1)^3 -> points in the unit ball with density prop. to 1 / sqrt(1 - |x|²): the uniform
+    distribution on the 3-sphere in R^4 with one coordinate dropped. Dropping one more coordinate,
+    along *any* axis, leaves the uniform unit disc (Archimedes, one dimension up), so isotropic
+    point lights placed this way look like a uniform disc facing every viewer: Cycles' point and
+    spot light with a radius (an emitting disc that always faces the shading point, its default
+    'soft falloff'), at distances well above the radius. (u, a) give the disc seen along z
+    exactly as a stratified concentric-polar map, b the depth."""
+    u, a, b = xyz[:, 0], 2 * np.pi * xyz[:, 1], 2 * np.pi * xyz[:, 2]
+    r = np.sqrt(u)
+    return np.stack([r * np.cos(a), r * np.sin(a), np.sqrt(1.0 - u) * np.cos(b)], axis=1)
+
+
+def radius_counts(scene: Scene, idx, spacing, fixed=16):
+    """Samples for the point/spot lights idx with a radius: their disc's solid angle seen from
+    the nearest geometry (soft_counts, at least 1; spots at least SPOT_RADIUS_MIN_SAMPLES), or
+    `fixed` each when spacing <= 0."""
+    idx = np.asarray(idx, np.int64)
+    if not spacing > 0:
+        return np.full(len(idx), max(1, int(fixed)), np.int64)
+    radius = scene.light_radius[idx]
+    d = geometry_distance(scene, scene.light_position[idx])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        half = np.where(d > radius, np.arcsin(np.minimum(1.0, radius / d)), np.pi / 2)
+    k = soft_counts(cap_solid_angle(half), spacing, 1)
+    # A spot's radius also blurs its cone's edge, and the faint rim outside the cone is lit by
+    # the outermost samples only: with the 103 its solid angle asked for, a 0.3 m spot was 30%
+    # off Cycles on that rim (2.9% mean on 4x4 bins), with 256 1.9%, with 512 1.1%.
+    return np.where(scene.light_type[idx] == SPOT, np.maximum(k, SPOT_RADIUS_MIN_SAMPLES), k)
+
+
+def radius_light_indices(scene: Scene):
+    """The live point and spot lights with a radius > 0."""
+    live = scene.light_color.max(axis=1) > 0.0 if len(scene.light_color) else np.zeros(0, bool)
+    return np.nonzero(live & np.isin(scene.light_type, (POINT, SPOT))
+                      & (scene.light_radius > 0))[0]
+
+
+def radius_lights(scene: Scene, spacing=0.0, seed=0, fixed=16) -> LightSet | None:
+    """Point and spot lights with a radius as omni lights through the ball (ball_points), each
+    with 1/k of the intensity (the total matches Cycles: I = S / 4 pi either way). A spot's
+    samples keep its axis and cone: Cycles attenuates each sample by the direction from the
+    sampled point on the light, as each of these omni spots does. k from radius_counts."""
+    idx = radius_light_indices(scene)
+    if len(idx) == 0:
+        return None
+    k = radius_counts(scene, idx, spacing, fixed)
+    rng = np.random.default_rng([seed, 505])
+    rep = np.repeat(idx, k)
+    pts = np.concatenate([ball_points(r3_points(int(c), rng)) for c in k])
+    spot = scene.light_type[rep] == SPOT
+    return with_light_flags(LightSet(
+        "omni", scene.light_position[rep] + pts * scene.light_radius[rep, None],
+        np.where(spot[:, None], _unit_axes(scene.light_direction[rep]), 0.0),
+        scene.light_color[rep] / np.repeat(k, k)[:, None],
+        np.where(spot, scene.light_spot_cos_outer[rep], NO_CONE),
+        np.where(spot, scene.light_spot_blend_width[rep], 0.0), rep.astype(np.int64)), scene)
+
+
+def _unit_axes(direction):
+    """Spot axes as unit vectors (point lights' zero axes stay 0). The spot factor takes the
+    axis as given while the tree's cone bound normalises it: a core scene with a spot axis of
+    length 1.06 had a cluster bounded to 0 where its representative lit the pixel (11x too
+    bright there, found by benchmarks/soft_shadows.py)."""
+    n = np.linalg.norm(direction, axis=1, keepdims=True)
+    return np.where(n > 0, direction / np.where(n > 0, n, 1.0), 0.0)
+
+
+def hard_omni_lights(scene: Scene) -> LightSet | None:
+    """The point and spot lights without a radius (lightset.omni_lights, the others removed)."""
+    omni = omni_lights(scene)
+    if omni is None:
+        return None
+    omni.direction = _unit_axes(omni.direction)
+    hard = scene.light_radius[omni.source] <= 0
+    return omni if hard.all() else (omni.subset(np.nonzero(hard)[0]) if hard.any() else None)
 
 
 # ---------------------------------------------------------------------------------- all of it
@@ -249,17 +446,28 @@ def concat_sets(sets):
         return sets[0]
     cat = {f: np.concatenate([getattr(x, f) for x in sets])
            for f in ("position", "direction", "intensity", "cos_outer", "blend_width", "source")}
+    # Optional per-light arrays: a set without them has their neutral value.
+    for f, neutral in (("spread_tan", np.inf), ("spread_norm", 0.0), ("flags", 0)):
+        if any(getattr(x, f) is not None for x in sets):
+            cat[f] = np.concatenate([getattr(x, f) if getattr(x, f) is not None
+                                     else np.full(len(x), neutral) for x in sets])
+    if "flags" in cat:
+        cat["flags"] = cat["flags"].astype(np.int8)
     return LightSet(sets[0].kind, clamp2=sets[0].clamp2, **cat)
 
 
 def direct_light_sets(scene: Scene, settings) -> dict:
     """Every emitter of the scene as light sets by kind; kinds with nothing are left out."""
     seed = settings.seed
-    sets = {"omni": omni_lights(scene)}
+    spacing = np.radians(settings.soft_spacing)
+    sets = {"omni": concat_sets([
+        hard_omni_lights(scene),
+        radius_lights(scene, spacing, seed)])}
     sets["oriented"] = concat_sets([
-        area_lights(scene, settings.area_density, settings.area_min_samples, seed),
+        area_lights(scene, settings.area_density, settings.area_min_samples, seed, spacing),
         emissive_lights(scene, settings.emission_lights, seed)])
     sets["directional"] = concat_sets([
-        sun_disc_lights(scene, settings.sun_samples, seed),
+        sun_disc_lights(scene, settings.sun_samples, seed, spacing),
         world_lights(scene, settings.world_lights, seed)])
-    return {k: v for k, v in sets.items() if v is not None and len(v)}
+    # One set per kind and visibility class (visibility.py): "omni", "omni/noshadow", ...
+    return {name: ls for kind, v in sets.items() for name, ls in split_by_class(kind, v).items()}

@@ -8,9 +8,30 @@ deposits, with Russian roulette (survival prob. min(1, max albedo)). A VPL depos
 hit carries light that reflected k times before the shading point's own reflection: deposits
 1..B match Cycles' `max_bounces` = B for diffuse scenes.
 
-Exactly `count` VPLs are produced: particles are emitted in order and traced whole; the first
-`count` deposits in particle order are kept, and the flux is normalised by the number of particles
-that contributed them.
+Exactly `count` VPLs, unbiased whatever the order of the lights (issue 10):
+- Estimator. With M particles fixed in advance, the VPL set of all their deposits with the
+  particle flux divided by M is an unbiased estimate of the indirect light: it is the mean of M
+  independent particles, E[(1/M) sum_i X_i] = E[X], X_i all deposits of particle i. So every
+  traced particle is kept whole and the flux normalised by the particles traced (M), hits or not.
+- M is chosen by a pilot batch (<= 4096 particles) as count / (deposits per pilot particle),
+  so that the deposits D come to about `count`. The pilot's deposits are dropped: M depends on
+  them, and weighting them by 1/(pilot + M) would tie their weight to their own outcome.
+  M depends only on the pilot, which is independent of the main batch, so E[. | M] above holds.
+- What it replaces: particle i took the light at CDF position (i + u)/batch (light-list order),
+  and the first `count` deposits in particle order were kept, normalised by the particles up to
+  the last kept one. With more than one deposit per particle (max_bounces >= 2) the cut fell
+  in the middle of the batch, so only the lights early in the list kept their particles (two
+  equal rooms: room 0 had 0.75-1.0 of the flux at 2-4 bounces). Even in random order that
+  estimator is biased: the number of particles N is a stopping time of their deposit counts
+  (particles with many deposits end the batch sooner: E[(1/N) sum_{i<=N} X_i] != E[X]), and
+  the last particle's path is cut short.
+- Exactly `count` from D deposits (`_exactly`): systematic selection along the deposit order,
+  deposit floor((k + u) D / count) for k < count, u uniform. D >= count: each deposit is chosen
+  at most once with probability count/D and weighted D/count (Horvitz-Thompson: E[sum] = sum).
+  D < count: each is chosen floor or ceil(count/D) times and every copy carries its share
+  (a split: the sum is exact). Deposits are ordered by bounce and light-CDF position, so each
+  light and bounce keeps its share of the VPLs (to about one VPL).
+The random stream is fixed by the seed: same scene + seed -> same VPLs, bit for bit.
 
 The 1/d^2 of a VPL spikes where it lies close to the shading point (corners). The documented clamp:
 a VPL's falloff uses max(d^2, r^2) with r = clamp x scene diagonal (LightSet.clamp2); the energy
@@ -22,6 +43,7 @@ import numpy as np
 
 from .conversion import LUMINANCE, oriented_set
 from .raytracer import shadow_ray_offset
+from .spread import emission_directions
 from .surface import shading_points
 
 
@@ -70,7 +92,9 @@ def _emitters(light_sets, center, radius):
     """Per light: RGB power and a sampler of (origin, direction, weight) for particles."""
     out = []
     for name, ls in light_sets.items():
-        if len(ls) == 0:
+        # A light diffuse rays do not see lights no diffuse surface: nothing to bounce
+        # (visibility.py).
+        if len(ls) == 0 or not ls.diffuse:
             continue
         if ls.kind == "omni":
             power = ls.intensity * _spot_power_factor(ls.cos_outer, ls.blend_width)[:, None]
@@ -98,6 +122,10 @@ def _emit(ls, idx, xy, center, radius):
         mean = _spot_power_factor(ls.cos_outer[idx], ls.blend_width[idx]) / (4 * np.pi)
         return ls.position[idx], d, f / np.maximum(mean, 1e-300)
     if ls.kind == "oriented":
+        if ls.spread_tan is not None:  # area-light spread: directions inside its cone
+            d, wgt = emission_directions(ls.spread_tan[idx], ls.spread_norm[idx],
+                                         ls.direction[idx], xy, cosine_directions)
+            return ls.position[idx], d, wgt
         return ls.position[idx], cosine_directions(ls.direction[idx], xy), np.ones(k)
     d = ls.direction[idx]
     t1, t2 = _tangent_frame(d)
@@ -106,6 +134,88 @@ def _emit(ls, idx, xy, center, radius):
     o = (center - 2.0 * radius * d + (r * np.cos(phi))[:, None] * t1
          + (r * np.sin(phi))[:, None] * t2)
     return o, d.copy(), np.ones(k)
+
+
+def _trace_particles(scene, tracer, emitters, cdf, owners, local, power, total, n, max_bounces,
+                     rng, center, radius, stats):
+    """Traces n particles whole (stratified choice of light over the n); returns their deposits
+    (position, normal, unnormalised intensity: divide by the particles traced), in the order
+    bounce-major within the batch, light-CDF order within a bounce."""
+    pos_l, nrm_l, int_l = [], [], []
+    # Stratified choice of light: particle i of the batch at CDF position (i + u) / n. All n
+    # particles are kept, so the order of the lights does not matter (issue 10).
+    u = (np.arange(n) + rng.random(n)) / n
+    pick = np.minimum(np.searchsorted(cdf, u, side="right"), len(cdf) - 1)
+    origins = np.empty((n, 3))
+    dirs = np.empty((n, 3))
+    flux = np.empty((n, 3))
+    xy = rng.random((n, 2))
+    for k, (ls, _) in enumerate(emitters):
+        sel = np.nonzero(owners[pick] == k)[0]
+        if len(sel) == 0:
+            continue
+        o, d, wgt = _emit(ls, local[pick[sel]], xy[sel], center, radius)
+        origins[sel], dirs[sel] = o, d
+        # Unnormalised flux: power / probability of the light (divided by particles later).
+        p = power[pick[sel]]
+        flux[sel] = p * (total / np.maximum(p @ LUMINANCE, 1e-300))[:, None] * wgt[:, None]
+    # Oriented emitters sit on surfaces: start their particles just off them (the surface is
+    # unknown here: the floor is the whole geometry's magnitude, see shadow_ray_offset).
+    origins = origins + dirs * shadow_ray_offset(origins, tracer.magnitude)[:, None]
+    alive = np.ones(n, bool)
+    for _ in range(max_bounces):
+        idx = np.nonzero(alive)[0]
+        if len(idx) == 0:
+            break
+        prim, _, hu, hv = tracer.intersect(origins[idx], dirs[idx])
+        stats["vpl_rays"] += len(idx)
+        hit = prim >= 0
+        idx = idx[hit]
+        alive[:] = False
+        if len(idx) == 0:
+            break
+        sp = shading_points(scene, idx, prim[hit], hu[hit], hv[hit], origins[idx], dirs[idx])
+        kd = sp.kd
+        dep = kd.max(axis=1) > 0
+        # Each VPL sits a hair off its surface, on the side the particle came from (as emitter
+        # samples do, conversion.emissive_lights): the shadow ray to a VPL on the surface, from
+        # a receiver that sees the surface at a grazing angle, is shifted by the receiver's
+        # offset and so crosses the surface just before its end (measured: 99.98% of the rays
+        # from the Cornell box's ceiling to the VPLs on top of its light were blocked). 4x the
+        # VPL's own offset clears receivers whose offset (their triangle's magnitude) is up to
+        # 4x larger; beyond that the fix belongs in shadow_rays (aim from the moved origin).
+        lift = 4.0 * sp.ray_offset[dep][:, None] * sp.geo_normal[dep]
+        pos_l.append(sp.position[dep] + lift)
+        nrm_l.append(sp.normal[dep])
+        int_l.append(flux[idx[dep]] * kd[dep] / np.pi)
+        # Continue diffusely with Russian roulette on the albedo.
+        q = np.minimum(1.0, kd.max(axis=1))
+        go = (rng.random(len(idx)) < q) & dep
+        cont = idx[go]
+        flux[cont] *= kd[go] / q[go][:, None]
+        origins[cont] = sp.position[go] + sp.geo_normal[go] * sp.ray_offset[go][:, None]
+        dirs[cont] = cosine_directions(sp.normal[go], rng.random((len(cont), 2)))
+        # A diffuse direction below the geometric surface (shading-normal tilt) is lost.
+        below = np.einsum("ij,ij->i", dirs[cont], sp.geo_normal[go]) <= 0
+        alive[cont[~below]] = True
+    if not pos_l:
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3))
+    return np.concatenate(pos_l), np.concatenate(nrm_l), np.concatenate(int_l)
+
+
+def _exactly(count, pos, nrm, inten, u):
+    """`count` VPLs from D deposits with the same expected sum (and, when D <= count, the same
+    sum exactly). Systematic selection along the deposit order: deposit floor((k + u) D / count)
+    for k < count. D >= count: each deposit is chosen at most once, with probability count / D,
+    and weighted D / count (Horvitz-Thompson). D < count: every deposit is chosen floor or
+    ceil(count / D) times and each copy carries 1 / (its copies) of it (a split)."""
+    d = len(pos)
+    sel = np.minimum(((np.arange(count) + u) * (d / count)).astype(np.int64), d - 1)
+    if d >= count:
+        w = np.full(count, d / count)
+    else:
+        w = 1.0 / np.bincount(sel, minlength=d)[sel]
+    return pos[sel], nrm[sel], inten[sel] * w[:, None]
 
 
 def trace_vpls(scene, light_sets, tracer, count=100_000, max_bounces=2, clamp=0.02, seed=0):
@@ -129,94 +239,75 @@ def trace_vpls(scene, light_sets, tracer, count=100_000, max_bounces=2, clamp=0.
     local = np.concatenate([np.arange(len(ls)) for ls, _ in emitters])
     power = np.concatenate([p for _, p in emitters])
     rng = np.random.default_rng([seed, 505])
-    pos_l, nrm_l, int_l, pid_l = [], [], [], []
-    emitted, kept = 0, 0
-    batch = count
-    while kept < count and emitted < 50 * count:
-        # Stratified choice of light: particle i of the batch at CDF position (i + u) / batch.
-        u = (np.arange(batch) + rng.random(batch)) / batch
-        pick = np.minimum(np.searchsorted(cdf, u, side="right"), len(cdf) - 1)
-        origins = np.empty((batch, 3))
-        dirs = np.empty((batch, 3))
-        flux = np.empty((batch, 3))
-        xy = rng.random((batch, 2))
-        for k, (ls, _) in enumerate(emitters):
-            sel = np.nonzero(owners[pick] == k)[0]
-            if len(sel) == 0:
-                continue
-            li = local[pick[sel]]
-            o, d, wgt = _emit(ls, li, xy[sel], center, radius)
-            origins[sel], dirs[sel] = o, d
-            # Unnormalised flux: power / probability of the light (divided by particles later).
-            p = power[pick[sel]]
-            flux[sel] = p * (total / np.maximum(p @ LUMINANCE, 1e-300))[:, None] * wgt[:, None]
-        pid = emitted + np.arange(batch)
-        # Oriented emitters sit on surfaces: start their particles just off them (the surface is
-        # unknown here: the floor is the whole geometry's magnitude, see shadow_ray_offset).
-        origins = origins + dirs * shadow_ray_offset(origins, tracer.magnitude)[:, None]
-        alive = np.ones(batch, bool)
-        for bounce in range(max_bounces):
-            idx = np.nonzero(alive)[0]
-            if len(idx) == 0:
-                break
-            prim, _, hu, hv = tracer.intersect(origins[idx], dirs[idx])
-            stats["vpl_rays"] += len(idx)
-            hit = prim >= 0
-            idx = idx[hit]
-            alive[:] = False
-            if len(idx) == 0:
-                break
-            sp = shading_points(scene, idx, prim[hit], hu[hit], hv[hit], origins[idx], dirs[idx])
-            kd = sp.kd
-            dep = kd.max(axis=1) > 0
-            pos_l.append(sp.position[dep])
-            nrm_l.append(sp.normal[dep])
-            int_l.append(flux[idx[dep]] * kd[dep] / np.pi)
-            pid_l.append(pid[idx[dep]] * (max_bounces + 1) + bounce)
-            # Continue diffusely with Russian roulette on the albedo.
-            q = np.minimum(1.0, kd.max(axis=1))
-            go = rng.random(len(idx)) < q
-            cont = idx[go & dep]
-            flux[cont] *= (kd[go & dep] / q[go & dep][:, None])
-            origins[cont] = sp.position[go & dep] + sp.geo_normal[go & dep] * \
-                sp.ray_offset[go & dep][:, None]
-            dirs[cont] = cosine_directions(sp.normal[go & dep], rng.random((len(cont), 2)))
-            # A diffuse direction below the geometric surface (shading-normal tilt) is lost.
-            below = np.einsum("ij,ij->i", dirs[cont], sp.geo_normal[go & dep]) <= 0
-            alive[cont[~below]] = True
-        emitted += batch
-        kept = sum(len(p) for p in pos_l)
-        # At most 4 x count a batch: when (almost) no particle hits anything (geometry that rays
-        # never hit, e.g. only zero-area triangles), kept ~ 0 made this emitted x count = 1e10
-        # particles (an 89 GiB allocation, measured); the 50 x count budget still ends the loop.
-        batch = min(max(1024, int(1.2 * (count - kept) * emitted / max(kept, 1))), 4 * count)
-    if kept == 0:
+    args = (scene, tracer, emitters, cdf, owners, local, power, total)
+    # Pilot: the deposits per particle, to size the batch. Its deposits are not used (using them
+    # would tie the batch size to their flux: see the module docstring).
+    pilot = int(min(max(256, count // 16), 4096))
+    d0 = len(_trace_particles(*args, pilot, max_bounces, rng, center, radius, stats)[0])
+    # Particles for `count` deposits on average (at most 50 x count, the budget for scenes whose
+    # particles almost never hit), traced in chunks of at most 4 x count (memory).
+    particles = int(min(np.ceil(count * pilot / max(d0, 0.5)), 50 * count))
+    chunk = max(4 * count, 65536)
+    parts = [_trace_particles(*args, min(chunk, particles - s), max_bounces, rng, center,
+                              radius, stats) for s in range(0, particles, chunk)]
+    pos, nrm, inten = (np.concatenate([p[k] for p in parts]) for k in range(3))
+    if len(pos) == 0:
         return None, stats
-    order = np.argsort(np.concatenate(pid_l), kind="stable")[:count]
-    keys = np.concatenate(pid_l)[order]
-    particles = int(keys[-1] // (max_bounces + 1)) + 1  # particles that contributed
-    pos = np.concatenate(pos_l)[order]
-    nrm = np.concatenate(nrm_l)[order]
-    inten = np.concatenate(int_l)[order] / particles
+    deposits = len(pos)
+    pos, nrm, inten = _exactly(count, pos, nrm, inten / particles, rng.random())
     vpls = oriented_set(pos, nrm, inten, np.full(len(pos), -1))
     vpls.clamp2 = (clamp * diag) ** 2
-    stats.update(vpls=len(pos), particles=particles, clamp_distance=clamp * diag)
+    stats.update(vpls=len(pos), particles=particles, vpl_deposits=deposits,
+                 clamp_distance=clamp * diag)
     return vpls, stats
+
+
+def _near_pairs(points, vpls, per_batch=1 << 20):
+    """(VPL index, point index) of the pairs closer than the clamp radius, VPLs in blocks."""
+    n = len(points)
+    step = max(1, per_batch // max(n, 1))
+    li, pi = [], []
+    for s in range(0, len(vpls), step):
+        d = vpls.position[s:s + step, None, :] - points[None, :, :]
+        l, p = np.nonzero(np.einsum("cnk,cnk->cn", d, d) < vpls.clamp2)
+        li.append(l + s)
+        pi.append(p)
+    return np.concatenate(li), np.concatenate(pi)
 
 
 def clamp_loss(points, vpls, tracer, seed=0, samples=32):
     """Fraction of the indirect light the VPL clamp removes, estimated with the exact sum over all
     VPLs (with visibility) at `samples` random shading points: (unclamped - clamped) / unclamped.
+
+    The clamp changes only the pairs closer than its radius (0.28% of them in the Cornell box,
+    issue 11), and a pair's visibility does not depend on the clamp: so the clamped sum is traced
+    once over every pair, and unclamped = clamped + the difference over the near pairs, which are
+    traced once more (it used to trace every pair twice: same figure, about half the rays).
     """
     from .exact import exact_direct
+    from .raytracer import shadow_rays
+    from .shading import bsdf_cos
 
     if vpls.clamp2 <= 0 or len(points) == 0:
         return 0.0
     rng = np.random.default_rng([seed, 606])
     sub = points.take(rng.choice(len(points), min(samples, len(points)), replace=False))
     clamped, _ = exact_direct(sub, {"vpl": vpls}, tracer)
-    free = vpls.subset(np.arange(len(vpls)))
-    free.clamp2 = 0.0
-    unclamped, _ = exact_direct(sub, {"vpl": free}, tracer)
-    a, b = float((unclamped @ LUMINANCE).sum()), float((clamped @ LUMINANCE).sum())
-    return (a - b) / a if a > 0 else 0.0
+    b = float((clamped @ LUMINANCE).sum())
+    li, pi = _near_pairs(sub.position, vpls)
+    extra = 0.0
+    if len(li):
+        free = vpls.subset(np.arange(len(vpls)))
+        free.clamp2 = 0.0
+        pos = sub.position[pi]
+        rad_free, wi, dist = free.incident(li, pos)
+        rad_clamped, _, _ = vpls.incident(li, pos)
+        f = bsdf_cos(sub.kd[pi], sub.ks[pi], sub.exponent[pi], sub.normal[pi], sub.refl[pi], wi)
+        diff = (rad_free - rad_clamped) * f
+        live = np.nonzero((rad_free * f).max(axis=-1) > 0.0)[0]  # the pairs exact_direct traces
+        origins, dists = shadow_rays(pos[live], sub.geo_normal[pi[live]], wi[live], dist[live],
+                                     sub.ray_offset[pi[live]])
+        visible = ~tracer.occluded(origins, wi[live], dists)
+        extra = float((diff[live[visible]] @ LUMINANCE).sum())
+    a = b + extra
+    return extra / a if a > 0 else 0.0

@@ -28,11 +28,12 @@ def _stats(s, **kw):
 
 
 def test_area_light_counts_and_power():
+    # The density counts alone (soft_spacing 0: no solid-angle count; see test_soft_lights.py).
     s = with_area(mesh_scene([quad((0, 0, 0), 6.0)], []))
-    assert _stats(s, indirect=False, area_density=64, area_min_samples=16)["lights"] == \
-        {"oriented": 32}  # 0.5 m² x 64
-    assert _stats(s, indirect=False, area_density=1, area_min_samples=16)["lights"] == \
-        {"oriented": 16}
+    assert _stats(s, indirect=False, area_density=64, area_min_samples=16,
+                  soft_spacing=0)["lights"] == {"oriented": 32}  # 0.5 m² x 64
+    assert _stats(s, indirect=False, area_density=1, area_min_samples=16,
+                  soft_spacing=0)["lights"] == {"oriented": 16}
     s.area_samples[:] = 7  # the per-light override wins
     assert _stats(s, indirect=False)["lights"] == {"oriented": 7}
     for shape, area in ((RECTANGLE, 0.5), (ELLIPSE, 0.5 * np.pi / 4)):
@@ -89,7 +90,9 @@ def test_sun_with_angle_is_spread_over_its_disc():
     s.light_angle = np.array([np.radians(10.0)])
     ls = conversion.sun_disc_lights(s, samples=16)
     assert len(ls) == 16
-    np.testing.assert_allclose(ls.intensity.sum(axis=0), 3.0)
+    # Cycles' strength is the irradiance on a surface facing the sun, whole disc included.
+    np.testing.assert_allclose((ls.intensity * -ls.direction[:, 2:]).sum(axis=0), 3.0,
+                               rtol=1e-3)
     cos = -ls.direction[:, 2]
     assert np.all(cos >= np.cos(np.radians(5.0)) - 1e-12) and cos.min() < 0.9999
 
