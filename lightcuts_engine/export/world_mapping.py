@@ -44,6 +44,12 @@ def axis_angle(axis, angle):
                      [t * x * z - s * y, t * y * z + s * x, t * z * z + c]])
 
 
+def _apply(mat, v):
+    """v @ mat.T for v (n, 3), column by column: NumPy's matmul with a 3-wide inner dimension
+    runs ~1.4 us per row here (2.9 s for a 2K map), the columns take milliseconds."""
+    return v[:, :1] * mat[:, 0] + v[:, 1:2] * mat[:, 1] + v[:, 2:3] * mat[:, 2]
+
+
 def _safe_div(a, b):
     b = np.asarray(b, np.float64)
     return np.where(b != 0, a / np.where(b != 0, b, 1.0), 0.0)
@@ -64,12 +70,12 @@ def _mapping(node, v, what):
     scale = _const(node, "Scale", what)
     kind = node.vector_type
     if kind == "POINT":
-        return (v * scale) @ rot.T + loc
+        return _apply(rot, v * scale) + loc
     if kind == "TEXTURE":
-        return _safe_div((v - loc) @ rot, scale)
+        return _safe_div(_apply(rot.T, v - loc), scale)
     if kind == "VECTOR":
-        return (v * scale) @ rot.T
-    out = _safe_div(v, scale) @ rot.T  # NORMAL
+        return _apply(rot, v * scale)
+    out = _apply(rot, _safe_div(v, scale))  # NORMAL
     n = np.linalg.norm(out, axis=-1, keepdims=True)
     return np.where(n > 0, out / np.where(n > 0, n, 1.0), 0.0)
 
@@ -81,14 +87,14 @@ def _vector_rotate(node, v, what):
         rot = euler_xyz(_const(node, "Rotation", what))
         if node.invert:
             rot = rot.T
-        return (v - center) @ rot.T + center
+        return _apply(rot, v - center) + center
     axis = {"X_AXIS": (1.0, 0, 0), "Y_AXIS": (0, 1.0, 0), "Z_AXIS": (0, 0, 1.0)}.get(kind)
     axis = np.array(axis if axis is not None else _const(node, "Axis", what), np.float64)
     angle = float(_const(node, "Angle", what)) * (-1.0 if node.invert else 1.0)
     length = np.linalg.norm(axis)
     if length == 0:
         return v
-    return (v - center) @ axis_angle(axis / length, angle).T + center
+    return _apply(axis_angle(axis / length, angle), v - center) + center
 
 
 def vector_chain(socket, what, implicit=True):
@@ -152,9 +158,14 @@ def _resample_rows(image, lookup, nearest, r0, r1):
         yi = np.clip(np.floor(y + 0.5).astype(np.int64), 0, h - 1)
         return image[yi, xi].reshape(r1 - r0, w, -1)
     x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
-    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    fx, fy = (x - x0).astype(np.float32), (y - y0).astype(np.float32)
     xa, xb = x0 % w, (x0 + 1) % w
-    ya, yb = np.clip(y0, 0, h - 1), np.clip(y0 + 1, 0, h - 1)
-    out = ((image[ya, xa] * (1 - fx) + image[ya, xb] * fx) * (1 - fy)
-           + (image[yb, xa] * (1 - fx) + image[yb, xb] * fx) * fy)
+    ya, yb = np.clip(y0, 0, h - 1) * w, np.clip(y0 + 1, 0, h - 1) * w
+    flat = image.reshape(h * w, -1)
+    out = np.empty((len(x), flat.shape[1]), np.float32)
+    for ch in range(flat.shape[1]):  # np.take on one contiguous channel: the cheap gather
+        col = np.ascontiguousarray(flat[:, ch])
+        top = np.take(col, ya + xa) * (1 - fx) + np.take(col, ya + xb) * fx
+        bot = np.take(col, yb + xa) * (1 - fx) + np.take(col, yb + xb) * fx
+        out[:, ch] = top * (1 - fy) + bot * fy
     return out.reshape(r1 - r0, w, -1)
