@@ -59,6 +59,7 @@ RANGES = {
     "emission_lights": (0, 10_000_000),
     "world_lights": (0, 10_000_000),
     "sun_samples": (0, 1 << 16),
+    "soft_spacing": (0.0, 90.0),  # degrees
     "max_bounces": (0, 64),
     "vpl_count": (0, 10_000_000),
     "vpl_clamp": (0.0, 1.0),
@@ -80,7 +81,10 @@ class RenderSettings:
     area_min_samples: int = 16  # ... but at least this many per light (per-light override wins)
     emission_lights: int = 4096  # oriented lights on emissive meshes (two per sample point)
     world_lights: int = 2048  # directional lights for a world that emits
-    sun_samples: int = 16  # directional lights over the disc of a sun with angle > 0
+    sun_samples: int = 16  # directional lights over the disc of a sun with angle > 0, at least
+    # Soft lights (sun discs, area lights, point/spot radius): one sample per soft_spacing² (degrees)
+    # of the light's solid angle seen from the nearest geometry (0: fixed counts).
+    soft_spacing: float = 1.0
     # Indirect light (vpl.py)
     indirect: bool = True
     max_bounces: int = 2
@@ -121,7 +125,7 @@ class RenderSettings:
                      "max_bounces", "vpl_count"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, not {getattr(self, name)}")
-        for name in ("area_density", "vpl_clamp"):
+        for name in ("area_density", "vpl_clamp", "soft_spacing"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, not {v}")

@@ -19,6 +19,10 @@ POINT, SPOT, SUN = 0, 1, 2
 LIGHT_TYPE_NAMES = {POINT: "point", SPOT: "spot", SUN: "sun"}
 # Area-light shapes as stored in `Scene.area_shape`.
 RECTANGLE, ELLIPSE = 0, 1
+# Per-light flags (`Scene.light_flags`, `Scene.area_flags`), bits set where a light departs from
+# Cycles' defaults: no shadow rays (Cast Shadow off), not seen by diffuse / glossy reflection
+# (the object's ray visibility). 0 = an ordinary light. See core/visibility.py.
+NO_SHADOW, NO_DIFFUSE, NO_GLOSSY = 1, 2, 4
 
 FORMAT_VERSION = 1
 
@@ -90,6 +94,11 @@ SCHEMA = {
     "light_spot_blend_width": Member(shape=("L",), **dict(_F, lo=0.0, hi=2.0), **_LIGHT),
     "light_angle": Member(shape=("L",), **dict(_F, lo=0.0, hi=4 * np.pi), **_LIGHT,
                           empty_ok=True),
+    # Point/spot radius (shadow_soft_size), m; older files: none (radius 0).
+    "light_radius": Member(shape=("L",), **dict(_F, lo=0.0, hi=POS_MAX), **_LIGHT,
+                           empty_ok=True),
+    # Cast Shadow / ray visibility bits (NO_SHADOW | NO_DIFFUSE | NO_GLOSSY); older files: none.
+    "light_flags": Member("i", ("L",), lo=0, hi=7, **_LIGHT, empty_ok=True),
     "light_names": Member(shape=("L",), **_NAMES),
     "area_position": Member(shape=("A", 3), **_POS, **_AREA),
     "area_u": Member(shape=("A", 3), **_POS, **_AREA),
@@ -100,6 +109,10 @@ SCHEMA = {
     # a warning) and the memory estimate (budget.py) counts the capped value.
     "area_samples": Member("i", ("A",), lo=0, hi=2**31 - 1, **_AREA),
     "area_radiance": Member(shape=("A", 3), **_RAD, **_AREA),
+    # Full spread angle (core/spread.py renders < 1 degree as 1 degree); older files: 180.
+    "area_spread": Member(shape=("A",), **dict(_F, lo=0.0, hi=np.pi + 1e-6), **_AREA,
+                          empty_ok=True),
+    "area_flags": Member("i", ("A",), lo=0, hi=7, **_AREA, empty_ok=True),
     "area_names": Member(shape=("A",), **_NAMES),
     "camera_to_world": Member(shape=(4, 4), **_POS),
     "camera_ortho": Member("b", ()),
@@ -123,17 +136,18 @@ def _accepts(member: Member, dtype: np.dtype) -> bool:
     return kind == member.kind and not (kind == "U" and dtype.itemsize > 4 * NAME_MAX)
 
 
-def check_layout(layout: dict, where: str = "scene") -> dict:
+def check_layout(layout: dict, where: str | None = None) -> dict:
     """Check dtype kinds and shapes of {name: (dtype, shape)} against SCHEMA, binding symbolic
     dims. Returns the dims. Raises a one-line ValueError. Reads no array data, so Scene.load
     runs it on the .npy headers before allocating anything."""
     dims = {}
+    pre = f"{where}: " if where else ""
     for name, member in SCHEMA.items():
         if name not in layout:
             continue
         dtype, shape = layout[name]
         if not _accepts(member, dtype):
-            raise ValueError(f"{where}: '{name}' must be {_KIND_NAMES[member.kind]}, not "
+            raise ValueError(f"{pre}'{name}' must be {_KIND_NAMES[member.kind]}, not "
                              f"{dtype.str}")
         want = member.shape
         if member.empty_ok and len(shape) >= 1 and shape[0] == 0 and len(want) >= 1:
@@ -150,7 +164,7 @@ def check_layout(layout: dict, where: str = "scene") -> dict:
             bound = ", ".join(f"{d} = {dims[d]}" for d in want if isinstance(d, str) and d in dims)
             pattern = "(" + ", ".join(str(d) for d in member.shape) + ("," if len(member.shape)
                                                                        == 1 else "") + ")"
-            raise ValueError(f"{where}: '{name}' has shape {tuple(shape)}, expected {pattern}"
+            raise ValueError(f"{pre}'{name}' has shape {tuple(shape)}, expected {pattern}"
                              + (f" with {bound}" if bound else ""))
     return dims
 
@@ -184,6 +198,8 @@ class Scene:
     light_spot_cos_outer: np.ndarray = _f64(0)  # cos(spot_size / 2)
     light_spot_blend_width: np.ndarray = _f64(0)  # spot_blend * (1 - cos_outer)
     light_angle: np.ndarray = _f64(0)  # sun: angular diameter in radians (others: 0)
+    light_radius: np.ndarray = _f64(0)  # point/spot: radius of the emitting sphere, m (0: a point)
+    light_flags: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # NO_* bits
     light_names: np.ndarray = field(default_factory=lambda: np.zeros(0, "U64"))
 
     # --- area lights (one-sided, emitting along area_normal) ---
@@ -194,6 +210,9 @@ class Scene:
     area_shape: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))
     area_radiance: np.ndarray = _f64(0, 3)  # W/(m² sr), RGB
     area_samples: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))  # 0: auto
+    # Full spread angle in radians (Cycles' `spread`; pi: an ordinary cosine emitter).
+    area_spread: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    area_flags: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # NO_* bits
     area_names: np.ndarray = field(default_factory=lambda: np.zeros(0, "U64"))
 
     # --- camera ---
@@ -250,14 +269,26 @@ class Scene:
             raise ValueError(f"object '{name}': normal is not finite (NaN or inf)")
         if len(self.light_angle) != len(self.light_type):
             self.light_angle = np.zeros(len(self.light_type))
+        # Fields added later default to "as before" (scenes saved without them, older callers).
+        if len(self.light_radius) != len(self.light_type):
+            self.light_radius = np.zeros(len(self.light_type))
+        if len(self.light_flags) != len(self.light_type):
+            self.light_flags = np.zeros(len(self.light_type), np.int8)
+        if len(self.area_flags) != len(self.area_position):
+            self.area_flags = np.zeros(len(self.area_position), np.int8)
+        if len(self.area_spread) != len(self.area_position):
+            self.area_spread = np.full(len(self.area_position), np.pi)
         self._check_rows("light", self.light_names, "light_", (
             "light_position", "light_direction", "light_color", "light_spot_cos_outer",
-            "light_spot_blend_width", "light_angle"))
+            "light_spot_blend_width", "light_angle", "light_radius"))
+        if (self.light_radius < 0).any():
+            i = int(np.argmax(self.light_radius < 0))
+            raise ValueError(f"light '{self.light_names[i]}': negative radius")
         if (self.light_color < 0).any():
             i = int(np.argmax((self.light_color < 0).any(axis=1)))
             raise ValueError(f"light '{self._name(self.light_names, i)}': negative power")
         self._check_rows("light", self.area_names, "area_", (
-            "area_position", "area_u", "area_v", "area_normal", "area_radiance"))
+            "area_position", "area_u", "area_v", "area_normal", "area_radiance", "area_spread"))
         # Axes that must exist (found by the extremes suite): a zero sun direction was normalised
         # to 0/0 = NaN and the light tree refused it mid-render; a zero spot axis or area normal
         # carries no direction at all (a zero normal made NaN particle directions).

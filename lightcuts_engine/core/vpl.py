@@ -43,6 +43,7 @@ import numpy as np
 
 from .conversion import LUMINANCE, oriented_set
 from .raytracer import shadow_ray_offset
+from .spread import emission_directions
 from .surface import shading_points
 
 
@@ -91,7 +92,9 @@ def _emitters(light_sets, center, radius):
     """Per light: RGB power and a sampler of (origin, direction, weight) for particles."""
     out = []
     for name, ls in light_sets.items():
-        if len(ls) == 0:
+        # A light diffuse rays do not see lights no diffuse surface: nothing to bounce
+        # (visibility.py).
+        if len(ls) == 0 or not ls.diffuse:
             continue
         if ls.kind == "omni":
             power = ls.intensity * _spot_power_factor(ls.cos_outer, ls.blend_width)[:, None]
@@ -119,6 +122,10 @@ def _emit(ls, idx, xy, center, radius):
         mean = _spot_power_factor(ls.cos_outer[idx], ls.blend_width[idx]) / (4 * np.pi)
         return ls.position[idx], d, f / np.maximum(mean, 1e-300)
     if ls.kind == "oriented":
+        if ls.spread_tan is not None:  # area-light spread: directions inside its cone
+            d, wgt = emission_directions(ls.spread_tan[idx], ls.spread_norm[idx],
+                                         ls.direction[idx], xy, cosine_directions)
+            return ls.position[idx], d, wgt
         return ls.position[idx], cosine_directions(ls.direction[idx], xy), np.ones(k)
     d = ls.direction[idx]
     t1, t2 = _tangent_frame(d)
@@ -170,7 +177,15 @@ def _trace_particles(scene, tracer, emitters, cdf, owners, local, power, total, 
         sp = shading_points(scene, idx, prim[hit], hu[hit], hv[hit], origins[idx], dirs[idx])
         kd = sp.kd
         dep = kd.max(axis=1) > 0
-        pos_l.append(sp.position[dep])
+        # Each VPL sits a hair off its surface, on the side the particle came from (as emitter
+        # samples do, conversion.emissive_lights): the shadow ray to a VPL on the surface, from
+        # a receiver that sees the surface at a grazing angle, is shifted by the receiver's
+        # offset and so crosses the surface just before its end (measured: 99.98% of the rays
+        # from the Cornell box's ceiling to the VPLs on top of its light were blocked). 4x the
+        # VPL's own offset clears receivers whose offset (their triangle's magnitude) is up to
+        # 4x larger; beyond that the fix belongs in shadow_rays (aim from the moved origin).
+        lift = 4.0 * sp.ray_offset[dep][:, None] * sp.geo_normal[dep]
+        pos_l.append(sp.position[dep] + lift)
         nrm_l.append(sp.normal[dep])
         int_l.append(flux[idx[dep]] * kd[dep] / np.pi)
         # Continue diffusely with Russian roulette on the albedo.
