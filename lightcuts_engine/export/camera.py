@@ -15,15 +15,25 @@ def render_size(render):
 
 
 def crop_region(render, width, height):
-    """(x0, y0, x1, y1) of a border render, Blender pixel coordinates (y from the bottom)."""
+    """(x0, y0, x1, y1) of a border render, Blender pixel coordinates (y from the bottom).
+
+    Blender's own rounding: it multiplies the border (stored as float32) by the pixel size in
+    float32 arithmetic and truncates (`disprect.xmin = rd->border.xmin * winx`). Doing the same
+    product in float64 gave 0.7 x 160 = 111.99999809 -> 111 where Blender has 112.0f -> 112, and
+    the engine then refused the region Blender handed it (tests/blender/test_border.py sweeps
+    rectangles x resolutions x percentages against the region Blender gives the engine).
+    """
     if not render.use_border:
         return 0, 0, width, height
-    x0 = int(render.border_min_x * width)
-    x1 = int(render.border_max_x * width)
-    y0 = int(render.border_min_y * height)
-    y1 = int(render.border_max_y * height)
-    x1, y1 = max(x1, x0 + 1), max(y1, y0 + 1)
-    return x0, y0, min(x1, width), min(y1, height)
+    f32 = np.float32
+    x0, x1, y0, y1 = (int(f32(b) * f32(n)) for b, n in (
+        (render.border_min_x, width), (render.border_max_x, width),
+        (render.border_min_y, height), (render.border_max_y, height)))
+    if x1 - x0 < 1 or y1 - y0 < 1:
+        # Blender refuses such a render itself ("Image too small"); say it the same way.
+        raise CameraError(f"render border is {max(x1 - x0, 0)}x{max(y1 - y0, 0)} pixels "
+                          f"of {width}x{height}: image too small")
+    return x0, y0, x1, y1
 
 
 def image_plane(cam, width, height, aspect_x=1.0, aspect_y=1.0):
@@ -61,12 +71,28 @@ def export_camera(scene, depsgraph, resolution=None):
         warnings.append(f"camera '{cam_obj.name}': panoramic cameras are not supported, "
                         "rendered as perspective")
     render = scene.render
+    # Ignored, so said: a pinhole camera at one instant.
+    if getattr(cam, "dof", None) is not None and cam.dof.use_dof:
+        warnings.append(f"camera '{cam_obj.name}': depth of field is not supported, "
+                        "rendered in focus")
+    if render.use_motion_blur:
+        warnings.append("motion blur is not supported, rendered at the frame's instant")
     width, height = resolution or render_size(render)
     if width < 1 or height < 1:
         raise CameraError(f"resolution {width}x{height} is empty")
     m = np.array(cam_obj.matrix_world, np.float64)
-    # Strip scale (Blender cameras ignore it) so the rotation is orthonormal.
-    m[:3, :3] /= np.linalg.norm(m[:3, :3], axis=0, keepdims=True)
+    # Strip scale (Blender cameras ignore it) so the rotation is orthonormal. An axis scaled to
+    # 0 has no direction left to recover: 0/0 gave a NaN matrix (or a flat image), so refuse.
+    if not np.isfinite(m).all():
+        raise CameraError(f"camera '{cam_obj.name}': its transform is not finite (NaN or inf)")
+    scale = np.linalg.norm(m[:3, :3], axis=0)
+    if not (scale > 0).all():
+        raise CameraError(f"camera '{cam_obj.name}' is scaled to zero (scale "
+                          f"{', '.join(f'{v:g}' for v in scale)}): it sees no image")
+    m[:3, :3] /= scale
+    if cam.type == "ORTHO" and not cam.ortho_scale > 0:
+        raise CameraError(f"camera '{cam_obj.name}': orthographic scale is 0, "
+                          "the image would be a single point")
     if cam.clip_start <= 0 or cam.clip_end <= cam.clip_start:
         raise CameraError(f"camera '{cam_obj.name}': clip start must be > 0 and < clip end")
     fields = dict(
