@@ -18,7 +18,6 @@ from .test_lightcuts import many_light_scene
 from .test_conversion import with_area
 from .test_spread import spread_scene
 from .test_visibility import scene as visibility_scene
-from .test_vpl import _two_rooms
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -97,7 +96,9 @@ CASES = {
     "area/radius/sun disc": (_soft, dict(indirect=False)),
     "spread area lights": (spread_scene, dict(indirect=False, area_density=200.0)),
     "world (directional)": (_world, dict(indirect=False, world_lights=256)),
-    "VPLs with clamp": (_two_rooms, dict(indirect=True, vpl_count=2000, vpl_clamp=0.3)),
+    # An open scene: the camera sees surfaces within the clamp radius of unoccluded VPLs.
+    "VPLs with clamp": (lambda: many_light_scene(100, kinds=("point",), res=(24, 18)),
+                        dict(indirect=True, vpl_count=3000, vpl_clamp=0.05)),
     "visibility classes": (_visibility_classes, dict(indirect=False)),
 }
 
