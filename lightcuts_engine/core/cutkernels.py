@@ -82,12 +82,17 @@ def _cos_bound(ax, ay, az, l0, l1, l2, h0, h1, h2):
     m1 = _mx(abs(l1), abs(h1))
     m2 = _mx(abs(l2), abs(h2))
     big = _mx(_mx(m0, m1), m2)
-    if not (math.isfinite(big) and big > 0.0):
-        big = 1.0
-    e = math.frexp(big)[1]
-    s = math.ldexp(1.0, -e)
-    l0, l1, l2, h0, h1, h2 = l0 * s, l1 * s, l2 * s, h0 * s, h1 * s, h2 * s
-    m0, m1, m2 = m0 * s, m1 * s, m2 * s
+    # bounds.cos_bound rescales the box by a power of two so no square over- or underflows.
+    # Scaling by a power of two is exact and commutes with every operation below, so inside
+    # [2^-100, 2^100] (no square can leave the normal range) it changes no bit: skip the libm
+    # calls there.
+    if not (big >= 7.888609052210118e-31 and big <= 1.2676506002282294e30):
+        if not (math.isfinite(big) and big > 0.0):
+            big = 1.0
+        e = math.frexp(big)[1]
+        s = math.ldexp(1.0, -e)
+        l0, l1, l2, h0, h1, h2 = l0 * s, l1 * s, l2 * s, h0 * s, h1 * s, h2 * s
+        m0, m1, m2 = m0 * s, m1 * s, m2 * s
     u0, u1, u2 = t10 * l0, t11 * l1, t12 * l2
     v0, v1, v2 = t10 * h0, t11 * h1, t12 * h2
     x_lo = _mn(u0, v0) + _mn(u1, v1) + _mn(u2, v2)
@@ -199,6 +204,9 @@ def _bounds(nodes, pts, out, node_f, node_i, set_f, pt_f):
                     g = _mn(g, 1.0 / set_f[s, 1])
             rl0, rl1, rl2 = lo0 - p0, lo1 - p1, lo2 - p2
             rh0, rh1, rh2 = hi0 - p0, hi1 - p1, hi2 - p2
+        if g == 0.0:  # g * (material bound) is 0 whatever the material: skip its bound
+            out[k] = 0.0
+            continue
         dif = set_f[s, 3] != 0.0
         glo = set_f[s, 4] != 0.0
         kd0 = pt_f[pi, 12] if dif else 0.0
@@ -265,7 +273,9 @@ def _contrib(lights, pts, rows, u, vis, ray_o, ray_d, ray_t, ray_row, n_rays,
         cos_n = _mx(pt_f[pi, 3] * w0 + pt_f[pi, 4] * w1 + pt_f[pi, 5] * w2, 0.0)
         cos_r = _mx(pt_f[pi, 9] * w0 + pt_f[pi, 10] * w1 + pt_f[pi, 11] * w2, 0.0)
         e = pt_f[pi, 18]
-        lobe = (e + 2.0) / _TWO_PI * cos_r ** e
+        lobe = 0.0  # ks x (finite lobe) is exactly 0 where ks is: skip the pow there
+        if glo and _mx(_mx(pt_f[pi, 15], pt_f[pi, 16]), pt_f[pi, 17]) > 0.0:
+            lobe = (e + 2.0) / _TWO_PI * cos_r ** e
         v0 = fall * (((pt_f[pi, 12] if dif else 0.0) / _PI
                       + (pt_f[pi, 15] if glo else 0.0) * lobe) * cos_n)
         v1 = fall * (((pt_f[pi, 13] if dif else 0.0) / _PI
@@ -339,16 +349,15 @@ def _init_total(k, ent_p, ent_node, ent_u, node_f, total):
 
 
 @njit(**_JIT)
-def _select(n_ent, ent_p, ent_b, total, active, size, epsilon, max_cut):
-    """Candidates of this round (entry indices, entry order), as the NumPy path picks them;
-    updates `active`. Empty when the cut is final."""
+def _select(n_ent, ent_p, ent_b, total, active, size, epsilon, max_cut, cand):
+    """Candidates of this round (entry indices, entry order, a view of the work buffer `cand`),
+    as the NumPy path picks them; updates `active`. Empty when the cut is final."""
     n = len(size)
     thr = np.empty(n)
     for i in range(n):
         thr[i] = epsilon * (total[i, 0] * L0 + total[i, 1] * L1 + total[i, 2] * L2) \
             if active[i] else np.inf
     n_cand = np.zeros(n, np.int64)
-    cand = np.empty(n_ent, np.int64)
     k = 0
     for e in range(n_ent):
         if ent_b[e] > thr[ent_p[e]]:
@@ -403,16 +412,12 @@ def _select(n_ent, ent_p, ent_b, total, active, size, epsilon, max_cut):
 
 @njit(**_JIT)
 def _expand(cand, pidx, ent_p, ent_node, ent_u, ent_v, child, child_p, child_u, child_v,
-            child_b, ray_o, ray_d, ray_t, ray_row, node_f, node_i, light_f, light_set, set_f,
-            pt_f):
+            child_b, ray_o, ray_d, ray_t, ray_row, pts, fresh_l, fresh_p, fresh_r, node_f, node_i,
+            light_f, light_set, set_f, pt_f):
     """Children of the candidates (left ones first, then right ones, as the NumPy path), their
     bounds, and for children with a new representative the unshadowed contribution and shadow
     ray. Returns the rays."""
     k = len(cand)
-    pts = np.empty(2 * k, np.int64)
-    fresh_l = np.empty(2 * k, np.int64)
-    fresh_p = np.empty(2 * k, np.int64)
-    fresh_r = np.empty(2 * k, np.int64)
     nf = 0
     for j in range(2 * k):
         e = cand[j % k]
@@ -576,22 +581,29 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
     active = np.ones(n, np.bool_)
     acc = np.zeros((n, 3))
     max_cut = int(min(max_cut, np.iinfo(np.int64).max // 2))
+    # Work buffers live for the whole tile: large arrays allocated afresh every round come from
+    # fresh mmap pages, and their page faults cost about as much as the kernels' arithmetic.
+    work = _Work()
     while True:
-        cand = _select(n_ent, ent_p, ent_b, total, active, size, float(epsilon), max_cut)
+        cand = _select(n_ent, ent_p, ent_b, total, active, size, float(epsilon), max_cut,
+                       work.get("cand", n_ent, (), np.int64))
         k = len(cand)
         if k == 0:
             break
         if n_ent + k > cap:  # grow the entry arrays (amortised, as _Entries)
-            cap = max(int(1.5 * cap), n_ent + k)
+            cap = max(2 * cap, n_ent + k)
             ent_p, ent_node, ent_u, ent_b, ent_v = (
                 _grown(a, cap, n_ent) for a in (ent_p, ent_node, ent_u, ent_b, ent_v))
-        child, child_p = np.empty(2 * k, np.int64), np.empty(2 * k, np.int64)
-        child_u, child_v, child_b = np.empty((2 * k, 3)), np.empty(2 * k, np.int8), np.empty(2 * k)
-        ray_o, ray_d = np.empty((2 * k, 3), np.float32), np.empty((2 * k, 3), np.float32)
-        ray_t, ray_row = np.empty(2 * k, np.float32), np.empty(2 * k, np.int64)
+        m = 2 * k
+        child, child_p = work.get("child", m, (), np.int64), work.get("child_p", m, (), np.int64)
+        child_u, child_v = work.get("child_u", m, (3,), np.float64), work.get("child_v", m, (), np.int8)
+        child_b = work.get("child_b", m, (), np.float64)
+        ray_o, ray_d = work.get("ray_o", m, (3,), np.float32), work.get("ray_d", m, (3,), np.float32)
+        ray_t, ray_row = work.get("ray_t", m, (), np.float32), work.get("ray_row", m, (), np.int64)
         nr = _expand(cand, pidx_all, ent_p, ent_node, ent_u, ent_v, child, child_p, child_u,
-                     child_v, child_b, ray_o, ray_d, ray_t, ray_row, node_f, node_i, light_f,
-                     light_set, set_f, pt_f)
+                     child_v, child_b, ray_o, ray_d, ray_t, ray_row,
+                     *(work.get(f, m, (), np.int64) for f in ("pts", "fl", "fp", "fr")),
+                     node_f, node_i, light_f, light_set, set_f, pt_f)
         rays += nr
         if nr:  # one Embree call per round, from Python (embreex releases the GIL)
             _set_vis(tracer.occluded(ray_o[:nr], ray_d[:nr], ray_t[:nr]), ray_row, nr,
@@ -603,6 +615,20 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
     final = ((ent_p[:n_ent].copy(), ent_node[:n_ent].copy(), ent_v[:n_ent].copy())
              if keep_cut else None)
     return total, indirect, size, ratio, rays, final
+
+
+class _Work:
+    """Per-tile scratch arrays, grown (x1.5) when a round needs more, handed out as views."""
+
+    def __init__(self):
+        self.buf = {}
+
+    def get(self, name, m, tail, dtype):
+        a = self.buf.get(name)
+        if a is None or len(a) < m:
+            a = np.empty((max(m, int(1.5 * (0 if a is None else len(a)))),) + tail, dtype)
+            self.buf[name] = a
+        return a[:m]
 
 
 def _grown(a, cap, n):
