@@ -113,7 +113,8 @@ def measure(name, scene, settings, threads, repeat):
             best["same_rays_as_numpy"] = st["shadow_rays"] == ref[2]
             best["max_rel_diff_vs_numpy"] = float((np.abs(rgb - ref[0]) / scale).max())
             row["runs"].append(best)
-            log(f"[{name}] {best['path']:5s} T={t}: cut {wall:.2f} s (best {best['cut_seconds']:.2f}),"
+            log(f"[{name}] {best['path']:5s} T={t}: cut {wall:.2f} s "
+                f"(best {best['cut_seconds']:.2f}),"
                 f" Embree {best['embree_seconds']:.2f} s, wall/Embree "
                 f"{best['wall_over_embree']:.2f}, rays/px {best['rays_per_pixel']:.1f}, "
                 f"same cuts {best['same_cuts_as_numpy']}, rel {best['max_rel_diff_vs_numpy']:.1e}")

@@ -596,9 +596,11 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
                 _grown(a, cap, n_ent) for a in (ent_p, ent_node, ent_u, ent_b, ent_v))
         m = 2 * k
         child, child_p = work.get("child", m, (), np.int64), work.get("child_p", m, (), np.int64)
-        child_u, child_v = work.get("child_u", m, (3,), np.float64), work.get("child_v", m, (), np.int8)
+        child_u = work.get("child_u", m, (3,), np.float64)
+        child_v = work.get("child_v", m, (), np.int8)
         child_b = work.get("child_b", m, (), np.float64)
-        ray_o, ray_d = work.get("ray_o", m, (3,), np.float32), work.get("ray_d", m, (3,), np.float32)
+        ray_o = work.get("ray_o", m, (3,), np.float32)
+        ray_d = work.get("ray_d", m, (3,), np.float32)
         ray_t, ray_row = work.get("ray_t", m, (), np.float32), work.get("ray_row", m, (), np.int64)
         nr = _expand(cand, pidx_all, ent_p, ent_node, ent_u, ent_v, child, child_p, child_u,
                      child_v, child_b, ray_o, ray_d, ray_t, ray_row,

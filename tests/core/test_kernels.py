@@ -57,7 +57,8 @@ def _assert_same(out):
 
 
 def _visibility_classes():
-    lights = [point((0.1, 0.0, 2.0), 10.0), spot((-1.0, 0.5, 2.5), (0.3, -0.1, -1.0), 30.0, 0.7, 0.1),
+    lights = [point((0.1, 0.0, 2.0), 10.0),
+              spot((-1.0, 0.5, 2.5), (0.3, -0.1, -1.0), 30.0, 0.7, 0.1),
               sun((0.3, 0.2, -1.0), 2.0), point((0.4, -0.3, 1.5), 5.0)]
     return visibility_scene([quad((0, 0, 0), 4.0), quad((0.2, 0.1, 0.5), 0.6)], lights,
                             [NO_SHADOW, NO_DIFFUSE, 0, NO_GLOSSY], ks=0.3)
@@ -149,8 +150,8 @@ def test_forcing_numpy_reports_numpy(monkeypatch):
 
 
 def _child(code, env_extra):
-    env = dict(os.environ, **env_extra)
-    env.pop("LIGHTCUTS_KERNELS", None) if "LIGHTCUTS_KERNELS" not in env_extra else None
+    env = {k: v for k, v in os.environ.items() if k != "LIGHTCUTS_KERNELS"}
+    env.update(env_extra)
     r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
                        text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
