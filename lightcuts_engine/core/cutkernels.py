@@ -37,13 +37,13 @@ L0, L1, L2 = 0.2126, 0.7152, 0.0722  # lightcuts.LUMINANCE
 
 # Column layout of the packed arrays (pack_forest / pack_points).
 # node_f: bmin 0-2, bmax 3-5, cone axis 6-8, cone cos 9, cos_outer_min 10, intensity 11-13,
-#         spread tan 14, spread norm 15;   node_i: set 0, has_spot 1, spread lambert 2, rep 3,
-#         left 4, right 5
+#         spread tan 14, spread norm 15, unit cone axis 16-18, its norm > 0 19;
+# node_i: set 0, has_spot 1, spread lambert 2, rep 3, left 4, right 5
 # light_f: position 0-2, direction 3-5, cos_outer 6, blend 7, spread tan 8, spread norm 9
 # set_f: kind 0 (0 omni, 1 oriented, 2 directional), clamp2 1, shadow 2, diffuse 3, glossy 4,
 #        has spread 5, indirect 6
 # pt_f: position 0-2, normal 3-5, geo normal 6-8, refl 9-11, kd 12-14, ks 15-17, exponent 18,
-#       ray offset 19
+#       ray offset 19, unit normal 20-22 (norm > 0: 23), unit refl 24-26 (norm > 0: 27)
 KIND_CODE = {"omni": 0, "oriented": 1, "directional": 2}
 
 
@@ -64,13 +64,12 @@ def _clip(a, lo, hi):
 
 
 @njit(**_JIT)
-def _cos_bound(ax, ay, az, l0, l1, l2, h0, h1, h2):
-    """bounds.cos_bound for one row (see there for why it holds)."""
-    norm = math.sqrt(ax * ax + ay * ay + az * az)
-    if not norm > 0.0:
+def _cos_bound(ok, ax, ay, az, l0, l1, l2, h0, h1, h2):
+    """bounds.cos_bound for one row (see there for why it holds), for an axis already divided by
+    its norm as bounds.cos_bound does it (`unit_axes`; ok: the norm was > 0). Why hoisted: the
+    axes are per node or per point, not per entry; the arithmetic is the same."""
+    if not ok:
         return 1.0
-    inv = 1.0 / norm
-    ax, ay, az = ax * inv, ay * inv, az * inv
     if l0 <= 0.0 and l1 <= 0.0 and l2 <= 0.0 and h0 >= 0.0 and h1 >= 0.0 and h2 >= 0.0:
         return 1.0
     sign = math.copysign(1.0, az)
@@ -184,14 +183,16 @@ def _bounds(nodes, pts, out, node_f, node_i, set_f, pt_f):
             if kind == 0.0:
                 g = inv
                 if node_i[nd, 1] != 0:
-                    c = _widen(_cos_bound(node_f[nd, 6], node_f[nd, 7], node_f[nd, 8],
+                    c = _widen(_cos_bound(node_f[nd, 19] != 0.0, node_f[nd, 16],
+                                          node_f[nd, 17], node_f[nd, 18],
                                           p0 - hi0, p1 - hi1, p2 - hi2,
                                           p0 - lo0, p1 - lo1, p2 - lo2), node_f[nd, 9])
                     co = node_f[nd, 10]
                     if co >= -1.0 and c <= co:
                         g = 0.0
             else:
-                c = _clip(_widen(_cos_bound(node_f[nd, 6], node_f[nd, 7], node_f[nd, 8],
+                c = _clip(_widen(_cos_bound(node_f[nd, 19] != 0.0, node_f[nd, 16],
+                                            node_f[nd, 17], node_f[nd, 18],
                                             p0 - hi0, p1 - hi1, p2 - hi2,
                                             p0 - lo0, p1 - lo1, p2 - lo2), node_f[nd, 9]),
                           0.0, 1.0)
@@ -215,14 +216,14 @@ def _bounds(nodes, pts, out, node_f, node_i, set_f, pt_f):
         ks0 = pt_f[pi, 15] if glo else 0.0
         ks1 = pt_f[pi, 16] if glo else 0.0
         ks2 = pt_f[pi, 17] if glo else 0.0
-        cb_n = _cos_bound(pt_f[pi, 3], pt_f[pi, 4], pt_f[pi, 5],
+        cb_n = _cos_bound(pt_f[pi, 23] != 0.0, pt_f[pi, 20], pt_f[pi, 21], pt_f[pi, 22],
                           rl0, rl1, rl2, rh0, rh1, rh2)
         m0 = kd0 / _PI * cb_n
         m1 = kd1 / _PI * cb_n
         m2 = kd2 / _PI * cb_n
         if _mx(_mx(ks0, ks1), ks2) > 0.0:
             e = pt_f[pi, 18]
-            cb_r = _cos_bound(pt_f[pi, 9], pt_f[pi, 10], pt_f[pi, 11],
+            cb_r = _cos_bound(pt_f[pi, 27] != 0.0, pt_f[pi, 24], pt_f[pi, 25], pt_f[pi, 26],
                               rl0, rl1, rl2, rh0, rh1, rh2)
             lc = (e + 2.0) / _TWO_PI * cb_r ** e * cb_n
             m0 += ks0 * lc
@@ -509,11 +510,12 @@ def pack_forest(forest):
     if cached is not None:
         return cached
     m = len(forest.rep)
-    node_f = np.empty((m, 16))
+    node_f = np.empty((m, 20))
     node_f[:, 0:3], node_f[:, 3:6], node_f[:, 6:9] = forest.bmin, forest.bmax, forest.cone_axis
     node_f[:, 9], node_f[:, 10] = forest.cone_cos, forest.cos_outer_min
     node_f[:, 11:14] = forest.intensity
     node_f[:, 14], node_f[:, 15] = forest.spread_tan, forest.spread_norm
+    node_f[:, 16:19], node_f[:, 19] = unit_axes(forest.cone_axis)
     node_i = np.stack([forest.node_set.astype(np.int64), forest.has_spot.astype(np.int64),
                        forest.spread_lambert.astype(np.int64), forest.rep, forest.left,
                        forest.right], axis=1).astype(np.int64)
@@ -545,11 +547,23 @@ def supports(forest):
     return all(forest.light_sets[n].kind in KIND_CODE for n in forest.names)
 
 
+def unit_axes(axis):
+    """Axes divided by their norm exactly as bounds.cos_bound does (same operations, same
+    order), and whether the norm was > 0 (a zero axis bounds nothing: cosine bound 1)."""
+    ax, ay, az = axis[:, 0], axis[:, 1], axis[:, 2]
+    norm = np.sqrt(ax * ax + ay * ay + az * az)
+    ok = norm > 0.0
+    inv = 1.0 / np.where(ok, norm, 1.0)
+    return np.stack([ax * inv, ay * inv, az * inv], axis=1), ok
+
+
 def pack_points(points):
-    pt_f = np.empty((len(points), 20))
+    pt_f = np.empty((len(points), 28))
     pt_f[:, 0:3], pt_f[:, 3:6], pt_f[:, 6:9] = points.position, points.normal, points.geo_normal
     pt_f[:, 9:12], pt_f[:, 12:15], pt_f[:, 15:18] = points.refl, points.kd, points.ks
     pt_f[:, 18], pt_f[:, 19] = points.exponent, points.ray_offset
+    pt_f[:, 20:23], pt_f[:, 23] = unit_axes(points.normal)
+    pt_f[:, 24:27], pt_f[:, 27] = unit_axes(points.refl)
     return pt_f
 
 
