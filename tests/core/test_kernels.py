@@ -52,16 +52,27 @@ def _assert_same(out):
     for k in (0, 4):  # lighting, and its indirect part
         scale = np.abs(a[k]).max(axis=1, keepdims=True)
         assert (np.abs(b[k] - a[k]) <= 1e-12 * scale).all()
+    np.testing.assert_allclose(b[2], a[2], rtol=1e-12, atol=0)  # the error-bound ratio pass
     assert np.isfinite(b[0]).all()
     assert a[0].max() > 0
 
 
 def _visibility_classes():
-    lights = [point((0.1, 0.0, 2.0), 10.0),
-              spot((-1.0, 0.5, 2.5), (0.3, -0.1, -1.0), 30.0, 0.7, 0.1),
-              sun((0.3, 0.2, -1.0), 2.0), point((0.4, -0.3, 1.5), 5.0)]
-    return visibility_scene([quad((0, 0, 0), 4.0), quad((0.2, 0.1, 0.5), 0.6)], lights,
-                            [NO_SHADOW, NO_DIFFUSE, 0, NO_GLOSSY], ks=0.3)
+    """80 lights in four visibility classes (20 each: every class tree has inner nodes, so the
+    bounds see the class's closures too) over a glossy floor with a blocker."""
+    flags = [NO_SHADOW, NO_DIFFUSE, 0, NO_GLOSSY]
+    lights, fl = [], []
+    for k in range(80):
+        a = 2 * np.pi * k / 80
+        p = (1.2 * np.cos(a), 1.2 * np.sin(a), 1.0 + 0.3 * np.sin(5 * a))
+        if k % 3 == 0:
+            d = -np.asarray(p) / np.linalg.norm(p)
+            lights.append(spot(p, d, 2.0, 0.8, 0.1))
+        else:
+            lights.append(point(p, 1.0))
+        fl.append(flags[k % 4])
+    return visibility_scene([quad((0, 0, 0), 4.0), quad((0.2, 0.1, 0.5), 0.6)], lights, fl,
+                            ks=0.3)
 
 
 def _soft():
