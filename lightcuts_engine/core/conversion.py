@@ -44,6 +44,8 @@ MAX_AREA_SAMPLES = 1 << 20
 MAX_SOFT_SAMPLES = 512
 # At least this many samples for a spot light with a radius (see radius_lights).
 SPOT_RADIUS_MIN_SAMPLES = 512
+# Boxes the distance from a soft light to the geometry is measured against (geometry_boxes).
+GEOMETRY_BOXES = 4096
 _R3 = (0.8191725133961645, 0.6710436067037893, 0.5497004779019703)  # 1/phi3^k, phi3^4 = phi3 + 1
 
 
@@ -62,29 +64,82 @@ def cap_solid_angle(half_angle):
     return 2.0 * np.pi * (1.0 - np.cos(np.minimum(half_angle, np.pi)))
 
 
-def geometry_distance(scene: Scene, centre, normal=None, max_triangles=200_000):
+def _morton_groups(lo, hi, groups):
+    """Triangle order along a Morton curve of the box centres, and the start of each of `groups`
+    runs of it."""
+    t = len(lo)
+    c = (lo + hi) / 2.0
+    span = np.maximum(c.max(axis=0) - c.min(axis=0), 1e-300)
+    q = np.minimum(((c - c.min(axis=0)) / span * 1023).astype(np.uint64), 1023)
+    code = np.zeros(t, np.uint64)
+    for bit in range(10):  # interleave 10 bits per axis (30-bit Morton code)
+        for axis in range(3):
+            code |= ((q[:, axis] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
+    order = np.argsort(code, kind="stable")
+    return order, np.linspace(0, t, groups + 1).astype(np.int64)
+
+
+def _box_distance(centre, normal, lo, hi, ahead_max, size):
+    """Distances (l, b) from centres (l, 1, 3) to boxes (.., b, 3); inf for boxes not reaching
+    in front of the emitting side (ahead_max (l, b): the farthest point along the normal)."""
+    gap = np.maximum(np.maximum(lo - centre, centre - hi), 0.0)
+    d = np.sqrt(np.einsum("...i,...i->...", gap, gap))
+    if normal is None:
+        return d
+    ahead = ahead_max - (centre * normal).sum(axis=-1)
+    return np.where(ahead > 1e-9 * size, d, np.inf)
+
+
+def geometry_distance(scene: Scene, centre, normal=None, groups=GEOMETRY_BOXES, near=16):
     """Distance from each centre (n, 3) to the nearest triangle bounding box (a lower bound of the
     distance to the geometry, so soft lights are never given too few samples); with normals, only
     triangles with a vertex in front of the emitting side count (the ceiling a light hangs from
-    does not see it). inf where there is no such geometry. Large meshes are strided down to
-    max_triangles boxes (deterministic), which can only overestimate the distance a little."""
+    does not see it). inf where there is no such geometry.
+    Large meshes: the triangles are grouped in `groups` runs along a Morton curve; each light
+    measures the group boxes, then the triangles of its `near` nearest groups; the result is
+    the smaller of that and the next group's box distance, so it stays a lower bound."""
     centre = np.asarray(centre, np.float64)
     n = len(centre)
     if len(scene.triangles) == 0 or n == 0:
         return np.full(n, np.inf)
-    tri = scene.triangles[::max(1, -(-len(scene.triangles) // max_triangles))]
-    v = scene.vertices[tri]  # (T, 3, 3)
+    v = scene.vertices[scene.triangles]  # (T, 3, 3)
     lo, hi = v.min(axis=1), v.max(axis=1)
+    size = (np.abs(centre).max(axis=1) + 1.0)[:, None]
+    nrm = None if normal is None else np.asarray(normal, np.float64)[:, None, :]
+
+    def ahead_of(vv, nn):  # farthest vertex along each normal: (l, b)
+        return np.einsum("...kj,lj->l...k", vv, nn[:, 0]).max(axis=-1)
+
+    if len(lo) <= groups:
+        out = np.empty(n)
+        step = max(1, (1 << 21) // len(lo))  # <= ~2M (light, box) pairs at once
+        for a in range(0, n, step):
+            sl = slice(a, a + step)
+            am = None if nrm is None else ahead_of(v, nrm[sl])
+            out[sl] = _box_distance(centre[sl, None], None if nrm is None else nrm[sl], lo, hi,
+                                    am, size[sl]).min(axis=1)
+        return out
+    order, starts = _morton_groups(lo, hi, groups)
+    glo = np.minimum.reduceat(lo[order], starts[:-1], axis=0)
+    ghi = np.maximum.reduceat(hi[order], starts[:-1], axis=0)
+    width = int(np.diff(starts).max())
+    members = np.minimum(starts[:-1, None] + np.arange(width), starts[1:, None] - 1)  # (G, m)
+    members = order[members]
     out = np.empty(n)
-    for k in range(n):  # few soft lights; each is one vectorised pass over the boxes
-        c = centre[k]
-        gap = np.maximum(np.maximum(lo - c, c - hi), 0.0)
-        d = np.sqrt(np.einsum("ij,ij->i", gap, gap))
-        if normal is not None:
-            size = np.abs(c).max() + 1.0
-            front = ((v - c) @ normal[k]).max(axis=1) > 1e-9 * size
-            d = d[front]
-        out[k] = d.min() if len(d) else np.inf
+    k = min(near, groups - 1)
+    step = max(1, (1 << 20) // max(groups, k * width))
+    for a in range(0, n, step):
+        sl = slice(a, a + step)
+        c, nn = centre[sl, None], None if nrm is None else nrm[sl]
+        # A group box reaches ahead if one of its corners does.
+        gam = None if nn is None else np.maximum(glo * nn, ghi * nn).sum(axis=-1)
+        dg = _box_distance(c, nn, glo, ghi, gam, size[sl])  # (l, G)
+        part = np.argpartition(dg, k, axis=1)
+        nearest, nxt = part[:, :k], np.take_along_axis(dg, part[:, k:k + 1], axis=1)[:, 0]
+        tri = members[nearest].reshape(len(c), -1)  # (l, k m)
+        am = None if nn is None else np.einsum("ltkj,lj->ltk", v[tri], nn[:, 0]).max(axis=-1)
+        dt = _box_distance(c, nn, lo[tri], hi[tri], am, size[sl]).min(axis=1)
+        out[sl] = np.minimum(dt, nxt)
     return out
 
 
@@ -407,7 +462,11 @@ def radius_lights(scene: Scene, spacing=0.0, seed=0, fixed=16) -> LightSet | Non
     k = radius_counts(scene, idx, spacing, fixed)
     rng = np.random.default_rng([seed, 505])
     rep = np.repeat(idx, k)
-    pts = np.concatenate([ball_points(r3_points(int(c), rng)) for c in k])
+    # Each light's R3 points with its own random rotation, all lights in one pass.
+    first = np.repeat(np.cumsum(k) - k, k)
+    i = (np.arange(len(rep)) - first).astype(np.float64)[:, None]
+    pts = ball_points((rng.random((len(idx), 3))[np.repeat(np.arange(len(idx)), k)]
+                       + i * np.array(_R3)) % 1.0)
     spot = scene.light_type[rep] == SPOT
     return with_light_flags(LightSet(
         "omni", scene.light_position[rep] + pts * scene.light_radius[rep, None],

@@ -157,3 +157,23 @@ def test_spot_axis_length_does_not_matter(radius):
     lit = exact[..., 0] > 1e-3 * exact[..., 0].max()
     rel = np.abs(long_axis[..., 0] - exact[..., 0])[lit] / exact[..., 0][lit]
     assert rel.max() <= 0.05 and rel.mean() <= 0.01
+
+
+def test_grouped_geometry_distance_is_the_brute_force_one():
+    """The grouped search (Morton runs, then the nearest groups' triangles) finds the same
+    nearest triangle box as a pass over every triangle, with and without emitting normals."""
+    rng = np.random.default_rng(1)
+    t = 3000
+    v = (rng.uniform(-4, 4, (t, 1, 3)) + 0.1 * rng.normal(size=(t, 3, 3))).reshape(-1, 3)
+    s = mesh_scene([(v, np.arange(3 * t).reshape(t, 3))], [])
+    centre = rng.uniform(-5, 5, (60, 3))
+    normal = rng.normal(size=(60, 3))
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    for nrm in (None, normal):
+        brute = conversion.geometry_distance(s, centre, nrm, groups=10 ** 9)
+        assert brute.min() < 0.2 and brute.max() > 0.0
+        grouped = conversion.geometry_distance(s, centre, nrm, groups=256, near=16)
+        np.testing.assert_allclose(grouped, brute, rtol=1e-12)
+        # Too few near groups for this soup: never above the true distance (a lower bound).
+        coarse = conversion.geometry_distance(s, centre, nrm, groups=64, near=2)
+        assert (coarse <= brute * (1 + 1e-12)).all() and (coarse < brute).any()
