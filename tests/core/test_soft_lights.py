@@ -177,3 +177,18 @@ def test_grouped_geometry_distance_is_the_brute_force_one():
         # Too few near groups for this soup: never above the true distance (a lower bound).
         coarse = conversion.geometry_distance(s, centre, nrm, groups=64, near=2)
         assert (coarse <= brute * (1 + 1e-12)).all() and (coarse < brute).any()
+
+
+def test_memory_estimate_counts_the_soft_lights_as_converted():
+    """budget.light_counts (the memory estimate, counts only) sees the same soft-light samples
+    the conversion makes: sun discs, area lights and lights with a radius by solid angle."""
+    from lightcuts_engine.core import budget
+
+    s = with_area(_radius_scene([point((0.5, -0.2, 2.0), 2.0), sun((0, 0.1, -1.0), 1.0),
+                                 spot((0, 0, 2.0), (0, 0, -1.0), 5.0, 0.8, 0.1)],
+                                [0.4, 0.0, 0.2]))
+    s.light_angle = np.array([0.0, np.radians(15.0), 0.0])
+    settings = RenderSettings(indirect=False)
+    converted = sum(len(v) for v in conversion.direct_light_sets(s, settings).values())
+    assert converted > 177 + 512
+    assert sum(budget.light_counts(s, settings).values()) == converted
