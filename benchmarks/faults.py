@@ -69,28 +69,33 @@ def as_limit():
 class Case:
     """A folder with (optionally) a previous good render; what is left in it afterwards."""
 
-    def __init__(self, root: Path, name: str, good: bool, blend=None):
+    def __init__(self, root: Path, name: str, good: bool, blend=None, tmp_root=None):
         self.dir = root / name
         self.dir.mkdir(parents=True)
         self.out = self.dir / "out.exr"
         self.saved = None
-        self.logs_before = set(Path(tempfile.gettempdir()).glob("lightcuts-error-*.log"))
+        # The case's own temp folder (TMPDIR): its logs and Blender's session folders are
+        # counted there, apart from any other process's.
+        self.tmp = (tmp_root or root) / f"{name}.tmp"
+        self.tmp.mkdir()
         if good:
             args = ["render"] + ([blend] if blend else []) + ["-o", self.out, *FAST]
-            proc = cli(args)
+            proc = self.cli(args)
             assert proc.returncode == 0, proc.stderr
             self.saved = {p: p.read_bytes() for p in self.dir.iterdir()}
+
+    def cli(self, args, env=None, **kw):
+        return cli(args, env=dict(env or {}, TMPDIR=str(self.tmp)), **kw)
 
     def result(self, item, case, code, msg, expected=()):
         expected = {self.out.name, self.out.with_suffix(".png").name,
                     self.out.with_suffix(".json").name, *expected}
         left = sorted(p.name for p in self.dir.iterdir() if p.name not in expected)
-        logs = sorted(set(Path(tempfile.gettempdir()).glob("lightcuts-error-*.log"))
-                      - self.logs_before)
-        left += [f"log {p.name} ({(p.read_text().splitlines() or ['empty'])[0][:60]})"
-                 for p in logs]
-        for p in logs:
-            p.unlink()
+        for p in sorted(self.tmp.iterdir()):
+            if p.name.startswith("lightcuts-error-"):
+                left.append(f"log {p.name}" + ("" if p.stat().st_size else " (empty)"))
+            else:
+                left.append(f"{tempfile.gettempdir()}/{p.name}" + ("/" if p.is_dir() else ""))
         if self.saved is None:
             intact = "n/a"
         else:
@@ -190,7 +195,7 @@ def run_cases(root: Path, only=None) -> list:
             return
         c = Case(root, key, good, blend=blend)
         a = [str(x).replace("{out}", str(c.out)) for x in args]
-        proc = cli(a, fault=fault, preexec=preexec, env=env)
+        proc = c.cli(a, fault=fault, preexec=preexec, env=env)
         rows.append(c.result(item, case, proc.returncode, message(proc.stderr), expected))
 
     small = blends["small"]
@@ -207,7 +212,7 @@ def run_cases(root: Path, only=None) -> list:
         if want(key):
             c = Case(root, key, True, blend=small)
             marker = c.dir.parent / f"{key}.marker"
-            p = cli(["render", small, "-o", c.out, "--overwrite", *FAST], fault="pause:1",
+            p = c.cli(["render", small, "-o", c.out, "--overwrite", *FAST], fault="pause:1",
                     marker=marker, wait=False)
             wait_marker(marker, p)
             p.send_signal(sig)
@@ -226,7 +231,7 @@ def run_cases(root: Path, only=None) -> list:
     if want("kill9"):
         c = Case(root, "kill9", True, blend=small)
         marker = c.dir.parent / "kill9.marker"
-        p = cli(["render", small, "-o", c.out, "--overwrite", *FAST], fault="pause:written",
+        p = c.cli(["render", small, "-o", c.out, "--overwrite", *FAST], fault="pause:written",
                 marker=marker, wait=False)
         wait_marker(marker, p)
         child = int(marker.read_text())
@@ -245,14 +250,14 @@ def run_cases(root: Path, only=None) -> list:
 
         stale = c.dir / f".lightcuts-{_host()}-{dead.pid}-0123456789ab.exr"
         stale.write_bytes(b"partial")
-        proc = cli(["render", small, "-o", c.out, *FAST])
+        proc = c.cli(["render", small, "-o", c.out, *FAST])
         rows.append(c.result(2, "a stale temporary file of a killed render in the folder",
                              proc.returncode, message(proc.stderr)))
     if want("save_scene_exists"):
         c = Case(root, "save_scene_exists", False)
         npz = c.dir / "scene.npz"
         npz.write_bytes(b"keep")
-        proc = cli(["render", small, "-o", c.out, *FAST, "--save-scene", npz])
+        proc = c.cli(["render", small, "-o", c.out, *FAST, "--save-scene", npz])
         row = c.result(2, "--save-scene to an existing file, no --overwrite", proc.returncode,
                        message(proc.stderr), expected=("scene.npz",))
         row["old_output_intact"] = "yes" if npz.read_bytes() == b"keep" else "NO"
@@ -262,8 +267,8 @@ def run_cases(root: Path, only=None) -> list:
     if want("umask"):
         c = Case(root, "umask", False)
         npz = c.dir / "scene.npz"
-        proc = cli(["render", small, "-o", c.out, *FAST, "--save-scene", npz],
-                   preexec=lambda: os.umask(0o027))
+        proc = c.cli(["render", small, "-o", c.out, *FAST, "--save-scene", npz],
+                     preexec=lambda: os.umask(0o027))
         modes = ", ".join(f"{p.suffix} {p.stat().st_mode & 0o777:o}" for p in
                           sorted(c.dir.iterdir()) if not p.name.startswith("."))
         rows.append(c.result(2, "umask 027: file modes", proc.returncode, modes,
@@ -305,7 +310,7 @@ def run_cases(root: Path, only=None) -> list:
     # 9. display: the stage times of a headless render
     if want("display"):
         c = Case(root, "display", False)
-        proc = cli(["render", blends["demo"], "-o", c.out, "--resolution", "160x120"])
+        proc = c.cli(["render", blends["demo"], "-o", c.out, "--resolution", "160x120"])
         sec = json.loads(c.out.with_suffix(".json").read_text())["seconds"] \
             if proc.returncode == 0 else {}
         rows.append(c.result(9, "demo 160x120 headless: display / pass copy seconds",
@@ -336,11 +341,11 @@ def disk_full(root: Path, small: Path) -> dict:
                 "message": "skipped: cannot mount a tmpfs here", "left": "-",
                 "old_output_intact": "-"}
     try:
-        c = Case(mnt, "disk_full", True, blend=small)
+        c = Case(mnt, "disk_full", True, blend=small, tmp_root=root)
         st = os.statvfs(mnt)
         filler = mnt / "filler"
         filler.write_bytes(b"\0" * max(0, st.f_bavail * st.f_frsize - 2048))
-        proc = cli(["render", small, "-o", c.out, "--overwrite", *FAST])
+        proc = c.cli(["render", small, "-o", c.out, "--overwrite", *FAST])
         return c.result(2, "disk full: tmpfs, less than a page free", proc.returncode,
                         message(proc.stderr))
     finally:
@@ -353,8 +358,8 @@ def concurrent(root: Path, small: Path) -> dict:
     for k, res in enumerate(("32x24", "40x30")):
         marker = c.dir.parent / f"concurrent{k}.marker"
         markers.append(marker)
-        procs.append(cli(["render", small, "-o", c.out, "--resolution", res, "--set",
-                          "indirect=false"], fault="gate", marker=marker, wait=False))
+        procs.append(c.cli(["render", small, "-o", c.out, "--resolution", res, "--set",
+                            "indirect=false"], fault="gate", marker=marker, wait=False))
     for m, p in zip(markers, procs):
         wait_marker(m, p)
     for m in markers:
@@ -382,8 +387,8 @@ def damaged(root: Path, demo: Path) -> dict:
             buf[pos] ^= int(rng.integers(1, 256))
         path = c.dir / f"d{k}.blend"
         path.write_bytes(bytes(buf))
-        proc = cli(["render", path, "-o", c.dir / f"o{k}.exr", *FAST],
-                   env={"LIGHTCUTS_READ_TIMEOUT": "60"})
+        proc = c.cli(["render", path, "-o", c.dir / f"o{k}.exr", *FAST],
+                     env={"LIGHTCUTS_READ_TIMEOUT": "60"})
         msg = message(proc.stderr)
         kind = ("crash -> 'damaged'" if msg.endswith("damaged or not a .blend file")
                 else "timeout -> 'damaged'" if "did not end within" in msg

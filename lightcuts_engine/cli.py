@@ -220,11 +220,13 @@ def _check_and_place(ready, temps, finals, overwrite) -> int:
                 raise outputs.OutputError(f"the {key.upper()} written changed before it was "
                                           "moved into place")
         # The move: a signal now would leave some files placed and others not; hold them.
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, supervisor.FORWARDED)
+        mask = getattr(signal, "pthread_sigmask", None)  # POSIX only
+        blocked = mask(signal.SIG_BLOCK, supervisor.FORWARDED) if mask else None
         try:
             outputs.commit([(temps[k], finals[k]) for k in finals], overwrite)
         finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+            if mask:
+                mask(signal.SIG_SETMASK, blocked)
     except outputs.OutputError as e:
         print(f"lightcuts: error: {e}; nothing was replaced", file=sys.stderr)
         return EXIT_FAILED
@@ -316,9 +318,12 @@ def _worker(job) -> int:
         signal.signal(signum, signal.SIG_IGN)  # one is enough: do not break the cleanup
         raise Terminated(signum)
 
-    for s in (signal.SIGTERM, signal.SIGHUP):
+    for s in supervisor.FORWARDED[1:]:  # SIGTERM, SIGHUP; SIGINT raises KeyboardInterrupt
         signal.signal(s, on_terminate)
-    _die_with_parent(job["parent_pid"])
+    try:
+        _die_with_parent(job["parent_pid"])
+    except Terminated:  # the supervisor is already gone: nobody to work for
+        return EXIT_TERMINATED
     log = Path(job["log"])
     import faulthandler
 

@@ -28,9 +28,12 @@ import time
 from pathlib import Path
 
 # Signals that mean "the process crashed" (as opposed to being stopped by someone).
-CRASH_SIGNALS = {signal.SIGSEGV, signal.SIGBUS, signal.SIGABRT, signal.SIGFPE, signal.SIGILL}
-FORWARDED = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-EXIT_FOR_SIGNAL = {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGHUP: 129}
+CRASH_SIGNALS = {getattr(signal, n) for n in ("SIGSEGV", "SIGBUS", "SIGABRT", "SIGFPE", "SIGILL")
+                 if hasattr(signal, n)}
+# (Windows has no SIGHUP.)
+FORWARDED = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP")
+                  if hasattr(signal, n))
+EXIT_FOR_SIGNAL = {s: 128 + int(s) for s in FORWARDED}  # 130, 143, 129
 
 
 def signal_name(num: int) -> str:
