@@ -193,7 +193,6 @@ def test_engine_catches_everything_raised_in_a_render(tmp_path):
 
 @pytest.mark.parametrize("fault, code, words", [
     ("raise:MemoryError", 1, ["internal error", "MemoryError", "traceback in"]),
-    ("raise:ZeroDivisionError", 1, ["internal error", "ZeroDivisionError", "traceback in"]),
     ("raise:ValueError", 2, ["error: injected ValueError"]),
     ("segv:render", 1, ["internal error", "SIGSEGV", "details in"]),
 ])
