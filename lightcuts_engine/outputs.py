@@ -94,6 +94,8 @@ def check_exr(path: Path, width: int, height: int, channels) -> None:
         size = os.path.getsize(path)
     except OSError as e:
         raise OutputError(f"the EXR was not written ({e.strerror})") from None
+    if size == 0:
+        raise OutputError("the EXR Blender wrote is empty (0 bytes)")
     try:
         import OpenEXR
     except ImportError:
