@@ -93,19 +93,25 @@ def tile_side(samples: int, tile_size: int) -> int:
 
 def light_counts(scene: Scene, settings) -> dict:
     """Lights a render converts, by label, without converting any (counts only)."""
-    from .conversion import area_light_counts, emissive_triangles
+    from .conversion import (area_light_counts, emissive_triangles, radius_counts,
+                             radius_light_indices, sun_disc_counts)
 
     counts = {}
+    spacing = np.radians(settings.soft_spacing)
     not_sun = int((scene.light_type != SUN).sum())
     if not_sun:
         counts[f"{not_sun} point/spot lights"] = not_sun
+        soft = radius_light_indices(scene)
+        if len(soft):  # each becomes many (conversion.radius_lights)
+            counts[f"{not_sun} point/spot lights"] += int(
+                radius_counts(scene, soft, spacing).sum()) - len(soft)
     suns = (scene.light_type == SUN) & (scene.light_color.max(axis=1, initial=0) > 0)
-    discs = int((suns & (scene.light_angle > 0)).sum())
     if suns.any():
-        counts[f"sun_samples={settings.sun_samples}"] = (
-            int(suns.sum()) - discs + discs * max(1, settings.sun_samples))
+        counts[f"sun_samples={settings.sun_samples}"] = int(sun_disc_counts(
+            scene, np.nonzero(suns)[0], settings.sun_samples, spacing).sum())
     if len(scene.area_position):
-        per_light = area_light_counts(scene, settings.area_density, settings.area_min_samples)
+        per_light = area_light_counts(scene, settings.area_density, settings.area_min_samples,
+                                      spacing)
         live = scene.area_radiance.max(axis=1) > 0
         per_light = np.where(live, per_light, 0)
         if per_light.sum():

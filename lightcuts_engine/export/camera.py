@@ -71,14 +71,22 @@ def export_camera(scene, depsgraph, resolution=None):
         warnings.append(f"camera '{cam_obj.name}': panoramic cameras are not supported, "
                         "rendered as perspective")
     render = scene.render
+    # Ignored, so said: a pinhole camera at one instant.
+    if getattr(cam, "dof", None) is not None and cam.dof.use_dof:
+        warnings.append(f"camera '{cam_obj.name}': depth of field is not supported, "
+                        "rendered in focus")
+    if render.use_motion_blur:
+        warnings.append("motion blur is not supported, rendered at the frame's instant")
     width, height = resolution or render_size(render)
     if width < 1 or height < 1:
         raise CameraError(f"resolution {width}x{height} is empty")
     m = np.array(cam_obj.matrix_world, np.float64)
     # Strip scale (Blender cameras ignore it) so the rotation is orthonormal. An axis scaled to
     # 0 has no direction left to recover: 0/0 gave a NaN matrix (or a flat image), so refuse.
+    if not np.isfinite(m).all():
+        raise CameraError(f"camera '{cam_obj.name}': its transform is not finite (NaN or inf)")
     scale = np.linalg.norm(m[:3, :3], axis=0)
-    if not (np.isfinite(m).all() and (scale > 0).all()):
+    if not (scale > 0).all():
         raise CameraError(f"camera '{cam_obj.name}' is scaled to zero (scale "
                           f"{', '.join(f'{v:g}' for v in scale)}): it sees no image")
     m[:3, :3] /= scale
