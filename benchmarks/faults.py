@@ -295,7 +295,7 @@ def run_cases(root: Path, only=None) -> list:
     if want("npz"):
         rows.extend(npz_cases(root))
     # 6-8 (export side)
-    simple(6, "hdri", "world: the wheel's night.exr, seeds 0-3",
+    simple(6, "hdri", "world: the wheel's night.exr (seed 0)",
            ["render", blends["hdri"], "-o", "{out}", *FAST, "--set", "world_lights=256"])
     simple(7, "border", "border x 0.25-0.7 on 160x120",
            ["render", blends["border"], "-o", "{out}", "--set", "indirect=false"])
@@ -470,10 +470,40 @@ def markdown(rows, version) -> str:
     return "\n".join(out)
 
 
+def combined(results: Path) -> str:
+    """One table for every version measured (results/faults-*.json), for the README: exit
+    codes side by side, the message and files of the first version (paths shortened)."""
+    import re
+
+    runs = [json.loads(p.read_text()) for p in sorted(results.glob("faults-*.json"))]
+    vers = [r["blender"].split()[0] for r in runs]
+    out = ["| # | case | " + " | ".join(f"exit {v}" for v in vers) + " | message | files left "
+           "behind | old output intact? |", "|---" * (5 + len(vers)) + "|"]
+    def short(t):
+        t = re.sub(r"/tmp/lightcuts-faults-[^/ ]+/[^/ ]+\.tmp/", "$TMPDIR/", t)
+        t = re.sub(r"/tmp/lightcuts-faults-[^/ ]+/", "…/", t)
+        return re.sub(r"-\d{8}-\d{6}-\d+", "-…", t).replace("|", "\\|")
+
+    for i, row in enumerate(runs[0]["rows"]):
+        others = [r["rows"][i] for r in runs]
+        intact = "/".join(dict.fromkeys(str(o["old_output_intact"]) for o in others))
+        left = "/".join(dict.fromkeys(short(o["left"]) for o in others))
+        msgs = dict.fromkeys(short(o["message"]) for o in others)
+        out.append(f"| {row['item']} | {row['case']} | "
+                   + " | ".join(str(o["exit"]) for o in others)
+                   + f" | {' / '.join(msgs)} | {left} | {intact} |")
+    return "\n".join(out)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--only", help="comma-separated case keys")
+    ap.add_argument("--combine", action="store_true", help="print the table of every version "
+                    "in benchmarks/results/faults-*.json and exit")
     args = ap.parse_args()
+    if args.combine:
+        print(combined(ROOT / "benchmarks" / "results"))
+        return 0
     only = set(args.only.split(",")) if args.only else None
     version = bpy.app.version_string
     with tempfile.TemporaryDirectory(prefix="lightcuts-faults-") as tmp:
