@@ -36,3 +36,35 @@ def test_cli_set_refuses_values_past_the_hard_range(addon, item):
             cli.apply_settings(scene.lightcuts, [item])
     finally:
         bpy.data.scenes.remove(scene)
+
+
+def test_area_light_samples_stored_past_the_ui_range_reach_the_core_check(addon, tmp_path,
+                                                                          monkeypatch):
+    """A .blend can hold an area light's Samples of 2^31 - 1 (RNA reads it back; only a set
+    clamps). It used to allocate 128 GiB and crash. The core caps it (MAX_AREA_SAMPLES, with a
+    warning: tests/core/test_budget.py) and counts the capped value in its memory estimate;
+    with less memory than even that needs, the render is refused by the light's name."""
+    import bpy
+
+    from lightcuts_engine.core import budget
+    from lightcuts_engine.engine import LightcutsRenderEngine
+
+    from . import scenes
+
+    scene = scenes.empty_scene()
+    scene.render.resolution_x, scene.render.resolution_y = 8, 6
+    scene.lightcuts.indirect = False
+    scenes.add_plane(material=scenes.diffuse_material())
+    light = scenes.add_light("AREA", name="Panel", energy=50.0, size=0.5)
+    light.data.lightcuts["samples"] = 2**31 - 1  # as a file can store it
+    assert light.data.lightcuts.samples == 2**31 - 1
+    scenes.add_camera(location=(0, 0, 5), rotation=(0, 0, 0))
+    monkeypatch.setattr(budget, "available_memory", lambda: 256 << 20)
+    try:
+        scenes.render_exr(scene, tmp_path / "a.exr")
+    except RuntimeError:
+        pass  # (Blender may raise the engine's error report)
+    assert LightcutsRenderEngine.last_error_kind == "input"
+    assert LightcutsRenderEngine.last_error.startswith(
+        "not enough memory: area light 'Panel' Samples=2147483647 needs ~700.0 MiB"), \
+        LightcutsRenderEngine.last_error
