@@ -438,11 +438,14 @@ class Scene:
         try:
             with zipfile.ZipFile(path) as zf:
                 return cls._load_zip(zf, path, limit)
-        except ValueError:
+        except ValueError as e:
+            raise ValueError(_one_line(e, 400)) from None
+        except MemoryError:
             raise
-        except (OSError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error,
-                NotImplementedError, RuntimeError, KeyError) as e:
-            # (NotImplementedError / RuntimeError: unsupported compression or encryption.)
+        except Exception as e:
+            # Whatever a damaged zip makes the readers raise (BadZipFile, zlib.error, EOFError,
+            # struct.error, NotImplementedError for an unknown compression, RuntimeError for
+            # encryption, ...): the file is unreadable, and that is the user's one line.
             raise ValueError(f"{path}: not a readable scene file "
                              f"({type(e).__name__}: {_one_line(e)})") from None
 
@@ -495,8 +498,8 @@ class Scene:
             raise ValueError(f"{path}: {e}") from None
 
 
-def _one_line(e) -> str:
-    return " ".join(str(e).split())[:200]
+def _one_line(e, limit=200) -> str:
+    return " ".join(str(e).split())[:limit]
 
 
 def _read_npy_header(f, key, declared, path):
@@ -525,4 +528,8 @@ def _read_npy_header(f, key, declared, path):
 
 def _read_member(zf, info):
     with zf.open(info) as f:
-        return np.lib.format.read_array(f, allow_pickle=False)
+        try:
+            return np.lib.format.read_array(f, allow_pickle=False)
+        except ValueError as e:  # (numpy's: short data, bad header)
+            raise ValueError(f"{zf.filename}: member '{info.filename}' cannot be read "
+                             f"({_one_line(e)})") from None

@@ -13,6 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from lightcuts_engine.core import conversion
 from lightcuts_engine.core import scene as scene_mod
 from lightcuts_engine.core.render import RenderSettings, render
 from lightcuts_engine.core.scene import FORMAT_VERSION, SCHEMA, Scene
@@ -297,11 +298,14 @@ def _mutate(arrays, plan):
     return a
 
 
-FUZZ = RenderSettings(indirect=False, threads=1, area_min_samples=1)
+# Small light counts whatever the file asks (an area of 1e30 m², a Samples of 2^31 - 1): the
+# render must stay finite, not take a minute per example. (The caps themselves: test_budget.)
+FUZZ = RenderSettings(indirect=False, threads=1, area_min_samples=1, area_density=0.0)
+FUZZ_AREA_CAP = 64
 BASE = _arrays(_scene())
 
 
-@settings(max_examples=250, deadline=None, database=None,
+@settings(max_examples=300, deadline=None, database=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 @given(plan=mutations(), flips=st.lists(st.integers(0, 10**9), max_size=3))
 def test_fuzzed_file_is_refused_or_renders_finite(tmp_path, plan, flips):
@@ -322,7 +326,9 @@ def test_fuzzed_file_is_refused_or_renders_finite(tmp_path, plan, flips):
         x0, y0 = int(s.crop[0]), int(s.crop[1])
         s = dataclasses.replace(s, crop=np.array([x0, y0, x0 + min(w, 8), y0 + min(h, 6)]))
     try:
-        out = render(s, FUZZ)
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(conversion, "MAX_AREA_SAMPLES", FUZZ_AREA_CAP)
+            out = render(s, FUZZ)
     except ValueError as e:  # e.g. the memory estimate
         assert "\n" not in str(e)
         return
