@@ -287,7 +287,8 @@ def _mutate(arrays, plan):
             flat = arr.reshape(-1).copy()
             i = pick % flat.size
             if arr.dtype.kind == "f":
-                flat[i] = fval
+                with np.errstate(over="ignore"):  # (3e38 into a float16 member: inf, wanted)
+                    flat[i] = fval
             elif arr.dtype.kind == "b":
                 flat[i] = not flat[i]
             else:
