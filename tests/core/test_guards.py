@@ -1,0 +1,194 @@
+"""Guards for behaviours no other test protected: each was found by changing one line of the
+core and seeing every test pass (issue 11, item 6). Every test here names, in its docstring, the
+one-line change it was seen to fail under. They check public results -- render passes,
+`lightcuts_direct`, `reconstruct` -- against independent references (Exact, the strict
+max-heap cut, what the voters know), not private internals, so they guard any implementation of
+the same behaviour (the NumPy path and compiled kernels alike)."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from lightcuts_engine.core import exact, lightcuts
+from lightcuts_engine.core.conversion import direct_light_sets
+from lightcuts_engine.core.forest import build_forest
+from lightcuts_engine.core.raytracer import RayTracer
+from lightcuts_engine.core.reconstruction import reconstruct
+from lightcuts_engine.core.render import RenderSettings, render
+from lightcuts_engine.core.surface import camera_points
+
+from .builders import direct_only, mesh_scene, point, quad, sun, top_camera
+from .test_lightcuts import _lum, _setup, many_light_scene
+
+LUM = lightcuts.LUMINANCE
+
+
+# ------------------------------------------------------------------------- Error Bound pass
+@pytest.mark.parametrize("epsilon,max_cut", [(0.02, 1000), (0.0, 8)])
+def test_error_bound_pass_bounds_the_actual_error(epsilon, max_cut):
+    """Every cluster of a cut errs by at most its bound, so a pixel's error against Exact over
+    the same lights is at most (cut size) x (its largest bound) = Cut Size x Error Bound x the
+    estimate. Both the criterion-bound cuts (eps 2%) and capped cuts (max_cut 8, eps 0) must
+    satisfy it, and a capped cut must report a bound above 0 (the cap, not eps, stopped it).
+
+    Guards core/lightcuts.py `_cut_tile`: `np.maximum.at(worst, ent_p, ent_b)` ->
+    `np.minimum.at(...)` (the pass becomes 0 everywhere; every other test still passed)."""
+    s = many_light_scene(300, ("point", "spot"), res=(24, 18))
+    ex = _lum(render(s, direct_only(integrator="exact")).passes["Combined"]).astype(np.float64)
+    out = render(s, direct_only(epsilon=epsilon, max_cut=max_cut))
+    lc = _lum(out.passes["Combined"]).astype(np.float64)
+    size = out.passes["Cut Size"][..., 0].astype(np.float64)
+    bound = out.passes["Error Bound"][..., 0].astype(np.float64)
+    lit = ex > 1e-6 * ex.max()
+    err = np.abs(lc - ex)[lit]
+    allowed = (size * bound * lc)[lit]
+    assert (err > 1e-4 * ex[lit]).mean() > 0.5  # the cuts really approximate here
+    # float32 passes: a relative slack of a few float32 ulps of the pixel.
+    assert np.all(err <= allowed * (1 + 1e-5) + 1e-6 * ex[lit])
+    if max_cut == 8:
+        assert (bound[lit] > 0).mean() > 0.9
+    else:
+        assert bound.max() <= epsilon * (1 + 1e-6)
+
+
+# ---------------------------------------------------------------- the 1/8-of-the-room quota
+def test_capped_cuts_approach_the_strict_largest_first_order():
+    """Where max_cut binds, the wavefront refines only the largest 1/8 of the remaining room per
+    round, so its cut approaches the paper's strict largest-first cut (`reference_cut`, a
+    max-heap). At eps 0, mean error vs Exact on these 60 points, measured: cap 40 4.5% (strict
+    1.25%, 3.6x), cap 60 1.5% (strict 0.46%, 3.2x); spending the whole room in one round gave
+    14.8% (12x) and 11.7% (25x).
+
+    Guards core/lightcuts.py `_cut_tile`: `quota = np.where(room < n_cand, np.minimum(room,
+    np.maximum(1, room // 8)), room)` -> `np.where(room < n_cand, room, room)` (every other
+    test still passed)."""
+    s = many_light_scene(600, kinds=("point", "spot"), res=(24, 18))
+    tr, pts, sets, forest = _setup(s)
+    sub = pts.take(np.random.default_rng(0).choice(len(pts), 60, replace=False))
+    ex, _ = exact.exact_direct(sub, sets, tr)
+    lit = ex @ LUM > 0
+
+    def err(x):
+        return float((np.abs((x - ex) @ LUM)[lit] / (ex @ LUM)[lit]).mean())
+
+    for cap in (40, 60):
+        rgb, cut, _, _ = lightcuts.lightcuts_direct(sub, forest, tr, 0.0, cap)
+        ref = np.array([lightcuts.reference_cut(forest, sub, i, tr, 0.0, cap)[0]
+                        for i in range(len(sub))])
+        print(f"cap {cap}: wavefront {100 * err(rgb):.2f}%, strict {100 * err(ref):.2f}%")
+        assert cut.max() == cap and cut.mean() > cap - 1  # the cap binds
+        assert err(rgb) <= 6.0 * err(ref)
+
+
+# ----------------------------------------------------- reconstruction: who may vote
+# An 8x8 orthographic top view of a floor, 0.1 m per pixel. A thin strip (a quarter pixel wide,
+# in the middle of column 3, where no anchor of the pixel's strata can land) lies over the floor,
+# in the shadow of a rod; the floor around it is lit by a sun from +x. Every anchor that could
+# vote for a strip sample is on the lit floor. Only the similarity filter keeps those votes out
+# (the strip samples then get a cut of their own, exact for one light); with a vote, a strip
+# sample borrows "visible" and is lit.
+PX = 0.1
+
+
+def _rect(x0, x1, y0, y1, z, tilt=0.0):
+    dz = 0.5 * (x1 - x0) * np.tan(tilt)  # tilted about its centre line (along y)
+    v = np.array([[x0, y0, z - dz], [x1, y0, z + dz], [x1, y1, z + dz], [x0, y1, z - dz]])
+    return v, np.array([[0, 1, 2], [0, 2, 3]])
+
+
+def _strip_scene(height, tan_elev, tilt=0.0, own_material=False):
+    """The strip at `height`; the sun at elevation atan(tan_elev), chosen so that the rod's
+    shadow on the strip's plane covers column 3 and on the floor lands 2 px away (column 1)."""
+    strip = _rect(-0.0625, -0.0375, -0.6, 0.6, height, tilt)
+    rod = _rect(0.2, 0.3, -0.6, 0.6, height + 3 * PX * tan_elev)  # column 6
+    floor = _rect(-2.0, 2.0, -2.0, 2.0, 0.0)
+    d = np.array([-1.0, 0.0, -tan_elev])
+    m = np.eye(4)
+    m[:3, 3] = (0.0, 0.0, 5.0)
+    cam = dict(to_world=m, plane=(-0.4, 0.4, -0.4, 0.4), ortho=True)
+    s = mesh_scene([floor, strip, rod], [sun(d / np.linalg.norm(d), 3.0)], camera=cam,
+                   resolution=(8, 8))
+    if own_material:
+        tri_mat = np.zeros(len(s.triangles), np.int32)
+        tri_mat[2:4] = 1  # the strip's two triangles
+        s = dataclasses.replace(
+            s, tri_material=tri_mat, mat_diffuse=np.array([[0.8] * 3, [0.5, 0.6, 0.7]]),
+            mat_specular=np.zeros((2, 3)), mat_exponent=np.zeros(2),
+            mat_emission=np.zeros((2, 3)), mat_names=np.array(["floor", "strip"], "U64"))
+    return s
+
+
+@pytest.mark.parametrize("case", ["material", "normal", "distance"])
+def test_reconstruction_votes_only_from_similar_anchors(case):
+    """Reconstruction cuts take visibility only from anchors on a similar surface: same
+    material, normals within ~25 degrees, no farther than three pixel footprints. Each case
+    differs from the floor in that one respect only (a strip of another material 1.5 px above
+    the floor; the same material tilted 45 degrees; the same material and normal 6 px above), so
+    the image equals Exact at the same samples (one sun: every cut is exact) only if that term
+    of the filter works.
+
+    Guards core/render.py `_reconstruct_tile`, one case per term (each change alone passed every
+    other test): `same = (fp.kd[ai] == sp.kd).all(...) & ...` -> `same = ok` (material; 27% of
+    the brightest pixel off), `... > 0.9` -> `... > -2.0` (normals; 62%),
+    `near = gap <= 3.0 * footprint` -> `near = gap >= 0.0` (distance; 38%)."""
+    args = {"material": dict(height=0.15, tan_elev=0.75, own_material=True),
+            "normal": dict(height=0.15, tan_elev=0.75, tilt=np.radians(-45)),  # faces the sun
+            "distance": dict(height=0.6, tan_elev=3.0)}[case]
+    s = _strip_scene(**args)
+    common = dict(indirect=False, samples=16, filter_type="box", filter_width=1.0)
+    ex = _lum(render(s, RenderSettings(integrator="exact", **common)).passes["Combined"])
+    out = render(s, RenderSettings(**common))
+    rec = _lum(out.passes["Combined"])
+    assert out.stats["nonfinite_values"] == 0
+    # The scene is what the test needs: column 3 (the strip's) is darker than its lit
+    # neighbours, i.e. the strip is in shadow while the floor around it is lit.
+    assert np.all(ex[:, 3] < 0.9 * ex[:, 4]) and np.all(ex[:, 2] == ex[:, 4])
+    np.testing.assert_allclose(rec, ex, rtol=1e-6, atol=1e-7 * ex.max())
+
+
+# ------------------------------------------------------------------------------- min_votes
+def _vote_setup():
+    """A floor, a blocker and one point light; camera points under the blocker (in shadow)
+    and beside it (lit), and the lit ones' full cuts (the anchors')."""
+    s = mesh_scene([quad((0, 0, 0), 8.0), quad((0, 0, 1.0), 0.6)], [point((0, 0, 2.0), 10.0)],
+                   camera=top_camera(height=0.9, half_width=0.8), resolution=(16, 16))
+    tr = RayTracer(s.vertices, s.triangles)
+    pts = camera_points(s, tr)
+    sets = direct_light_sets(s, RenderSettings())
+    forest = build_forest(sets, 10.0, 0)
+    ex, _ = exact.exact_direct(pts, sets, tr)
+    lum = ex @ LUM
+    shadowed = np.nonzero(lum == 0)[0][:4]
+    lit = np.nonzero(lum > 0.5 * lum.max())[0][:2]
+    assert len(shadowed) == 4 and len(lit) == 2
+    anchors = pts.take(lit)
+    _, _, _, st = lightcuts.lightcuts_direct(anchors, forest, tr, 0.02, 1000, keep_cut=True)
+    assert np.all(st["cut"][2] == 1)  # both anchors saw the light
+    return tr, forest, pts.take(shadowed), st["cut"]
+
+
+def test_one_vote_is_not_a_consensus():
+    """A sample with a single voter traces its own shadow ray (min_votes = 2): a lit voter must
+    not light a sample in shadow. With two agreeing voters the sample takes their visibility
+    without a ray -- the saving reconstruction cuts exist for -- even where it is wrong (here,
+    on purpose: the samples are in shadow, both voters lit).
+
+    Guards core/reconstruction.py `reconstruct`: deleting `known[n_votes < min_votes] = -1`, or
+    the default `min_votes=2` -> `1` (one vote; every other test still passed), and
+    `n_votes < min_votes` -> `n_votes <= min_votes` (two votes)."""
+    tr, forest, samples, anchor_cut = _vote_setup()
+    k = len(samples)
+    base = np.zeros(k, np.int64)
+    one = np.stack([np.zeros(k, np.int64), np.full(k, -1)], axis=1)
+    rgb, _, rays = reconstruct(forest, samples, base, one, anchor_cut, tr, samples.ray_offset)
+    assert rays == k  # each sample traced its light (one leaf: the cut is the light)
+    assert np.all(rgb == 0)  # ... and found it blocked
+    two = np.stack([np.zeros(k, np.int64), np.ones(k, np.int64)], axis=1)
+    rgb2, _, rays2 = reconstruct(forest, samples, base, two, anchor_cut, tr, samples.ray_offset)
+    assert rays2 == 0 and np.all(rgb2 @ LUM > 0)
+    # min_votes is honoured as given: with 1, one voter suffices.
+    rgb1, _, rays1 = reconstruct(forest, samples, base, one, anchor_cut, tr, samples.ray_offset,
+                                 min_votes=1)
+    assert rays1 == 0 and np.allclose(rgb1, rgb2)
