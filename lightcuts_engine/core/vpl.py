@@ -245,7 +245,7 @@ def trace_vpls(scene, light_sets, tracer, count=100_000, max_bounces=2, clamp=0.
     pilot = int(min(max(256, count // 16), 4096))
     d0 = len(_trace_particles(*args, pilot, max_bounces, rng, center, radius, stats)[0])
     # Particles for `count` deposits on average (at most 50 x count, the budget for scenes whose
-    # particles almost never hit), traced in chunks of at most 4 x count (memory).
+    # particles almost never hit), traced in chunks of max(4 x count, 65536) (memory).
     particles = int(min(np.ceil(count * pilot / max(d0, 0.5)), 50 * count))
     chunk = max(4 * count, 65536)
     parts = [_trace_particles(*args, min(chunk, particles - s), max_bounces, rng, center,
