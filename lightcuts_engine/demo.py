@@ -36,6 +36,27 @@ def _mesh_object(name, build, material, location=(0, 0, 0), rotation=(0, 0, 0), 
     return obj
 
 
+def _uv_sphere(bm, u_segments, v_segments, radius):
+    """A UV sphere built vertex by vertex. bmesh.ops.create_uvsphere orders its faces
+    differently from run to run (same faces, another order: measured on bpy 4.2), which made the
+    demo's triangle order, and so a few pixels of its Normal pass, differ between runs."""
+    top = bm.verts.new((0.0, 0.0, radius))
+    rings = []
+    for i in range(1, v_segments):
+        theta = math.pi * i / v_segments
+        z, r = radius * math.cos(theta), radius * math.sin(theta)
+        rings.append([bm.verts.new((r * math.cos(2 * math.pi * k / u_segments),
+                                    r * math.sin(2 * math.pi * k / u_segments), z))
+                      for k in range(u_segments)])
+    bottom = bm.verts.new((0.0, 0.0, -radius))
+    for k in range(u_segments):
+        k1 = (k + 1) % u_segments
+        bm.faces.new((top, rings[0][k], rings[0][k1]))
+        for a, b in zip(rings, rings[1:]):
+            bm.faces.new((a[k], b[k], b[k1], a[k1]))
+        bm.faces.new((rings[-1][k], bottom, rings[-1][k1]))
+
+
 def _light(name, kind, energy, color, location, rotation=(0, 0, 0), **extra):
     data = bpy.data.lights.new(name, kind)
     data.energy, data.color = energy, color
@@ -75,8 +96,7 @@ def build_demo_scene(ring_lights: int = 1000):
                           location=(0, 0.5, 1.0), rotation=(0, 0, math.radians(-20)), smooth=True)
     sub = monkey.modifiers.new("Subdivision", "SUBSURF")
     sub.levels = sub.render_levels = 1
-    _mesh_object("Sphere", lambda bm: bmesh.ops.create_uvsphere(bm, u_segments=48, v_segments=24,
-                                                                radius=0.8), chrome,
+    _mesh_object("Sphere", lambda bm: _uv_sphere(bm, 48, 24, 0.8), chrome,
                  location=(-2.0, -0.3, 0.8), smooth=True)
     _mesh_object("Box", lambda bm: bmesh.ops.create_cube(bm, size=1.2), blue,
                  location=(2.0, -0.2, 0.6), rotation=(0, 0, math.radians(30)))
