@@ -662,7 +662,7 @@ def test_an_injected_nan_is_counted_and_fails_the_suite(monkeypatch, integrator)
     emission + direct + indirect), warned about, zeroed -- and the suite's own check fails."""
     s = mesh_scene([quad((0, 0, 0), 6.0)], [point((0, 0, 2), 1.0)], resolution=(40, 8))
     kw = dict(indirect=False, threads=1, integrator=integrator)
-    clean = render(s, RenderSettings(**kw))
+    clean = _render(s, **kw)  # (counters 0 before the injection)
     _inject(monkeypatch, np.nan, "lightcuts_direct" if integrator == "lightcuts"
             else "exact_direct")
     out = render(s, RenderSettings(**kw), tile_size=16)  # 3 tiles
