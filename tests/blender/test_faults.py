@@ -435,6 +435,6 @@ def test_damaged_blend_files_give_one_line_never_a_crash(tmp_path):
     assert crashed >= 1, outcomes
 
 
-# Measured with seed 0: the first crash is copy 0 on 4.2 (its reader), copy 6 on 5.3 (reading the
-# scene's data for the export).
+# With seed 0 the first crash comes within the first 8 copies on 4.2 and 5.3 (measured; it
+# depends on the demo's bytes, hence the search up to MAX_COPIES rather than a fixed copy).
 MIN_COPIES, MAX_COPIES = 3, 24
