@@ -464,8 +464,8 @@ def _open_scene(args, send):
 def _check_blender_buffers(render) -> None:
     """Blender allocates the frame's render result (22 float channels per pixel) and the
     images it writes before the engine runs, so the core's own estimate (core/budget.py) comes
-    too late for them: a 20000x20000 frame crashed inside Blender's allocation. Refuse it here,
-    in one line, when even those buffers cannot fit."""
+    too late for them: a 20000x20000 frame crashed inside Blender's allocation (with an 8 GiB
+    address-space limit). Refuse it here, in one line, when even those buffers cannot fit."""
     from .core import budget
 
     scale = render.resolution_percentage / 100.0
