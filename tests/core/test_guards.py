@@ -192,3 +192,68 @@ def test_one_vote_is_not_a_consensus():
     rgb1, _, rays1 = reconstruct(forest, samples, base, one, anchor_cut, tr, samples.ray_offset,
                                  min_votes=1)
     assert rays1 == 0 and np.allclose(rgb1, rgb2)
+
+
+# ----------------------------------------------------------------- found by the same search
+def test_each_refinement_costs_at_most_one_shadow_ray():
+    """A child inherits its parent's representative, and with it the parent's shadow ray: a
+    cut of c nodes costs at most c rays (one per root, one per refinement), not ~2c.
+
+    Guards core/lightcuts.py `_cut_tile`: `fresh = np.nonzero(forest.rep[child] != ...)[0]` ->
+    `fresh = np.arange(len(child))` (every child traced again: same image, ~2x the rays; every
+    other test still passed)."""
+    s = many_light_scene(400, ("point", "spot"), res=(20, 15))
+    out = render(s, direct_only())
+    hit = out.passes["Combined"][..., 3] > 0
+    nodes = float(out.passes["Cut Size"][..., 0][hit].sum())
+    assert out.stats["cut_mean"] > 20  # the cuts were refined well past the roots
+    assert out.stats["shadow_rays"] <= nodes
+    assert out.stats["shadow_rays"] >= 0.5 * nodes  # ... and the lights are mostly visible
+
+
+def test_lights_behind_every_surface_cost_no_shadow_rays():
+    """A light whose unshadowed contribution is 0 (behind the surface, whose normals face the
+    camera) needs no shadow ray: none is traced, for lightcuts (cut roots and refinements) or
+    reconstruction cuts, and the image is black.
+
+    Guards core/lightcuts.py `rep_contributions`: `live = val.max(axis=1) > 0.0` -> `>= 0.0`
+    (a ray for every zero pair; same image; every other test still passed)."""
+    lights = [point((0.3 * np.cos(a), 0.3 * np.sin(a), -0.5), 2.0)
+              for a in np.linspace(0, 2 * np.pi, 40, endpoint=False)]
+    s = mesh_scene([quad((0, 0, 0), 8.0)], lights, camera=top_camera(height=2, half_width=0.5),
+                   resolution=(12, 12))
+    for samples in (1, 4):
+        out = render(s, direct_only(samples=samples, epsilon=0.0))
+        assert out.stats["hits"] == 12 * 12 * samples
+        assert out.stats["shadow_rays"] == 0
+        assert np.all(out.passes["Combined"][..., :3] == 0)
+
+
+def test_distance_bound_is_conservative_against_the_rounding_of_the_falloff():
+    """For a single light (a point box) the omni and oriented bounds equal the falloff up to
+    rounding, and must never fall below it -- with no slack at all: the reference computes
+    1 / |d|^2 through a square root, and plain 1 / d^2 is an ulp below it in about a third of
+    these 20,000 random pairs (the property tests in test_bounds.py allow 1e-9 of slack, which
+    hides that).
+
+    Guards core/bounds.py `_inv_d2`: `(1.0 + _REL_MARGIN) / d2` -> `1.0 / d2` (every other test
+    still passed)."""
+    from lightcuts_engine.core import bounds
+    from lightcuts_engine.core.lightset import NO_CONE, LightSet
+
+    rng = np.random.default_rng(0)
+    m = 20000
+    pos = rng.normal(size=(m, 3)) * 10.0 ** rng.uniform(-3, 3, (m, 1))
+    pts = rng.normal(size=(m, 3))
+    to_p = (pts - pos) / np.linalg.norm(pts - pos, axis=1, keepdims=True)
+    idx = np.arange(m)
+    for kind in ("omni", "oriented"):
+        axes = np.zeros((m, 3)) if kind == "omni" else to_p  # emitters facing the point
+        ls = LightSet(kind, pos, axes, np.ones((m, 3)), np.full(m, NO_CONE), np.zeros(m), idx)
+        true = ls.incident(idx, pts)[0][:, 0]
+        if kind == "omni":
+            bound = bounds.omni_bound(pts, pos, pos)
+        else:
+            bound = bounds.oriented_bound(pts, pos, pos, to_p, np.ones(m))
+        assert np.all(true <= bound), kind
+        np.testing.assert_allclose(bound, true, rtol=1e-12)  # ... and tight
