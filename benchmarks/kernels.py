@@ -208,4 +208,11 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    rc = main()
+    if "bpy" in sys.modules:
+        # bpy (the demo) with the add-on registered can crash at interpreter exit (seen here:
+        # a segfault after the JSON was written); everything is written and flushed by now.
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(rc)
+    sys.exit(rc)
