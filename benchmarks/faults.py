@@ -116,14 +116,7 @@ def wait_marker(marker: Path, proc, timeout=300):
 
 # --- scenes ----------------------------------------------------------------------------------
 
-def small_scene():
-    scene = scenes.empty_scene()
-    mat = scenes.diffuse_material()
-    scenes.add_plane(material=mat)
-    scenes.add_cube(material=mat, location=(0, 0, 0.5))
-    scenes.add_light("POINT", energy=500.0, location=(1, -1, 3))
-    cam = scenes.add_camera()
-    return scene, cam
+small_scene = scenes.plane_cube_scene
 
 
 def save(path: Path) -> Path:

@@ -115,6 +115,17 @@ def add_camera(location=(0, -6, 4), rotation=(math.radians(55), 0, 0), lens=35.0
     return obj
 
 
+def plane_cube_scene():
+    """The small scene most Blender-layer tests render: a plane, a cube on it, one point light
+    and a camera, all diffuse. Returns (scene, camera)."""
+    scene = empty_scene()
+    mat = diffuse_material()
+    add_plane(material=mat)
+    add_cube(material=mat, location=(0, 0, 0.5))
+    add_light("POINT", energy=500.0, location=(1, -1, 3))
+    return scene, add_camera()
+
+
 def set_exr_output(scene, path):
     s = scene.render.image_settings
     if bpy.app.version >= (5, 0, 0):

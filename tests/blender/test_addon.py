@@ -45,13 +45,7 @@ def test_register_unregister_twice():
 
 
 def _simple_scene():
-    scene = scenes.empty_scene()
-    mat = scenes.diffuse_material()
-    scenes.add_plane(material=mat)
-    scenes.add_cube(material=mat, location=(0, 0, 0.5))
-    scenes.add_light("POINT", energy=500.0, location=(1, -1, 3))
-    scenes.add_camera()
-    return scene
+    return scenes.plane_cube_scene()[0]
 
 
 def test_every_registered_pass_is_in_the_exr_with_sane_values(addon, tmp_path):

@@ -68,12 +68,7 @@ def temps_in(folder):
 
 @pytest.fixture(scope="module")
 def blend_file(tmp_path_factory):
-    scene = scenes.empty_scene()
-    mat = scenes.diffuse_material()
-    scenes.add_plane(material=mat)
-    scenes.add_cube(material=mat, location=(0, 0, 0.5))
-    scenes.add_light("POINT", energy=500.0, location=(1, -1, 3))
-    scenes.add_camera()
+    scenes.plane_cube_scene()
     path = tmp_path_factory.mktemp("blend") / "scene.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
     return path
