@@ -244,6 +244,8 @@ class Scene:
         Non-finite inputs are refused here, at the door, so that no NaN/inf can reach a pixel and
         the user learns which object to fix instead of getting a render of garbage. Layout,
         ranges and index bounds follow SCHEMA (the same checks Scene.load makes on a file)."""
+        for key in ("object_names", "mat_names", "light_names", "area_names"):
+            setattr(self, key, _printable(getattr(self, key)))
         dims = check_layout({f.name: (np.asarray(getattr(self, f.name)).dtype,
                                       np.shape(getattr(self, f.name)))
                              for f in dataclasses.fields(self)})
@@ -496,6 +498,21 @@ class Scene:
             return cls(**kwargs)
         except ValueError as e:
             raise ValueError(f"{path}: {e}") from None
+
+
+def _printable(names):
+    """Names with control characters (a newline, a tab) replaced by '?'. Names only ever appear
+    in messages, and a name with a newline made a "one-line" error two lines (the fuzz test
+    found one in a damaged file). Works on the code points, so 1M names cost ~1 ms."""
+    arr = np.ascontiguousarray(names)
+    if arr.dtype.kind != "U" or arr.size == 0:
+        return names
+    codes = arr.view(np.uint32)
+    bad = (codes < 32) & (codes != 0) | (codes == 127)
+    if not bad.any():
+        return names
+    codes = np.where(bad, np.uint32(ord("?")), codes)
+    return codes.view(arr.dtype).reshape(arr.shape)
 
 
 def _one_line(e, limit=200) -> str:

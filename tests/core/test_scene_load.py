@@ -336,3 +336,17 @@ def test_fuzzed_file_is_refused_or_renders_finite(tmp_path, plan, flips):
     assert out.stats["nonfinite_values"] == 0, plan
     for name, img in out.passes.items():
         assert np.isfinite(img).all(), (name, plan)
+
+
+def test_names_with_control_characters_give_one_line_errors():
+    """A light named with a newline (a damaged file, or a script) must not turn the one-line
+    refusal that names it into two lines."""
+    s = Scene()
+    s.light_type = np.zeros(1, np.int8)
+    s.light_position, s.light_direction = np.zeros((1, 3)), np.array([[0, 0, -1.0]])
+    s.light_color = np.array([[-1.0, 0, 0]])  # refused: negative power
+    s.light_spot_cos_outer = s.light_spot_blend_width = s.light_angle = np.zeros(1)
+    s.light_names = np.array(["bad\nname\t1"], "U64")
+    with pytest.raises(ValueError) as e:
+        s.validate()
+    assert "\n" not in str(e.value) and "bad?name?1" in str(e.value), str(e.value)
