@@ -93,7 +93,7 @@ def tile_side(samples: int, tile_size: int) -> int:
 
 def light_counts(scene: Scene, settings) -> dict:
     """Lights a render converts, by label, without converting any (counts only)."""
-    from .conversion import (area_light_counts, emissive_triangles, radius_counts,
+    from .conversion import (area_light_counts, emission_point_count, radius_counts,
                              radius_light_indices, sun_disc_counts)
 
     counts = {}
@@ -125,9 +125,9 @@ def light_counts(scene: Scene, settings) -> dict:
             counts[label] = int(per_light.sum())
     if settings.emission_lights and len(scene.triangles):
         if (scene.mat_emission.max(axis=1, initial=0) > 0).any():
-            if len(emissive_triangles(scene)[0]):
-                counts[f"emission_lights={settings.emission_lights}"] = \
-                    2 * (settings.emission_lights // 2)
+            points = emission_point_count(scene, settings.emission_lights, spacing)
+            if points:  # two lights a point, more than the budget where soft_spacing asks
+                counts[f"emission_lights={settings.emission_lights}"] = 2 * points
     if scene.world_lighting and settings.world_lights:
         counts[f"world_lights={settings.world_lights}"] = settings.world_lights
     return counts

@@ -261,16 +261,72 @@ def emissive_triangles(scene: Scene):
     return tri[keep], area[keep], rad[tri[keep]]
 
 
-def emissive_lights(scene: Scene, budget=4096, seed=0) -> LightSet | None:
-    """`budget` oriented lights (budget // 2 sample points, each a front and a back light) on
-    the emissive triangles, points sampled prop. to area x luminance by a stratified inverse CDF
-    (unbiased: each sample carries radiance x area / (count x probability))."""
+# Emissive triangles whose distance to the geometry is measured (the largest; see
+# emission_weights): bounds the cost on meshes with millions of emissive faces.
+EMISSIVE_DISTANCE_TRIANGLES = 4096
+
+
+def emission_weights(scene: Scene, budget=4096, spacing=0.0):
+    """(tri, area, rad, c, points): the emissive triangles, the expected sample points per
+    triangle c and the number of points to draw.
+    `budget` // 2 points go prop. to area x luminance over all emissive triangles; on top of that
+    each emissive object gets at least its solid-angle count (soft_counts, up to
+    MAX_SOFT_SAMPLES points): its emissive area as a disc seen on axis from the nearest geometry
+    in front of either side of its faces, as area lights do. Without it a large or near emitter
+    that shares the budget with brighter ones became a few points, each a copy of every shadow
+    edge. spacing <= 0: the budget alone (exactly `budget` // 2 points)."""
     tri, area, rad = emissive_triangles(scene)
     samples = budget // 2
-    if len(tri) == 0 or samples == 0:
-        return None
     w = area * (rad @ LUMINANCE)
     w = np.where(w > 0, w, area * rad.max(axis=1))  # colours with zero luminance still emit
+    if len(tri) == 0 or samples == 0:
+        return tri, area, rad, w, 0
+    c = w * (samples / w.sum())
+    if not spacing > 0:
+        return tri, area, rad, c, samples
+    n_obj = len(scene.tri_object) == len(scene.triangles)
+    obj = np.unique(scene.tri_object[tri] if n_obj else np.zeros(len(tri), np.int64),
+                    return_inverse=True)[1].ravel()
+    v = scene.vertices[scene.triangles[tri]]
+    nrm = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    probe = np.arange(len(tri))
+    if len(tri) > EMISSIVE_DISTANCE_TRIANGLES:
+        probe = np.sort(np.argpartition(-area, EMISSIVE_DISTANCE_TRIANGLES)
+                        [:EMISSIVE_DISTANCE_TRIANGLES])
+    centre = v[probe].mean(axis=1)
+    # Faces emit on both sides: the nearer geometry of the two decides.
+    d = np.minimum(geometry_distance(scene, centre, nrm[probe]),
+                   geometry_distance(scene, centre, -nrm[probe]))
+    groups = obj.max() + 1
+    dist = np.full(groups, np.inf)
+    np.minimum.at(dist, obj[probe], d)
+    radius = np.sqrt(np.bincount(obj, area, groups) / np.pi)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        half = np.where(dist > 0, np.arctan(radius / dist), np.pi / 2)
+    need = soft_counts(cap_solid_angle(half), spacing, 0).astype(np.float64)
+    have = np.bincount(obj, c, groups)
+    extra = np.maximum(need - have, 0.0)
+    if not extra.sum() > 0:
+        return tri, area, rad, c, samples
+    # Objects short of their count take it, spread over their triangles prop. to power.
+    c = c * (np.maximum(need, have) / np.where(have > 0, have, 1.0))[obj]
+    return tri, area, rad, c, samples + int(np.ceil(extra.sum() - 1e-9))
+
+
+def emission_point_count(scene: Scene, budget=4096, spacing=0.0) -> int:
+    """Sample points emissive_lights draws (each a front and a back light)."""
+    return emission_weights(scene, budget, spacing)[4]
+
+
+def emissive_lights(scene: Scene, budget=4096, seed=0, spacing=0.0) -> LightSet | None:
+    """Oriented lights on the emissive triangles, each sample point a front and a back light:
+    `budget` // 2 points prop. to area x luminance, more on objects whose solid angle asks for
+    more (emission_weights), drawn by a stratified inverse CDF (unbiased: each sample carries
+    radiance x area / (count x probability))."""
+    tri, area, rad, w, samples = emission_weights(scene, budget, spacing)
+    if len(tri) == 0 or samples == 0:
+        return None
     cdf = np.cumsum(w)
     rng = np.random.default_rng([seed, 202])
     u = (np.arange(samples) + rng.random(samples)) / samples * cdf[-1]
@@ -524,7 +580,7 @@ def direct_light_sets(scene: Scene, settings) -> dict:
         radius_lights(scene, spacing, seed)])}
     sets["oriented"] = concat_sets([
         area_lights(scene, settings.area_density, settings.area_min_samples, seed, spacing),
-        emissive_lights(scene, settings.emission_lights, seed)])
+        emissive_lights(scene, settings.emission_lights, seed, spacing)])
     sets["directional"] = concat_sets([
         sun_disc_lights(scene, settings.sun_samples, seed, spacing),
         world_lights(scene, settings.world_lights, seed)])

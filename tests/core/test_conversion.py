@@ -60,7 +60,8 @@ def test_emissive_mesh_lights_count_power_and_two_sides():
     np.testing.assert_allclose(ls.intensity.sum(axis=0), 2 * np.array([3.0, 2.0, 1.0]) * 1.0)
     front, back = ls.direction[:500], ls.direction[500:]
     np.testing.assert_allclose(front, -back)
-    out = render(s, RenderSettings(indirect=False, emission_lights=1000))
+    # (soft_spacing 0: the budget alone; test_soft_lights checks the solid-angle minimum.)
+    out = render(s, RenderSettings(indirect=False, emission_lights=1000, soft_spacing=0.0))
     assert out.stats["lights"] == {"oriented": 1000}
     # The emitter is seen by the camera with its radiance (it hides the floor in the middle).
     np.testing.assert_allclose(out.passes["Combined"][16, 16, :3], [3.0, 2.0, 1.0], rtol=1e-6)

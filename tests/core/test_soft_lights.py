@@ -192,3 +192,64 @@ def test_memory_estimate_counts_the_soft_lights_as_converted():
     converted = sum(len(v) for v in conversion.direct_light_sets(s, settings).values())
     assert converted > 177 + 512
     assert sum(budget.light_counts(s, settings).values()) == converted
+
+
+def _two_emitters(height=2.0, far_power=160.0):
+    """A floor, a 1 m emissive quad `height` above it and a 4 m quad 5 m below the floor that
+    emits `far_power` times the small quad's power (it lights only the floor's underside)."""
+    s = mesh_scene([quad((0, 0, 0), 6.0), quad((0, 0, height), 1.0), quad((0, 0, -5.0), 4.0)])
+    s.mat_diffuse = np.array([[0.8] * 3, [0.0] * 3, [0.0] * 3])
+    s.mat_specular = np.zeros((3, 3))
+    s.mat_exponent = np.zeros(3)
+    s.mat_emission = np.array([[0, 0, 0], [1.0] * 3, [far_power / 16.0] * 3])
+    s.mat_names = np.array(["floor", "glow", "far"])
+    s.tri_material = np.array([0, 0, 1, 1, 2, 2], np.int32)
+    return s
+
+
+def test_emissive_object_gets_its_solid_angle_count_on_top_of_the_budget():
+    """The fixed budget (4096 lights) spread by power gave the 1 m quad 2048 / 161 = 13 points
+    (each a copy of every shadow edge); now each emissive object gets at least its solid-angle
+    count, the budget still spread by power, the total power unchanged and unbiased."""
+    budget = 4096
+    counts = {}
+    for height in (4.0, 1.0):
+        s = _two_emitters(height)
+        ls = conversion.emissive_lights(s, budget, seed=3, spacing=SPACING)
+        half = len(ls) // 2
+        on_small = int((ls.source[:half] >= 2).sum() - (ls.source[:half] >= 4).sum())
+        r = np.sqrt(1.0 / np.pi)
+        want = min(np.ceil(conversion.cap_solid_angle(np.arctan(r / height)) / SPACING ** 2),
+                   conversion.MAX_SOFT_SAMPLES)
+        assert abs(on_small - want) <= 1  # stratified: the expected count, +- 1
+        counts[height] = on_small
+        # The far quad (5 m from the floor, 16 m²) also asks for its count, under its budget share.
+        assert len(ls) == 2 * conversion.emission_point_count(s, budget, SPACING)
+        assert half >= budget // 2 + want - 13 - 1
+        # Each quad's power is radiance x area on both sides, up to the +-1 of its stratified
+        # count (unbiased: expected count x weight per point is exact).
+        small = (ls.source >= 2) & (ls.source < 4)
+        np.testing.assert_allclose(ls.intensity[small].sum(axis=0), 2 * np.ones(3),
+                                   rtol=1.0 / on_small)
+        np.testing.assert_allclose(ls.intensity[ls.source >= 4].sum(axis=0),
+                                   2 * 160.0 * np.ones(3), rtol=1e-3)
+    assert 160 < counts[4.0] < counts[1.0] == conversion.MAX_SOFT_SAMPLES  # nearer: more
+    # spacing 0: the budget alone (the old behaviour), 13 points on the small quad.
+    old = conversion.emissive_lights(s, budget, seed=3)
+    assert len(old) == budget and ((old.source >= 2) & (old.source < 4)).sum() // 2 <= 14
+    # The estimate counts what the conversion makes; same seed -> same lights.
+    from lightcuts_engine.core.budget import light_counts
+    assert light_counts(s, RenderSettings())["emission_lights=4096"] == len(ls)
+    again = conversion.emissive_lights(s, budget, seed=3, spacing=SPACING)
+    np.testing.assert_array_equal(again.position, ls.position)
+
+
+def test_exact_and_lightcuts_agree_over_emissive_lights_at_eps_0():
+    s = _two_emitters(1.0, far_power=40.0)
+    kw = dict(indirect=False, emission_lights=256)
+    out = {"exact": render(s, RenderSettings(integrator="exact", **kw)).passes["Combined"],
+           "lightcuts": render(s, RenderSettings(epsilon=0.0, max_cut=0, **kw)
+                               ).passes["Combined"]}
+    assert render(s, RenderSettings(indirect=False, emission_lights=256)).stats["lights"][
+        "oriented"] > 256  # the solid-angle minimum applies
+    np.testing.assert_allclose(out["lightcuts"], out["exact"], rtol=1e-6, atol=1e-9)
