@@ -50,7 +50,22 @@ def _point():
     scenes.add_light("POINT", energy=1000.0, location=(0, 0, 3.0), shadow_soft_size=0.4)
 
 
-PROFILES = {"sun_disc": (_sun, 0.5), "area_large": (_area, 1.4), "point_radius": (_point, 0.7)}
+def _emissive():
+    # The area light's 1 m square as an emissive mesh facing down, and a 4 m emitter below the
+    # floor with 160x its power (Cycles samples only its front, facing away: it lights nothing
+    # it sees). The old fixed budget, spread by power, gave the square 13 of its 2048 points.
+    glow = scenes.emission_material("Glow", (1.0, 1.0, 1.0), 30.0)
+    scenes.add_plane("Glow", size=1.0, material=glow, location=(0, 0, 3.0),
+                     rotation=(math.pi, 0, math.radians(30)))
+    far = scenes.emission_material("Far", (1.0, 1.0, 1.0), 300.0)
+    if hasattr(far, "emission_sampling"):
+        far.emission_sampling = "FRONT"
+    scenes.add_plane("Far", size=4.0, material=far, location=(0, 0, -5.0),
+                     rotation=(math.pi, 0, 0))
+
+
+PROFILES = {"sun_disc": (_sun, 0.5), "area_large": (_area, 1.4), "point_radius": (_point, 0.7),
+            "emissive_large": (_emissive, 1.4)}
 
 
 def profiles(scene, tmp_path):
