@@ -64,8 +64,14 @@ def _emissive():
                      rotation=(math.pi, 0, 0))
 
 
+def _world():
+    # A constant sky: the plate's shadow edge on the floor is a penumbra a few metres wide.
+    bg = bpy.context.scene.world.node_tree.nodes["Background"]
+    bg.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+
+
 PROFILES = {"sun_disc": (_sun, 0.5), "area_large": (_area, 1.4), "point_radius": (_point, 0.7),
-            "emissive_large": (_emissive, 1.4)}
+            "emissive_large": (_emissive, 1.4), "world_constant": (_world, 3.0)}
 
 
 def profiles(scene, tmp_path):
@@ -100,6 +106,11 @@ def penumbra_figures(ours, ref):
 # partly lit, so their errors add: allowed 3 epsilon). The old fixed counts gave 11-16% and
 # 50-76% flat steps (see the module docstring and the README).
 LIMITS = {"EXACT": (0.03, 0.1), "LIGHTCUTS": (0.06, 0.2)}
+# The sky's penumbra is 3 m wide with slow tails, where a quarter of the mean rise is within the
+# noise: Exact over the default 2048 world lights has 7% flat steps (0.52% off Cycles; 256
+# lights: 44%, 512: 24%), Lightcuts 25% at 2048 and 24% at 8192 alike: plateaus of the cut
+# (neighbouring pixels share a cluster's representative), not of the light count.
+CASE_LIMITS = {("world_constant", "LIGHTCUTS"): (0.06, 0.3)}
 
 
 @pytest.mark.parametrize("case", sorted(PROFILES))
@@ -112,7 +123,7 @@ def test_penumbra_profile_matches_cycles_without_staircase(addon, tmp_path, case
         dev, flat, drop, n = penumbra_figures(profile, ref)
         print(f"penumbra {case} ({integrator.lower()}): max deviation {100 * dev:.2f}% of lit, "
               f"flat steps {100 * flat:.0f}% of {n}, largest drop {100 * drop:.2f}%")
-        max_dev, max_flat = LIMITS[integrator]
+        max_dev, max_flat = CASE_LIMITS.get((case, integrator), LIMITS[integrator])
         assert n >= 20  # the penumbra spans enough pixels for the test to mean something
         assert dev <= max_dev and flat <= max_flat
         assert drop <= 0.005  # monotone (up to float noise)
