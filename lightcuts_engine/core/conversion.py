@@ -4,7 +4,7 @@
                    concentric disc mapping for disks/ellipses), one-sided along the normal;
 - emissive mesh -> oriented lights on the triangles, sampled prop. to area x luminance, two-sided
                    (Cycles' mesh lights emit from both sides of a face): a front and a back light
-                   per sample point;
+                   per sample point; each emissive object at least its solid-angle count;
 - world         -> directional lights: a constant world over a Fibonacci sphere, an environment
                    image importance-sampled by luminance x solid angle;
 - sun angle > 0 -> directional lights spread uniformly over the sun's disc (they form one tight
@@ -12,7 +12,7 @@
 - point/spot radius > 0 -> isotropic point (or spot) lights spread through the light's ball, so that
                    from every direction they look like a uniform disc of that radius facing the
                    shading point, which is what Cycles renders (see ball_points).
-Soft lights (sun discs, area lights, lights with a radius) get their sample count from their solid
+Soft lights (sun discs, area lights, lights with a radius, emissive objects) get their sample count from their solid
 angle as seen from the scene (soft_counts): one sample per `spacing`² of solid angle, so a large
 emitter becomes many samples and a small one few. With fixed counts a 15° sun made 16 copies of
 every shadow edge; with enough samples the lightcut itself decides how many clusters a pixel pays
@@ -262,13 +262,14 @@ def emissive_triangles(scene: Scene):
 
 
 # Emissive triangles whose distance to the geometry is measured (the largest; see
-# emission_weights): bounds the cost on meshes with millions of emissive faces.
-EMISSIVE_DISTANCE_TRIANGLES = 4096
+# emission_weights): bounds the cost on meshes with many emissive faces (measured: 4096 of
+# 100k triangles took 4.3 s, 1024 take ~1 s).
+EMISSIVE_DISTANCE_TRIANGLES = 1024
 
 
 def emission_weights(scene: Scene, budget=4096, spacing=0.0):
-    """(tri, area, rad, c, points): the emissive triangles, the expected sample points per
-    triangle c and the number of points to draw.
+    """(tri, area, rad, weights, points): the emissive triangles, weights prop. to the sample
+    points each triangle expects, and the number of points to draw.
     `budget` // 2 points go prop. to area x luminance over all emissive triangles; on top of that
     each emissive object gets at least its solid-angle count (soft_counts, up to
     MAX_SOFT_SAMPLES points): its emissive area as a disc seen on axis from the nearest geometry
@@ -281,12 +282,16 @@ def emission_weights(scene: Scene, budget=4096, spacing=0.0):
     w = np.where(w > 0, w, area * rad.max(axis=1))  # colours with zero luminance still emit
     if len(tri) == 0 or samples == 0:
         return tri, area, rad, w, 0
-    c = w * (samples / w.sum())
     if not spacing > 0:
-        return tri, area, rad, c, samples
+        return tri, area, rad, w, samples
+    c = w * (samples / w.sum())
     n_obj = len(scene.tri_object) == len(scene.triangles)
     obj = np.unique(scene.tri_object[tri] if n_obj else np.zeros(len(tri), np.int64),
                     return_inverse=True)[1].ravel()
+    groups = obj.max() + 1
+    have = np.bincount(obj, c, groups)
+    if have.min() >= MAX_SOFT_SAMPLES:  # every object has its most already: no distances
+        return tri, area, rad, w, samples
     v = scene.vertices[scene.triangles[tri]]
     nrm = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
@@ -298,17 +303,15 @@ def emission_weights(scene: Scene, budget=4096, spacing=0.0):
     # Faces emit on both sides: the nearer geometry of the two decides.
     d = np.minimum(geometry_distance(scene, centre, nrm[probe]),
                    geometry_distance(scene, centre, -nrm[probe]))
-    groups = obj.max() + 1
     dist = np.full(groups, np.inf)
     np.minimum.at(dist, obj[probe], d)
     radius = np.sqrt(np.bincount(obj, area, groups) / np.pi)
     with np.errstate(divide="ignore", invalid="ignore"):
         half = np.where(dist > 0, np.arctan(radius / dist), np.pi / 2)
     need = soft_counts(cap_solid_angle(half), spacing, 0).astype(np.float64)
-    have = np.bincount(obj, c, groups)
     extra = np.maximum(need - have, 0.0)
-    if not extra.sum() > 0:
-        return tri, area, rad, c, samples
+    if not extra.sum() > 0:  # (the weights unscaled: the same lights as the budget alone)
+        return tri, area, rad, w, samples
     # Objects short of their count take it, spread over their triangles prop. to power.
     c = c * (np.maximum(need, have) / np.where(have > 0, have, 1.0))[obj]
     return tri, area, rad, c, samples + int(np.ceil(extra.sum() - 1e-9))
