@@ -50,7 +50,28 @@ def _point():
     scenes.add_light("POINT", energy=1000.0, location=(0, 0, 3.0), shadow_soft_size=0.4)
 
 
-PROFILES = {"sun_disc": (_sun, 0.5), "area_large": (_area, 1.4), "point_radius": (_point, 0.7)}
+def _emissive():
+    # The area light's 1 m square as an emissive mesh facing down, and a 4 m emitter below the
+    # floor with 160x its power (Cycles samples only its front, facing away: it lights nothing
+    # it sees). The old fixed budget, spread by power, gave the square 13 of its 2048 points.
+    glow = scenes.emission_material("Glow", (1.0, 1.0, 1.0), 30.0)
+    scenes.add_plane("Glow", size=1.0, material=glow, location=(0, 0, 3.0),
+                     rotation=(math.pi, 0, math.radians(30)))
+    far = scenes.emission_material("Far", (1.0, 1.0, 1.0), 300.0)
+    if hasattr(far, "emission_sampling"):
+        far.emission_sampling = "FRONT"
+    scenes.add_plane("Far", size=4.0, material=far, location=(0, 0, -5.0),
+                     rotation=(math.pi, 0, 0))
+
+
+def _world():
+    # A constant sky: the plate's shadow edge on the floor is a penumbra a few metres wide.
+    bg = bpy.context.scene.world.node_tree.nodes["Background"]
+    bg.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+
+
+PROFILES = {"sun_disc": (_sun, 0.5), "area_large": (_area, 1.4), "point_radius": (_point, 0.7),
+            "emissive_large": (_emissive, 1.4), "world_constant": (_world, 3.0)}
 
 
 def profiles(scene, tmp_path):
@@ -85,6 +106,11 @@ def penumbra_figures(ours, ref):
 # partly lit, so their errors add: allowed 3 epsilon). The old fixed counts gave 11-16% and
 # 50-76% flat steps (see the module docstring and the README).
 LIMITS = {"EXACT": (0.03, 0.1), "LIGHTCUTS": (0.06, 0.2)}
+# The sky's penumbra is 3 m wide with slow tails, where a quarter of the mean rise is within the
+# noise: Exact over the default 2048 world lights has 7% flat steps (0.52% off Cycles; 256
+# lights: 44%, 512: 24%), Lightcuts 25% at 2048 and 24% at 8192 alike: plateaus of the cut
+# (neighbouring pixels share a cluster's representative), not of the light count.
+CASE_LIMITS = {("world_constant", "LIGHTCUTS"): (0.06, 0.3)}
 
 
 @pytest.mark.parametrize("case", sorted(PROFILES))
@@ -97,7 +123,7 @@ def test_penumbra_profile_matches_cycles_without_staircase(addon, tmp_path, case
         dev, flat, drop, n = penumbra_figures(profile, ref)
         print(f"penumbra {case} ({integrator.lower()}): max deviation {100 * dev:.2f}% of lit, "
               f"flat steps {100 * flat:.0f}% of {n}, largest drop {100 * drop:.2f}%")
-        max_dev, max_flat = LIMITS[integrator]
+        max_dev, max_flat = CASE_LIMITS.get((case, integrator), LIMITS[integrator])
         assert n >= 20  # the penumbra spans enough pixels for the test to mean something
         assert dev <= max_dev and flat <= max_flat
         assert drop <= 0.005  # monotone (up to float noise)
