@@ -7,9 +7,29 @@ bpy-free core (lightcuts_engine.core) imports without Blender.
 _modules = []
 
 
+def _numba_cache_dir():
+    """Installed as an extension, numba's kernel cache goes to the extension's user folder
+    (Blender's place for an extension's writable data, kept across updates), unless
+    NUMBA_CACHE_DIR is already set. Otherwise (the checkout, a legacy add-on) core/kernels.py
+    picks its default (~/.cache/lightcuts/numba, else the temp folder) at the first cut."""
+    import os
+
+    if os.environ.get("NUMBA_CACHE_DIR") or not __package__.startswith("bl_ext."):
+        return
+    import bpy
+
+    try:  # raises (ValueError) for a package that is not an installed extension
+        path = bpy.utils.extension_path_user(__package__, path="numba", create=True)
+    except Exception:
+        return
+    if path and os.path.isdir(path) and os.access(path, os.W_OK):
+        os.environ["NUMBA_CACHE_DIR"] = path
+
+
 def register():
     if _modules:  # already registered: a second call is a no-op, not an error
         return
+    _numba_cache_dir()
     from . import engine, operators, properties, ui
 
     import bpy

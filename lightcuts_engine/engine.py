@@ -12,6 +12,7 @@ import traceback
 import bpy
 import numpy as np
 
+from .core import kernels
 from .core.heatmap import heatmap
 from .core.render import PASSES, render
 from .core.report import render_report
@@ -176,6 +177,12 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
                 cls.progress(done, total, time.perf_counter() - t0)
 
         self._stage("render")
+        if kernels.pending():
+            # The first render of a session imports numba and compiles (or loads from the cache)
+            # the cut kernels: seconds with nothing else on screen. The first tile's line
+            # replaces this one, so it also covers the compile inside the first cut.
+            self.update_stats("", "Lightcuts | compiling kernels")
+            kernels.load()
         output = render(core_scene, settings, on_tile=on_tile, should_stop=self.test_break)
         # The core's own notes (values it clamped or zeroed), reported like export warnings.
         core_warnings = list(getattr(output, "warnings", None) or [])

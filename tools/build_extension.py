@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Build the Blender extension package(s) of Lightcuts, with the embreex wheels bundled.
+"""Build the Blender extension package(s) of Lightcuts, with the embreex and numba wheels bundled.
 
     python tools/build_extension.py [--out dist] [--platforms linux-x64,windows-x64,...]
                                     [--python-versions 3.11,3.13] [--single] [--no-wheels]
@@ -11,8 +11,8 @@ Output (default): one package per platform, named as Blender's own
     dist/lightcuts-<version>-linux_x64.zip   -windows_x64.zip   -macos_arm64.zip   -macos_x64.zip
 
 Each holds, at the zip root, the add-on package (everything in lightcuts_engine/ except caches and
-dot-files, symlinks dereferenced), `wheels/` with that platform's embreex wheels (one per CPython
-version) and a generated `blender_manifest.toml`: the source manifest plus top-level
+dot-files, symlinks dereferenced), `wheels/` with that platform's wheels of every project in
+WHEELS (one per project and CPython version) and a generated `blender_manifest.toml`: the source manifest plus top-level
 `platforms = ["<platform>"]` and `wheels = ["./wheels/<file>.whl", ...]`.
 
 `--single` builds one `dist/lightcuts-<version>.zip` for all the platforms instead (every wheel,
@@ -20,8 +20,11 @@ version) and a generated `blender_manifest.toml`: the source manifest plus top-l
 without wheels or platforms (embreex must then be installed into Blender's Python by hand).
 
 Wheels are fetched unmodified from PyPI with `pip download --only-binary=:all: --no-deps
---python-version X.Y --platform <tag> embreex==<version>` into dist/wheels-cache/, so re-runs are
-offline. A platform missing a wheel for one of the Python versions is reported and left out.
+--python-version X.Y --platform <tag> <project>==<version>` into dist/wheels-cache/, so re-runs are
+offline. A platform missing a *required* wheel (embreex) for one of the Python versions is reported
+and left out; a platform missing an *optional* one (numba, llvmlite: none for macOS x86_64 since
+numba 0.63) is built without that project, which the summary says (the add-on then runs the NumPy
+cut path there).
 Archives are deterministic: sorted entries, fixed timestamps and permissions.
 Needs Python >= 3.11 (tomllib) and, to download, pip in the running interpreter.
 """
@@ -45,8 +48,16 @@ PACKAGE_DIR = ROOT / "lightcuts_engine"
 MANIFEST = ROOT / "blender_manifest.toml"
 MANIFEST_NAME = "blender_manifest.toml"
 
-WHEEL_PROJECT = "embreex"
-WHEEL_VERSION = "4.4.0.post1"
+# (project, version, required). Required: a platform without it is left out. Optional: the
+# platform is built without it (and without the optional projects it goes with: numba needs
+# llvmlite, so an optional project is bundled for a platform only if every optional one has a
+# wheel there for every Python version). numba/llvmlite: the compiled cut kernels
+# (core/kernels.py falls back to NumPy where they cannot load).
+WHEELS = (
+    ("embreex", "4.4.0.post1", True),
+    ("numba", "0.68.1", False),
+    ("llvmlite", "0.50.0", False),
+)
 PYTHON_VERSIONS = ("3.11", "3.13")  # Blender 4.2 LTS ships CPython 3.11, 5.3 ships 3.13
 
 # Blender platform -> pip `--platform` tags to offer (pip picks the best matching wheel).
@@ -186,35 +197,34 @@ def wheel_fits(filename, platform, py):
     return any(t.startswith(prefix) and t.endswith("_" + arch) for t in plat.split("."))
 
 
-_index_checked = False
+_index_checked = set()
 
 
-def check_index_reachable():
-    """Raise unless the package index lists WHEEL_VERSION (once per run)."""
-    global _index_checked
-    if _index_checked:
+def check_index_reachable(project, version):
+    """Raise unless the package index lists project==version (once per project and run)."""
+    if project in _index_checked:
         return
     r = subprocess.run([sys.executable, "-m", "pip", "index", "versions",
-                        "--disable-pip-version-check", WHEEL_PROJECT],
+                        "--disable-pip-version-check", project],
                        capture_output=True, text=True)
     if "no such command" in (r.stderr + r.stdout).lower():
-        _index_checked = True  # old pip: cannot tell, trust the answer
+        _index_checked.add(project)  # old pip: cannot tell, trust the answer
         return
     listed = re.search(r"Available versions:(.*)", r.stdout)
-    if r.returncode != 0 or not listed or WHEEL_VERSION not in [
+    if r.returncode != 0 or not listed or version not in [
             v.strip() for v in listed.group(1).split(",")]:
-        raise BuildError(f"the package index does not list {WHEEL_PROJECT}=={WHEEL_VERSION} "
+        raise BuildError(f"the package index does not list {project}=={version} "
                          f"(offline?): {(r.stdout + r.stderr).strip()}")
-    _index_checked = True
+    _index_checked.add(project)
 
 
-def fetch_wheel(cache, platform, py, log):
+def fetch_wheel(cache, platform, py, log, project, version):
     """Path of the cached wheel for (platform, python), downloading it once; None if PyPI has
     no such wheel (asked again on every run: only found wheels are cached)."""
     d = cache / f"cp{py.replace('.', '')}-{platform}"
 
     def cached():
-        found = sorted(p for p in d.glob(f"{WHEEL_PROJECT}-{WHEEL_VERSION}-*.whl")
+        found = sorted(p for p in d.glob(f"{project}-{version}-*.whl")
                        if wheel_fits(p.name, platform, py))
         return found[-1] if found else None
 
@@ -225,8 +235,8 @@ def fetch_wheel(cache, platform, py, log):
            "--only-binary=:all:", "--no-deps", "--python-version", py]
     for tag in PLATFORM_TAGS[platform]:
         cmd += ["--platform", tag]
-    cmd += [f"{WHEEL_PROJECT}=={WHEEL_VERSION}", "-d", str(d)]
-    log(f"downloading {WHEEL_PROJECT}=={WHEEL_VERSION} for CPython {py} {platform} ...")
+    cmd += [f"{project}=={version}", "-d", str(d)]
+    log(f"downloading {project}=={version} for CPython {py} {platform} ...")
     r = subprocess.run(cmd, capture_output=True, text=True)
     if r.returncode != 0:
         network = ("NewConnectionError", "Failed to establish", "name resolution",
@@ -234,7 +244,7 @@ def fetch_wheel(cache, platform, py, log):
         if "No matching distribution" in r.stderr and not any(n in r.stderr for n in network):
             with contextlib.suppress(OSError):
                 d.rmdir()  # leave no empty directory behind
-            check_index_reachable()  # offline also says "No matching distribution"
+            check_index_reachable(project, version)  # offline also says "No matching ..."
             return None
         raise BuildError(f"pip download failed ({' '.join(cmd)}):\n{r.stderr.strip()}")
     if (w := cached()) is None:
@@ -319,9 +329,32 @@ def human(n):
 # ---------------------------------------------------------------------------------------------
 
 
+def platform_wheels(cache, platform, python_versions, log, wheel_specs=WHEELS):
+    """(wheel paths, missing required [(project, pythons)], left-out optional projects) for one
+    platform: the wheels of every required project and, if all of them have wheels here for every
+    Python version, of every optional one."""
+    got, missing, optional = [], [], []
+    for project, version, required in wheel_specs:
+        ws = {py: fetch_wheel(cache, platform, py, log, project, version)
+              for py in python_versions}
+        lacking = [py for py, w in ws.items() if w is None]
+        if required:
+            if lacking:
+                missing.append((f"{project}=={version}", lacking))
+            got += [w for w in ws.values() if w is not None]
+        else:
+            optional.append((f"{project}=={version}", ws, lacking))
+    left_out = []
+    if any(lacking for _name, _ws, lacking in optional):
+        left_out = [(name, lacking) for name, _ws, lacking in optional]
+    else:
+        got += [w for _name, ws, _lacking in optional for w in ws.values()]
+    return got, missing, left_out
+
+
 def build(out, platforms, python_versions, single=False, no_wheels=False, lenient=False,
-          cache=None, log=print):
-    """Build the package(s); returns [(zip path, platforms, {(platform, python): wheel path})].
+          cache=None, log=print, wheel_specs=WHEELS):
+    """Build the package(s); returns [(zip path, platforms, {(platform, wheel name): path})].
     Strict manifest problems (see strict_manifest_problems) fail the build unless `lenient`."""
     text, data = read_manifest()
     strict_problems = strict_manifest_problems(data)
@@ -333,28 +366,31 @@ def build(out, platforms, python_versions, single=False, no_wheels=False, lenien
     files = {rel: p.read_bytes() for rel, p in package_files()}
     cache = Path(cache) if cache is not None else out / "wheels-cache"
 
+    optional_left_out = {}  # platform -> [(optional project, pythons lacking)]
     if no_wheels:
         builds = [(out / f"{pkg_id}-{version}.zip", [], {})]
     else:
-        wheels, missing = {}, []
+        wheels = {}
         for platform in platforms:
-            got = {py: fetch_wheel(cache, platform, py, log) for py in python_versions}
-            if lacking := [py for py, w in got.items() if w is None]:
-                missing.append((platform, lacking))
-            else:
+            got, missing, left_out = platform_wheels(cache, platform, python_versions, log,
+                                                     wheel_specs)
+            for name, lacking in missing:
+                log(f"WARNING: no {name} wheel for {platform} on CPython "
+                    f"{', '.join(lacking)}: {platform} left out")
+            if not missing:
                 wheels[platform] = got
-        for platform, lacking in missing:
-            log(f"WARNING: no {WHEEL_PROJECT}=={WHEEL_VERSION} wheel for "
-                f"{platform} on CPython {', '.join(lacking)}: {platform} left out")
+                if left_out:
+                    optional_left_out[platform] = left_out
         if not wheels:
-            raise BuildError("no platform has wheels for every Python version; nothing built")
+            raise BuildError("no platform has the required wheels for every Python version; "
+                             "nothing built")
         kept = [p for p in platforms if p in wheels]
         if single:
-            merged = {(p, py): w for p in kept for py, w in wheels[p].items()}
+            merged = {(p, w.name): w for p in kept for w in wheels[p]}
             builds = [(out / f"{pkg_id}-{version}.zip", kept, merged)]
         else:
             builds = [(out / f"{pkg_id}-{version}-{p.replace('-', '_')}.zip", [p],
-                       {(p, py): w for py, w in wheels[p].items()}) for p in kept]
+                       {(p, w.name): w for w in wheels[p]}) for p in kept]
 
     validator = blender_validator()
     results = []
@@ -386,7 +422,7 @@ def build(out, platforms, python_versions, single=False, no_wheels=False, lenien
         log(f"{zip_path}  {human(zip_path.stat().st_size)}  "
             f"(sha256 {hashlib.sha256(zip_path.read_bytes()).hexdigest()[:16]})")
         for p in plats:
-            ws = [w for (pp, _py), w in sorted(wheel_map.items()) if pp == p]
+            ws = [w for (pp, _name), w in sorted(wheel_map.items()) if pp == p]
             total = sum(w.stat().st_size for w in ws)
             log(f"  {p}: wheels {human(total)}")
             for w in ws:
@@ -396,8 +432,13 @@ def build(out, platforms, python_versions, single=False, no_wheels=False, lenien
             if macos and max(int(v) for v in macos) > 11:
                 log(f"    note: these wheels need macOS {max(int(v) for v in macos)}.0 or newer "
                     "(Blender 4.2 itself runs on macOS 11.2+)")
+            for name, lacking in optional_left_out.get(p, []):
+                why = (f"no wheel for CPython {', '.join(lacking)}" if lacking
+                       else "goes with the projects above")
+                log(f"    without {name} ({why}): the NumPy cut path runs there")
         if not plats:
-            log("  no wheels: install embreex into Blender's Python by hand")
+            log("  no wheels: install embreex (and optionally numba) into Blender's Python by "
+                "hand")
     for problem in strict_problems:
         log(f"WARNING (--lenient): {problem}")
     if validator is not None:

@@ -18,6 +18,7 @@ LIGHTCUTS_KERNELS=numpy (environment) forces the NumPy path; `KERNELS` is the pr
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 import threading
 
@@ -45,6 +46,15 @@ def _load():
         if d is None:
             return None, "no writable cache folder for numba"
         os.environ["NUMBA_CACHE_DIR"] = d
+    # numba reads NUMBA_CACHE_DIR when it is imported and picks a function's cache folder when
+    # the function is defined; if something else imported numba first (another add-on, a test),
+    # re-read its configuration so our kernels' cache goes where NUMBA_CACHE_DIR says.
+    config = getattr(getattr(sys.modules.get("numba"), "core", None), "config", None)
+    if config is not None:
+        try:
+            config.reload_config()
+        except Exception:
+            pass
     try:
         from . import cutkernels
     except Exception as exc:  # ImportError, numpy too new, no cache locator, LLVM failure
@@ -72,3 +82,15 @@ def compiled():
             if mod is None:
                 reason = why
         return _loaded[0]
+
+
+def pending():
+    """True while the preferred path is numba and its first load has not happened yet in this
+    process: the caller (the engine) can say "compiling kernels" around load()."""
+    return KERNELS == "numba" and _loaded is None
+
+
+def load():
+    """Load the compiled kernels now (what the first cut would do); returns the path that will
+    run: "numba" or "numpy"."""
+    return "numba" if KERNELS == "numba" and compiled() is not None else "numpy"

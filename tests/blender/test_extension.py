@@ -30,6 +30,8 @@ PKG_ID = "lightcuts"
 REPO_MODULE = "lightcuts_test_repo"
 ADDON_MODULE = f"bl_ext.{REPO_MODULE}.{PKG_ID}"
 PY = "python{:d}.{:d}".format(*sys.version_info[:2])
+# The bundled projects (tools/build_extension.py WHEELS): numba and llvmlite on linux-x64.
+BUNDLED = {"embreex": "4.4.0.post1", "numba": "0.68.1", "llvmlite": "0.50.0"}
 
 
 def _this_platform():
@@ -75,9 +77,12 @@ def test_package_layout(package):
     assert manifest["platforms"] == [_this_platform()]
     wheels = manifest["wheels"]
     tag = "cp{:d}{:d}".format(*sys.version_info[:2])
-    assert any(f"-{tag}-" in w for w in wheels), wheels
+    for project, version in BUNDLED.items():  # one wheel per project and Python version
+        ours = [w for w in wheels if w.startswith(f"./wheels/{project}-{version}-")]
+        assert len(ours) == 2 and any(f"-{tag}-" in w for w in ours), (project, wheels)
+    assert len(wheels) == 2 * len(BUNDLED), wheels
     for w in wheels:
-        assert w.startswith("./wheels/embreex-") and w[2:] in names
+        assert w[2:] in names
     assert [i.filename for i in infos] == sorted(i.filename for i in infos)
     assert {i.date_time for i in infos} == {(1980, 1, 1, 0, 0, 0)}
 
@@ -87,6 +92,47 @@ def test_package_passes_blenders_strict_validation(package):
     r = subprocess.run([sys.executable, str(_blender_cli()), "validate", str(package)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def _build_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("build_extension_under_test", BUILD)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_platform_without_optional_wheels_still_builds(package, tmp_path, monkeypatch):
+    """A platform with no numba wheel (macOS x86_64 since numba 0.63) is built with embreex only
+    and the summary says so; without a *required* wheel it is left out. Simulated on this
+    platform from the cache the `package` fixture filled (offline)."""
+    build = _build_module()
+    real = build.fetch_wheel
+    absent = set()
+
+    def fetch(cache, platform, py, log, project, version):
+        return None if project in absent else real(cache, platform, py, log, project, version)
+
+    monkeypatch.setattr(build, "fetch_wheel", fetch)
+    plat = _this_platform()
+    absent.add("numba")
+    lines = []
+    (zip_path, plats, wheel_map), = build.build(tmp_path / "a", [plat], ["3.11", "3.13"],
+                                                cache=WHEEL_CACHE, lenient=True,
+                                                log=lines.append)
+    assert plats == [plat]
+    projects = sorted({name.split("-")[0] for _p, name in wheel_map})
+    assert projects == ["embreex"], projects  # llvmlite goes with numba
+    with zipfile.ZipFile(zip_path) as z:
+        assert not [n for n in z.namelist() if "numba" in n or "llvmlite" in n]
+    assert any("without numba==0.68.1" in line and "NumPy" in line for line in lines), lines
+
+    absent.add("embreex")
+    with pytest.raises(build.BuildError, match="nothing built"):
+        build.build(tmp_path / "b", [plat], ["3.11", "3.13"], cache=WHEEL_CACHE, lenient=True,
+                    log=lines.append)
+    assert any(f"no embreex==4.4.0.post1 wheel for {plat}" in line for line in lines), lines
 
 
 @contextlib.contextmanager
@@ -129,11 +175,16 @@ def _extensions_site_packages_first(site_packages):
         sys.path.insert(0, str(site_packages))
 
 
+def _modules_of(*names):
+    return {k: v for k, v in sys.modules.items()
+            if k in names or k.split(".", 1)[0] in names}
+
+
 def _embreex_modules():
-    return {k: v for k, v in sys.modules.items() if k == "embreex" or k.startswith("embreex.")}
+    return _modules_of("embreex")
 
 
-def test_install_enable_render_uninstall(package, tmp_path):
+def test_install_enable_render_uninstall(package, tmp_path, capfd):
     import lightcuts_engine
 
     prefs = bpy.context.preferences
@@ -158,6 +209,19 @@ def test_install_enable_render_uninstall(package, tmp_path):
     saved_embreex = _embreex_modules()
     for k in saved_embreex:
         del sys.modules[k]
+    # If this Python has numba, it stays that one (imported now, before the extensions'
+    # site-packages leads sys.path): uninstalling deletes the extracted wheel and numba imports
+    # submodules lazily, so a numba loaded from there would break later tests, and a second
+    # LLVM in one process is not worth the risk. Then what is checked is the extracted wheels,
+    # the installed add-on's own kernels loading, its cache folder and the path the render
+    # reports. Without numba here, the extension must import the bundled one (checked too).
+    import importlib.util
+
+    venv_numba = importlib.util.find_spec("numba") is not None
+    if venv_numba:
+        import numba  # noqa: F401
+    saved_numba = _modules_of("numba", "llvmlite")
+    saved_cache_env = os.environ.pop("NUMBA_CACHE_DIR", None)
     repo = None
     try:
         with _user_resources(resources):
@@ -175,7 +239,13 @@ def test_install_enable_render_uninstall(package, tmp_path):
                 assert Path(mod.__file__).parent == repo_dir / PKG_ID
                 # Blender extracted this Python's wheel into the extensions' site-packages.
                 assert (site_packages / "embreex").is_dir(), sorted(resources.rglob("*"))[:20]
-                assert list(site_packages.glob("embreex-4.4.0.post1.dist-info"))
+                for project, version in BUNDLED.items():
+                    assert (site_packages / project / "__init__.py").is_file(), project
+                    assert list(site_packages.glob(f"{project}-{version}.dist-info")), project
+                # numba's kernel cache goes to the extension's user folder (set by register).
+                cache_dir = Path(bpy.utils.extension_path_user(ADDON_MODULE, path="numba"))
+                assert cache_dir.is_relative_to(resources), cache_dir
+                assert Path(os.environ.get("NUMBA_CACHE_DIR", "")) == cache_dir
 
                 assert _engine_available(scene)
                 # Direct light is enough here: keep the render quick whatever the defaults.
@@ -183,11 +253,32 @@ def test_install_enable_render_uninstall(package, tmp_path):
                     if hasattr(scene.lightcuts, name):
                         setattr(scene.lightcuts, name, value)
                 exr = tmp_path / "render.exr"
+                capfd.readouterr()
                 img = scenes.render_exr(scene, exr)
+                # Background Blender 4.2 prints each update_stats line to stdout (what a user
+                # sees in the status bar); 5.3 does not (checked), and a Python override of
+                # update_stats is not called (RNA functions win the lookup).
+                engine_lines = [line.rsplit(" | Lightcuts", 1)[-1]
+                                for line in "".join(capfd.readouterr()).splitlines()
+                                if " | Lightcuts" in line]
                 assert exr.is_file()
                 # The render ran the installed extension's core with the bundled embreex.
                 engine_cls = sys.modules[ADDON_MODULE + ".engine"].LightcutsRenderEngine
                 assert engine_cls.last_error is None, engine_cls.last_error
+                # The installed add-on's compiled kernels loaded and ran, said so in the stats
+                # line (with "compiling kernels" while they loaded) and the report, and numba
+                # wrote its cache where register pointed it.
+                ext_kernels = sys.modules[ADDON_MODULE + ".core.kernels"]
+                assert ext_kernels.compiled() is not None, ext_kernels.reason
+                assert engine_cls.last_stats["kernels"] == "numba", engine_cls.last_stats
+                assert engine_cls.last_report["kernels"] == "numba"
+                if engine_lines or bpy.app.version < (5, 0):  # 5.3 prints none of them
+                    assert any("compiling kernels" in line for line in engine_lines), engine_lines
+                    assert "kernels numba" in engine_lines[-1], engine_lines
+                assert list(cache_dir.rglob("*.nbi")), sorted(cache_dir.rglob("*"))
+                if not venv_numba:
+                    assert Path(sys.modules["numba"].__file__).is_relative_to(site_packages)
+                    assert Path(sys.modules["llvmlite"].__file__).is_relative_to(site_packages)
                 assert Path(sys.modules["embreex"].__file__).is_relative_to(site_packages)
                 combined = img["Combined"]
                 assert combined.shape == (16, 16, 4)
@@ -218,6 +309,12 @@ def test_install_enable_render_uninstall(package, tmp_path):
         for k in _embreex_modules():
             del sys.modules[k]
         sys.modules.update(saved_embreex)
+        for k in _modules_of("numba", "llvmlite"):  # a bundled numba whose files are gone
+            if k not in saved_numba:
+                del sys.modules[k]
         sys.path[:] = saved_path
+        os.environ.pop("NUMBA_CACHE_DIR", None)
+        if saved_cache_env is not None:
+            os.environ["NUMBA_CACHE_DIR"] = saved_cache_env
         if checkout_registered:
             lightcuts_engine.register()
