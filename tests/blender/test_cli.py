@@ -61,6 +61,9 @@ def test_render_blend_writes_exr_and_png(blend_file, tmp_path):
                    "--set", "vpl_count=500")
     assert proc.returncode == 0, proc.stderr
     assert scenes.read_exr(out)["Combined"].shape == (10, 20, 4)
+    # A lightcuts render says which cut path ran (compiled kernels or the NumPy reference).
+    kernels = json.loads(out.with_suffix(".json").read_text())["kernels"]
+    assert kernels in ("numba", "numpy"), kernels
 
 
 @pytest.mark.parametrize("case", ["missing", "not_blend", "garbage", "unknown_setting",
