@@ -18,11 +18,15 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import kernels
 from .scene import SUN, Scene
 
 # Bytes per item (measured, rounded up; see the module docstring).
 PASS_BYTES_PER_PIXEL = 4 * 22  # nine float32 passes, 22 channels
 LIGHT_BYTES = 700  # a converted light: light set + its share of the tree and the build
+# The compiled kernels' packed copy of the forest (cutkernels.pack_forest): 26 float64/int64
+# fields per node, two nodes per light, plus 11 per light: 504 B, rounded up.
+KERNEL_LIGHT_BYTES = 520
 VPL_BYTES = 1500  # a VPL: particle batches, the VPL light set and tree
 TRIANGLE_BYTES = 200  # Embree's BVH and its float32 copies
 WORLD_PIXEL_BYTES = 64  # importance sampling an environment image
@@ -152,6 +156,8 @@ def estimate(scene: Scene, settings, tile_size: int = 128) -> Estimate:
     if scene.world_image.size and scene.world_lighting:
         ih, iw = scene.world_image.shape[:2]
         parts[f"world image {iw}x{ih}"] = ih * iw * WORLD_PIXEL_BYTES
+    if settings.integrator == "lightcuts" and kernels.KERNELS == "numba" and n_lights + vpls:
+        parts["compiled kernels' forest copy"] = (n_lights + vpls) * KERNEL_LIGHT_BYTES
     s = settings.samples
     side = tile_side(s, tile_size)
     tile_px = min(side * side, w * h)

@@ -112,3 +112,27 @@ def test_render_reports_its_estimate_and_fits():
     est = budget.estimate(_scene(), RenderSettings(vpl_count=300, threads=1))
     assert out.stats["memory_estimate"] == est.total > 0
     assert budget.available_memory() is None or budget.available_memory() > 0
+
+
+def test_the_compiled_kernels_forest_copy_is_counted(monkeypatch):
+    """With the compiled kernels, the forest is packed once more (cutkernels.pack_forest): the
+    estimate counts at least what that copy really holds."""
+    from lightcuts_engine.core import kernels
+    from lightcuts_engine.core.forest import build_forest
+
+    mod = kernels.compiled()
+    if mod is None:
+        pytest.skip(f"numba kernels unavailable: {kernels.reason}")
+    rng = np.random.default_rng(0)
+    lights = [point(tuple(p), 1.0) for p in rng.uniform(-2, 2, (500, 3)) + [0, 0, 3]]
+    s = mesh_scene([quad((0, 0, 0), 6.0)], lights, resolution=(8, 8))
+    settings = RenderSettings(indirect=False, threads=1)
+    monkeypatch.setattr(kernels, "KERNELS", "numba")
+    part = budget.estimate(s, settings).parts["compiled kernels' forest copy"]
+    sets = conversion.direct_light_sets(s, settings)
+    lo, hi = s.bounds
+    forest = build_forest(sets, float(np.linalg.norm(hi - lo)), 0)
+    packed = sum(a.nbytes for a in mod.pack_forest(forest))
+    assert packed <= part <= 1.5 * packed, (packed, part)
+    monkeypatch.setattr(kernels, "KERNELS", "numpy")
+    assert "compiled kernels' forest copy" not in budget.estimate(s, settings).parts
