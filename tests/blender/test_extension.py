@@ -309,8 +309,12 @@ def test_install_enable_render_uninstall(package, tmp_path, capfd):
         for k in _embreex_modules():
             del sys.modules[k]
         sys.modules.update(saved_embreex)
-        for k in _modules_of("numba", "llvmlite"):  # a bundled numba whose files are gone
-            if k not in saved_numba:
+        # Forget a bundled numba whose files are gone (only modules loaded from the extensions'
+        # site-packages: submodules of this Python's numba imported meanwhile must stay, numba
+        # registers types at import and refuses a second registration).
+        for k, m in _modules_of("numba", "llvmlite").items():
+            f = getattr(m, "__file__", None)
+            if k not in saved_numba and f and Path(f).is_relative_to(site_packages):
                 del sys.modules[k]
         sys.path[:] = saved_path
         os.environ.pop("NUMBA_CACHE_DIR", None)
