@@ -12,7 +12,8 @@ Output (default): one package per platform, named as Blender's own
 
 Each holds, at the zip root, the add-on package (everything in lightcuts_engine/ except caches and
 dot-files, symlinks dereferenced), `wheels/` with that platform's wheels of every project in
-WHEELS (one per project and CPython version) and a generated `blender_manifest.toml`: the source manifest plus top-level
+WHEELS (one per project and CPython version) and a generated `blender_manifest.toml`: the source
+manifest plus top-level
 `platforms = ["<platform>"]` and `wheels = ["./wheels/<file>.whl", ...]`.
 
 `--single` builds one `dist/lightcuts-<version>.zip` for all the platforms instead (every wheel,
@@ -434,7 +435,7 @@ def build(out, platforms, python_versions, single=False, no_wheels=False, lenien
                     "(Blender 4.2 itself runs on macOS 11.2+)")
             for name, lacking in optional_left_out.get(p, []):
                 why = (f"no wheel for CPython {', '.join(lacking)}" if lacking
-                       else "goes with the projects above")
+                       else "bundled only together with the other optional wheels")
                 log(f"    without {name} ({why}): the NumPy cut path runs there")
         if not plats:
             log("  no wheels: install embreex (and optionally numba) into Blender's Python by "
