@@ -22,9 +22,9 @@ import math
 import bpy
 import numpy as np
 
+from ..core.conversion import LUMINANCE
 from .blackbody import blackbody_rgb
 
-_LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 ONE = np.ones(3)
 
 
@@ -86,7 +86,7 @@ class _Evaluator:
     # -------------------------------------------------------------------- data
     def value(self, socket):
         v = self._socket(socket)
-        return float(v @ _LUMINANCE) if np.ndim(v) else float(v)
+        return float(v @ LUMINANCE) if np.ndim(v) else float(v)
 
     def color(self, socket):
         v = self._socket(socket)

@@ -27,6 +27,8 @@ import tempfile
 import bpy
 import numpy as np
 
+from ..core.conversion import LUMINANCE
+
 BAKE_SAMPLES = 16  # box-filtered over each texel: a texel's mean radiance, not a point sample
 REFINE_SAMPLES = 1024  # for the few texels holding a sun disc
 HOT = 100.0  # a texel this many times the median luminance is re-rendered ...
@@ -40,7 +42,7 @@ class BakeUnavailable(Exception):
 def _hot_box(img):
     """(row0, row1, col0, col1) inclusive around the texels far brighter than the rest, padded
     by one texel; None when there are none, too many, or their box is over 1% of the map."""
-    lum = img @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+    lum = img @ LUMINANCE.astype(np.float32)
     med = float(np.median(lum))
     hot = lum > HOT * max(med, 1e-30)
     if not hot.any() or hot.mean() > HOT_MAX_FRACTION:
