@@ -24,6 +24,8 @@ irradiance at normal incidence; a patch of sky of solid angle W and radiance L g
 """
 from __future__ import annotations
 
+import hashlib
+
 import numpy as np
 
 from .lightset import NO_CONE, LightSet, omni_lights
@@ -90,7 +92,36 @@ def _box_distance(centre, normal, lo, hi, ahead_max, size):
     return np.where(ahead > 1e-9 * size, d, np.inf)
 
 
+# geometry_distance results of recent calls. The memory estimate (budget.light_counts) asks for
+# the same counts the conversion then makes, so every soft light's distance was computed twice per
+# render (up to ~1.5 s each for 1000 lights over 100k triangles). Keyed by the content of the
+# geometry and the query, so a changed scene never gets a stale answer.
+_DISTANCE_MEMO: dict = {}
+_DISTANCE_MEMO_SIZE = 8
+
+
 def geometry_distance(scene: Scene, centre, normal=None, groups=GEOMETRY_BOXES, near=16):
+    """_geometry_distance, remembered for the last few (geometry, query) pairs."""
+    centre = np.ascontiguousarray(centre, np.float64)
+    normal = None if normal is None else np.ascontiguousarray(normal, np.float64)
+    h = hashlib.blake2b(digest_size=16)
+    for a in (scene.vertices, scene.triangles, centre, normal):
+        if a is not None:
+            a = np.ascontiguousarray(a)
+            h.update(f"{a.dtype}{a.shape}".encode())
+            h.update(a.data)
+        h.update(b"|")
+    key = (h.digest(), groups, near)
+    hit = _DISTANCE_MEMO.get(key)
+    if hit is None:
+        hit = _geometry_distance(scene, centre, normal, groups, near)
+        if len(_DISTANCE_MEMO) >= _DISTANCE_MEMO_SIZE:
+            _DISTANCE_MEMO.pop(next(iter(_DISTANCE_MEMO)))
+        _DISTANCE_MEMO[key] = hit
+    return hit.copy()
+
+
+def _geometry_distance(scene: Scene, centre, normal=None, groups=GEOMETRY_BOXES, near=16):
     """Distance from each centre (n, 3) to the nearest triangle bounding box (a lower bound of the
     distance to the geometry, so soft lights are never given too few samples); with normals, only
     triangles with a vertex in front of the emitting side count (the ceiling a light hangs from

@@ -253,3 +253,21 @@ def test_exact_and_lightcuts_agree_over_emissive_lights_at_eps_0():
     assert render(s, RenderSettings(indirect=False, emission_lights=256)).stats["lights"][
         "oriented"] > 256  # the solid-angle minimum applies
     np.testing.assert_allclose(out["lightcuts"], out["exact"], rtol=1e-6, atol=1e-9)
+
+
+def test_geometry_distance_is_computed_once_per_geometry_and_query(monkeypatch):
+    """The memory estimate and the conversion ask for the same soft-light distances: the second
+    ask is remembered, and any change of geometry or query is measured anew."""
+    conv = conversion
+    calls = []
+    inner = conv._geometry_distance
+    monkeypatch.setattr(conv, "_geometry_distance", lambda *a: calls.append(1) or inner(*a))
+    monkeypatch.setattr(conv, "_DISTANCE_MEMO", {})
+    s = mesh_scene([quad((0, 0, 0), 6.0)], [], resolution=(4, 4))
+    c, n = np.array([[0.0, 0.0, 2.0]]), np.array([[0.0, 0.0, -1.0]])
+    first = conv.geometry_distance(s, c, n)
+    first[:] = -1.0  # the caller's copy: the remembered value must not change
+    assert conv.geometry_distance(s, c, n)[0] == 2.0 and len(calls) == 1
+    assert conv.geometry_distance(s, c)[0] == 2.0 and len(calls) == 2  # another query
+    s.vertices = s.vertices + [0.0, 0.0, -1.0]  # another geometry
+    assert conv.geometry_distance(s, c, n)[0] == 3.0 and len(calls) == 3
