@@ -112,23 +112,11 @@ class RenderSettings:
             raise ValueError(f"max_cut must be >= 0 (0: no cap), not {self.max_cut}")
         for name, (lo, hi) in RANGES.items():
             v = getattr(self, name)
-            if not (lo <= v <= hi):  # (NaN fails too)
+            if not (lo <= v <= hi):  # (NaN and inf fail too: no separate finiteness checks)
                 raise ValueError(f"{name} must be in [{lo:g}, {hi:g}], not {v:g}")
         if self.filter_type not in ("blackman_harris", "box"):
             raise ValueError(f"filter_type must be blackman_harris or box, not "
                              f"'{self.filter_type}'")
-        if not (np.isfinite(self.filter_width) and self.filter_width > 0):
-            raise ValueError(f"filter_width must be a number > 0, not {self.filter_width}")
-        if self.samples < 1:
-            raise ValueError(f"samples must be >= 1, not {self.samples}")
-        for name in ("area_min_samples", "emission_lights", "world_lights", "sun_samples",
-                     "max_bounces", "vpl_count"):
-            if getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, not {getattr(self, name)}")
-        for name in ("area_density", "vpl_clamp", "soft_spacing"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, not {v}")
 
     @classmethod
     def names(cls):
