@@ -19,6 +19,7 @@ import traceback
 from pathlib import Path
 
 from . import outputs, supervisor
+from .core.report import message_line
 
 EXIT_USAGE = 2
 EXIT_FAILED = 1
@@ -292,14 +293,9 @@ def _internal_error(exc, log: Path) -> int:
     tb = exc.tb if engine else traceback.format_exc()
     kept = supervisor.write_log(log, [tb.rstrip()])
     where = f"traceback in {kept}" if kept else "the traceback could not be written to a log"
-    what = str(exc) if engine else f"{type(exc).__name__}: {_first_line(exc)}"
+    what = str(exc) if engine else f"{type(exc).__name__}: {message_line(exc)}"
     print(f"lightcuts: internal error: {what} ({where})", file=sys.stderr)
     return EXIT_FAILED
-
-
-def _first_line(exc) -> str:
-    text = str(exc).strip().splitlines()
-    return text[-1][:300] if text else ""
 
 
 # ---------------------------------------------------------------------------------------------
@@ -548,7 +544,7 @@ def _render_files(bpy, scene, args, temps, send) -> int:
             write()
             check()
         except (OSError, RuntimeError) as e:  # RuntimeError: save_render's own failure
-            why = e.strerror if isinstance(e, OSError) and e.strerror else _first_line(e)
+            why = e.strerror if isinstance(e, OSError) and e.strerror else message_line(e)
             raise outputs.OutputError(f"cannot write {what} {final}: {why}; nothing was "
                                       "replaced") from None
         except outputs.OutputError as e:

@@ -15,7 +15,7 @@ import numpy as np
 from .core import kernels
 from .core.heatmap import heatmap
 from .core.render import PASSES, render
-from .core.report import render_report
+from .core.report import message_line, render_report
 from .export import export_scene
 from .properties import render_settings
 
@@ -32,11 +32,6 @@ def _rect_flat(image, rw, rh):
     if not np.isfinite(flat).all():
         flat = np.where(np.isfinite(flat), flat, np.float32(0.0))
     return flat
-
-
-def _one_line(exc) -> str:
-    text = str(exc).strip().splitlines()
-    return text[-1] if text else type(exc).__name__
 
 
 class LightcutsRenderEngine(bpy.types.RenderEngine):
@@ -89,7 +84,7 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
         except Exception as e:
             user = isinstance(e, ValueError)  # bad input / refused settings: the user's to fix
             cls.last_error_kind = "input" if user else "internal"
-            cls.last_error = _one_line(e) if user else f"{type(e).__name__}: {_one_line(e)}"
+            cls.last_error = message_line(e) if user else f"{type(e).__name__}: {message_line(e)}"
             if not user:
                 cls.last_traceback = traceback.format_exc()
             self._end_result(cancel=True)

@@ -20,6 +20,13 @@ def _plain(x):
     return x
 
 
+def message_line(exc, limit=300) -> str:
+    """An exception's message as one line for the user: its last line (Blender's RuntimeErrors
+    put the useful part last), at most `limit` characters; the type's name if it says nothing."""
+    text = str(exc).strip().splitlines()
+    return text[-1][:limit] if text else type(exc).__name__
+
+
 def render_report(stats: dict, settings, warnings=(), extra=None) -> dict:
     s = stats
     report = {
