@@ -174,6 +174,15 @@ def _geometry_distance(scene: Scene, centre, normal=None, groups=GEOMETRY_BOXES,
     return out
 
 
+def tangent_frame(n):
+    """Two unit tangents (t1, t2) completing unit normals n (k, 3) to right-handed frames (the
+    helper axis switches away from x where n is near it, so the cross product never vanishes)."""
+    a = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
+    t1 = np.cross(n, a)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    return t1, np.cross(n, t1)
+
+
 def r3_points(count, rng):
     """count points of the R3 sequence in [0, 1)^3 with a random (seeded) rotation."""
     i = np.arange(count, dtype=np.float64)[:, None]
@@ -481,10 +490,7 @@ def sun_disc_lights(scene: Scene, samples=16, seed=0, spacing=0.0) -> LightSet |
     cos_t = 1.0 - rho2 * (1.0 - np.cos(half))
     sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t**2))
     phi = np.arctan2(disc[:, 1], disc[:, 0])
-    a = np.where(np.abs(d[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
-    t1 = np.cross(d, a)
-    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    t2 = np.cross(d, t1)
+    t1, t2 = tangent_frame(d)
     travel = (cos_t[:, None] * d + (sin_t * np.cos(phi))[:, None] * t1
               + (sin_t * np.sin(phi))[:, None] * t2)
     # Cycles' sun strength is the irradiance on a surface facing the sun, the whole disc

@@ -41,24 +41,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from .conversion import LUMINANCE, oriented_set
+from .conversion import LUMINANCE, oriented_set, tangent_frame
 from .raytracer import shadow_ray_offset
 from .spread import emission_directions
 from .surface import shading_points
-
-
-def _tangent_frame(n):
-    a = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]])
-    t1 = np.cross(n, a)
-    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    return t1, np.cross(n, t1)
 
 
 def cosine_directions(n, xy):
     """Cosine-weighted directions about unit normals n (k, 3) from uniform xy (k, 2)."""
     r = np.sqrt(xy[:, 0])
     phi = 2 * np.pi * xy[:, 1]
-    t1, t2 = _tangent_frame(n)
+    t1, t2 = tangent_frame(n)
     z = np.sqrt(np.maximum(0.0, 1.0 - xy[:, 0]))
     return (r * np.cos(phi))[:, None] * t1 + (r * np.sin(phi))[:, None] * t2 + z[:, None] * n
 
@@ -128,7 +121,7 @@ def _emit(ls, idx, xy, center, radius):
             return ls.position[idx], d, wgt
         return ls.position[idx], cosine_directions(ls.direction[idx], xy), np.ones(k)
     d = ls.direction[idx]
-    t1, t2 = _tangent_frame(d)
+    t1, t2 = tangent_frame(d)
     r = radius * np.sqrt(xy[:, 0])
     phi = 2 * np.pi * xy[:, 1]
     o = (center - 2.0 * radius * d + (r * np.cos(phi))[:, None] * t1
