@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .lightcuts import rep_contributions
+from .lightcuts import lightcuts_direct, rep_contributions
 
 NO_VOTE = -2
 
@@ -93,3 +93,61 @@ def reconstruct(forest, points, base_anchor, voters, anchor_cut, tracer, offset,
 # Measured (benchmarks/reconstruction.py, 16 spp, 48x36): one anchor per pixel and a single
 # vote sufficing gave 10x fewer shadow rays but 10% p99 error at shadow edges on the bunny scene;
 # two anchors and two agreeing votes give 3-4x fewer rays at the error of full cuts.
+
+
+def reconstruct_tile(forest, points, hit, full, S, th, tw, anchor_cut, tracer, direct,
+                      indirect, cut_size, bound_ratio, fp, settings, max_cut, eye, pixel_size,
+                      ortho):
+    """Samples other than the anchors get reconstruction cuts from the anchors of their pixel
+    and its 4 neighbours within the tile; a sample with no anchor around gets a full cut.
+    Fills direct/indirect in place; returns the shadow rays traced."""
+    # Anchors per pixel: slot 0 is sample 0, slot 1 sample S // 2 (another stratum).
+    anchor_of_pixel = np.full((th * tw, 2), -1, np.int64)
+    idx = np.arange(int(full.sum()))
+    anchors = hit[full]
+    anchor_of_pixel[anchors // S, (anchors % S != 0).astype(int)] = idx
+    rest = np.nonzero(~full)[0]
+    pix = hit[rest] // S
+    r, c = np.divmod(pix, tw)
+    votes = [anchor_of_pixel[pix, 0], anchor_of_pixel[pix, 1]]
+    for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
+        rr, cc = r + dr, c + dc
+        ok = (rr >= 0) & (rr < th) & (cc >= 0) & (cc < tw)
+        votes.append(np.where(ok, anchor_of_pixel[np.clip(rr, 0, th - 1) * tw
+                                                  + np.clip(cc, 0, tw - 1), 0], -1))
+    voters = np.stack(votes, axis=1)
+    # Only similar anchors vote (Walter et al. reuse cuts between samples on the same surface):
+    # a sample on the floor next to a silhouette must not borrow the visibility of the object
+    # in front. Similar: same material, normals within ~25 degrees, and no farther apart than
+    # three pixel footprints at the sample's distance (a depth discontinuity is farther).
+    sp = points.take(rest)
+    dist = np.linalg.norm(sp.position - eye, axis=1)
+    footprint = pixel_size * (1.0 if ortho else dist)
+    for j in range(voters.shape[1]):
+        a = voters[:, j]
+        ok = a >= 0
+        ai = np.where(ok, a, 0)
+        same = (fp.kd[ai] == sp.kd).all(axis=1) & (fp.ks[ai] == sp.ks).all(axis=1)
+        close_n = np.einsum("ij,ij->i", fp.normal[ai], sp.normal) > 0.9
+        gap = np.linalg.norm(fp.position[ai] - sp.position, axis=1)
+        near = gap <= 3.0 * footprint
+        voters[:, j] = np.where(ok & same & close_n & near, a, -1)
+    # Base cut: the pixel's own anchor, else the first neighbour that has one.
+    has = voters >= 0
+    base = np.where(has.any(axis=1), voters[np.arange(len(rest)), np.argmax(has, axis=1)], -1)
+    rays = 0
+    lone = rest[base < 0]
+    if len(lone):  # no anchor anywhere near: a full cut of its own
+        sub = points.take(lone)
+        ind = np.zeros((len(lone), 3))
+        total, cs, br, st = lightcuts_direct(sub, forest, tracer, settings.epsilon, max_cut,
+                                             settings.thread_count, indirect_out=ind)
+        direct[lone], indirect[lone] = total - ind, ind
+        rays += st["shadow_rays"]
+    ok = base >= 0
+    rec = rest[ok]
+    sub = points.take(rec)
+    rgb, ind, r2 = reconstruct(forest, sub, base[ok], voters[ok], anchor_cut, tracer,
+                               sub.ray_offset)
+    direct[rec], indirect[rec] = rgb - ind, ind
+    return rays + r2
