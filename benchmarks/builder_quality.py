@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 
 from lightcuts_engine.core import exact, forest as forest_mod, lightcuts
-from lightcuts_engine.core.conversion import direct_light_sets
+from lightcuts_engine.core.conversion import LUMINANCE, direct_light_sets
 from lightcuts_engine.core.render import RenderSettings
 from lightcuts_engine.core import raytracer, surface
 
-from .scenes import bunny_scene
+from lightcuts_engine.core.scenes import bunny_scene
 
 RESULTS = Path(__file__).resolve().parent / "results"
 
@@ -47,9 +47,9 @@ def main(argv=None):
         build = time.perf_counter() - t0
         _, cut, _, _ = lightcuts.lightcuts_direct(points, forest, tracer, 0.02, 1000)
         rgb, _, _, _ = lightcuts.lightcuts_direct(sub, forest, tracer, 0.02, 1000)
-        lum_ref = ref @ lightcuts.LUMINANCE
+        lum_ref = ref @ LUMINANCE
         lit = lum_ref > 0
-        err = np.abs((rgb - ref) @ lightcuts.LUMINANCE)[lit] / lum_ref[lit]
+        err = np.abs((rgb - ref) @ LUMINANCE)[lit] / lum_ref[lit]
         rows[method] = dict(build_seconds=build, cut_mean=float(cut.mean()),
                             cut_p99=float(np.percentile(cut, 99)),
                             cost=float(sum(t.cost() for t in forest.trees.values())),

@@ -30,9 +30,7 @@ RESULTS = ROOT / "benchmarks" / "results"
 
 
 def build(bpy, scenes, w, h, vpls, bounces, clamp=0.02):
-    from tests.blender.test_cornell_gi import cornell_scene
-
-    scene = cornell_scene(vpls=vpls)
+    scene = scenes.cornell_scene(vpls=vpls)
     scene.render.resolution_x, scene.render.resolution_y = w, h
     lc = scene.lightcuts
     lc.vpl_count, lc.max_bounces, lc.indirect, lc.vpl_clamp = vpls, bounces, True, clamp
@@ -63,10 +61,9 @@ def main(argv=None):
     import bpy
 
     import lightcuts_engine
-    from lightcuts_engine.core.lightcuts import LUMINANCE
-    from tests.blender import scenes
-    from tests.blender.test_cornell_gi import CORNELL
-    from tests.blender.test_light_parity import compare
+    from lightcuts_engine.core.conversion import LUMINANCE
+    from lightcuts_engine import scenes
+    from lightcuts_engine.scenes import CORNELL, compare
 
     if not CORNELL.exists():
         sys.exit(f"cornell_box: {CORNELL} not found (shared/data must sit beside the repo)")

@@ -28,7 +28,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from tests.blender import scenes  # noqa: E402
+from lightcuts_engine import scenes  # noqa: E402
 
 FAULTS = ROOT / "tests" / "blender" / "faultinject"
 FAST = ["--resolution", "32x24", "--set", "indirect=false"]

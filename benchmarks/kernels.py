@@ -3,7 +3,7 @@
     PYTHONPATH=<numba site> python -m benchmarks.kernels            # both scenes, 1 and 2 threads
     python -m benchmarks.kernels --threads 1 2 4 --scaling-res 160x120 --demo-res 320x240
 
-Scenes: the scaling benchmark's bunny scene (benchmarks/scenes.py, 10k point+spot lights) and the
+Scenes: the scaling benchmark's bunny scene (core/scenes.py, 10k point+spot lights) and the
 built-in demo (lightcuts_engine/demo.py, needs bpy; exported as the engine would, with its
 default settings: VPL indirect light included). For each scene the shading points are every
 pixel centre's camera hit and the forest is built once; then, per path and thread count, the cut
@@ -48,15 +48,7 @@ def log(*a):
 
 
 def scaling_scene(res, n):
-    from pathlib import Path
-
-    from benchmarks import scenes
-    if not (scenes.DATA / "bunny").exists():  # a git worktree sits one folder deeper
-        for cand in (os.environ.get("LIGHTCUTS_DATA"), Path(ROOT).parents[1] / "shared" / "data"):
-            if cand and (Path(cand) / "bunny").exists():
-                scenes.DATA = Path(cand)
-                break
-    bunny_scene = scenes.bunny_scene
+    from lightcuts_engine.core.scenes import bunny_scene
     return bunny_scene(n, res, kinds=("point", "spot"), seed=0), RenderSettings(indirect=False)
 
 

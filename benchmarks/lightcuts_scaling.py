@@ -4,7 +4,7 @@
     python -m benchmarks.lightcuts_scaling --quick          # N = 1k 10k at 160x120 (smoke run)
     python -m benchmarks.lightcuts_scaling --sizes 1000 100000 --kinds point,spot,sun
 
-Scene: benchmarks/scenes.py bunny_scene (4 Stanford bunnies, 111k triangles, on a floor) lit by
+Scene: core/scenes.py bunny_scene (4 Stanford bunnies, 111k triangles, on a floor) lit by
 N lights of --kinds (default a mix of omni point and spot lights) on a dome. Each N runs in a
 fresh subprocess (the script re-invokes itself with --one N) so its peak RSS is its own.
 
@@ -50,11 +50,12 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 from benchmarks.plotting import panel, write_png  # noqa: E402
-from benchmarks.scenes import bunny_scene  # noqa: E402
+from lightcuts_engine.core.scenes import bunny_scene  # noqa: E402
 from lightcuts_engine.core.camera import generate_rays  # noqa: E402
 from lightcuts_engine.core.exact import exact_direct  # noqa: E402
 from lightcuts_engine.core.forest import build_forest  # noqa: E402
-from lightcuts_engine.core.lightcuts import LUMINANCE, lightcuts_direct  # noqa: E402
+from lightcuts_engine.core.conversion import LUMINANCE  # noqa: E402
+from lightcuts_engine.core.lightcuts import lightcuts_direct  # noqa: E402
 from lightcuts_engine.core.conversion import direct_light_sets  # noqa: E402
 from lightcuts_engine.core.raytracer import RayTracer, _f32, _FAR  # noqa: E402
 from lightcuts_engine.core.render import RenderSettings, render  # noqa: E402

@@ -17,11 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from lightcuts_engine.core.lightcuts import LUMINANCE
+from lightcuts_engine.core.conversion import LUMINANCE
 from lightcuts_engine.core.render import RenderSettings, render
-from tests.core.test_lightcuts import many_light_scene
-
-from .scenes import bunny_scene
+from lightcuts_engine.core.scenes import bunny_scene, many_light_scene
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

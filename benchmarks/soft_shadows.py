@@ -17,11 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from lightcuts_engine.core.lightcuts import LUMINANCE
+from lightcuts_engine.core.conversion import LUMINANCE
 from lightcuts_engine.core.render import RenderSettings, render
-from tests.core.builders import mesh_scene, point, quad, spot, sun, top_camera
-from tests.core.test_conversion import with_area
-from tests.core.test_lightcuts import box
+from lightcuts_engine.core.scenes import (
+    box, mesh_scene, point, quad, spot, sun, top_camera, with_area)
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

@@ -51,12 +51,11 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from benchmarks.plotting import text, tonemap, write_png, xy_panel  # noqa: E402
-from benchmarks.scenes import bunny_scene  # noqa: E402
-from lightcuts_engine.core.lightcuts import LUMINANCE  # noqa: E402
+from lightcuts_engine.core.conversion import LUMINANCE  # noqa: E402
 from lightcuts_engine.core.render import BACKGROUND_DEPTH, RenderSettings, render  # noqa: E402
 from lightcuts_engine.core.scene import SPOT  # noqa: E402
+from lightcuts_engine.core.scenes import CORNELL, bunny_scene, sky_image  # noqa: E402
 
-CORNELL = ROOT.parent / "shared" / "data" / "cornell_box" / "CornellBox-Original.obj"
 RESULTS = ROOT / "benchmarks" / "results"
 DOCS = ROOT / "docs"
 
@@ -87,9 +86,6 @@ def lum(rgb):
 
 
 # ------------------------------------------------------------------------------------- scenes
-from tests.core.builders import sky_image  # noqa: E402  (shared with the HDRI parity test)
-
-
 def hdri_scene(cfg):
     s = bunny_scene(1, cfg["res"], glossy=True)
     for key in ("light_type", "light_position", "light_direction", "light_color",
@@ -568,7 +564,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description="Lightcuts speed/accuracy trade vs Exact and Cycles")
     ap.add_argument("--quick", action="store_true", help="small sizes, for a smoke run")
     ap.add_argument("--no-blender", action="store_true",
-                    help="core only: bunnies from benchmarks.scenes, no Cornell box, no Cycles")
+                    help="core only: bunnies from core/scenes.py, no Cornell box, no Cycles")
     args = ap.parse_args(argv)
     cfg = QUICK if args.quick else FULL
     suffix = "_quick" if args.quick else ""
@@ -593,7 +589,7 @@ def main(argv=None):
     blender_bunnies = None
     if bpy is not None:
         import lightcuts_engine
-        from tests.blender import scenes
+        from lightcuts_engine import scenes
 
         lightcuts_engine.register()
         if CORNELL.exists():
@@ -613,7 +609,7 @@ def main(argv=None):
         out["bunnies_blender"] = dict(build_seconds=t_build, export_seconds=t_export,
                                       roundtrip_max_diff=chk)
         log(f"[bunnies] built in Blender in {t_build:.1f} s, exported in {t_export:.1f} s; "
-            f"round trip vs benchmarks.scenes: {chk}")
+            f"round trip vs core.scenes: {chk}")
     else:
         bunnies, cornell = bunny_core, None
     scenes_todo["bunnies"] = (bunnies, direct, f"{cfg['bunnies']['lights']:,} point + spot "

@@ -45,14 +45,6 @@ def _dot(a, b):
     return np.sum(a * b, axis=-1)
 
 
-def _normalize(v):
-    """Unit vectors, and whether the input was non-zero (zero vectors come back as +Z)."""
-    n = np.sqrt(_dot(v, v))
-    ok = n > 0.0
-    u = v / np.where(ok, n, 1.0)[..., None]
-    return np.where(ok[..., None], u, np.array([0.0, 0.0, 1.0])), ok
-
-
 def frame(axis):
     """Two unit vectors (t1, t2) with (t1, t2, axis) orthonormal, for unit axes (..., 3).
 
@@ -61,13 +53,19 @@ def frame(axis):
     and +-Z alike (copysign picks the side of z, including -0.0, so 1/(sign + z) never divides
     by ~0).
     """
-    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
+    t1, t2 = frame_components(axis[..., 0], axis[..., 1], axis[..., 2])
+    return np.stack(t1, axis=-1), np.stack(t2, axis=-1)
+
+
+def frame_components(x, y, z):
+    """frame() per component: ((t1x, t1y, t1z), (t2x, t2y, t2z)) for unit axes (x, y, z), for
+    the bounds' hot loop (columns, not (..., 3) stacks). The one Duff frame of the core: the
+    compiled copy (cutkernels._cos_bound) is checked against it (tests/core/test_owners.py).
+    (Sampling frames, whose orientation is arbitrary, are conversion.tangent_frame's.)"""
     sign = np.copysign(1.0, z)
     a = -1.0 / (sign + z)
     b = x * y * a
-    t1 = np.stack([1.0 + sign * x * x * a, sign * b, -sign * x], axis=-1)
-    t2 = np.stack([b, sign + y * y * a, -y], axis=-1)
-    return t1, t2
+    return (1.0 + sign * x * x * a, sign * b, -sign * x), (b, sign + y * y * a, -y)
 
 
 def _interval(row, bmin, bmax):
@@ -107,12 +105,7 @@ def cos_bound(axis, bmin, bmax):
     ok = norm > 0.0
     inv = 1.0 / np.where(ok, norm, 1.0)
     ax, ay, az = np.where(ok, ax * inv, 0.0), np.where(ok, ay * inv, 0.0), np.where(ok, az * inv, 1.0)
-    # frame(): Duff et al. 2017, inlined per component.
-    sign = np.copysign(1.0, az)
-    fa = -1.0 / (sign + az)
-    fb = ax * ay * fa
-    t1 = (1.0 + sign * ax * ax * fa, sign * fb, -sign * ax)
-    t2 = (fb, sign + ay * ay * fa, -ay)
+    t1, t2 = frame_components(ax, ay, az)
     lo = [bmin[..., k] for k in range(3)]
     hi = [bmax[..., k] for k in range(3)]
     contains = ((lo[0] <= 0.0) & (lo[1] <= 0.0) & (lo[2] <= 0.0)
@@ -292,6 +285,8 @@ def material_bound(kd, ks, exponent, n, refl, rel_bmin, rel_bmax):
 
 
 # ---------------------------------------------------------------------------- bounding cones
+# (The union of two cones, as the light tree merges clusters, has one owner: lighttree.py,
+# _cone_union.)
 def bounding_cone(dirs):
     """A cone (axis (3,), cos_beta) containing the unit directions dirs (m, 3), m >= 1.
 
@@ -308,43 +303,3 @@ def bounding_cone(dirs):
     axis = mean / norm
     cos_beta = float(np.min(dirs @ axis)) - _CONE_MARGIN
     return axis, (-1.0 if cos_beta <= -1.0 else min(cos_beta, 1.0))
-
-
-def _angle(a, b):
-    """Angle between unit vectors, accurate everywhere (atan2, not arccos of a dot)."""
-    c = np.cross(a, b)
-    return np.arctan2(np.sqrt(_dot(c, c)), _dot(a, b))
-
-
-def merge_cones(axis_a, cos_a, axis_b, cos_b):
-    """A cone containing the cones (axis_a, cos_a) and (axis_b, cos_b); rows are pairs.
-
-    Unit axes (k, 3), cosines (k,). The axis is that of the smallest cone containing both (as
-    pbrt-v4's DirectionCone Union): one cone's if it contains the other, else a rotated toward b
-    by (theta_o - theta_a) in
-    their common plane, theta_o = (theta_a + theta_d + theta_b) / 2. The half-angle is then
-    re-measured for the axis actually computed, max(angle(axis, a) + theta_a, angle(axis, b) +
-    theta_b), which contains both cones by the triangle inequality whatever the rounding of the
-    axis: for nearly opposite axes the common plane is ill-determined (a x b is mostly rounding)
-    and an axis built from it can be off by ~1e-8 rad. >= pi is the full sphere (axis +Z, -1).
-    The cosine is lowered by a few ulps so repeated merges stay conservative.
-    """
-    a, b = _f64(axis_a), _f64(axis_b)
-    ca, cb = np.clip(_f64(cos_a), -1.0, 1.0), np.clip(_f64(cos_b), -1.0, 1.0)
-    th_a, th_b = np.arccos(ca), np.arccos(cb)
-    th_d = _angle(a, b)
-    th_o = 0.5 * (th_a + th_d + th_b)
-    # Rotation direction: b's component orthogonal to a; any perpendicular if (anti)parallel.
-    u = b - _dot(a, b)[..., None] * a
-    un = np.sqrt(_dot(u, u))
-    ok = un > 1e-12
-    u = np.where(ok[..., None], u / np.where(ok, un, 1.0)[..., None], frame(a)[0])
-    th_r = th_o - th_a
-    axis, _ = _normalize(a * np.cos(th_r)[..., None] + u * np.sin(th_r)[..., None])
-    axis = np.where((th_d + th_b <= th_a)[..., None], a,
-                    np.where((th_d + th_a <= th_b)[..., None], b, axis))
-    need = np.maximum(_angle(axis, a) + th_a, _angle(axis, b) + th_b)
-    full = (need >= np.pi) | (ca <= -1.0) | (cb <= -1.0)
-    cos_o = np.maximum(np.cos(np.minimum(need, np.pi)) - _CONE_MARGIN, -1.0)
-    axis = np.where(full[..., None], np.array([0.0, 0.0, 1.0]), axis)
-    return axis, np.where(full, -1.0, cos_o)

@@ -25,10 +25,10 @@ import numpy as np
 
 from . import bounds
 from . import kernels as _kernels
+from .conversion import LUMINANCE
 from .raytracer import shadow_rays
 from .shading import bsdf_cos
 
-LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 # Entries (shading point x cut node) held at once: bounds the memory of one tile.
 ENTRIES_PER_TILE = 1 << 22
 

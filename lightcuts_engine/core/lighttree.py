@@ -57,6 +57,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .conversion import tangent_frame
 from .lightset import NO_CONE, LightSet
 from .spread import leaf_terms
 
@@ -172,6 +173,7 @@ def _merged_half_angle(ax_a, th_a, ax_b, th_b):
 
 def _cone_union(ax_a, th_a, ax_b, th_b):
     """Bounding cone of two cones (as pbrt-v4's DirectionCone Union), arrays (3, n) and (n,).
+    The core's one cone union (bounds.py has none; the compiled kernels only read the cones).
 
     The new axis w is a's axis rotated towards b's by th_o - th_a; the half-angle is then
     recomputed as max(angle(w, a) + th_a, angle(w, b) + th_b), which bounds both cones by the
@@ -184,11 +186,7 @@ def _cone_union(ax_a, th_a, ax_b, th_b):
     u = ax_b - dot * ax_a  # direction from a towards b, in their plane
     un = np.sqrt(np.sum(u * u, axis=0))
     # (anti)parallel axes have no such plane: any direction perpendicular to a will do
-    e = np.where(np.abs(ax_a[0]) < 0.9, np.array([[1.0], [0.0], [0.0]]),
-                 np.array([[0.0], [1.0], [0.0]]))
-    perp = np.stack([ax_a[1] * e[2] - ax_a[2] * e[1], ax_a[2] * e[0] - ax_a[0] * e[2],
-                     ax_a[0] * e[1] - ax_a[1] * e[0]])
-    perp /= np.sqrt(np.sum(perp * perp, axis=0))
+    perp = tangent_frame(ax_a.T)[0].T
     planar = un > 1e-9
     u = np.where(planar, u / np.where(planar, un, 1.0), perp)
     th_r = th_o - th_a

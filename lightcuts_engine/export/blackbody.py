@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.conversion import LUMINANCE
+
 _LAMBDA = np.arange(380.0, 781.0, 1.0)  # nm
 
 
@@ -28,7 +30,6 @@ def _cmf(lam):
 _XYZ_TO_REC709 = np.array([[3.2404542, -1.5371385, -0.4985314],
                            [-0.9692660, 1.8760108, 0.0415560],
                            [0.0556434, -0.2040259, 1.0572252]])
-_LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 
 def blackbody_rgb(temperature: float) -> np.ndarray:
@@ -37,4 +38,4 @@ def blackbody_rgb(temperature: float) -> np.ndarray:
     planck = 1.0 / (lam_m**5 * (np.exp(1.4387769e-2 / (lam_m * t)) - 1.0))
     xyz = (_cmf(_LAMBDA) * planck[:, None]).sum(axis=0)
     rgb = np.maximum(_XYZ_TO_REC709 @ xyz, 0.0)
-    return rgb / float(_LUMINANCE @ rgb)
+    return rgb / float(LUMINANCE @ rgb)

@@ -14,6 +14,6 @@ def addon():
 
 @pytest.fixture
 def empty_scene(addon):
-    from . import scenes
+    from lightcuts_engine import scenes
 
     return scenes.empty_scene()

@@ -8,7 +8,7 @@ import pytest
 from lightcuts_engine.core.render import PASSES
 from lightcuts_engine.engine import LightcutsRenderEngine
 
-from . import scenes
+from lightcuts_engine import scenes
 
 
 def _engines():

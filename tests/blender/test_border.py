@@ -16,7 +16,7 @@ import pytest
 
 from lightcuts_engine.export.camera import CameraError, crop_region, render_size
 
-from . import scenes
+from lightcuts_engine import scenes
 
 _seen = {}
 

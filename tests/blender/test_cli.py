@@ -9,7 +9,7 @@ import bpy
 import numpy as np
 import pytest
 
-from . import scenes
+from lightcuts_engine import scenes
 
 ROOT = Path(__file__).resolve().parents[2]
 

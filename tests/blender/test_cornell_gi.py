@@ -1,42 +1,18 @@
 """The Cornell box (../shared/data/cornell_box) with full global illumination vs Cycles in the
 same bpy, at the same bounce count (issue 10, item 1: the VPLs' flux must not depend on the order
 of the lights; the box's emissive quad lists its front lights before its back lights)."""
-import math
 import os
-from pathlib import Path
 
-import bpy
 import pytest
 
-from . import scenes
-from .test_light_parity import _run, compare
+from lightcuts_engine.scenes import CORNELL, compare, cornell_scene
+
+from .test_light_parity import _run
 
 pytestmark = pytest.mark.cycles
 
-ROOT = Path(__file__).resolve().parents[2]
-# shared/data sits beside the repo (or beside a folder of worktrees of it).
-CORNELL = next((d / "shared" / "data" / "cornell_box" / "CornellBox-Original.obj"
-                for d in ROOT.parents[:2]
-                if (d / "shared" / "data" / "cornell_box" / "CornellBox-Original.obj").exists()),
-               ROOT.parent / "shared" / "data" / "cornell_box" / "CornellBox-Original.obj")
 # Cycles samples per pixel at 32x32 (LC_CORNELL_SPP to measure the reference's own noise).
 SPP = int(os.environ.get("LC_CORNELL_SPP", "2048"))
-
-
-def cornell_scene(resolution=32, vpls=30000):
-    scene = scenes.empty_scene()
-    bpy.ops.wm.obj_import(filepath=str(CORNELL), up_axis="Y", forward_axis="NEGATIVE_Z")
-    # Blender 4.2's OBJ importer puts MTL Ke into Emission Color but leaves Emission Strength 0
-    # (5.x normalises the colour and sets the strength): give the light its Ke as radiance.
-    for mat in bpy.data.materials:
-        node = mat.node_tree.nodes.get("Principled BSDF") if mat.node_tree else None
-        if node is not None and node.inputs["Emission Strength"].default_value == 0.0 \
-                and max(node.inputs["Emission Color"].default_value[:3]) > 0.0:
-            node.inputs["Emission Strength"].default_value = 1.0
-    scene.render.resolution_x = scene.render.resolution_y = resolution
-    scenes.add_camera(location=(0, -3.9, 1.0), rotation=(math.radians(90), 0, 0), lens=38.0)
-    scene.lightcuts.vpl_count = vpls
-    return scene
 
 
 @pytest.mark.skipif(not CORNELL.exists(), reason="shared/data/cornell_box is not beside the repo")

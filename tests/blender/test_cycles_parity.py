@@ -7,7 +7,7 @@ import bpy
 import numpy as np
 import pytest
 
-from . import scenes
+from lightcuts_engine import scenes
 
 pytestmark = pytest.mark.cycles
 

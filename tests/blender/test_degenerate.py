@@ -9,7 +9,7 @@ import pytest
 from lightcuts_engine.engine import LightcutsRenderEngine
 from lightcuts_engine.export import ExportError, export_scene
 
-from . import scenes
+from lightcuts_engine import scenes
 
 
 def _scene(empty_scene, **camera):

@@ -8,7 +8,7 @@ import numpy as np
 
 from lightcuts_engine.engine import LightcutsRenderEngine
 
-from . import scenes
+from lightcuts_engine import scenes
 
 
 def _render(scene, tmp_path):

@@ -21,7 +21,7 @@ import addon_utils
 import numpy as np
 import pytest
 
-from . import scenes
+from lightcuts_engine import scenes
 
 ROOT = Path(__file__).resolve().parents[2]
 BUILD = ROOT / "tools" / "build_extension.py"

@@ -18,7 +18,7 @@ import bpy
 import numpy as np
 import pytest
 
-from . import scenes
+from lightcuts_engine import scenes
 
 ROOT = Path(__file__).resolve().parents[2]
 FAULTS = Path(__file__).resolve().parent / "faultinject"
@@ -107,7 +107,7 @@ ENGINE_SCRIPT = textwrap.dedent("""
     import bpy
     import lightcuts_engine
     import lightcuts_engine.engine as engine
-    from tests.blender import scenes
+    from lightcuts_engine import scenes
 
     scene = scenes.empty_scene()
     mat = scenes.diffuse_material()

@@ -12,7 +12,7 @@ import pytest
 
 from lightcuts_engine.engine import LightcutsRenderEngine
 
-from . import scenes
+from lightcuts_engine import scenes
 
 HDRI_DIR = os.path.join(bpy.utils.system_resource("DATAFILES"), "studiolights", "world")
 HDRIS = sorted(f for f in os.listdir(HDRI_DIR) if f.endswith(".exr")) \

@@ -4,12 +4,12 @@ Lightcuts at 2%. (The Cornell box with full global illumination: test_cornell_gi
 import math
 
 import bpy
-import numpy as np
 import OpenEXR
 import pytest
 
-from ..core.builders import sky_image
-from . import scenes
+from lightcuts_engine import scenes
+from lightcuts_engine.core.scenes import sky_image
+from lightcuts_engine.scenes import compare
 
 pytestmark = pytest.mark.cycles
 
@@ -23,22 +23,6 @@ def _stage(floor_size=12.0):
     scenes.add_cube(material=box, location=(0.4, 0.3, 0.5), rotation=(0, 0, 0.5))
     scenes.add_camera(location=(0, -5, 4), rotation=(math.radians(50), 0, 0))
     return scene
-
-
-def binned(img, k=2):
-    h, w = img.shape[0] // k * k, img.shape[1] // k * k
-    return img[:h, :w].reshape(h // k, k, w // k, k, -1).mean(axis=(1, 3))
-
-
-def compare(ours, ref, k=2):
-    """Mean relative difference of luminance over lit pixels, per pixel and on k x k bins
-    (the bins average out the reference's Monte Carlo noise)."""
-    out = []
-    for a, b in ((ours, ref), (binned(ours, k), binned(ref, k))):
-        la, lb = a[..., :3].mean(axis=-1), b[..., :3].mean(axis=-1)
-        lit = lb > 1e-3 * lb.max()
-        out.append(float((np.abs(la[lit] - lb[lit]) / lb[lit]).mean()))
-    return out
 
 
 def _run(scene, tmp_path, samples=256, bounces=0, integrator="LIGHTCUTS"):

@@ -8,8 +8,8 @@ import math
 import bpy
 import pytest
 
-from . import scenes
-from .test_light_parity import binned, compare
+from lightcuts_engine import scenes
+from lightcuts_engine.scenes import binned, compare
 
 pytestmark = pytest.mark.cycles
 

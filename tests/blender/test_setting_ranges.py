@@ -46,10 +46,9 @@ def test_area_light_samples_stored_past_the_ui_range_reach_the_core_check(addon,
     with less memory than even that needs, the render is refused by the light's name."""
     import bpy
 
+    from lightcuts_engine import scenes
     from lightcuts_engine.core import budget
     from lightcuts_engine.engine import LightcutsRenderEngine
-
-    from . import scenes
 
     scene = scenes.empty_scene()
     scene.render.resolution_x, scene.render.resolution_y = 8, 6

@@ -13,8 +13,10 @@ import bpy
 import numpy as np
 import pytest
 
-from . import scenes
-from .test_light_parity import _stage, compare
+from lightcuts_engine import scenes
+from lightcuts_engine.scenes import compare
+
+from .test_light_parity import _stage
 
 pytestmark = pytest.mark.cycles
 

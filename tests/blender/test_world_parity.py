@@ -16,8 +16,9 @@ import pytest
 from lightcuts_engine.export.world import export_world
 from lightcuts_engine.export.world_bake import bake_world
 
-from . import scenes
-from .test_light_parity import _run, _stage, compare, write_hdri
+from lightcuts_engine.scenes import compare
+
+from .test_light_parity import _run, _stage, write_hdri
 
 pytestmark = pytest.mark.cycles
 

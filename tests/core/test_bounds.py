@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 from lightcuts_engine.core import bounds as B
 from lightcuts_engine.core.lightset import NO_CONE, LightSet
+from lightcuts_engine.core.lighttree import CONE_PAD, _cone_union
 from lightcuts_engine.core.shading import MAX_EXPONENT, bsdf_cos, reflect
 
 SETTINGS = settings(max_examples=200, deadline=None, derandomize=True)
@@ -524,29 +525,32 @@ def test_bounding_and_merged_cones_contain_directions(seed, m, cone, base_mode):
     assert np.all(d1 @ a1 >= c1) | (c1 == -1) and np.all(d2 @ a2 >= c2) | (c2 == -1)
     if cone == "opposite" and m > 1:
         assert c1 == -1.0
-    axis, cos_o = B.merge_cones(a1[None], np.array([c1]), a2[None], np.array([c2]))
-    assert np.isfinite(axis).all() and -1.0 <= cos_o[0] <= 1.0
-    assert np.all(np.concatenate([d1, d2]) @ axis[0] >= cos_o[0]) or cos_o[0] == -1.0
+    # merged as the light tree merges clusters (lighttree._cone_union: axes and half-angles)
+    ax, th = _cone_union(a1[:, None], np.arccos([c1]), a2[:, None], np.arccos([c2]))
+    axis, cos_o = ax[:, 0], np.cos(th[0])
+    assert np.isfinite(axis).all() and 0.0 <= th[0] <= np.pi
+    assert np.all(np.concatenate([d1, d2]) @ axis >= cos_o - 1e-12) or th[0] == np.pi
     # the cones' rims, not just the sampled directions, are inside the merged cone
     for a, c in ((a1, c1), (a2, c2)):
         s = np.sqrt(max(0.0, 1 - c * c))
         perp = perpendicular(rng, np.broadcast_to(a, (64, 3)))
         rim = c * a + s * perp
-        assert np.all(rim @ axis[0] >= cos_o[0] - 1e-12)
+        assert np.all(rim @ axis >= cos_o - 1e-12) or th[0] == np.pi
 
 
-def test_merge_cones_cases():
+def test_merged_cone_cases():
     z, x = np.array([0.0, 0, 1]), np.array([1.0, 0, 0])
-    A = np.array([z, z, z, z, z])
-    Bx = np.array([z, x, -z, -z, x])
-    ca = np.array([np.cos(0.5), 1.0, 1.0, np.cos(2.0), np.cos(0.1)])
-    cb = np.array([np.cos(0.2), 1.0, 1.0, np.cos(1.2), -1.0])
-    axis, c = B.merge_cones(A, ca, Bx, cb)
-    assert np.isfinite(axis).all() and np.isfinite(c).all()
-    np.testing.assert_allclose(axis[0], z)  # a contains b
-    np.testing.assert_allclose(c[0], np.cos(0.5), atol=1e-14)
+    A = np.array([z, z, z, z, z]).T
+    Bx = np.array([z, x, -z, -z, x]).T
+    ta = np.array([0.5, 0.0, 0.0, 2.0, 0.1])
+    tb = np.array([0.2, 0.0, 0.0, 1.2, np.pi])
+    axis, th = _cone_union(A, ta, Bx, tb)
+    axis = axis.T
+    assert np.isfinite(axis).all() and np.isfinite(th).all()
+    np.testing.assert_allclose(axis[0], z)  # a contains b: a, exactly
+    assert th[0] == 0.5
     np.testing.assert_allclose(axis[1], unit(z + x), atol=1e-12)
-    np.testing.assert_allclose(c[1], np.cos(np.pi / 4), atol=1e-12)
+    np.testing.assert_allclose(th[1], np.pi / 4 + CONE_PAD, atol=1e-14)
     np.testing.assert_allclose(np.abs(axis[2] @ z), 0.0, atol=1e-12)  # antiparallel: 90 deg
-    np.testing.assert_allclose(c[2], 0.0, atol=1e-12)
-    assert c[3] == -1.0 and c[4] == -1.0  # theta_o >= pi, and a full-sphere input
+    np.testing.assert_allclose(th[2], np.pi / 2 + CONE_PAD, atol=1e-14)
+    assert th[3] == np.pi and th[4] == np.pi  # theta_o >= pi, and a full-sphere input

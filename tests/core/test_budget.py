@@ -9,9 +9,7 @@ import pytest
 from lightcuts_engine.core import budget, conversion
 from lightcuts_engine.core import render as render_mod
 from lightcuts_engine.core.render import RANGES, RenderSettings, render, render_warnings
-
-from .builders import mesh_scene, point, quad
-from .test_conversion import with_area
+from lightcuts_engine.core.scenes import mesh_scene, point, quad, with_area
 
 GIB = 1 << 30
 

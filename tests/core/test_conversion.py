@@ -6,21 +6,7 @@ import pytest
 from lightcuts_engine.core import conversion, raytracer, vpl
 from lightcuts_engine.core.render import RenderSettings, render
 from lightcuts_engine.core.scene import ELLIPSE, RECTANGLE
-
-from .builders import mesh_scene, point, quad, sun
-from .test_lightcuts import box
-
-
-def with_area(s, shape=RECTANGLE, samples=0, size=(1.0, 0.5), radiance=2.0):
-    s.area_position = np.array([[0.0, 0.0, 2.0]])
-    s.area_u = np.array([[size[0] / 2, 0, 0]])
-    s.area_v = np.array([[0, size[1] / 2, 0]])
-    s.area_normal = np.array([[0, 0, -1.0]])
-    s.area_shape = np.array([shape], np.int8)
-    s.area_radiance = np.full((1, 3), radiance)
-    s.area_samples = np.array([samples])
-    s.area_names = np.array(["Area"])
-    return s
+from lightcuts_engine.core.scenes import box, mesh_scene, point, quad, sun, with_area
 
 
 def _stats(s, **kw):

@@ -5,8 +5,8 @@ import pytest
 from lightcuts_engine.core.camera import generate_rays, pixel_grid, project
 from lightcuts_engine.core.render import BACKGROUND_DEPTH, render
 from lightcuts_engine.core.scene import Scene
-
-from .builders import direct_only, mesh_scene, point, quad, spot, sun, top_camera
+from lightcuts_engine.core.scenes import (
+    direct_only, mesh_scene, point, quad, spot, sun, top_camera)
 
 RHO = 0.8
 

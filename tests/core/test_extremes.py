@@ -17,12 +17,10 @@ from lightcuts_engine.core import conversion, raytracer, vpl
 from lightcuts_engine.core import render as render_mod
 from lightcuts_engine.core.camera import generate_rays
 from lightcuts_engine.core.render import BACKGROUND_DEPTH, RenderSettings, render
+from lightcuts_engine.core.scenes import (
+    box, many_light_scene, mesh_scene, point, quad, spot, sun, top_camera, with_area)
 
-from .builders import mesh_scene, point, quad, spot, sun, top_camera
-from .test_conversion import with_area
-from .test_lightcuts import box, many_light_scene
-
-LUM = np.array([0.2126, 0.7152, 0.0722])
+LUM = conversion.LUMINANCE
 
 
 def _lum(img):

@@ -12,17 +12,17 @@ import numpy as np
 import pytest
 
 from lightcuts_engine.core import exact, lightcuts
-from lightcuts_engine.core.conversion import direct_light_sets
+from lightcuts_engine.core.conversion import LUMINANCE, direct_light_sets
 from lightcuts_engine.core.forest import build_forest
 from lightcuts_engine.core.raytracer import RayTracer
 from lightcuts_engine.core.reconstruction import reconstruct
 from lightcuts_engine.core.render import RenderSettings, render
 from lightcuts_engine.core.surface import camera_points
+from lightcuts_engine.core.scenes import (
+    direct_only, many_light_scene, mesh_scene, point, quad, sun, top_camera)
+from .test_lightcuts import _lum, _setup
 
-from .builders import direct_only, mesh_scene, point, quad, sun, top_camera
-from .test_lightcuts import _lum, _setup, many_light_scene
-
-LUM = lightcuts.LUMINANCE
+LUM = LUMINANCE
 
 
 # ------------------------------------------------------------------------- Error Bound pass

@@ -12,10 +12,9 @@ from lightcuts_engine.core import kernels, lightcuts, raytracer, surface
 from lightcuts_engine.core.forest import build_forest
 from lightcuts_engine.core.render import RenderSettings, all_light_sets, render
 from lightcuts_engine.core.scene import NO_DIFFUSE, NO_GLOSSY, NO_SHADOW
+from lightcuts_engine.core.scenes import (
+    many_light_scene, mesh_scene, point, quad, spot, sun, top_camera, with_area)
 
-from .builders import mesh_scene, point, quad, spot, sun, top_camera
-from .test_lightcuts import many_light_scene
-from .test_conversion import with_area
 from .test_spread import spread_scene
 from .test_visibility import scene as visibility_scene
 
@@ -171,7 +170,7 @@ def _child(code, env_extra):
 
 _RENDER = (
     "import sys\n{pre}\n"
-    "from tests.core.test_lightcuts import many_light_scene\n"
+    "from lightcuts_engine.core.scenes import many_light_scene\n"
     "from lightcuts_engine.core.render import RenderSettings, render\n"
     "from lightcuts_engine.core import kernels\n"
     "st = render(many_light_scene(60, res=(6, 4)), RenderSettings(indirect=False)).stats\n"

@@ -3,57 +3,17 @@ import numpy as np
 import pytest
 
 from lightcuts_engine.core import exact, forest as forest_mod, lightcuts
-from lightcuts_engine.core.conversion import direct_light_sets
+from lightcuts_engine.core.conversion import LUMINANCE, direct_light_sets
 from lightcuts_engine.core import raytracer, surface
 from lightcuts_engine.core.render import RenderSettings, render
+from lightcuts_engine.core.scenes import (
+    box, direct_only, many_light_scene, mesh_scene, point, quad, top_camera)
 
-from .builders import direct_only, mesh_scene, point, quad, spot, sun, top_camera
-
-LUM = lightcuts.LUMINANCE
+LUM = LUMINANCE
 
 
 def _lum(img):
     return img[..., :3] @ LUM
-
-
-def box(center, size):
-    """Closed axis-aligned cube as 12 triangles."""
-    c, h = np.asarray(center, float), size / 2
-    v = np.array([[x, y, z] for x in (-h, h) for y in (-h, h) for z in (-h, h)]) + c
-    f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
-    return v, f
-
-
-def many_light_scene(n=1500, kinds=("point", "spot", "sun"), seed=0, res=(40, 30), suns=0):
-    """A floor with boxes under a garland of coloured lights plus a few bright key lights (and
-    `suns` extra sun lights): many lights of very different importance at each point, like a real
-    lighting setup."""
-    rng = np.random.default_rng(seed)
-    lights = [sun((0.3 * k - 0.5, 0.2, -1.0) / np.linalg.norm((0.3 * k - 0.5, 0.2, -1.0)), 0.3)
-              for k in range(suns)]
-    for k in range(n):
-        kind = kinds[k % len(kinds)]
-        a = 2 * np.pi * k / n
-        p = (3.0 * np.cos(a), 3.0 * np.sin(a), 0.3 + 0.2 * np.sin(7 * a))
-        c = tuple(rng.uniform(0.2, 1.0, 3) * 40.0 / n)
-        if kind == "point":
-            lights.append(dict(point(p, 1.0), color=c))
-        elif kind == "spot":
-            d = -np.asarray(p) / np.linalg.norm(p)
-            lights.append(dict(spot(p, d, 1.0, np.cos(0.6), 0.1), color=c))
-        else:
-            d = rng.normal(size=3)
-            d[2] = -abs(d[2]) - 0.5
-            lights.append(dict(sun(d / np.linalg.norm(d), 1.0), color=tuple(np.array(c) * 0.05)))
-    lights += [point((-2, -2, 4), 15.0), point((2.5, 1, 3), 6.0)]
-    m = np.eye(4)
-    ang = np.radians(50)
-    m[:3, :3] = [[1, 0, 0], [0, np.cos(ang), -np.sin(ang)], [0, np.sin(ang), np.cos(ang)]]
-    m[:3, 3] = (0, -6, 5)
-    cam = dict(to_world=m, plane=(-0.5, 0.5, -0.375, 0.375))
-    parts = [quad((0, 0, 0), 12.0), box((0.5, 0.2, 0.5), 1.0), box((-1.2, 0.8, 0.4), 0.8)]
-    return mesh_scene(parts, lights, camera=cam, resolution=res)
 
 
 def test_epsilon_zero_without_cap_equals_exact():

@@ -5,8 +5,8 @@ import pytest
 from lightcuts_engine.core.forest import build_forest
 from lightcuts_engine.core.render import RenderSettings, render
 from lightcuts_engine.core.sampling import sample_offsets
-
-from .test_lightcuts import _lum, many_light_scene
+from lightcuts_engine.core.scenes import many_light_scene
+from .test_lightcuts import _lum
 
 
 def test_sample_offsets_are_stratified_reproducible_and_inside_the_filter():

@@ -17,10 +17,8 @@ from lightcuts_engine.core import conversion
 from lightcuts_engine.core import scene as scene_mod
 from lightcuts_engine.core.render import RenderSettings, render
 from lightcuts_engine.core.scene import FORMAT_VERSION, SCHEMA, Scene
-
-from .builders import mesh_scene, point, quad, spot, sun, top_camera
-from .test_conversion import with_area
-from .test_lightcuts import box
+from lightcuts_engine.core.scenes import (
+    box, mesh_scene, point, quad, spot, sun, top_camera, with_area)
 
 
 def _scene():

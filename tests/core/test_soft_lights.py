@@ -10,9 +10,8 @@ from lightcuts_engine.core import conversion
 from lightcuts_engine.core.lightset import NO_CONE
 from lightcuts_engine.core.render import RenderSettings, render
 from lightcuts_engine.core.scene import Scene
-
-from .builders import mesh_scene, point, quad, spot, sun, top_camera
-from .test_conversion import with_area
+from lightcuts_engine.core.scenes import (
+    mesh_scene, point, quad, spot, sun, top_camera, with_area)
 
 SPACING = np.radians(1.0)
 

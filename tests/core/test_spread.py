@@ -14,8 +14,7 @@ from lightcuts_engine.core.conversion import area_lights, fibonacci_sphere
 from lightcuts_engine.core.forest import build_forest
 from lightcuts_engine.core.lightset import NO_CONE, LightSet
 from lightcuts_engine.core.render import RenderSettings, render
-
-from .builders import mesh_scene, quad
+from lightcuts_engine.core.scenes import mesh_scene, quad
 from .test_bounds import (BASE, BOX, CONE, SEED, SETTINGS, WHERE, K, assert_leq, base_axis,
                           directions_about, light_positions, shading_positions, unit)
 

@@ -2,8 +2,7 @@
 import numpy as np
 
 from lightcuts_engine.core.render import RenderSettings, render, tiles_of
-
-from .test_lightcuts import many_light_scene
+from lightcuts_engine.core.scenes import many_light_scene
 
 
 def test_tiles_cover_the_crop_once():

@@ -9,8 +9,7 @@ import pytest
 
 from lightcuts_engine.core.render import RenderSettings, render
 from lightcuts_engine.core.scene import NO_DIFFUSE, NO_GLOSSY, NO_SHADOW
-
-from .builders import mesh_scene, point, quad, spot, sun, top_camera
+from lightcuts_engine.core.scenes import mesh_scene, point, quad, spot, sun, top_camera
 
 FLOOR = quad((0, 0, 0), 8.0)
 BLOCKER = quad((0.0, 0.0, 1.0), 0.6)

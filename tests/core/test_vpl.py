@@ -9,9 +9,7 @@ from lightcuts_engine.core.exact import exact_direct
 from lightcuts_engine.core.render import RenderSettings
 from lightcuts_engine.core.shading import bsdf_cos
 from lightcuts_engine.core.surface import shading_points
-
-from .builders import mesh_scene, point, quad
-from .test_lightcuts import box
+from lightcuts_engine.core.scenes import box, mesh_scene, point, quad
 
 
 def _two_rooms(albedo=0.8):

@@ -17,8 +17,7 @@ from lightcuts_engine.core.forest import build_forest
 from lightcuts_engine.core.raytracer import RayTracer
 from lightcuts_engine.core.render import RenderSettings
 from lightcuts_engine.core.surface import camera_points
-
-from .builders import mesh_scene, quad, top_camera
+from lightcuts_engine.core.scenes import mesh_scene, quad, top_camera
 
 
 def test_constant_world_lightcut_is_unbiased_over_representative_draws():

@@ -1,4 +1,8 @@
-"""Generated Blender scenes for the tests, plus render helpers (Lightcuts and Cycles)."""
+"""Scenes built in Blender (bpy.data and bmesh, no files, no operators but the OBJ import), shared
+by the demo, the Blender-layer tests and the benchmarks, plus their render helpers: a multilayer
+EXR render with Lightcuts or Cycles, reading it back, and the parity measure against Cycles.
+
+Core-array scenes (no Blender) are in core/scenes.py, which also finds the shared data folder."""
 from __future__ import annotations
 
 import math
@@ -6,7 +10,21 @@ import math
 import bmesh
 import bpy
 import numpy as np
-import OpenEXR
+
+from .core.scenes import CORNELL
+
+
+def new_world(scene, color, strength=None):
+    """A new world for `scene` whose Background node has a constant colour (and strength)."""
+    world = bpy.data.worlds.new("World")
+    scene.world = world
+    if bpy.app.version < (5, 0, 0):
+        world.use_nodes = True
+    bg = next(n for n in world.node_tree.nodes if n.bl_idname == "ShaderNodeBackground")
+    bg.inputs["Color"].default_value = (*color, 1.0)
+    if strength is not None:
+        bg.inputs["Strength"].default_value = strength
+    return world
 
 
 def empty_scene():
@@ -14,12 +32,7 @@ def empty_scene():
     scene = bpy.context.scene
     scene.render.resolution_x, scene.render.resolution_y = 48, 36
     scene.render.resolution_percentage = 100
-    world = bpy.data.worlds.new("World")
-    scene.world = world
-    if bpy.app.version < (5, 0, 0):
-        world.use_nodes = True
-    bg = world.node_tree.nodes["Background"]
-    bg.inputs["Color"].default_value = (0, 0, 0, 1)
+    new_world(scene, (0, 0, 0))
     if hasattr(scene, "lightcuts"):
         scene.lightcuts.vpl_count = 5000  # tests: enough VPLs to see indirect light, quickly
     return scene
@@ -126,6 +139,48 @@ def plane_cube_scene():
     return scene, add_camera()
 
 
+def uv_sphere(bm, u_segments, v_segments, radius):
+    """A UV sphere built vertex by vertex. bmesh.ops.create_uvsphere orders its faces
+    differently from run to run (same faces, another order: measured on bpy 4.2), which made the
+    demo's triangle order, and so a few pixels of its Normal pass, differ between runs."""
+    top = bm.verts.new((0.0, 0.0, radius))
+    rings = []
+    for i in range(1, v_segments):
+        theta = math.pi * i / v_segments
+        z, r = radius * math.cos(theta), radius * math.sin(theta)
+        rings.append([bm.verts.new((r * math.cos(2 * math.pi * k / u_segments),
+                                    r * math.sin(2 * math.pi * k / u_segments), z))
+                      for k in range(u_segments)])
+    bottom = bm.verts.new((0.0, 0.0, -radius))
+    for k in range(u_segments):
+        k1 = (k + 1) % u_segments
+        bm.faces.new((top, rings[0][k], rings[0][k1]))
+        for a, b in zip(rings, rings[1:]):
+            bm.faces.new((a[k], b[k], b[k1], a[k1]))
+        bm.faces.new((rings[-1][k], bottom, rings[-1][k1]))
+
+
+def cornell_scene(resolution=32, vpls=30000):
+    """The Cornell box (its OBJ: core/scenes.py, CORNELL) seen through its open side, square
+    `resolution`, `vpls` VPLs. Needs the add-on registered (scene.lightcuts)."""
+    if not CORNELL.exists():
+        raise FileNotFoundError(f"cornell_scene: {CORNELL} not found (the shared data folder; "
+                                "LIGHTCUTS_DATA names another)")
+    scene = empty_scene()
+    bpy.ops.wm.obj_import(filepath=str(CORNELL), up_axis="Y", forward_axis="NEGATIVE_Z")
+    # Blender 4.2's OBJ importer puts MTL Ke into Emission Color but leaves Emission Strength 0
+    # (5.x normalises the colour and sets the strength): give the light its Ke as radiance.
+    for mat in bpy.data.materials:
+        node = mat.node_tree.nodes.get("Principled BSDF") if mat.node_tree else None
+        if node is not None and node.inputs["Emission Strength"].default_value == 0.0 \
+                and max(node.inputs["Emission Color"].default_value[:3]) > 0.0:
+            node.inputs["Emission Strength"].default_value = 1.0
+    scene.render.resolution_x = scene.render.resolution_y = resolution
+    add_camera(location=(0, -3.9, 1.0), rotation=(math.radians(90), 0, 0), lens=38.0)
+    scene.lightcuts.vpl_count = vpls
+    return scene
+
+
 def set_exr_output(scene, path):
     s = scene.render.image_settings
     if bpy.app.version >= (5, 0, 0):
@@ -146,6 +201,8 @@ def render_exr(scene, path, engine="LIGHTCUTS"):
 
 def read_exr(path):
     """{pass name: (h, w, channels) float32}, rows top-down, channels in R,G,B,A / X,Y,Z order."""
+    import OpenEXR  # not bundled with the extension: only tests and benchmarks read EXRs here
+
     f = OpenEXR.File(str(path), separate_channels=True)
     out = {}
     for part in f.parts:
@@ -176,3 +233,19 @@ def configure_cycles_direct(scene, samples=16):
     scene.render.threads = 2
     if hasattr(c, "use_light_tree"):
         c.use_light_tree = True
+
+
+def binned(img, k=2):
+    h, w = img.shape[0] // k * k, img.shape[1] // k * k
+    return img[:h, :w].reshape(h // k, k, w // k, k, -1).mean(axis=(1, 3))
+
+
+def compare(ours, ref, k=2):
+    """Mean relative difference of luminance over lit pixels, per pixel and on k x k bins
+    (the bins average out the reference's Monte Carlo noise)."""
+    out = []
+    for a, b in ((ours, ref), (binned(ours, k), binned(ref, k))):
+        la, lb = a[..., :3].mean(axis=-1), b[..., :3].mean(axis=-1)
+        lit = lb > 1e-3 * lb.max()
+        out.append(float((np.abs(la[lit] - lb[lit]) / lb[lit]).mean()))
+    return out
