@@ -41,7 +41,7 @@ import math
 import sys
 import tempfile
 import time
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -88,9 +88,8 @@ def lum(rgb):
 # ------------------------------------------------------------------------------------- scenes
 def hdri_scene(cfg):
     s = bunny_scene(1, cfg["res"], glossy=True)
-    for key in ("light_type", "light_position", "light_direction", "light_color",
-                "light_spot_cos_outer", "light_spot_blend_width", "light_angle", "light_names"):
-        setattr(s, key, getattr(s, key)[:0])  # no lights but the sky
+    for key in [f.name for f in fields(s) if f.name.startswith("light_")]:
+        setattr(s, key, getattr(s, key)[:0])  # no lights but the sky (every per-light field)
     s.mat_specular = np.array([[0.15] * 3, [0.25] * 3, [0.25] * 3])  # a glossy floor too
     s.mat_diffuse = s.mat_diffuse * 0.85
     s.mat_exponent = np.array([30.0, 60.0, 200.0])
