@@ -185,10 +185,12 @@ def _cone_union(ax_a, th_a, ax_b, th_b):
     th_o = (th_a + th_d + th_b) * 0.5
     u = ax_b - dot * ax_a  # direction from a towards b, in their plane
     un = np.sqrt(np.sum(u * u, axis=0))
-    # (anti)parallel axes have no such plane: any direction perpendicular to a will do
-    perp = tangent_frame(ax_a.T)[0].T
     planar = un > 1e-9
-    u = np.where(planar, u / np.where(planar, un, 1.0), perp)
+    u = u / np.where(planar, un, 1.0)
+    # (anti)parallel axes have no such plane: any direction perpendicular to a will do
+    flat = np.nonzero(~planar)[0]
+    if len(flat):
+        u[:, flat] = tangent_frame(ax_a[:, flat].T)[0].T
     th_r = th_o - th_a
     w = np.cos(th_r) * ax_a + np.sin(th_r) * u
     wn = np.sqrt(np.sum(w * w, axis=0))
