@@ -48,11 +48,12 @@ def cycles(scenes, scene, path, samples, bounces):
 
 
 def lightcuts(scenes, scene, path):
-    from lightcuts_engine.engine import LightcutsRenderEngine
+    from lightcuts_engine import session
 
     t0 = time.perf_counter()
-    img = scenes.render_exr(scene, path)["Combined"]
-    return img, time.perf_counter() - t0, LightcutsRenderEngine.last_stats
+    with session.requested() as run:
+        img = scenes.render_exr(scene, path)["Combined"]
+    return img, time.perf_counter() - t0, run.stats
 
 
 def main(argv=None):

@@ -32,10 +32,9 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 from lightcuts_engine.core import kernels  # noqa: E402
-from lightcuts_engine.core.forest import build_forest  # noqa: E402
 from lightcuts_engine.core.lightcuts import lightcuts_direct  # noqa: E402
-from lightcuts_engine.core.raytracer import RayTracer  # noqa: E402
-from lightcuts_engine.core.render import RenderSettings, all_light_sets, render  # noqa: E402
+from lightcuts_engine.core.pipeline import prepare  # noqa: E402
+from lightcuts_engine.core.render import RenderSettings, render  # noqa: E402
 from lightcuts_engine.core.surface import camera_points  # noqa: E402
 
 DEFAULT_OUT = os.path.join(HERE, "results", "kernels.json")
@@ -75,11 +74,9 @@ def demo_scene(res):
 
 
 def measure(name, scene, settings, threads, repeat):
-    tracer = RayTracer(scene.vertices, scene.triangles)
+    frame = prepare(scene, settings)
+    tracer, forest, sets = frame.tracer(), frame.forest, frame.light_sets
     points = camera_points(scene, tracer)
-    sets = all_light_sets(scene, settings, tracer, {}, lambda stage: None)
-    lo, hi = scene.bounds
-    forest = build_forest(sets, float(np.linalg.norm(hi - lo)), settings.seed)
     max_cut = settings.max_cut if settings.max_cut > 0 else np.iinfo(np.int64).max
     pixels = int(np.prod(scene.crop_size))
     row = {"scene": name, "pixels": pixels, "hits": len(points),

@@ -7,7 +7,7 @@ every pixel) and then with lightcuts over the *same* light set (same seed: same 
 VPLs):
   bunnies  4 Stanford bunnies (111k triangles) on a floor, 10k point + spot lights, direct only.
            Built in Blender (meshes, Blender point/spot lights with energy = 4 pi I, camera) and
-           exported back through a LIGHTCUTS render (LightcutsRenderEngine.last_scene), so the
+           exported back through a LIGHTCUTS render (session.requested(export_only=True)), so the
            Cycles comparison below sees the same scene by construction.
   cornell  The Cornell box (../shared/data/cornell_box) with 2 bounces of indirect light (VPLs);
            exported from Blender the same way.
@@ -106,17 +106,14 @@ def hdri_scene(cfg):
 
 def export_core(bpy, scene):
     """The core Scene of a Blender scene: a LIGHTCUTS render that stops after the export."""
-    from lightcuts_engine.engine import LightcutsRenderEngine as E
+    from lightcuts_engine import session
 
     scene.render.engine = "LIGHTCUTS"
-    E.export_only, E.last_scene, E.last_error = True, None, None
-    try:
+    with session.requested(export_only=True) as run:
         bpy.ops.render.render(scene=scene.name)
-    finally:
-        E.export_only = False
-    if E.last_scene is None:
-        raise RuntimeError(f"export failed: {E.last_error}")
-    return E.last_scene
+    if run.scene is None:
+        raise RuntimeError(f"export failed: {run.error}")
+    return run.scene
 
 
 def build_cornell(bpy, scenes, cfg):

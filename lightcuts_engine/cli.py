@@ -451,9 +451,6 @@ def _open_scene(args, send):
     except BaseException:
         unregister()
         raise
-    # The engine says when the export (still reading the file's data) ends and the render
-    # starts.
-    LightcutsRenderEngine.stage = staticmethod(lambda name: send(stage=name))
     return bpy, scene
 
 
@@ -474,27 +471,29 @@ def _check_blender_buffers(render) -> None:
                        f"Blender's render buffers alone, {budget._gib(available)} available")
 
 
-def _run_engine(bpy, scene, **kwargs):
-    """bpy.ops.render.render, with the engine's failure turned into this process's: a bad
-    input -> CliError, an interrupt -> raised again, a bug -> RuntimeError with its traceback
-    in the log."""
-    from .engine import LightcutsRenderEngine as E
+def _run_engine(bpy, scene, send, operator_args=None, **asked):
+    """bpy.ops.render.render inside a session request (`asked`: session.RenderRequest fields),
+    with the engine's failure turned into this process's: a bad input -> CliError, an
+    interrupt -> raised again, a bug -> EngineError with its traceback for the log. Returns the
+    request (scene, stats, report, warnings). The engine says when the export (still reading
+    the file's data) ends and the render starts: the supervisor names a crash by it."""
+    from . import session
 
-    E.last_stats = E.last_error = E.last_error_kind = E.last_interrupt = None
-    try:
-        bpy.ops.render.render(scene=scene.name, **kwargs)
-    except RuntimeError as e:
-        if E.last_error_kind is None:
-            raise CliError(f"render failed: {str(e).strip().splitlines()[-1]}") from None
-    if E.last_error_kind == "interrupted":
-        raise E.last_interrupt
-    if E.last_error_kind == "input":
-        raise CliError(E.last_error)
-    if E.last_error_kind == "internal":
-        raise EngineError(E.last_error, E.last_traceback)
-    if E.last_stats is None:
-        raise CliError(E.last_error or "render failed")
-    return E.last_stats
+    with session.requested(stage=lambda name: send(stage=name), **asked) as run:
+        try:
+            bpy.ops.render.render(scene=scene.name, **(operator_args or {}))
+        except RuntimeError as e:
+            if run.error_kind is None:
+                raise CliError(f"render failed: {str(e).strip().splitlines()[-1]}") from None
+    if run.error_kind == "interrupted":
+        raise run.interrupt
+    if run.error_kind == "input":
+        raise CliError(run.error)
+    if run.error_kind == "internal":
+        raise EngineError(run.error, run.traceback)
+    if run.stats is None or run.scene is None:
+        raise CliError(run.error or "render failed")
+    return run
 
 
 class EngineError(Exception):
@@ -507,7 +506,6 @@ class EngineError(Exception):
 
 def _render_files(bpy, scene, args, temps, send) -> int:
     from .core.render import PASSES
-    from .engine import LightcutsRenderEngine as E
 
     settings = scene.render.image_settings
     if bpy.app.version >= (5, 0, 0):
@@ -517,13 +515,10 @@ def _render_files(bpy, scene, args, temps, send) -> int:
     settings.exr_codec = "ZIP"
     scene.render.use_file_extension = False
     scene.render.filepath = str(temps["exr"])
-    E.progress = ProgressBar()
-    try:
-        stats = _run_engine(bpy, scene, write_still=True)
-    finally:
-        E.progress = None
+    run = _run_engine(bpy, scene, send, {"write_still": True}, progress=ProgressBar())
+    stats = run.stats
     send(stage="write")
-    core = E.last_scene
+    core = run.scene
     r = scene.render
     if r.use_border and not r.use_crop_to_border:  # Blender writes the whole frame
         width, height = (int(v) for v in core.resolution)
@@ -565,7 +560,7 @@ def _render_files(bpy, scene, args, temps, send) -> int:
 
     def report():
         with open(temps["json"], "w") as f:
-            json.dump(E.last_report, f, indent=2)
+            json.dump(run.report, f, indent=2)
 
     writing("the report", out.with_suffix(".json"), report,
             lambda: outputs.check_json(temps["json"]))
@@ -579,32 +574,24 @@ def _render_files(bpy, scene, args, temps, send) -> int:
 
 
 def _tree(bpy, scene, args, send) -> int:
-    """Export through a render (the render depsgraph: what the render sees), build the trees,
-    print statistics and the Figure-2 dump."""
+    """Export through the engine (only its render callback has the render depsgraph: what the
+    render sees) and stop there -- no result is begun, no tile rendered -- then build the trees
+    and print statistics and the Figure-2 dump."""
     import numpy as np
 
     from .core.conversion import direct_light_sets
     from .core.forest import build_forest
     from .core.lighttree import dump_tree, tree_stats
-    from .engine import LightcutsRenderEngine as E
-    from .properties import render_settings
 
     # Nothing is rendered: keep Blender's buffers tiny (the lights do not depend on it).
     scene.render.resolution_x = scene.render.resolution_y = 4
     scene.render.resolution_percentage = 100
-    E.export_only = True
-    E.last_scene = None
-    try:
-        _run_engine(bpy, scene)
-    finally:
-        E.export_only = False
-    core = E.last_scene
-    if core is None:
-        raise CliError(E.last_error or "export failed")
+    run = _run_engine(bpy, scene, send, export_only=True)
+    core = run.scene
     send(stage="tree")
     # The render's direct light sets (area, emissive, world and sun-disc lights too; the VPL
     # tree depends on tracing and is left out of the dump).
-    settings = render_settings(scene.lightcuts, scene.render)
+    settings = run.settings
     sets = direct_light_sets(core, settings)
     lo, hi = core.bounds
     forest = build_forest(sets, float(np.linalg.norm(hi - lo)), settings.seed)

@@ -15,6 +15,7 @@ import numpy as np
 from .core import kernels
 from .core.heatmap import heatmap
 from .core.render import PASSES, render
+from . import session
 from .core.report import message_line, render_report
 from .export import export_scene
 from .properties import render_settings
@@ -41,26 +42,6 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
     bl_use_postprocess = True
     bl_use_shading_nodes_custom = False
 
-    # The last render's core scene and statistics, for the command line's report and for tests
-    # (Blender's Render Result has no pixels in background mode).
-    last_scene = None
-    last_stats = None
-    last_error = None
-    last_report = None
-    # How the last render failed, for the command line's exit code: None, "input" (a ValueError:
-    # bad scene or settings, over-budget memory), "internal" (anything else; the traceback is in
-    # last_traceback) or "interrupted" (the KeyboardInterrupt itself is in last_interrupt).
-    last_error_kind = None
-    last_traceback = None
-    last_interrupt = None
-    # Set by the command line's `tree`: export through the render depsgraph, then stop.
-    export_only = False
-    # Set by the command line: called as progress(done, total, seconds) after every tile.
-    progress = None
-    # Set by the command line: called as stage(name) when the export ("export": still reading
-    # the file's data) and the render ("render") begin; its supervisor names a crash by it.
-    stage = None
-
     def __init__(self, *args, **kwargs):
         # Blender 4.4+: a RenderEngine that defines __init__ must pass everything on.
         super().__init__(*args, **kwargs)
@@ -70,25 +51,25 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
             self.register_pass(scene, renderlayer, name, channels, chan_id, kind)
 
     def render(self, depsgraph):
-        cls = type(self)
-        cls.last_error = cls.last_error_kind = cls.last_traceback = cls.last_interrupt = None
-        # State the failure paths need: the open result and the images of the finished tiles.
+        # What the caller asked and where the outcome goes (session.py); state the failure
+        # paths need: the open result and the images of the finished tiles.
+        self._request = req = session.current()
         self._result, self._tiles = None, None
         try:
             self._render(depsgraph)
         except KeyboardInterrupt as e:
-            cls.last_interrupt, cls.last_error_kind = e, "interrupted"
+            req.interrupt, req.error_kind = e, "interrupted"
             kept = self._end_with_finished_tiles()
             self.report({"WARNING"}, f"Lightcuts: interrupted ({kept})")
             self.update_stats("", f"Lightcuts | interrupted ({kept})")
         except Exception as e:
             user = isinstance(e, ValueError)  # bad input / refused settings: the user's to fix
-            cls.last_error_kind = "input" if user else "internal"
-            cls.last_error = message_line(e) if user else f"{type(e).__name__}: {message_line(e)}"
+            req.error_kind = "input" if user else "internal"
+            req.error = message_line(e) if user else f"{type(e).__name__}: {message_line(e)}"
             if not user:
-                cls.last_traceback = traceback.format_exc()
+                req.traceback = traceback.format_exc()
             self._end_result(cancel=True)
-            message = f"Lightcuts: {'' if user else 'internal error: '}{cls.last_error}"
+            message = f"Lightcuts: {'' if user else 'internal error: '}{req.error}"
             self.report({"ERROR"}, message)
             self.error_set(message)
         except BaseException:  # SystemExit and the like: end cleanly, then let it go
@@ -96,8 +77,8 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
             raise
 
     def _stage(self, name):
-        if type(self).stage is not None:
-            type(self).stage(name)
+        if self._request.stage is not None:
+            self._request.stage(name)
 
     def _end_result(self, cancel=False):
         result, self._result = self._result, None
@@ -125,7 +106,7 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
         return f"{done} of {total} tiles kept" if total else "nothing rendered"
 
     def _render(self, depsgraph):
-        cls = type(self)
+        req = self._request
         scene = depsgraph.scene
         self._stage("export")
         core_scene, warnings = export_scene(depsgraph)
@@ -133,9 +114,9 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
         for w in warnings:
             self.report({"WARNING"}, f"Lightcuts: {w}")
         self.update_stats("", "Lightcuts | rendering")
-        cls.last_scene = core_scene
-        if cls.export_only:
-            cls.last_stats = {"warnings": warnings}
+        req.scene, req.settings, req.warnings = core_scene, settings, list(warnings)
+        if req.export_only:
+            req.stats = {"warnings": list(warnings)}
             return
 
         width, height = (int(v) for v in core_scene.resolution)
@@ -168,17 +149,20 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
             if len(cuts):
                 line += f" | mean cut {cuts.mean():.0f}"
             self.update_stats("", line + f" | {time.perf_counter() - t0:.1f} s")
-            if cls.progress is not None:
-                cls.progress(done, total, time.perf_counter() - t0)
+            if req.progress is not None:
+                req.progress(done, total, time.perf_counter() - t0)
 
         self._stage("render")
-        if kernels.pending():
-            # The first render of a session imports numba and compiles (or loads from the cache)
-            # the cut kernels: seconds with nothing else on screen. The first tile's line
-            # replaces this one, so it also covers the compile inside the first cut.
-            self.update_stats("", "Lightcuts | compiling kernels")
-            kernels.load()
-        output = render(core_scene, settings, on_tile=on_tile, should_stop=self.test_break)
+        output = req.output  # rendered elsewhere (a cluster): only written here
+        if output is None:
+            if kernels.pending():
+                # The first render of a session imports numba and compiles (or loads from the
+                # cache) the cut kernels: seconds with nothing else on screen. The first tile's
+                # line replaces this one, so it also covers the compile inside the first cut.
+                self.update_stats("", "Lightcuts | compiling kernels")
+                kernels.load()
+            output = render(core_scene, settings, on_tile=on_tile, should_stop=self.test_break,
+                            run_tiles=req.run_tiles)
         # The core's own notes (values it clamped or zeroed), reported like export warnings.
         core_warnings = list(getattr(output, "warnings", None) or [])
         for w in core_warnings:
@@ -192,11 +176,12 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
         output.stats["seconds"]["pass_copy"] = time.perf_counter() - t_copy
         self._tiles = None
         self._end_result()
-        cls.last_stats = output.stats
-        cls.last_report = render_report(output.stats, settings, warnings, {
+        req.stats, req.warnings = output.stats, warnings
+        req.report = render_report(output.stats, settings, warnings, {
             "blender": bpy.app.version_string, "scene": scene.name,
             "frame": scene.frame_current, "resolution": [width, height],
             "crop": [int(v) for v in core_scene.crop]})
+        session.remember_report(req.report)
         st = output.stats
         line = f"Lightcuts | {st['seconds']['total']:.2f} s"
         if "cut_mean" in st:

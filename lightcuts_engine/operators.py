@@ -3,7 +3,7 @@ import json
 
 import bpy
 
-from .engine import LightcutsRenderEngine
+from . import session
 
 REPORT_TEXT = "Lightcuts Report"
 
@@ -16,7 +16,7 @@ class LIGHTCUTS_OT_render_report(bpy.types.Operator):
     bl_label = "Render Report"
 
     def execute(self, context):
-        report = LightcutsRenderEngine.last_report
+        report = session.last_report()
         if report is None:
             self.report({"WARNING"}, "No Lightcuts render yet")
             return {"CANCELLED"}

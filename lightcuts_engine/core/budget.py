@@ -172,7 +172,9 @@ def estimate(scene: Scene, settings, tile_size: int = 128) -> Estimate:
         per_tile += (anchors + (tile_samples - anchors) * VOTERS) * cut * PAIR_BYTES
     else:
         per_tile += tile_samples * cut * PAIR_BYTES
-    parts[f"samples={s}"] = per_tile
+    # Tiles run concurrently, one per thread (render.local_tiles): each has its working set.
+    n_tiles = -(-w // side) * -(-h // side)
+    parts[f"samples={s}"] = per_tile * max(1, min(settings.thread_count, n_tiles))
     return Estimate(int(sum(parts.values())), parts)
 
 

@@ -10,6 +10,7 @@ Every call is timed into `self.seconds` so reports can say how much of a render 
 """
 from __future__ import annotations
 
+import copy
 import threading
 import time
 
@@ -39,6 +40,13 @@ class RayTracer:
         if not self.empty:
             TriangleMesh(self._scene, _f32(vertices), np.ascontiguousarray(triangles, np.int32))
         self.build_seconds = time.perf_counter() - t0
+
+    def view(self) -> "RayTracer":
+        """The same Embree scene with its own counters: a tile's Embree time and rays, whatever
+        other threads trace meanwhile."""
+        v = copy.copy(self)
+        v.seconds, v.rays, v._lock = 0.0, 0, threading.Lock()
+        return v
 
     def _count(self, t0, n):
         with self._lock:

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from lightcuts_engine.core.render import PASSES
-from lightcuts_engine.engine import LightcutsRenderEngine
 
 from . import scenes
+from .runs import render_run
 
 
 def _engines():
@@ -50,7 +50,7 @@ def _simple_scene():
 
 def test_every_registered_pass_is_in_the_exr_with_sane_values(addon, tmp_path):
     scene = _simple_scene()
-    img = scenes.render_exr(scene, tmp_path / "r.exr")
+    img, run = render_run(scene, tmp_path / "r.exr")
     for name, channels, _, _ in PASSES:
         assert name in img, name
         assert img[name].shape == (36, 48, channels), name
@@ -69,7 +69,7 @@ def test_every_registered_pass_is_in_the_exr_with_sane_values(addon, tmp_path):
     assert 0 <= img["Error Bound"][hit].max() <= 0.02 + 1e-6
     # Depth is planar distance from the camera: compare with the camera-space z of the plane
     # point under the image centre (camera looks at the floor at 55 degrees from vertical).
-    stats = LightcutsRenderEngine.last_stats
+    stats = run.stats
     assert stats["nonfinite_values"] == 0
     # The Render Report operator puts the last render's report into a Text block.
     assert bpy.ops.lightcuts.render_report() == {"FINISHED"}
@@ -123,8 +123,8 @@ def test_camera_projection_matches_blender(addon, tmp_path, case):
     elif case == "portrait_auto":
         scene.render.resolution_x, scene.render.resolution_y = 30, 50
         cam.data.shift_y = 0.08
-    scenes.render_exr(scene, tmp_path / "r.exr")
-    core = LightcutsRenderEngine.last_scene
+    _, run = render_run(scene, tmp_path / "r.exr")
+    core = run.scene
     from lightcuts_engine.core.camera import project
 
     rng = np.random.default_rng(1)

@@ -6,10 +6,10 @@ import bpy
 import numpy as np
 import pytest
 
-from lightcuts_engine.engine import LightcutsRenderEngine
 from lightcuts_engine.export import ExportError, export_scene
 
 from . import scenes
+from .runs import render_run
 
 
 def _scene(empty_scene, **camera):
@@ -31,11 +31,10 @@ def test_camera_scaled_to_zero_is_refused_in_one_line(empty_scene, tmp_path, sca
     with pytest.raises(ExportError, match=r"^camera 'Camera' is scaled to zero .*no image$"):
         _export(empty_scene)
     # Through Blender: the render fails with that line (no traceback, no flat image).
-    LightcutsRenderEngine.last_error = None
-    with pytest.raises(RuntimeError):
-        scenes.render_exr(empty_scene, tmp_path / "x.exr")
-    assert "scaled to zero" in LightcutsRenderEngine.last_error
-    assert "\n" not in LightcutsRenderEngine.last_error
+    images, run = render_run(empty_scene, tmp_path / "x.exr", expect_failure=True)
+    assert images is None and run.error_kind == "input"
+    assert "scaled to zero" in run.error
+    assert "\n" not in run.error
 
 
 def test_camera_scale_is_otherwise_ignored(empty_scene):
@@ -61,10 +60,9 @@ def test_frame_outside_the_range_renders_with_a_warning(empty_scene, tmp_path):
     empty_scene.frame_set(5)
     assert not [w for w in _export(empty_scene)[1] if "frame" in w]
     empty_scene.frame_set(42)
-    img = scenes.render_exr(empty_scene, tmp_path / "f.exr")["Combined"]
-    assert img[..., :3].mean() > 0
-    assert "frame 42 is outside the scene's frame range 1..10" in \
-        LightcutsRenderEngine.last_stats["warnings"]
+    images, run = render_run(empty_scene, tmp_path / "f.exr")
+    assert images["Combined"][..., :3].mean() > 0
+    assert "frame 42 is outside the scene's frame range 1..10" in run.stats["warnings"]
 
 
 def test_negative_world_strength_is_clamped_with_a_warning(empty_scene):

@@ -6,14 +6,14 @@ import bmesh
 import bpy
 import numpy as np
 
-from lightcuts_engine.engine import LightcutsRenderEngine
 
 from . import scenes
+from .runs import render_run
 
 
 def _render(scene, tmp_path):
-    scenes.render_exr(scene, tmp_path / "r.exr")
-    return LightcutsRenderEngine.last_scene, LightcutsRenderEngine.last_stats
+    _, run = render_run(scene, tmp_path / "r.exr")
+    return run.scene, run.stats
 
 
 def _base(tmp_path=None):

@@ -254,7 +254,9 @@ def test_install_enable_render_uninstall(package, tmp_path, capfd):
                         setattr(scene.lightcuts, name, value)
                 exr = tmp_path / "render.exr"
                 capfd.readouterr()
-                img = scenes.render_exr(scene, exr)
+                session = sys.modules[ADDON_MODULE + ".session"]
+                with session.requested() as run:
+                    img = scenes.render_exr(scene, exr)
                 # Background Blender 4.2 prints each update_stats line to stdout (what a user
                 # sees in the status bar); 5.3 does not (checked), and a Python override of
                 # update_stats is not called (RNA functions win the lookup).
@@ -263,15 +265,14 @@ def test_install_enable_render_uninstall(package, tmp_path, capfd):
                                 if " | Lightcuts" in line]
                 assert exr.is_file()
                 # The render ran the installed extension's core with the bundled embreex.
-                engine_cls = sys.modules[ADDON_MODULE + ".engine"].LightcutsRenderEngine
-                assert engine_cls.last_error is None, engine_cls.last_error
+                assert run.error is None, run.error
                 # The installed add-on's compiled kernels loaded and ran, said so in the stats
                 # line (with "compiling kernels" while they loaded) and the report, and numba
                 # wrote its cache where register pointed it.
                 ext_kernels = sys.modules[ADDON_MODULE + ".core.kernels"]
                 assert ext_kernels.compiled() is not None, ext_kernels.reason
-                assert engine_cls.last_stats["kernels"] == "numba", engine_cls.last_stats
-                assert engine_cls.last_report["kernels"] == "numba"
+                assert run.stats["kernels"] == "numba", run.stats
+                assert run.report["kernels"] == "numba"
                 if engine_lines or bpy.app.version < (5, 0):  # 5.3 prints none of them
                     assert any("compiling kernels" in line for line in engine_lines), engine_lines
                     assert "kernels numba" in engine_lines[-1], engine_lines

@@ -107,6 +107,7 @@ ENGINE_SCRIPT = textwrap.dedent("""
     import bpy
     import lightcuts_engine
     import lightcuts_engine.engine as engine
+    from lightcuts_engine import session
     from tests.blender import scenes
 
     scene = scenes.empty_scene()
@@ -119,17 +120,17 @@ ENGINE_SCRIPT = textwrap.dedent("""
     scene.render.resolution_x, scene.render.resolution_y = 300, 24  # 3 tiles of 128 px
     scene.lightcuts.indirect = False
     original = engine.render
-    E = engine.LightcutsRenderEngine
     # Headless, nothing shows the growing image: no display copies (issue 9, item 9). Every
     # pass copy into Blender goes through _rect_flat: count them.
     copies = []
     rect_flat = engine._rect_flat
     engine._rect_flat = lambda *a: copies.append(1) or rect_flat(*a)
     scenes.set_exr_output(scene, {out!r} + "clean.exr")
-    bpy.ops.render.render(write_still=True)
+    with session.requested() as run:
+        bpy.ops.render.render(write_still=True)
     engine._rect_flat = rect_flat
     print("DISPLAY " + json.dumps({{"background": bpy.app.background, "copies": len(copies),
-                                    "tiles": E.last_stats["tiles"]}}), flush=True)
+                                    "tiles": run.stats["tiles"]}}), flush=True)
     for exc in {excs!r}:
         def faulty(core_scene, settings, on_tile=None, should_stop=None, **kw):
             def hooked(done, total, *a):
@@ -141,12 +142,13 @@ ENGINE_SCRIPT = textwrap.dedent("""
 
         engine.render = faulty
         scenes.set_exr_output(scene, {out!r} + exc + ".exr")
-        try:
-            bpy.ops.render.render(write_still=True)
-        except RuntimeError as e:
-            pass  # the operator fails with the engine's report: fine, Blender lives
-        print("RESULT " + json.dumps({{"exc": exc, "kind": E.last_error_kind,
-                                       "error": E.last_error}}), flush=True)
+        with session.requested() as run:
+            try:
+                bpy.ops.render.render(write_still=True)
+            except RuntimeError as e:
+                pass  # the operator fails with the engine's report: fine, Blender lives
+        print("RESULT " + json.dumps({{"exc": exc, "kind": run.error_kind,
+                                       "error": run.error}}), flush=True)
     lightcuts_engine.unregister()
 """)
 

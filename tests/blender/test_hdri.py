@@ -10,9 +10,9 @@ import bpy
 import numpy as np
 import pytest
 
-from lightcuts_engine.engine import LightcutsRenderEngine
 
 from . import scenes
+from .runs import render_run
 
 HDRI_DIR = os.path.join(bpy.utils.system_resource("DATAFILES"), "studiolights", "world")
 HDRIS = sorted(f for f in os.listdir(HDRI_DIR) if f.endswith(".exr")) \
@@ -43,9 +43,8 @@ def test_real_hdri_renders_with_every_seed(empty_scene, tmp_path, name):
     negative = int((rgb < 0).sum())  # the wheels of 4.2 and 5.3 ship different files
     for seed in range(4):
         scene.lightcuts.seed = seed
-        LightcutsRenderEngine.last_stats = None
-        img = scenes.render_exr(scene, tmp_path / f"{seed}.exr")["Combined"]
-        stats = LightcutsRenderEngine.last_stats
+        images, run = render_run(scene, tmp_path / f"{seed}.exr")
+        img, stats = images["Combined"], run.stats
         # The render ran to the end (a failure in the core left no stats and an empty image).
         assert stats is not None, (name, seed)
         assert np.isfinite(img).all(), (name, seed)
@@ -80,8 +79,9 @@ def test_nan_and_inf_pixels_are_zeroed_and_counted(empty_scene, tmp_path):
     env = tree.nodes.new("ShaderNodeTexEnvironment")
     env.image = bpy.data.images.load(str(path))
     tree.links.new(env.outputs["Color"], tree.nodes["Background"].inputs["Color"])
-    out = scenes.render_exr(scene, tmp_path / "out.exr")["Combined"]
+    images, run = render_run(scene, tmp_path / "out.exr")
+    out = images["Combined"]
     assert np.isfinite(out).all() and out[..., :3].min() >= 0
-    warn = [w for w in LightcutsRenderEngine.last_stats["warnings"] if "damaged.exr" in w]
+    warn = [w for w in run.stats["warnings"] if "damaged.exr" in w]
     assert warn == [f"world '{scene.world.name}': image 'damaged.exr': 3 negative, 1 NaN, "
                     f"2 infinite of {img.size} channel values set to 0"], warn

@@ -47,9 +47,8 @@ def test_area_light_samples_stored_past_the_ui_range_reach_the_core_check(addon,
     import bpy
 
     from lightcuts_engine.core import budget
-    from lightcuts_engine.engine import LightcutsRenderEngine
-
     from . import scenes
+    from .runs import render_run
 
     scene = scenes.empty_scene()
     scene.render.resolution_x, scene.render.resolution_y = 8, 6
@@ -60,11 +59,8 @@ def test_area_light_samples_stored_past_the_ui_range_reach_the_core_check(addon,
     assert light.data.lightcuts.samples == 2**31 - 1
     scenes.add_camera(location=(0, 0, 5), rotation=(0, 0, 0))
     monkeypatch.setattr(budget, "available_memory", lambda: 256 << 20)
-    try:
-        scenes.render_exr(scene, tmp_path / "a.exr")
-    except RuntimeError:
-        pass  # (Blender may raise the engine's error report)
-    assert LightcutsRenderEngine.last_error_kind == "input"
-    assert LightcutsRenderEngine.last_error.startswith(
-        "not enough memory: area light 'Panel' Samples=2147483647 needs ~700.0 MiB"), \
-        LightcutsRenderEngine.last_error
+    # (Blender may raise the engine's error report)
+    _, run = render_run(scene, tmp_path / "a.exr", expect_failure=True)
+    assert run.error_kind == "input"
+    assert run.error.startswith(
+        "not enough memory: area light 'Panel' Samples=2147483647 needs ~700.0 MiB"), run.error

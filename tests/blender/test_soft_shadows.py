@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from . import scenes
+from .runs import render_run
 from .test_light_parity import _stage, compare
 
 pytestmark = pytest.mark.cycles
@@ -171,7 +172,6 @@ def _cycles(scene, tmp_path, samples=256):
 
 
 def test_point_and_spot_radius_are_exported_without_a_warning(addon, tmp_path):
-    from lightcuts_engine.engine import LightcutsRenderEngine
 
     scene = scenes.empty_scene()
     scenes.add_plane(size=6.0)
@@ -180,8 +180,8 @@ def test_point_and_spot_radius_are_exported_without_a_warning(addon, tmp_path):
     scenes.add_light("SPOT", name="S", location=(1, 0, 3), shadow_soft_size=0.2)
     scenes.add_light("SUN", name="Sun", energy=1.0, angle=math.radians(5.0))
     scene.lightcuts.indirect = False
-    scenes.render_exr(scene, tmp_path / "r.exr")
-    core, stats = LightcutsRenderEngine.last_scene, LightcutsRenderEngine.last_stats
+    _, run = render_run(scene, tmp_path / "r.exr")
+    core, stats = run.scene, run.stats
     radius = dict(zip(core.light_names, core.light_radius))
     assert radius == pytest.approx({"P": 0.35, "S": 0.2, "Sun": 0.0})
     assert not any("radius" in w for w in stats["warnings"])

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from lightcuts_engine.core import budget, conversion
-from lightcuts_engine.core import render as render_mod
-from lightcuts_engine.core.render import RANGES, RenderSettings, render, render_warnings
+from lightcuts_engine.core import pipeline as render_mod
+from lightcuts_engine.core.pipeline import render_warnings
+from lightcuts_engine.core.render import RANGES, RenderSettings, render
 
 from .builders import mesh_scene, point, quad
 from .test_conversion import with_area

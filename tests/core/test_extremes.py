@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 from lightcuts_engine.core import conversion, raytracer, vpl
-from lightcuts_engine.core import render as render_mod
+from lightcuts_engine.core import pipeline as render_mod
 from lightcuts_engine.core.camera import generate_rays
 from lightcuts_engine.core.render import BACKGROUND_DEPTH, RenderSettings, render
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from lightcuts_engine.core import kernels, lightcuts, raytracer, surface
-from lightcuts_engine.core.forest import build_forest
-from lightcuts_engine.core.render import RenderSettings, all_light_sets, render
+from lightcuts_engine.core.pipeline import prepare
+from lightcuts_engine.core.render import RenderSettings, render
 from lightcuts_engine.core.scene import NO_DIFFUSE, NO_GLOSSY, NO_SHADOW
 
 from .builders import mesh_scene, point, quad, spot, sun, top_camera
@@ -28,11 +28,9 @@ needs_numba = pytest.mark.skipif(
 
 def _both(s, settings, keep_cut=False):
     """lightcuts_direct on the scene's camera points with each path; the two results."""
-    tracer = raytracer.RayTracer(s.vertices, s.triangles)
+    frame = prepare(s, settings)
+    tracer, forest = frame.tracer(), frame.forest
     points = surface.camera_points(s, tracer)
-    sets = all_light_sets(s, settings, tracer, {}, lambda stage: None)
-    lo, hi = s.bounds
-    forest = build_forest(sets, float(np.linalg.norm(hi - lo)), settings.seed)
     max_cut = settings.max_cut if settings.max_cut > 0 else np.iinfo(np.int64).max
     out = {}
     for path in ("numpy", "numba"):

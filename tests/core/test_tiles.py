@@ -1,7 +1,8 @@
 """Tiled rendering: progress callbacks, cancellation keeps finished tiles, tiling is invisible."""
 import numpy as np
 
-from lightcuts_engine.core.render import RenderSettings, render, tiles_of
+from lightcuts_engine.core.pipeline import tiles_of
+from lightcuts_engine.core.render import RenderSettings, render
 
 from .test_lightcuts import many_light_scene
 

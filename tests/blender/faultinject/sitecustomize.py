@@ -54,7 +54,8 @@ def _install():
 
         def run_then_pause(*a, **k):
             stats = original_run(*a, **k)
-            if k.get("write_still"):
+            operator_args = k.get("operator_args", a[3] if len(a) > 3 else None) or {}
+            if operator_args.get("write_still"):
                 _marker()
                 _sleep_forever()
             return stats

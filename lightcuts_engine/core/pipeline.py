@@ -1,0 +1,469 @@
+"""The render pipeline: prepare(scene, settings) -> Frame, render_tile(frame, tile) -> TileResult,
+assemble(frame, results) -> RenderOutput.
+
+A frame's lights do not depend on the pixel, so `prepare` does everything that is per frame once:
+light conversion, VPL tracing, the light forest, the VPL clamp statistic and the tiling.
+`render_tile` is pure -- the same frame and tile give the same bytes, on any thread, process or
+machine -- which is what lets tiles run on threads (render.py), on a Dask cluster
+(distributed.py), in any order, and be re-run after a lost worker. `Assembly` places tiles as
+they arrive and finishes the frame-wide parts (the heatmap's range, warnings, statistics).
+
+A Frame pickles without its Embree scene (embreex objects do not pickle); each process builds
+its own on first use.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import budget
+from .camera import generate_rays
+from .conversion import MAX_AREA_SAMPLES, direct_light_sets, lookup_environment
+from .exact import exact_direct
+from .forest import build_forest
+from .heatmap import heatmap
+from .lightcuts import lightcuts_direct
+from .raytracer import RayTracer
+from .reconstruction import reconstruct_tile
+from .settings import BACKGROUND_DEPTH, F32_MAX, PASSES, RenderOutput, RenderSettings
+from .sampling import sample_offsets
+from .scene import Scene
+from .surface import shading_points
+from .vpl import clamp_loss, trace_vpls
+
+# Pixel centres the VPL clamp statistic looks at: a fixed, frame-wide stratified sample (a
+# statistic, not an image: its cost must not grow with the resolution).
+CLAMP_SAMPLE_POINTS = 256
+PIXEL_PASSES = tuple(name for name, *_ in PASSES if name != "Cut Heatmap")
+
+
+@dataclass
+class FrameStats:
+    """What preparing the frame did: light counts by kind, tree sizes, VPL tracing, memory."""
+    lights: dict = field(default_factory=dict)
+    trees: dict = field(default_factory=dict)
+    vpl: dict = field(default_factory=dict)
+    seconds: dict = field(default_factory=dict)
+    memory_estimate: int = 0
+    vpl_clamp_energy_removed: float | None = None
+
+
+@dataclass
+class Frame:
+    scene: Scene
+    settings: RenderSettings
+    light_sets: dict  # kind -> LightSet, VPLs under "vpl"
+    forest: object  # Forest or None (the exact integrator, or no lights)
+    tile_size: int
+    tiles: list  # (x0, y0, w, h) in crop coordinates, rows top-down, top row first
+    stats: FrameStats
+    warnings: list  # known before any pixel: what the render caps or ignores
+
+    def __post_init__(self):
+        self._tracer = None
+        self._lock = threading.Lock()
+
+    def tracer(self) -> RayTracer:
+        """This process's Embree scene of the frame's geometry (built once, shared by threads;
+        Embree queries on a committed scene are thread-safe)."""
+        if self._tracer is None:
+            with self._lock:
+                if self._tracer is None:
+                    self._tracer = RayTracer(self.scene.vertices, self.scene.triangles)
+        return self._tracer
+
+    def __getstate__(self):
+        state = dict(self.__dict__)
+        state["_tracer"], state["_lock"] = None, None
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
+
+    @property
+    def max_cut(self) -> int:
+        return self.settings.max_cut if self.settings.max_cut > 0 else np.iinfo(np.int64).max
+
+
+@dataclass
+class TileResult:
+    """A tile's pixels (float32, rows top-down, (h * w, channels) per pass; no Cut Heatmap:
+    its colours need the whole frame's range) and what computing them cost."""
+    tile: tuple
+    passes: dict
+    shadow_rays: int = 0
+    hits: int = 0
+    cut_sizes: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))
+    kernels: str | None = None
+    seconds: dict = field(default_factory=dict)
+    embree_seconds: float = 0.0
+    embree_rays: int = 0
+    nonfinite: dict = field(default_factory=dict)  # pass -> NaN/inf values set to 0 (a bug)
+    overflow: dict = field(default_factory=dict)  # pass -> values past float32 set to 0
+
+
+def render_warnings(scene: Scene, settings: RenderSettings) -> list:
+    """What the render will cap or ignore in this scene, known before it starts."""
+    out = []
+    over = np.nonzero(scene.area_samples > MAX_AREA_SAMPLES)[0]
+    for i in over[:3]:
+        name = scene.area_names[i] if i < len(scene.area_names) else str(i)
+        out.append(f"light '{name}': Samples {int(scene.area_samples[i])} capped to "
+                   f"{MAX_AREA_SAMPLES}")
+    if len(over) > 3:
+        out.append(f"{len(over) - 3} more area lights: Samples capped to {MAX_AREA_SAMPLES}")
+    return out
+
+
+def tiles_of(scene: Scene, size: int):
+    """Tiles (x0, y0, w, h) of the crop in image coordinates (row 0 = top), top row first."""
+    w, h = scene.crop_size
+    return [(x, y, min(size, w - x), min(size, h - y))
+            for y in range(0, h, size) for x in range(0, w, size)]
+
+
+class _Timer:
+    def __init__(self, seconds: dict):
+        self.seconds, self.clock = seconds, time.perf_counter()
+
+    def __call__(self, stage):
+        now = time.perf_counter()
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + now - self.clock
+        self.clock = now
+
+
+def all_light_sets(scene: Scene, settings: RenderSettings, tracer, stats: FrameStats, lap,
+                   warnings: list):
+    """Every light set a render uses: the converted emitters by kind, plus the VPLs when
+    indirect light is on."""
+    light_sets = direct_light_sets(scene, settings)
+    lap("light_conversion")
+    if settings.indirect and settings.max_bounces > 0 and settings.vpl_count > 0:
+        vpls, vstats = trace_vpls(scene, light_sets, tracer, settings.vpl_count,
+                                  settings.max_bounces, settings.vpl_clamp, settings.seed)
+        stats.vpl = dict(vstats)
+        if vpls is not None:
+            light_sets["vpl"] = vpls
+        if vstats["vpls"] < settings.vpl_count and vstats.get("particles", 0) > 0:
+            warnings.append(
+                f"vpl_count={settings.vpl_count}: only {vstats['vpls']} VPLs landed (light "
+                "that hits no surface makes none)")
+        lap("vpl_tracing")
+    stats.lights = {kind: len(s) for kind, s in light_sets.items()}
+    return light_sets
+
+
+def _clamp_points(scene: Scene, tracer, seed: int):
+    """Shading points at a stratified set of pixel centres over the whole crop (deterministic):
+    where the clamp statistic looks."""
+    w, h = (int(v) for v in scene.crop_size)
+    k = max(1, int(np.sqrt(CLAMP_SAMPLE_POINTS)))
+    cols = np.unique(np.minimum(w - 1, ((np.arange(k) + 0.5) * w / k).astype(np.int64)))
+    rows = np.unique(np.minimum(h - 1, ((np.arange(k) + 0.5) * h / k).astype(np.int64)))
+    jj, ii = np.meshgrid(rows, cols, indexing="ij")
+    x0c, _, _, y1c = (int(v) for v in scene.crop)
+    i_px, j_px = x0c + ii.ravel(), y1c - 1 - jj.ravel()
+    origins, dirs, tmax, _ = generate_rays(scene, i_px.astype(np.float64),
+                                           j_px.astype(np.float64))
+    prim, _, u, v = tracer.intersect(origins, dirs, tmax)
+    hit = np.nonzero(prim >= 0)[0]
+    return shading_points(scene, hit, prim[hit], u[hit], v[hit], origins[hit], dirs[hit])
+
+
+def prepare(scene: Scene, settings: RenderSettings | None = None, tile_size: int = 128,
+            tracer: RayTracer | None = None) -> Frame:
+    """Everything per frame, before any pixel: refuse what cannot fit in memory (one line,
+    ResourceLimitError), convert the lights, trace the VPLs, build the forest, tile the crop."""
+    settings = settings or RenderSettings()
+    stats = FrameStats()
+    lap = _Timer(stats.seconds)
+    tile_size = budget.tile_side(settings.samples, tile_size)
+    stats.memory_estimate = budget.check(scene, settings, tile_size).total
+    warnings = render_warnings(scene, settings)
+    tracer = tracer or RayTracer(scene.vertices, scene.triangles)
+    lap("embree_build")
+    light_sets = all_light_sets(scene, settings, tracer, stats, lap, warnings)
+    forest = None
+    if settings.integrator == "lightcuts":
+        lo, hi = scene.bounds
+        forest = build_forest(light_sets, float(np.linalg.norm(hi - lo)), settings.seed)
+        if forest is not None:
+            stats.trees = {k: {"nodes": len(t), "build_seconds": t.build_seconds}
+                           for k, t in forest.trees.items()}
+            _warm_kernel_pack(forest)
+        lap("light_trees")
+    if "vpl" in light_sets:
+        points = _clamp_points(scene, tracer, settings.seed)
+        if len(points):
+            stats.vpl_clamp_energy_removed = clamp_loss(points, light_sets["vpl"], tracer,
+                                                        settings.seed)
+        lap("clamp_estimate")
+    frame = Frame(scene, settings, light_sets, forest, tile_size, tiles_of(scene, tile_size),
+                  stats, warnings)
+    frame._tracer = tracer
+    return frame
+
+
+def _warm_kernel_pack(forest):
+    """Pack the forest for the compiled kernels once, here, rather than racing to do it in the
+    first tiles of every thread (each pack of a 1M-light forest is ~0.5 GB)."""
+    from . import kernels
+
+    if kernels.KERNELS != "numba":
+        return
+    compiled = kernels.compiled()
+    if compiled is not None and compiled.supports(forest):
+        compiled.pack_forest(forest)
+
+
+def _sanitize(values, result: TileResult, name: str) -> np.ndarray:
+    """float64 results -> float32 pixels, keeping the numerics promise: NaN/inf (a bug, counted)
+    and finite values past float32's range (a huge light 1 mm from a wall: counted, warned)
+    become 0."""
+    v = np.asarray(values, np.float64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        v32 = v.astype(np.float32)
+    bad = ~np.isfinite(v32)
+    if bad.any():
+        nonfinite = int((~np.isfinite(v)).sum())
+        result.nonfinite[name] = result.nonfinite.get(name, 0) + nonfinite
+        result.overflow[name] = result.overflow.get(name, 0) + int(bad.sum()) - nonfinite
+        v32[bad] = 0.0
+    return v32
+
+
+def render_tile(frame: Frame, tile) -> TileResult:
+    """The pixels of one tile (an index into frame.tiles or its (x0, y0, w, h))."""
+    if isinstance(tile, (int, np.integer)):
+        tile = frame.tiles[int(tile)]
+    tx, ty, tw, th = (int(v) for v in tile)
+    scene, settings = frame.scene, frame.settings
+    # The tracer's counters are per tile (threads share the Embree scene, not the counts).
+    tracer = frame.tracer().view()
+    result = TileResult((tx, ty, tw, th), {})
+    lap = _Timer(result.seconds)
+    w = int(scene.crop_size[0])
+    x0c, _, _, y1c = (int(v) for v in scene.crop)
+    jj, ii = np.mgrid[ty:ty + th, tx:tx + tw]
+    i_px = x0c + ii.ravel()  # Blender pixel coordinates (y from the bottom)
+    j_px = y1c - 1 - jj.ravel()
+    npx = tw * th
+    S = settings.samples
+    off = sample_offsets(j_px * int(scene.resolution[0]) + i_px, S, settings.seed,
+                         settings.filter_type, settings.filter_width)
+    ns = npx * S  # samples of the tile, pixel-major: sample q = pixel * S + s
+    origins, dirs, tmax, depth_per_t = generate_rays(
+        scene, np.repeat(i_px, S) + off[..., 0].ravel() - 0.5,
+        np.repeat(j_px, S) + off[..., 1].ravel() - 0.5)
+    prim, t, u, v = tracer.intersect(origins, dirs, tmax)
+    hit = np.nonzero(prim >= 0)[0]
+    points = shading_points(scene, hit, prim[hit], u[hit], v[hit], origins[hit], dirs[hit])
+    lap("camera_rays")
+    n_hit = len(hit)
+    direct, indirect = np.zeros((n_hit, 3)), np.zeros((n_hit, 3))
+    cut_size, bound_ratio = np.zeros(n_hit), np.zeros(n_hit)
+    full = np.ones(n_hit, bool)  # samples that get a full lightcut / exact sum
+    if settings.integrator == "lightcuts" and S > 1 and settings.reconstruction:
+        # The anchors: two samples per pixel (in different strata) get full cuts.
+        full = (hit % S == 0) | (hit % S == S // 2)
+    fp = points.take(np.nonzero(full)[0])
+    light_sets = frame.light_sets
+    if settings.integrator == "exact":
+        direct_sets = {k: s for k, s in light_sets.items() if k != "vpl"}
+        d, istats = exact_direct(fp, direct_sets, tracer)
+        direct[full] = d
+        if "vpl" in light_sets:
+            ind, vs = exact_direct(fp, {"vpl": light_sets["vpl"]}, tracer)
+            indirect[full] = ind
+            istats["shadow_rays"] += vs["shadow_rays"]
+    else:
+        ind = np.zeros((len(fp), 3))
+        # One thread per tile: the tiles themselves run on the threads (render.py).
+        total, cs, br, istats = lightcuts_direct(
+            fp, frame.forest, tracer, settings.epsilon, frame.max_cut, 1,
+            indirect_out=ind, keep_cut=not full.all())
+        direct[full], indirect[full] = total - ind, ind
+        cut_size[full], bound_ratio[full] = cs, br
+        result.cut_sizes = np.asarray(cs, np.int32)
+        if not full.all():
+            istats["shadow_rays"] += reconstruct_tile(
+                frame.forest, points, hit, full, S, th, tw, istats.pop("cut"), tracer, direct,
+                indirect, cut_size, bound_ratio, fp, settings, frame.max_cut,
+                np.asarray(scene.camera_to_world)[:3, 3],
+                float(scene.camera_plane[1] - scene.camera_plane[0]) / float(
+                    scene.resolution[0]), bool(scene.camera_ortho))
+    result.shadow_rays = int(istats["shadow_rays"])
+    result.kernels = istats.get("kernels")  # which cut path ran: "numba" or "numpy"
+    result.hits = n_hit
+    lap("cuts" if settings.integrator == "lightcuts" else "exact")
+
+    # Per sample -> per pixel: the filter is importance sampled, so every sample of a pixel
+    # weighs 1 / S. Depth is the first sample's (the pixel centre when S = 1).
+    comb = np.zeros((ns, 4))
+    if not scene.film_transparent:
+        comb[:, :3] = scene.world_color
+        comb[:, 3] = 1.0
+        miss = np.nonzero(prim < 0)[0]
+        if scene.world_image.size and len(miss):
+            comb[miss, :3] = lookup_environment(scene.world_image, dirs[miss])
+    # Emitters are seen with their radiance (Combined = emission/background + direct +
+    # indirect).
+    emission = scene.mat_emission[scene.tri_material[prim[hit]]]
+    comb[hit, :3] = emission + direct + indirect
+    comb[hit, 3] = 1.0
+    passes = result.passes
+    per_sample = {"Combined": comb}
+    for name, value in (("Normal", points.normal), ("Albedo", points.kd),
+                        ("Direct", direct), ("Indirect", indirect)):
+        arr = np.zeros((ns, value.shape[1]))
+        arr[hit] = value
+        per_sample[name] = arr
+    for name, arr in per_sample.items():
+        passes[name] = _sanitize(arr.reshape(npx, S, -1).mean(axis=1), result, name)
+    first = hit[hit % S == 0]
+    fi = np.nonzero(hit % S == 0)[0]
+    px = first // S
+    depth = np.full(npx, BACKGROUND_DEPTH)
+    depth[px] = scene.camera_clip[0] + t[first] * depth_per_t[first]
+    sizes, bound = np.zeros(npx), np.zeros(npx)
+    sizes[px] = cut_size[fi]
+    # Error Bound: the final largest node bound / the estimate. inf (a pixel lit only by bounds,
+    # with a zero estimate) is written as the largest float32: no inf in a pixel.
+    bound[px] = np.minimum(bound_ratio[fi], F32_MAX)
+    for name, value in (("Depth", depth), ("Cut Size", sizes), ("Error Bound", bound)):
+        passes[name] = _sanitize(value[:, None], result, name)
+    lap("passes")
+    result.embree_seconds, result.embree_rays = tracer.seconds, tracer.rays
+    return result
+
+
+class Assembly:
+    """The frame's passes, filled as tile results arrive (in any order)."""
+
+    def __init__(self, frame: Frame):
+        self.frame = frame
+        scene = frame.scene
+        w, h = (int(v) for v in scene.crop_size)
+        self.width, self.height = w, h
+        # float32 from the start: a 7680x4320 frame is 2.9 GB of passes, not 5.8 GB + a copy.
+        self.images = {name: np.zeros((w * h, ch), np.float32) for name, ch, _, _ in PASSES}
+        self.images["Depth"][:] = BACKGROUND_DEPTH
+        if not scene.film_transparent:
+            self.images["Combined"][:, :3] = scene.world_color  # (<= RAD_MAX: fits float32)
+            self.images["Combined"][:, 3] = 1.0
+        self.done = []
+        self.seconds = {}
+        self.shadow_rays = self.hits = self.embree_rays = 0
+        self.embree_seconds = 0.0
+        self.kernels = None
+        self.cut_sizes = []
+        self.nonfinite = dict.fromkeys(self.images, 0)
+        self.overflow = dict.fromkeys(self.images, 0)
+
+    def add(self, result: TileResult):
+        tx, ty, tw, th = result.tile
+        view = {name: img.reshape(self.height, self.width, -1) for name, img in
+                self.images.items()}
+        for name, values in result.passes.items():
+            view[name][ty:ty + th, tx:tx + tw] = values.reshape(th, tw, -1)
+        self.done.append(result.tile)
+        for stage, s in result.seconds.items():
+            self.seconds[stage] = self.seconds.get(stage, 0.0) + s
+        self.shadow_rays += result.shadow_rays
+        self.hits += result.hits
+        self.embree_seconds += result.embree_seconds
+        self.embree_rays += result.embree_rays
+        if result.kernels is not None:
+            self.kernels = result.kernels
+        if len(result.cut_sizes):
+            self.cut_sizes.append(result.cut_sizes)
+        for name, k in result.nonfinite.items():
+            self.nonfinite[name] += k
+        for name, k in result.overflow.items():
+            self.overflow[name] += k
+
+    def stats(self, cuts: bool = True) -> dict:
+        """The statistics so far (the report's and the stats line's dict); cuts=False leaves
+        out the cut-size percentiles (progress calls: they would re-sort every tile's cuts)."""
+        frame, fs = self.frame, self.frame.stats
+        n = self.width * self.height
+        settings = frame.settings
+        stats = {"seconds": {**fs.seconds, **self.seconds}, "memory_estimate":
+                 fs.memory_estimate, "lights": dict(fs.lights), "tiles": len(frame.tiles),
+                 "shadow_rays": self.shadow_rays, "samples": settings.samples}
+        stats.update(fs.vpl)
+        if fs.trees:
+            stats["trees"] = fs.trees
+        if self.kernels is not None:
+            stats["kernels"] = self.kernels
+        stats["shadow_rays_per_pixel"] = self.shadow_rays / max(1, n)
+        stats["shadow_rays_per_sample"] = self.shadow_rays / max(1, n * settings.samples)
+        if cuts and self.cut_sizes:
+            cs = np.concatenate(self.cut_sizes)
+            stats["cut_mean"] = float(cs.mean())
+            stats["cut_p99"] = float(np.percentile(cs, 99))
+            stats["cut_max"] = int(cs.max())
+        if fs.vpl_clamp_energy_removed is not None:
+            stats["vpl_clamp_energy_removed"] = fs.vpl_clamp_energy_removed
+        stats["pixels"] = n
+        stats["hits"] = int(self.hits)
+        stats["embree_seconds"] = self.embree_seconds + frame.tracer().seconds
+        stats["embree_rays"] = self.embree_rays + frame.tracer().rays
+        return stats
+
+    def finish(self, cancelled: bool = False) -> RenderOutput:
+        """The frame's passes (h, w, channels), statistics and warnings."""
+        t0 = time.perf_counter()
+        frame, images, n = self.frame, self.images, self.width * self.height
+        settings = frame.settings
+        # The heatmap's range from the whole frame, its colours a chunk at a time (bounded
+        # temporaries: the colour map holds ~15 float64 values per pixel).
+        sizes = images["Cut Size"][:, 0]
+        positive = sizes[sizes > 0]
+        lo = float(positive.min()) if len(positive) else None
+        hi = float(positive.max()) if len(positive) else None
+        del positive
+        heat_range = heatmap(np.zeros(0), settings.heatmap_scale, lo, hi)[1]
+        for start in range(0, n, 1 << 20):
+            part = slice(start, min(n, start + (1 << 20)))
+            images["Cut Heatmap"][part] = heatmap(sizes[part], settings.heatmap_scale, lo,
+                                                  hi)[0]
+        stats = self.stats()
+        stats["heatmap_range"] = {"scale": settings.heatmap_scale, "min": heat_range[0],
+                                  "max": heat_range[1]}
+        stats["cancelled"] = cancelled
+        if cancelled:
+            stats["tiles_done"] = len(self.done)
+        # The numerics promise: nothing non-finite reaches a pixel. NaN/inf is a bug to fix at
+        # its cause, so it is counted (tests assert 0) as well as kept out of the image; finite
+        # values past float32 (a huge light next to a wall) are counted apart and warned about.
+        stats["nonfinite_values"] = sum(self.nonfinite.values())
+        stats["overflow_values"] = sum(self.overflow.values())
+        warnings = list(frame.warnings)
+        for name in images:
+            if self.overflow[name]:
+                warnings.append(f"{self.overflow[name]} pixel values exceeded float32 and were "
+                                f"set to 0 in pass {name}")
+            if self.nonfinite[name]:
+                warnings.append(f"{self.nonfinite[name]} NaN/inf pixel values were set to 0 "
+                                f"in pass {name} (a bug: please report the scene)")
+        passes = {name: img.reshape(self.height, self.width, -1) for name, img in
+                  images.items()}
+        stats["seconds"]["passes"] = stats["seconds"].get("passes", 0.0) + (
+            time.perf_counter() - t0)
+        stats["seconds"]["total"] = sum(v for k, v in stats["seconds"].items()
+                                        if k != "total")
+        stats["warnings"] = list(warnings)
+        return RenderOutput(passes, stats, warnings)
+
+
+def assemble(frame: Frame, results) -> RenderOutput:
+    """The frame's passes from its tiles' results (any order)."""
+    asm = Assembly(frame)
+    for r in results:
+        asm.add(r)
+    return asm.finish(cancelled=len(asm.done) < len(frame.tiles))

@@ -1,0 +1,97 @@
+"""The pipeline: prepare -> render_tile (pure) -> assemble, the same bytes however tiles run."""
+import pickle
+
+import numpy as np
+
+from lightcuts_engine.core import budget
+from lightcuts_engine.core.pipeline import assemble, prepare, render_tile
+from lightcuts_engine.core.render import RenderSettings, local_tiles, render
+
+from .test_lightcuts import many_light_scene
+
+
+def _same(a, b):
+    assert a.keys() == b.keys()
+    for name in a:
+        assert a[name].tobytes() == b[name].tobytes(), name
+
+
+def _settings(**kw):
+    return RenderSettings(vpl_count=400, threads=1, **kw)
+
+
+def test_tiles_in_any_order_assemble_to_the_render():
+    """render() is prepare + render_tile per tile + assemble: the same bytes with the tiles
+    rendered in reverse order, and with anti-aliasing (reconstruction cuts) too."""
+    s = many_light_scene(200, res=(40, 30))
+    for kw in ({}, {"samples": 4}):
+        settings = _settings(**kw)
+        whole = render(s, settings, tile_size=16)
+        frame = prepare(s, settings, tile_size=16)
+        assert len(frame.tiles) == 6
+        results = [render_tile(frame, t) for t in reversed(frame.tiles)]
+        out = assemble(frame, results)
+        _same(whole.passes, out.passes)
+        assert not out.stats["cancelled"]
+        assert out.stats["shadow_rays"] == whole.stats["shadow_rays"] > 0
+        assert out.stats["cut_mean"] == whole.stats["cut_mean"]
+
+
+def test_render_tile_is_pure():
+    """The same frame and tile give the same bytes, again and in another tile order (no state
+    carried from one tile to the next)."""
+    s = many_light_scene(200, res=(40, 30))
+    frame = prepare(s, _settings(samples=4), tile_size=16)
+    first = render_tile(frame, 3)
+    for t in (0, 5, 1):
+        render_tile(frame, t)
+    again = render_tile(frame, frame.tiles[3])
+    _same(first.passes, again.passes)
+    assert first.shadow_rays == again.shadow_rays and first.tile == again.tile
+
+
+def test_a_pickled_frame_renders_the_same_bytes():
+    """What a Dask worker gets: the frame pickled without its Embree scene, which the worker
+    builds on first use."""
+    s = many_light_scene(200, res=(40, 30))
+    frame = prepare(s, _settings(), tile_size=16)
+    local = render_tile(frame, 2)
+    data = pickle.dumps(frame)
+    shipped = pickle.loads(data)
+    assert shipped._tracer is None
+    remote = render_tile(shipped, 2)
+    _same(local.passes, remote.passes)
+    assert remote.embree_rays == local.embree_rays > 0
+    result = pickle.loads(pickle.dumps(remote))  # the result travels back
+    _same(local.passes, result.passes)
+
+
+def test_thread_count_does_not_change_a_byte():
+    s = many_light_scene(300, res=(50, 37))
+    one = render(s, _settings(), tile_size=16)
+    two = render(s, RenderSettings(vpl_count=400, threads=2), tile_size=16)
+    _same(one.passes, two.passes)
+    assert one.stats["shadow_rays"] == two.stats["shadow_rays"]
+    assert two.stats["threads"] == 2
+
+
+def test_local_tiles_stop_without_starting_the_rest():
+    """A stop request keeps at most the tiles already running: of 48 tiles on 2 threads, the
+    consumer that stops after the first result sees no more than the 4 in flight."""
+    s = many_light_scene(50, res=(64, 48))
+    frame = prepare(s, _settings(indirect=False), tile_size=8)
+    seen = []
+    gen = local_tiles(2)(frame, frame.tiles, lambda: len(seen) >= 1)
+    for r in gen:
+        seen.append(r)
+    assert 1 <= len(seen) <= 4 < len(frame.tiles)
+
+
+def test_memory_estimate_counts_a_tile_per_thread():
+    s = many_light_scene(50, res=(256, 256))
+    one = budget.estimate(s, RenderSettings(threads=1))
+    two = budget.estimate(s, RenderSettings(threads=2))
+    assert two.parts["samples=1"] == 2 * one.parts["samples=1"]
+    small = many_light_scene(50, res=(16, 16))  # one tile: a second thread has nothing to do
+    assert budget.estimate(small, RenderSettings(threads=2)).parts["samples=1"] == \
+        budget.estimate(small, RenderSettings(threads=1)).parts["samples=1"]
