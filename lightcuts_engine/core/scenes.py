@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .render import RenderSettings
+from .settings import RenderSettings
 from .scene import POINT, RECTANGLE, SPOT, SUN, Scene
 
 ROOT = Path(__file__).resolve().parents[2]
