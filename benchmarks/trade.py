@@ -101,14 +101,9 @@ def hdri_scene(cfg):
 
 def export_core(bpy, scene):
     """The core Scene of a Blender scene: a LIGHTCUTS render that stops after the export."""
-    from lightcuts_engine import session
+    from lightcuts_engine.scenes import export_run
 
-    scene.render.engine = "LIGHTCUTS"
-    with session.requested(export_only=True) as run:
-        bpy.ops.render.render(scene=scene.name)
-    if run.scene is None:
-        raise RuntimeError(f"export failed: {run.error}")
-    return run.scene
+    return export_run(scene)[0]
 
 
 def build_cornell(bpy, scenes, cfg):

@@ -1,16 +1,18 @@
 """Scenes built in Blender (bpy.data and bmesh, no files, no operators but the OBJ import), shared
 by the demo, the Blender-layer tests and the benchmarks, plus their render helpers: a multilayer
-EXR render with Lightcuts or Cycles, reading it back, and the parity measure against Cycles.
+EXR render with Lightcuts or Cycles, reading it back, a render or an export whose outcome (the
+session request) a caller reads, and the parity measure against Cycles.
 
 Core-array scenes (no Blender) are in core/scenes.py, which also finds the shared data folder."""
 from __future__ import annotations
 
 import math
 
+import bpy  # isort: skip  (before bmesh, which only imports once bpy is loaded)
 import bmesh
-import bpy
 import numpy as np
 
+from . import session
 from .core.scenes import CORNELL
 
 
@@ -233,6 +235,32 @@ def configure_cycles_direct(scene, samples=16):
     scene.render.threads = 2
     if hasattr(c, "use_light_tree"):
         c.use_light_tree = True
+
+
+def render_run(scene, path, engine="LIGHTCUTS", expect_failure=False):
+    """Render `scene` to the multilayer EXR `path` inside a session request; return
+    (images or None, the request: scene, stats, report, warnings, error...). With
+    expect_failure the operator's RuntimeError is swallowed and images is None."""
+    scene.render.engine = engine
+    set_exr_output(scene, path)
+    with session.requested() as run:
+        try:
+            bpy.ops.render.render(write_still=True)
+        except RuntimeError:
+            if not expect_failure:
+                raise
+            return None, run
+    return read_exr(path), run
+
+
+def export_run(scene):
+    """The core Scene (and request) of a Blender scene: a render that stops after the export."""
+    scene.render.engine = "LIGHTCUTS"
+    with session.requested(export_only=True) as run:
+        bpy.ops.render.render(scene=scene.name)
+    if run.scene is None:
+        raise RuntimeError(f"export failed: {run.error}")
+    return run.scene, run
 
 
 def binned(img, k=2):

@@ -8,8 +8,7 @@ import pytest
 from lightcuts_engine.core.render import PASSES
 
 from lightcuts_engine import scenes
-
-from .runs import render_run
+from lightcuts_engine.scenes import render_run
 
 
 def _engines():

@@ -9,8 +9,7 @@ import pytest
 from lightcuts_engine.export import ExportError, export_scene
 
 from lightcuts_engine import scenes
-
-from .runs import render_run
+from lightcuts_engine.scenes import render_run
 
 
 def _scene(empty_scene, **camera):

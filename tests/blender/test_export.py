@@ -8,8 +8,7 @@ import numpy as np
 
 
 from lightcuts_engine import scenes
-
-from .runs import render_run
+from lightcuts_engine.scenes import render_run
 
 
 def _render(scene, tmp_path):

@@ -12,8 +12,7 @@ import pytest
 
 
 from lightcuts_engine import scenes
-
-from .runs import render_run
+from lightcuts_engine.scenes import render_run
 
 HDRI_DIR = os.path.join(bpy.utils.system_resource("DATAFILES"), "studiolights", "world")
 HDRIS = sorted(f for f in os.listdir(HDRI_DIR) if f.endswith(".exr")) \

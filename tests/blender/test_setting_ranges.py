@@ -48,8 +48,7 @@ def test_area_light_samples_stored_past_the_ui_range_reach_the_core_check(addon,
 
     from lightcuts_engine import scenes
     from lightcuts_engine.core import budget
-
-    from .runs import render_run
+    from lightcuts_engine.scenes import render_run
 
     scene = scenes.empty_scene()
     scene.render.resolution_x, scene.render.resolution_y = 8, 6

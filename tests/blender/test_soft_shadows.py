@@ -14,9 +14,8 @@ import numpy as np
 import pytest
 
 from lightcuts_engine import scenes
-from lightcuts_engine.scenes import compare
+from lightcuts_engine.scenes import compare, render_run
 
-from .runs import render_run
 from .test_light_parity import _stage
 
 pytestmark = pytest.mark.cycles
