@@ -46,12 +46,9 @@ def cycles(scenes, scene, path, samples, bounces):
 
 
 def lightcuts(scenes, scene, path):
-    from lightcuts_engine import session
-
     t0 = time.perf_counter()
-    with session.requested() as run:
-        img = scenes.render_exr(scene, path)["Combined"]
-    return img, time.perf_counter() - t0, run.stats
+    images, run = scenes.render_run(scene, path)
+    return images["Combined"], time.perf_counter() - t0, run.stats
 
 
 def main(argv=None):
