@@ -63,21 +63,34 @@ class Frame:
     warnings: list  # known before any pixel: what the render caps or ignores
 
     def __post_init__(self):
-        self._tracer = None
+        self._tracers = {}
         self._lock = threading.Lock()
+        # (camera, shadow, holdout) per triangle, None when every object is ordinary.
+        self.visibility = self.scene.triangle_visibility()
 
-    def tracer(self) -> RayTracer:
-        """This process's Embree scene of the frame's geometry (built once, shared by threads;
-        Embree queries on a committed scene are thread-safe)."""
-        if self._tracer is None:
+    def tracer(self, rays: str = "all") -> RayTracer:
+        """This process's Embree scene for `rays`: "all" (particles: the whole geometry),
+        "camera" or "shadow" (the triangles those rays see -- the same Embree scene as "all"
+        unless some object is invisible to them). Built once, shared by threads (queries on a
+        committed Embree scene are thread-safe)."""
+        key = rays
+        if rays != "all":
+            seen = None if self.visibility is None else self.visibility[
+                0 if rays == "camera" else 1]
+            if seen is None or seen.all():
+                key = "all"
+        if key not in self._tracers:
             with self._lock:
-                if self._tracer is None:
-                    self._tracer = RayTracer(self.scene.vertices, self.scene.triangles)
-        return self._tracer
+                if key not in self._tracers:
+                    subset = None if key == "all" else np.nonzero(self.visibility[
+                        0 if key == "camera" else 1])[0]
+                    self._tracers[key] = RayTracer(self.scene.vertices, self.scene.triangles,
+                                                   subset)
+        return self._tracers[key]
 
     def __getstate__(self):
         state = dict(self.__dict__)
-        state["_tracer"], state["_lock"] = None, None
+        state["_tracers"], state["_lock"] = {}, None
         return state
 
     def __setstate__(self, state):
@@ -186,6 +199,7 @@ def prepare(scene: Scene, settings: RenderSettings | None = None, tile_size: int
     warnings = render_warnings(scene, settings)
     tracer = tracer or RayTracer(scene.vertices, scene.triangles)
     lap("embree_build")
+    # Particles (VPLs) see the whole geometry; shadow and camera rays what they see.
     light_sets = all_light_sets(scene, settings, tracer, stats, lap, warnings)
     forest = None
     if settings.integrator == "lightcuts":
@@ -196,15 +210,19 @@ def prepare(scene: Scene, settings: RenderSettings | None = None, tile_size: int
                            for k, t in forest.trees.items()}
             _warm_kernel_pack(forest)
         lap("light_trees")
-    if "vpl" in light_sets:
-        points = _clamp_points(scene, tracer, settings.seed)
-        if len(points):
-            stats.vpl_clamp_energy_removed = clamp_loss(points, light_sets["vpl"], tracer,
-                                                        settings.seed)
-        lap("clamp_estimate")
     frame = Frame(scene, settings, light_sets, forest, tile_size, tiles_of(scene, tile_size),
                   stats, warnings)
-    frame._tracer = tracer
+    frame._tracers["all"] = tracer
+    if frame.visibility is not None and "vpl" in light_sets and not frame.visibility[1].all():
+        warnings.append("objects with Shadow visibility off still block indirect light (VPL "
+                        "particles see every object)")
+    if "vpl" in light_sets:
+        points = _clamp_points(scene, frame.tracer("camera"), settings.seed)
+        if len(points):
+            stats.vpl_clamp_energy_removed = clamp_loss(points, light_sets["vpl"],
+                                                        frame.tracer("shadow"), settings.seed)
+        lap("clamp_estimate")
+    frame._tracers["all"] = tracer
     return frame
 
 
@@ -242,8 +260,9 @@ def render_tile(frame: Frame, tile) -> TileResult:
         tile = frame.tiles[int(tile)]
     tx, ty, tw, th = (int(v) for v in tile)
     scene, settings = frame.scene, frame.settings
-    # The tracer's counters are per tile (threads share the Embree scene, not the counts).
-    tracer = frame.tracer().view()
+    # The tracers' counters are per tile (threads share the Embree scenes, not the counts).
+    camera_tracer = frame.tracer("camera").view()
+    tracer = frame.tracer("shadow").view()
     result = TileResult((tx, ty, tw, th), {})
     lap = _Timer(result.seconds)
     w = int(scene.crop_size[0])
@@ -259,8 +278,13 @@ def render_tile(frame: Frame, tile) -> TileResult:
     origins, dirs, tmax, depth_per_t = generate_rays(
         scene, np.repeat(i_px, S) + off[..., 0].ravel() - 0.5,
         np.repeat(j_px, S) + off[..., 1].ravel() - 0.5)
-    prim, t, u, v = tracer.intersect(origins, dirs, tmax)
+    prim, t, u, v = camera_tracer.intersect(origins, dirs, tmax)
     hit = np.nonzero(prim >= 0)[0]
+    held = None  # samples on a holdout: alpha 0, no light computed
+    if frame.visibility is not None and frame.visibility[2].any() and len(hit):
+        on_holdout = frame.visibility[2][prim[hit]]
+        if on_holdout.any():
+            held, hit = hit[on_holdout], hit[~on_holdout]
     points = shading_points(scene, hit, prim[hit], u[hit], v[hit], origins[hit], dirs[hit])
     lap("camera_rays")
     n_hit = len(hit)
@@ -315,6 +339,8 @@ def render_tile(frame: Frame, tile) -> TileResult:
     emission = scene.mat_emission[scene.tri_material[prim[hit]]]
     comb[hit, :3] = emission + direct + indirect
     comb[hit, 3] = 1.0
+    if held is not None:
+        comb[held] = 0.0  # a holdout: a hole in the image (Cycles: alpha 0, film or not)
     passes = result.passes
     per_sample = {"Combined": comb}
     for name, value in (("Normal", points.normal), ("Albedo", points.kd),
@@ -329,6 +355,9 @@ def render_tile(frame: Frame, tile) -> TileResult:
     px = first // S
     depth = np.full(npx, BACKGROUND_DEPTH)
     depth[px] = scene.camera_clip[0] + t[first] * depth_per_t[first]
+    if held is not None:  # a holdout still has a depth (it hides what is behind it)
+        hf = held[held % S == 0]
+        depth[hf // S] = scene.camera_clip[0] + t[hf] * depth_per_t[hf]
     sizes, bound = np.zeros(npx), np.zeros(npx)
     sizes[px] = cut_size[fi]
     # Error Bound: the final largest node bound / the estimate. inf (a pixel lit only by bounds,
@@ -337,7 +366,8 @@ def render_tile(frame: Frame, tile) -> TileResult:
     for name, value in (("Depth", depth), ("Cut Size", sizes), ("Error Bound", bound)):
         passes[name] = _sanitize(value[:, None], result, name)
     lap("passes")
-    result.embree_seconds, result.embree_rays = tracer.seconds, tracer.rays
+    result.embree_seconds = tracer.seconds + camera_tracer.seconds
+    result.embree_rays = tracer.rays + camera_tracer.rays
     return result
 
 
@@ -411,8 +441,9 @@ class Assembly:
             stats["vpl_clamp_energy_removed"] = fs.vpl_clamp_energy_removed
         stats["pixels"] = n
         stats["hits"] = int(self.hits)
-        stats["embree_seconds"] = self.embree_seconds + frame.tracer().seconds
-        stats["embree_rays"] = self.embree_rays + frame.tracer().rays
+        prep = list({id(t): t for t in frame._tracers.values()}.values())
+        stats["embree_seconds"] = self.embree_seconds + sum(t.seconds for t in prep)
+        stats["embree_rays"] = self.embree_rays + sum(t.rays for t in prep)
         return stats
 
     def finish(self, cancelled: bool = False) -> RenderOutput:

@@ -26,7 +26,13 @@ def _f32(a):
 
 
 class RayTracer:
-    def __init__(self, vertices: np.ndarray, triangles: np.ndarray):
+    def __init__(self, vertices: np.ndarray, triangles: np.ndarray, subset=None):
+        """subset: indices of the triangles this tracer sees (embreex has no ray masks: rays
+        that must pass through some objects get their own Embree scene); hits report the
+        index into `triangles`, not into the subset."""
+        self.subset = None if subset is None else np.asarray(subset, np.int64)
+        if self.subset is not None:
+            triangles = triangles[self.subset]
         self.seconds = 0.0
         self.rays = 0
         self._lock = threading.Lock()  # callers may trace from several threads
@@ -63,6 +69,8 @@ class RayTracer:
         hit = self._scene.run(_f32(origins), _f32(directions), dists=dists, output=1)
         self._count(t0, n)
         prim = hit["primID"].astype(np.int64)
+        if self.subset is not None:
+            prim = np.where(prim >= 0, self.subset[np.maximum(prim, 0)], -1)
         t = np.where(prim >= 0, hit["tfar"].astype(np.float64), np.inf)
         return prim, t, hit["u"].astype(np.float64), hit["v"].astype(np.float64)
 

@@ -8,7 +8,8 @@ Passes come back as float32 images, rows top-down, shaped (h, w, channels).
 from __future__ import annotations
 
 import time
-from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 
 from .pipeline import Assembly, Frame, prepare, render_tile
 from .scene import Scene
@@ -19,9 +20,11 @@ from .settings import (BACKGROUND_DEPTH, PASSES, RANGES, RenderOutput,  # noqa: 
 
 
 def local_tiles(threads: int):
-    """run_tiles on this machine's threads: tiles in flight at most 2 per thread (bounded
-    memory, and a stop request is seen within a tile or two), results as they complete. The
-    heavy parts of a tile release the GIL (Embree, the numba kernels, NumPy's large loops)."""
+    """run_tiles on this machine's threads, results in tile order (top row first, as a single
+    thread gives them: progress and an interrupt keep the same tiles whatever the timing), with
+    at most 2 tiles in flight per thread (bounded memory; a stop request is seen within a tile
+    or two). The heavy parts of a tile release the GIL (Embree, the numba kernels, NumPy's
+    large loops)."""
 
     def run(frame: Frame, tiles, should_stop):
         tiles = list(tiles)
@@ -32,19 +35,17 @@ def local_tiles(threads: int):
                 yield render_tile(frame, tile)
             return
         with ThreadPoolExecutor(max_workers=threads) as pool:
-            pending, queue = set(), iter(tiles)
+            queue, pending = iter(tiles), deque()
             try:
                 while True:
                     while len(pending) < 2 * threads:
                         tile = next(queue, None)
                         if tile is None:
                             break
-                        pending.add(pool.submit(render_tile, frame, tile))
+                        pending.append(pool.submit(render_tile, frame, tile))
                     if not pending:
                         return
-                    finished, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for f in sorted(finished, key=lambda f: frame.tiles.index(f.result().tile)):
-                        yield f.result()
+                    yield pending.popleft().result()
                     if should_stop():
                         return
             finally:  # stopped, or the consumer went away: drop what has not started

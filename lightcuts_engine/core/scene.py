@@ -23,6 +23,11 @@ RECTANGLE, ELLIPSE = 0, 1
 # Cycles' defaults: no shadow rays (Cast Shadow off), not seen by diffuse / glossy reflection
 # (the object's ray visibility). 0 = an ordinary light. See core/visibility.py.
 NO_SHADOW, NO_DIFFUSE, NO_GLOSSY = 1, 2, 4
+# Per-object ray visibility (`Scene.object_visibility`): not seen by camera rays (Blender's
+# Object > Visibility > Camera off), casts no shadow (Shadow off), a holdout (Object > Holdout,
+# or a holdout collection: alpha 0 where the camera sees it). 0 = an ordinary object. Materials
+# with a Holdout shader carry `Scene.mat_holdout`.
+OBJ_NO_CAMERA, OBJ_NO_SHADOW, OBJ_HOLDOUT = 1, 2, 4
 
 FORMAT_VERSION = 1
 
@@ -80,12 +85,16 @@ SCHEMA = {
     "tri_material": Member("i", ("T",), index="M"),
     "tri_object": Member("i", ("T",), index="O"),
     "object_names": Member(shape=("O",), **_NAMES),
+    # OBJ_* bits; older files: none (every object ordinary).
+    "object_visibility": Member("i", ("O",), lo=0, hi=7, empty_ok=True),
     "mat_diffuse": Member(shape=("M", 3), **dict(_F, lo=0.0, hi=100.0), **_MAT),
     "mat_specular": Member(shape=("M", 3), **dict(_F, lo=0.0, hi=100.0), **_MAT),
     # (e + 2) / 2pi multiplies radiance in the Phong lobe: 1e10 x RAD_MAX stays finite.
     "mat_exponent": Member(shape=("M",), **dict(_F, lo=0.0, hi=1e10), **_MAT),
     "mat_emission": Member(shape=("M", 3), **_RAD, **_MAT, empty_ok=True),
     "mat_names": Member(shape=("M",), **_NAMES),
+    # Holdout shader (1) or not (0); older files: none.
+    "mat_holdout": Member("i", ("M",), lo=0, hi=1, empty_ok=True, **_MAT),
     "light_type": Member("i", ("L",), lo=POINT, hi=SUN, **_LIGHT),
     "light_position": Member(shape=("L", 3), **_POS, **_LIGHT),
     "light_direction": Member(shape=("L", 3), **_POS, **_LIGHT),
@@ -182,6 +191,7 @@ class Scene:
     tri_material: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  # (T,)
     tri_object: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  # (T,)
     object_names: np.ndarray = field(default_factory=lambda: np.zeros(0, "U64"))
+    object_visibility: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # (O,)
 
     # --- materials: the reduced shading model of shading.py (diffuse + normalised Phong lobe) ---
     mat_diffuse: np.ndarray = field(default_factory=lambda: np.full((1, 3), 0.8))  # kd (M, 3)
@@ -189,6 +199,7 @@ class Scene:
     mat_exponent: np.ndarray = field(default_factory=lambda: np.ones(1))  # Phong exponent (M,)
     mat_emission: np.ndarray = _f64(1, 3)  # emitted radiance (M, 3), W/(m² sr), both sides
     mat_names: np.ndarray = field(default_factory=lambda: np.array(["<default>"], "U64"))
+    mat_holdout: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # (M,) 0/1
 
     # --- lights ---
     light_type: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # (L,)
@@ -424,6 +435,23 @@ class Scene:
         return pts.min(axis=0), pts.max(axis=0)
 
     # ------------------------------------------------------------------ .npz
+    def triangle_visibility(self):
+        """(camera, shadow, holdout) per triangle as bool arrays, or None where every triangle
+        is ordinary (the common case pays nothing). Triangles of objects beyond object_names
+        (core scenes built without names) are ordinary."""
+        vis = np.asarray(self.object_visibility, np.int64)
+        holdout_mat = np.asarray(self.mat_holdout, np.int64)
+        if not vis.any() and not holdout_mat.any():
+            return None
+        obj = np.asarray(self.tri_object, np.int64)
+        flags = np.where(obj < len(vis), vis[np.minimum(obj, max(0, len(vis) - 1))], 0) \
+            if len(vis) else np.zeros(len(obj), np.int64)
+        mat = np.asarray(self.tri_material, np.int64)
+        by_mat = holdout_mat[np.minimum(mat, len(holdout_mat) - 1)] if len(holdout_mat) \
+            else np.zeros(len(mat), np.int64)
+        return ((flags & OBJ_NO_CAMERA) == 0, (flags & OBJ_NO_SHADOW) == 0,
+                ((flags & OBJ_HOLDOUT) != 0) | (by_mat != 0))
+
     def save(self, path) -> None:
         arrays = {f.name: np.asarray(getattr(self, f.name)) for f in dataclasses.fields(self)}
         np.savez_compressed(path, format_version=FORMAT_VERSION, **arrays)

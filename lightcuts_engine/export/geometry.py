@@ -10,7 +10,45 @@ from contextlib import contextmanager
 
 import numpy as np
 
+from ..core.scene import OBJ_HOLDOUT, OBJ_NO_CAMERA, OBJ_NO_SHADOW
+
 GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "META", "FONT", "CURVES"}
+
+# Object ray visibility this renderer has no rays for: those rays still see the object (warned).
+_UNMODELLED_VISIBILITY = (("visible_diffuse", "Diffuse"), ("visible_glossy", "Glossy"),
+                          ("visible_transmission", "Transmission"),
+                          ("visible_volume_scatter", "Volume Scatter"))
+
+
+def object_visibility(obj, view_layer, warnings) -> int:
+    """The OBJ_* bits of an object: Visibility > Camera / Shadow off, a holdout (the object's
+    own Holdout, or a holdout collection of the view layer). Diffuse / glossy / transmission /
+    volume visibility are not modelled: warned."""
+    bits = 0
+    if not getattr(obj, "visible_camera", True):
+        bits |= OBJ_NO_CAMERA
+    if not getattr(obj, "visible_shadow", True):
+        bits |= OBJ_NO_SHADOW
+    holdout = bool(getattr(obj, "is_holdout", False))
+    original = getattr(obj, "original", obj)
+    if not holdout and view_layer is not None:
+        try:  # a holdout collection (View Layer > collection > Holdout)
+            holdout = bool(original.holdout_get(view_layer=view_layer))
+        except (AttributeError, TypeError, RuntimeError):
+            pass
+    if holdout:
+        bits |= OBJ_HOLDOUT
+    for attr, what in _UNMODELLED_VISIBILITY:
+        if not getattr(obj, attr, True):
+            warnings.append(f"object '{obj.name}': {what} ray visibility off is not modelled "
+                            "(rendered as if on)")
+    try:
+        if view_layer is not None and original.indirect_only_get(view_layer=view_layer):
+            warnings.append(f"object '{obj.name}': Indirect Only is not modelled (rendered as "
+                            "an ordinary object)")
+    except (AttributeError, TypeError, RuntimeError):
+        pass
+    return bits
 
 
 @contextmanager
@@ -45,10 +83,12 @@ def read_mesh(mesh):
 
 
 class GeometryCollector:
-    def __init__(self, material_index):
+    def __init__(self, material_index, view_layer=None):
         self.material_index = material_index  # callable: bpy Material | None -> int
+        self.view_layer = view_layer
         self.parts = []  # (vertices, triangles, normals, material, object id)
         self.object_names = []
+        self.object_visibility = []
         self._cache = {}
 
     def add_instance(self, inst, warnings):
@@ -84,6 +124,7 @@ class GeometryCollector:
                           [self.material_index(None)], np.int32)
         mats = lookup[np.clip(slot, 0, len(lookup) - 1)]
         self.object_names.append(obj.name)
+        self.object_visibility.append(object_visibility(obj, self.view_layer, warnings))
         self.parts.append((verts, tri, normals.astype(np.float32), mats,
                            len(self.object_names) - 1))
 
@@ -92,7 +133,7 @@ class GeometryCollector:
             return dict(vertices=np.zeros((0, 3)), triangles=np.zeros((0, 3), np.int32),
                         corner_normals=np.zeros((0, 3, 3), np.float32),
                         tri_material=np.zeros(0, np.int32), tri_object=np.zeros(0, np.int32),
-                        object_names=np.zeros(0, "U64"))
+                        object_names=np.zeros(0, "U64"), object_visibility=np.zeros(0, np.int8))
         offsets = np.cumsum([0] + [len(p[0]) for p in self.parts[:-1]])
         return dict(
             vertices=np.concatenate([p[0] for p in self.parts]),
@@ -101,4 +142,7 @@ class GeometryCollector:
             corner_normals=np.concatenate([p[2] for p in self.parts]),
             tri_material=np.concatenate([p[3] for p in self.parts]),
             tri_object=np.concatenate([np.full(len(p[1]), p[4], np.int32) for p in self.parts]),
-            object_names=np.array(self.object_names, "U64"))
+            object_names=np.array(self.object_names, "U64"),
+            # (none when every object is ordinary: such a scene pays nothing for visibility)
+            object_visibility=np.array(self.object_visibility if any(self.object_visibility)
+                                       else [], np.int8))

@@ -101,6 +101,9 @@ def export_material(mat, warnings):
         if r.linked:
             warnings.append(f"material '{mat.name}': emission inputs linked to nodes, "
                             "using their constant values")
+    elif kind == "ShaderNodeHoldout":
+        # A hole in the image where the camera sees it (alpha 0); it still casts shadows.
+        values = dict(kd=np.zeros(3), ks=np.zeros(3), exponent=0.0, holdout=True)
     elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
         r = _Reader(node)
         values = dict(kd=np.zeros(3), ks=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])),

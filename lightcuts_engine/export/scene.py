@@ -33,7 +33,9 @@ class _MaterialTable:
             mat_specular=np.array([r["ks"] for r in self.rows], np.float64).reshape(-1, 3),
             mat_exponent=np.array([r["exponent"] for r in self.rows], np.float64),
             mat_emission=np.array([r["emission"] for r in self.rows], np.float64).reshape(-1, 3),
-            mat_names=np.array([r["name"] for r in self.rows], "U64"))
+            mat_names=np.array([r["name"] for r in self.rows], "U64"),
+            mat_holdout=np.array([int(r.get("holdout", False)) for r in self.rows]
+                                 if any(r.get("holdout") for r in self.rows) else [], np.int8))
 
 
 def export_scene(depsgraph, resolution=None):
@@ -51,7 +53,7 @@ def export_scene(depsgraph, resolution=None):
         warnings.append(f"frame {scene.frame_current} is outside the scene's frame range "
                         f"{scene.frame_start}..{scene.frame_end}")
     materials = _MaterialTable(warnings)
-    geometry = GeometryCollector(materials)
+    geometry = GeometryCollector(materials, depsgraph.view_layer)
     lights, areas = [], []
     for inst in depsgraph.object_instances:
         obj = inst.object

@@ -58,7 +58,7 @@ def test_a_pickled_frame_renders_the_same_bytes():
     local = render_tile(frame, 2)
     data = pickle.dumps(frame)
     shipped = pickle.loads(data)
-    assert shipped._tracer is None
+    assert shipped._tracers == {}
     remote = render_tile(shipped, 2)
     _same(local.passes, remote.passes)
     assert remote.embree_rays == local.embree_rays > 0
