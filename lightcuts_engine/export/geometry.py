@@ -11,6 +11,7 @@ from contextlib import contextmanager
 import numpy as np
 
 from ..core.scene import OBJ_HOLDOUT, OBJ_NO_CAMERA, OBJ_NO_SHADOW
+from .hair import read_hair
 
 GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "META", "FONT", "CURVES"}
 
@@ -82,6 +83,16 @@ def read_mesh(mesh):
     return co.reshape(nv, 3).astype(np.float64), vidx.reshape(nt, 3), cn, slot
 
 
+def _warn_particle_hair(obj, warnings):
+    """Legacy particle hair is not a depsgraph instance: say it is missing, never drop it
+    silently (convert it to a Curves object to render it)."""
+    for ps in getattr(obj, "particle_systems", ()):
+        settings = ps.settings
+        if settings.type == "HAIR" and settings.render_type == "PATH":
+            warnings.append(f"object '{obj.name}': particle hair '{ps.name}' is not rendered "
+                            "(convert it to a Curves object)")
+
+
 class GeometryCollector:
     def __init__(self, material_index, view_layer=None):
         self.material_index = material_index  # callable: bpy Material | None -> int
@@ -95,16 +106,21 @@ class GeometryCollector:
         obj = inst.object
         if obj.type not in GEOMETRY_TYPES:
             return
-        key = obj.data.as_pointer() if obj.type == "MESH" and obj.data is not None else None
+        key = obj.data.as_pointer() if obj.type in ("MESH", "CURVES") and obj.data is not None \
+            else None
         local = self._cache.get(key) if key is not None else None
         if local is None:
-            try:
-                with evaluated_mesh(obj) as mesh:
-                    local = read_mesh(mesh) if mesh is not None else None
-            except RuntimeError:
-                local = None
+            if obj.type == "CURVES":  # hair: no mesh to evaluate, its strands become tubes
+                local = read_hair(obj.data) if obj.data is not None else None
+            else:
+                try:
+                    with evaluated_mesh(obj) as mesh:
+                        local = read_mesh(mesh) if mesh is not None else None
+                except RuntimeError:
+                    local = None
             if key is not None:
                 self._cache[key] = local
+        _warn_particle_hair(obj, warnings)
         if local is None or len(local[1]) == 0:
             return
         co, tri, cn, slot = local
