@@ -24,6 +24,12 @@ _UNSUPPORTED = (
 )
 
 
+# Below this roughness a strong specular lobe reflects a recognisable image of the scene, which
+# this renderer does not trace (warned).
+SHARP_ROUGHNESS = 0.1
+SHARP_EXPONENT = float(phong_exponent(SHARP_ROUGHNESS))
+
+
 def _surface_node(mat):
     tree = mat.node_tree
     if tree is None or (bpy.app.version < (5, 0, 0) and not mat.use_nodes):
@@ -120,6 +126,17 @@ def export_material(mat, warnings):
         base = np.array(tuple(mat.diffuse_color)[:3], np.float64)
         values = dict(kd=base * (1.0 - metallic), ks=0.04 * (1 - metallic) + metallic * base,
                       exponent=float(phong_exponent(mat.roughness)))
+    if node is not None:
+        linked = [name for name in ("Normal", "Coat Normal", "Tangent")
+                  if name in node.inputs and node.inputs[name].is_linked]
+        if linked:  # a normal or bump map: shading uses the mesh's own normals
+            warnings.append(f"material '{mat.name}': {', '.join(linked)} linked to nodes "
+                            "(normal/bump map) not supported, ignored")
+    if float(np.max(values["ks"], initial=0.0)) > 0.2 and values["exponent"] > SHARP_EXPONENT:
+        # A mirror-like surface: the lights' highlights are rendered, reflections of the scene
+        # (and of the world) are not -- no specular paths yet.
+        warnings.append(f"material '{mat.name}': mirror-like (roughness < {SHARP_ROUGHNESS}): "
+                        "reflections of the scene are not rendered, only the lights' highlights")
     values["name"] = mat.name
     values.setdefault("emission", np.zeros(3))
     values["emission"] = np.maximum(np.asarray(values["emission"], np.float64), 0.0)

@@ -138,3 +138,25 @@ def test_light_units_follow_cycles(addon, tmp_path):
     np.testing.assert_allclose(core.light_direction[sun],
                                [0, math.sin(math.radians(30)), -math.cos(math.radians(30))],
                                atol=1e-7)
+
+
+def test_normal_maps_and_mirrors_are_warned_about(addon, tmp_path):
+    """What the reduced model drops is named: a normal map on the Normal input, and the
+    reflections of the scene in a mirror-like surface (no specular paths). An ordinary glossy
+    surface warns about neither."""
+    scene = _base()
+    bumpy = scenes.principled_material("Bumpy")
+    tree = bumpy.node_tree
+    nmap = tree.nodes.new("ShaderNodeNormalMap")
+    bsdf = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
+    tree.links.new(nmap.outputs["Normal"], bsdf.inputs["Normal"])
+    chrome = scenes.principled_material("Chrome", Metallic=1.0, Roughness=0.05)
+    satin = scenes.principled_material("Satin", Metallic=1.0, Roughness=0.4)
+    for k, mat in enumerate((bumpy, chrome, satin)):
+        scenes.add_cube(f"C{k}", material=mat, location=(2.5 * k, 0, 0))
+    _, stats = _render(scene, tmp_path)
+    warnings = stats["warnings"]
+    assert "material 'Bumpy': Normal linked to nodes (normal/bump map) not supported, " \
+           "ignored" in warnings, warnings
+    assert any(w.startswith("material 'Chrome': mirror-like") for w in warnings), warnings
+    assert not any("'Satin'" in w for w in warnings), warnings
