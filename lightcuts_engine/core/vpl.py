@@ -255,52 +255,176 @@ def trace_vpls(scene, light_sets, tracer, count=100_000, max_bounces=2, clamp=0.
     return vpls, stats
 
 
-def _near_pairs(points, vpls, per_batch=1 << 20):
-    """(VPL index, point index) of the pairs closer than the clamp radius, VPLs in blocks."""
-    n = len(points)
-    step = max(1, per_batch // max(n, 1))
-    li, pi = [], []
-    for s in range(0, len(vpls), step):
-        d = vpls.position[s:s + step, None, :] - points[None, :, :]
-        l, p = np.nonzero(np.einsum("cnk,cnk->cn", d, d) < vpls.clamp2)
-        li.append(l + s)
-        pi.append(p)
-    return np.concatenate(li), np.concatenate(pi)
+class _VplGrid:
+    """VPL positions in a uniform grid of cells r / 2 wide (r: the clamp radius): a pair closer
+    than r lies within two cells of each other, so a point looks only at the VPLs of those of
+    its 5 x 5 x 5 neighbouring cells that come closer than r (the all-pairs distance matrix cost
+    1024 points x 100k VPLs = 1e8 distances; the grid costs the candidates in those cells, about
+    2.5 x the near pairs)."""
+
+    _OFF = np.stack(np.meshgrid(*[np.arange(-2, 3)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+
+    def __init__(self, vpls):
+        self.pos, self.r2 = vpls.position, vpls.clamp2
+        self.lo = self.pos.min(axis=0)
+        span = self.pos.max(axis=0) - self.lo
+        # Cells r / 2 wide, and few enough per axis (2^20) for a 63-bit key.
+        self.h = max(0.5 * float(np.sqrt(self.r2)), float(span.max()) / (1 << 20), 1e-300)
+        self.dims = np.floor(span / self.h).astype(np.int64) + 1
+        key = self._key(np.floor((self.pos - self.lo) / self.h).astype(np.int64))
+        self.order = np.argsort(key, kind="stable")
+        self.keys = key[self.order]
+
+    def _key(self, c):
+        return (c[..., 0] * self.dims[1] + c[..., 1]) * self.dims[2] + c[..., 2]
+
+    def ranges(self, points):
+        """Per (point, cell that comes closer than r): point index, first sorted VPL, count."""
+        rel = (points - self.lo) / self.h
+        # A point more than two cells outside the grid has no VPL within r (2 cells = r).
+        pc = np.clip(np.floor(rel), -3, self.dims + 2).astype(np.int64)
+        nc = pc[:, None, :] + self._OFF[None, :, :]
+        # Distance (in cells) from the point to each cell's box: cells r or more away hold no
+        # near VPL (the corners of the 5^3 block, mostly).
+        gap = np.maximum(np.maximum(nc - rel[:, None, :], rel[:, None, :] - (nc + 1)), 0.0)
+        ok = ((nc >= 0) & (nc < self.dims)).all(axis=-1)
+        ok &= np.einsum("ijk,ijk->ij", gap, gap) * (self.h * self.h) < self.r2
+        qp, qc = np.nonzero(ok)
+        key = self._key(nc[qp, qc])
+        first = np.searchsorted(self.keys, key, side="left")
+        count = np.searchsorted(self.keys, key, side="right") - first
+        live = count > 0
+        return qp[live], first[live], count[live]
+
+    def pairs(self, points, per_batch=1 << 20):
+        """(VPL index, point index) of the pairs closer than r, point by point (grid order
+        within a point); candidates expanded a bounded batch of points at a time."""
+        qp, first, count = self.ranges(points)
+        per_point = np.bincount(qp, count, len(points))
+        li, pi = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
+        edges = np.unique(np.searchsorted(np.cumsum(per_point),
+                                          np.arange(0, per_point.sum(), per_batch), side="right"))
+        for p0, p1 in zip(edges, np.r_[edges[1:], len(points)]):
+            a, b = np.searchsorted(qp, [p0, p1])  # qp is sorted (np.nonzero order)
+            c = count[a:b]
+            q = np.repeat(qp[a:b], c)
+            start = np.repeat(first[a:b] - np.cumsum(c) + c, c)  # first - start of its run
+            vi = self.order[start + np.arange(len(q))]
+            d = self.pos[vi] - points[q]
+            near = np.einsum("ij,ij->i", d, d) < self.r2
+            li.append(vi[near])
+            pi.append(q[near])
+        return np.concatenate(li), np.concatenate(pi)
 
 
-def clamp_loss(points, vpls, tracer, seed=0, samples=32):
-    """Fraction of the indirect light the VPL clamp removes, estimated with the exact sum over all
-    VPLs (with visibility) at `samples` random shading points: (unclamped - clamped) / unclamped.
+def _near_pairs(points, vpls, grid=None):
+    """(VPL index, point index) of the pairs closer than the clamp radius."""
+    if len(points) == 0 or len(vpls) == 0 or not vpls.clamp2 > 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return (grid or _VplGrid(vpls)).pairs(points)
+
+
+NEAR_PAIR_BUDGET = 1 << 22  # candidate pairs of frame_clamp_loss at most
+
+
+def frame_points(scene, tracer, seed=0, samples=1024):
+    """Shading points for frame statistics: `samples` camera rays stratified over the crop
+    (a grid of strata matching its aspect, one uniform position in each), drawn from the seed
+    alone, so the same scene + seed gives the same points whatever the tiles or samples per
+    pixel. Rays that hit nothing are dropped (a frame average weighs what the camera sees)."""
+    from .camera import generate_rays
+    from .surface import shading_points
+
+    x0, y0, x1, y1 = (float(v) for v in scene.crop)
+    w, h = x1 - x0, y1 - y0
+    gx = max(1, min(int(round(np.sqrt(samples * w / h))), int(w)))
+    gy = max(1, min(int(round(samples / gx)), int(h)))
+    rng = np.random.default_rng([seed, 607])
+    sx, sy = np.meshgrid(np.arange(gx), np.arange(gy))
+    jit = rng.random((gx * gy, 2))
+    px = x0 + (sx.ravel() + jit[:, 0]) * (w / gx)
+    py = y0 + (sy.ravel() + jit[:, 1]) * (h / gy)
+    origins, dirs, tmax, _ = generate_rays(scene, px, py, jitter=(0.0, 0.0))
+    prim, _, u, v = tracer.intersect(origins, dirs, tmax)
+    hit = np.nonzero(prim >= 0)[0]
+    return shading_points(scene, hit, prim[hit], u[hit], v[hit], origins[hit], dirs[hit])
+
+
+def clamp_loss(points, vpls, tracer, seed=0, samples=32, forest=None, epsilon=0.02,
+               max_cut=1000):
+    """Fraction of the indirect light the VPL clamp removes at shading points:
+    (unclamped - clamped) / unclamped, summed in luminance over the points.
 
     The clamp changes only the pairs closer than its radius (0.28% of them in the Cornell box,
-    issue 11), and a pair's visibility does not depend on the clamp: so the clamped sum is traced
-    once over every pair, and unclamped = clamped + the difference over the near pairs, which are
-    traced once more (it used to trace every pair twice: same figure, about half the rays).
+    issue 11), and a pair's visibility does not depend on the clamp: unclamped = clamped + the
+    difference over the near pairs, each traced once (exactly, with visibility).
+
+    The clamped sum, the expensive part (every VPL at every point), comes
+    - with `forest` (the render's): from the lightcut at every one of `points` (the indirect
+      part of its estimate, within the cut's error bound: what the render shows there); a cut
+      costs a few hundred rays per point, so `points` can be a frame-wide sample
+      (`frame_points`, 1024 points: the render's call, see frame_clamp_loss);
+    - without: from the exact sum over every VPL at `samples` points drawn from `points` with the
+      seed (the definition, for tests: 100k VPLs x 32 points is 3.2M shadow rays).
     """
-    from .exact import exact_direct
     from .raytracer import shadow_rays
     from .shading import bsdf_cos
 
     if vpls.clamp2 <= 0 or len(points) == 0:
         return 0.0
-    rng = np.random.default_rng([seed, 606])
-    sub = points.take(rng.choice(len(points), min(samples, len(points)), replace=False))
-    clamped, _ = exact_direct(sub, {"vpl": vpls}, tracer)
+    grid = None
+    if forest is None:
+        from .exact import exact_direct
+        rng = np.random.default_rng([seed, 606])
+        sub = points.take(rng.choice(len(points), min(samples, len(points)), replace=False))
+        clamped, _ = exact_direct(sub, {"vpl": vpls}, tracer)
+    else:
+        from .lightcuts import lightcuts_direct
+        sub = points
+        grid = _VplGrid(vpls) if len(vpls) else None
+        if grid is not None:
+            # A wide clamp (up to the scene diagonal) makes nearly every pair a near pair: keep
+            # the near-pair rays bounded (NEAR_PAIR_BUDGET) with a seeded subset of the points.
+            qp, _, count = grid.ranges(points.position)
+            cand = np.bincount(qp, count, len(points))
+            perm = np.random.default_rng([seed, 608]).permutation(len(points))
+            keep = max(1, int(np.searchsorted(np.cumsum(cand[perm]), NEAR_PAIR_BUDGET,
+                                              side="right")))
+            if keep < len(points):
+                sub = points.take(np.sort(perm[:keep]))
+        clamped = np.zeros((len(sub), 3))
+        lightcuts_direct(sub, forest, tracer, epsilon, max_cut, 1, indirect_out=clamped)
     b = float((clamped @ LUMINANCE).sum())
-    li, pi = _near_pairs(sub.position, vpls)
+    li, pi = _near_pairs(sub.position, vpls, grid)
     extra = 0.0
     if len(li):
-        free = vpls.subset(np.arange(len(vpls)))
-        free.clamp2 = 0.0
         pos = sub.position[pi]
-        rad_free, wi, dist = free.incident(li, pos)
-        rad_clamped, _, _ = vpls.incident(li, pos)
-        f = bsdf_cos(sub.kd[pi], sub.ks[pi], sub.exponent[pi], sub.normal[pi], sub.refl[pi], wi)
+        rad_clamped, wi, dist = vpls.incident(li, pos)
+        # Near pairs only (d < r): the clamped falloff is the free one x d^2 / r^2, so
+        # free = clamped x r^2 / d^2 (one falloff evaluation, not two).
+        d2 = dist * dist
+        rad_free = rad_clamped * np.where(d2 > 0, vpls.clamp2 / np.where(d2 > 0, d2, 1.0),
+                                          0.0)[:, None]
+        kd, ks = vpls.material(sub.kd[pi], sub.ks[pi])
+        f = bsdf_cos(kd, ks, sub.exponent[pi], sub.normal[pi], sub.refl[pi], wi)
         diff = (rad_free - rad_clamped) * f
         live = np.nonzero((rad_free * f).max(axis=-1) > 0.0)[0]  # the pairs exact_direct traces
-        origins, dists = shadow_rays(pos[live], sub.geo_normal[pi[live]], wi[live], dist[live],
-                                     sub.ray_offset[pi[live]])
-        visible = ~tracer.occluded(origins, wi[live], dists)
-        extra = float((diff[live[visible]] @ LUMINANCE).sum())
+        if vpls.shadow:
+            origins, dists = shadow_rays(pos[live], sub.geo_normal[pi[live]], wi[live],
+                                         dist[live], sub.ray_offset[pi[live]])
+            live = live[~tracer.occluded(origins, wi[live], dists)]
+        extra = float((diff[live] @ LUMINANCE).sum())
     a = b + extra
     return extra / a if a > 0 else 0.0
+
+
+def frame_clamp_loss(scene, vpls, forest, tracer, seed=0, epsilon=0.02, max_cut=1000,
+                     samples=1024):
+    """The render's figure (stats "vpl_clamp_energy_removed"): clamp_loss over `samples`
+    stratified points of the whole frame (frame_points), the clamped sum from the lightcut.
+    Deterministic (seed only), independent of tiles and threads; costs about the cut of
+    `samples` pixels plus one shadow ray per near pair (0.1 s for the demo, issue 11)."""
+    if vpls is None or vpls.clamp2 <= 0:
+        return 0.0
+    return clamp_loss(frame_points(scene, tracer, seed, samples), vpls, tracer, seed,
+                      forest=forest, epsilon=epsilon, max_cut=max_cut)
