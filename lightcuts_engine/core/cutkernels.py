@@ -43,8 +43,11 @@ L0, L1, L2 = 0.2126, 0.7152, 0.0722  # lightcuts.LUMINANCE
 # set_f: kind 0 (0 omni, 1 oriented, 2 directional), clamp2 1, shadow 2, diffuse 3, glossy 4,
 #        has spread 5, indirect 6
 # pt_f: position 0-2, normal 3-5, geo normal 6-8, refl 9-11, kd 12-14, ks 15-17, exponent 18,
-#       ray offset 19, unit normal 20-22 (norm > 0: 23), unit refl 24-26 (norm > 0: 27)
+#       ray offset 19, unit normal 20-22 (norm > 0: 23), unit refl 24-26 (norm > 0: 27),
+#       kd / pi 28-30, (exponent + 2) / 2 pi 31, normal frame t1 32-34, t2 35-37,
+#       refl frame t1 38-40, t2 41-43, max(ks) 44
 KIND_CODE = {"omni": 0, "oriented": 1, "directional": 2}
+PT_COLUMNS = 45
 
 
 # ----------------------------------------------------------------------- scalar helpers
@@ -68,15 +71,21 @@ def _cos_bound(ok, ax, ay, az, l0, l1, l2, h0, h1, h2):
     """bounds.cos_bound for one row (see there for why it holds), for an axis already divided by
     its norm as bounds.cos_bound does it (`unit_axes`; ok: the norm was > 0). Why hoisted: the
     axes are per node or per point, not per entry; the arithmetic is the same."""
+    sign = math.copysign(1.0, az)
+    fa = -1.0 / (sign + az)
+    fb = ax * ay * fa
+    return _cos_bound_f(ok, ax, ay, az, 1.0 + sign * ax * ax * fa, sign * fb, -sign * ax,
+                        fb, sign + ay * ay * fa, -ay, l0, l1, l2, h0, h1, h2)
+
+
+@njit(**_JIT)
+def _cos_bound_f(ok, ax, ay, az, t10, t11, t12, t20, t21, t22, l0, l1, l2, h0, h1, h2):
+    """_cos_bound with the axis' frame rows t1, t2 given (`frames`: per shading point they are
+    computed once, not per entry; the same operations, so the same bits)."""
     if not ok:
         return 1.0
     if l0 <= 0.0 and l1 <= 0.0 and l2 <= 0.0 and h0 >= 0.0 and h1 >= 0.0 and h2 >= 0.0:
         return 1.0
-    sign = math.copysign(1.0, az)
-    fa = -1.0 / (sign + az)
-    fb = ax * ay * fa
-    t10, t11, t12 = 1.0 + sign * ax * ax * fa, sign * fb, -sign * ax
-    t20, t21, t22 = fb, sign + ay * ay * fa, -ay
     m0 = _mx(abs(l0), abs(h0))
     m1 = _mx(abs(l1), abs(h1))
     m2 = _mx(abs(l2), abs(h2))
@@ -209,23 +218,19 @@ def _bounds(nodes, pts, out, node_f, node_i, set_f, pt_f):
             out[k] = 0.0
             continue
         dif = set_f[s, 3] != 0.0
-        glo = set_f[s, 4] != 0.0
-        kd0 = pt_f[pi, 12] if dif else 0.0
-        kd1 = pt_f[pi, 13] if dif else 0.0
-        kd2 = pt_f[pi, 14] if dif else 0.0
-        ks0 = pt_f[pi, 15] if glo else 0.0
-        ks1 = pt_f[pi, 16] if glo else 0.0
-        ks2 = pt_f[pi, 17] if glo else 0.0
-        cb_n = _cos_bound(pt_f[pi, 23] != 0.0, pt_f[pi, 20], pt_f[pi, 21], pt_f[pi, 22],
-                          rl0, rl1, rl2, rh0, rh1, rh2)
-        m0 = kd0 / _PI * cb_n
-        m1 = kd1 / _PI * cb_n
-        m2 = kd2 / _PI * cb_n
-        if _mx(_mx(ks0, ks1), ks2) > 0.0:
-            e = pt_f[pi, 18]
-            cb_r = _cos_bound(pt_f[pi, 27] != 0.0, pt_f[pi, 24], pt_f[pi, 25], pt_f[pi, 26],
-                              rl0, rl1, rl2, rh0, rh1, rh2)
-            lc = (e + 2.0) / _TWO_PI * cb_r ** e * cb_n
+        cb_n = _cos_bound_f(pt_f[pi, 23] != 0.0, pt_f[pi, 20], pt_f[pi, 21], pt_f[pi, 22],
+                            pt_f[pi, 32], pt_f[pi, 33], pt_f[pi, 34], pt_f[pi, 35],
+                            pt_f[pi, 36], pt_f[pi, 37], rl0, rl1, rl2, rh0, rh1, rh2)
+        # kd / pi per point (pack_points): the same division, done once.
+        m0 = (pt_f[pi, 28] if dif else 0.0) * cb_n
+        m1 = (pt_f[pi, 29] if dif else 0.0) * cb_n
+        m2 = (pt_f[pi, 30] if dif else 0.0) * cb_n
+        if set_f[s, 4] != 0.0 and pt_f[pi, 44] > 0.0:  # glossy set, ks > 0 at the point
+            ks0, ks1, ks2 = pt_f[pi, 15], pt_f[pi, 16], pt_f[pi, 17]
+            cb_r = _cos_bound_f(pt_f[pi, 27] != 0.0, pt_f[pi, 24], pt_f[pi, 25], pt_f[pi, 26],
+                                pt_f[pi, 38], pt_f[pi, 39], pt_f[pi, 40], pt_f[pi, 41],
+                                pt_f[pi, 42], pt_f[pi, 43], rl0, rl1, rl2, rh0, rh1, rh2)
+            lc = pt_f[pi, 31] * cb_r ** pt_f[pi, 18] * cb_n  # (e + 2) / 2 pi per point
             m0 += ks0 * lc
             m1 += ks1 * lc
             m2 += ks2 * lc
@@ -272,16 +277,15 @@ def _contrib(lights, pts, rows, u, vis, ray_o, ray_d, ray_t, ray_row, n_rays,
         dif = set_f[s, 3] != 0.0
         glo = set_f[s, 4] != 0.0
         cos_n = _mx(pt_f[pi, 3] * w0 + pt_f[pi, 4] * w1 + pt_f[pi, 5] * w2, 0.0)
-        cos_r = _mx(pt_f[pi, 9] * w0 + pt_f[pi, 10] * w1 + pt_f[pi, 11] * w2, 0.0)
-        e = pt_f[pi, 18]
         lobe = 0.0  # ks x (finite lobe) is exactly 0 where ks is: skip the pow there
-        if glo and _mx(_mx(pt_f[pi, 15], pt_f[pi, 16]), pt_f[pi, 17]) > 0.0:
-            lobe = (e + 2.0) / _TWO_PI * cos_r ** e
-        v0 = fall * (((pt_f[pi, 12] if dif else 0.0) / _PI
+        if glo and pt_f[pi, 44] > 0.0:
+            cos_r = _mx(pt_f[pi, 9] * w0 + pt_f[pi, 10] * w1 + pt_f[pi, 11] * w2, 0.0)
+            lobe = pt_f[pi, 31] * cos_r ** pt_f[pi, 18]
+        v0 = fall * (((pt_f[pi, 28] if dif else 0.0)
                       + (pt_f[pi, 15] if glo else 0.0) * lobe) * cos_n)
-        v1 = fall * (((pt_f[pi, 13] if dif else 0.0) / _PI
+        v1 = fall * (((pt_f[pi, 29] if dif else 0.0)
                       + (pt_f[pi, 16] if glo else 0.0) * lobe) * cos_n)
-        v2 = fall * (((pt_f[pi, 14] if dif else 0.0) / _PI
+        v2 = fall * (((pt_f[pi, 30] if dif else 0.0)
                       + (pt_f[pi, 17] if glo else 0.0) * lobe) * cos_n)
         if not _mx(_mx(v0, v1), v2) > 0.0:
             u[r, 0] = 0.0
@@ -350,9 +354,14 @@ def _init_total(k, ent_p, ent_node, ent_u, node_f, total):
 
 
 @njit(**_JIT)
-def _select(n_ent, ent_p, ent_b, total, active, size, epsilon, max_cut, cand):
+def _select(n_live, live, ent_p, ent_b, total, active, size, epsilon, max_cut, cand):
     """Candidates of this round (entry indices, entry order, a view of the work buffer `cand`),
-    as the NumPy path picks them; updates `active`. Empty when the cut is final."""
+    as the NumPy path picks them; updates `active`. Empty when the cut is final.
+
+    Only the `live` entries (ascending entry indices: those of points still active) are
+    scanned: a point without a candidate in a round is done for good (its threshold becomes inf
+    in the NumPy path), so its entries are dropped from `live` here, once. Returns the
+    candidates and the new live count (_apply appends the round's new entries)."""
     n = len(size)
     thr = np.empty(n)
     for i in range(n):
@@ -360,14 +369,15 @@ def _select(n_ent, ent_p, ent_b, total, active, size, epsilon, max_cut, cand):
             if active[i] else np.inf
     n_cand = np.zeros(n, np.int64)
     k = 0
-    for e in range(n_ent):
+    for t in range(n_live):
+        e = live[t]
         if ent_b[e] > thr[ent_p[e]]:
             cand[k] = e
             k += 1
             n_cand[ent_p[e]] += 1
     cand = cand[:k]
     if k == 0:
-        return cand
+        return cand, 0
     binding = False
     for i in range(n):
         if n_cand[i] > 0 and max_cut - size[i] < n_cand[i]:
@@ -408,73 +418,106 @@ def _select(n_ent, ent_p, ent_b, total, active, size, epsilon, max_cut, cand):
     active[:] = False
     for j in range(len(cand)):
         active[ent_p[cand[j]]] = True
-    return cand
+    m = 0
+    for t in range(n_live):
+        e = live[t]
+        if active[ent_p[e]]:
+            live[m] = e
+            m += 1
+    return cand, m
 
 
 @njit(**_JIT)
 def _expand(cand, pidx, ent_p, ent_node, ent_u, ent_v, child, child_p, child_u, child_v,
-            child_b, ray_o, ray_d, ray_t, ray_row, pts, fresh_l, fresh_p, fresh_r, node_f, node_i,
-            light_f, light_set, set_f, pt_f):
-    """Children of the candidates (left ones first, then right ones, as the NumPy path), their
-    bounds, and for children with a new representative the unshadowed contribution and shadow
-    ray. Returns the rays."""
+            child_b, child_i, ray_o, ray_d, ray_t, ray_row, pts, fresh_l, fresh_p, fresh_r,
+            node_f, node_i, light_f, light_set, set_f, pt_f):
+    """Children of the candidates, their bounds, and for children with a new representative the
+    unshadowed contribution and shadow ray. Returns the rays.
+
+    Children are interleaved (left of candidate j at 2j, right at 2j + 1; _apply keeps the
+    NumPy path's order where it matters: the sums) and done a chunk of candidates at a time:
+    gathering, bounds and contributions of one chunk touch the same node, light and point rows
+    while they are still in cache (a whole round's rows are tens of MB at 100k lights).
+    child_i (2k, 3) gets each child's intensity, read here with its node, for _apply."""
     k = len(cand)
     nf = 0
-    for j in range(2 * k):
-        e = cand[j % k]
-        parent = ent_node[e]
-        c = node_i[parent, 4] if j < k else node_i[parent, 5]
-        child[j] = c
-        child_p[j] = ent_p[e]
-        pts[j] = pidx[ent_p[e]]
-        if node_i[c, 3] != node_i[parent, 3]:
-            fresh_l[nf] = node_i[c, 3]
-            fresh_p[nf] = pts[j]
-            fresh_r[nf] = j
-            nf += 1
-        else:
-            child_u[j, 0], child_u[j, 1], child_u[j, 2] = ent_u[e, 0], ent_u[e, 1], ent_u[e, 2]
-            child_v[j] = ent_v[e]
-    _bounds(child, pts, child_b, node_f, node_i, set_f, pt_f)
-    return _contrib(fresh_l[:nf], fresh_p[:nf], fresh_r[:nf], child_u, child_v, ray_o, ray_d,
-                    ray_t, ray_row, 0, light_f, light_set, set_f, pt_f)
+    n_rays = 0
+    chunk = 256
+    for c0 in range(0, k, chunk):
+        c1 = min(k, c0 + chunk)
+        f0 = nf
+        for j in range(c0, c1):
+            e = cand[j]
+            parent = ent_node[e]
+            p = ent_p[e]
+            pt = pidx[p]
+            rp = node_i[parent, 3]
+            for side in range(2):
+                jj = 2 * j + side
+                c = node_i[parent, 4 + side]
+                child[jj] = c
+                child_p[jj] = p
+                pts[jj] = pt
+                child_i[jj, 0] = node_f[c, 11]
+                child_i[jj, 1] = node_f[c, 12]
+                child_i[jj, 2] = node_f[c, 13]
+                if node_i[c, 3] != rp:
+                    fresh_l[nf] = node_i[c, 3]
+                    fresh_p[nf] = pt
+                    fresh_r[nf] = jj
+                    nf += 1
+                else:
+                    child_u[jj, 0] = ent_u[e, 0]
+                    child_u[jj, 1] = ent_u[e, 1]
+                    child_u[jj, 2] = ent_u[e, 2]
+                    child_v[jj] = ent_v[e]
+        _bounds(child[2 * c0:2 * c1], pts[2 * c0:2 * c1], child_b[2 * c0:2 * c1], node_f,
+                node_i, set_f, pt_f)
+        n_rays = _contrib(fresh_l[f0:nf], fresh_p[f0:nf], fresh_r[f0:nf], child_u, child_v,
+                          ray_o, ray_d, ray_t, ray_row, n_rays, light_f, light_set, set_f,
+                          pt_f)
+    return n_rays
 
 
 @njit(**_JIT)
-def _apply(cand, n_ent, child, child_p, child_u, child_v, child_b, ent_p, ent_node, ent_u,
-           ent_b, ent_v, node_f, total, size, acc):
-    """Running totals (per-point sum of this round's deltas, then added, as np.bincount), cut
-    sizes, and the entries: left child over its parent, right child appended. Returns n_ent."""
+def _apply(cand, n_ent, n_live, live, child, child_p, child_u, child_v, child_b, child_i,
+           ent_p, ent_node, ent_u, ent_b, ent_v, node_f, total, size, acc):
+    """Running totals (per-point sum of this round's deltas, then added, as np.bincount: the
+    left children's deltas in candidate order, then the right ones'), cut sizes, and the
+    entries: left child over its parent, right child appended (and appended to `live`).
+    Returns n_ent."""
     k = len(cand)
     acc[:] = 0.0
-    for j in range(2 * k):
-        p = child_p[j]
-        c = child[j]
-        if j < k:
-            e = cand[j]
-            par = ent_node[e]
-            for q in range(3):
-                acc[p, q] += child_u[j, q] * node_f[c, 11 + q] - ent_u[e, q] * node_f[par, 11 + q]
-        else:
-            for q in range(3):
-                acc[p, q] += child_u[j, q] * node_f[c, 11 + q]
+    for j in range(k):
+        p = child_p[2 * j]
+        jj = 2 * j
+        e = cand[j]
+        par = ent_node[e]
+        for q in range(3):
+            acc[p, q] += child_u[jj, q] * child_i[jj, q] - ent_u[e, q] * node_f[par, 11 + q]
+    for j in range(k):
+        p = child_p[2 * j + 1]
+        jj = 2 * j + 1
+        for q in range(3):
+            acc[p, q] += child_u[jj, q] * child_i[jj, q]
     for i in range(len(size)):
         for q in range(3):
             total[i, q] += acc[i, q]
     for j in range(k):
-        size[child_p[j]] += 1
+        jl, jr = 2 * j, 2 * j + 1
+        size[child_p[jl]] += 1
         e = cand[j]
-        ent_node[e] = child[j]
-        ent_b[e] = child_b[j]
-        ent_v[e] = child_v[j]
-        ent_u[e, 0], ent_u[e, 1], ent_u[e, 2] = child_u[j, 0], child_u[j, 1], child_u[j, 2]
+        ent_node[e] = child[jl]
+        ent_b[e] = child_b[jl]
+        ent_v[e] = child_v[jl]
+        ent_u[e, 0], ent_u[e, 1], ent_u[e, 2] = child_u[jl, 0], child_u[jl, 1], child_u[jl, 2]
         a = n_ent + j
-        jr = k + j
         ent_p[a] = child_p[jr]
         ent_node[a] = child[jr]
         ent_b[a] = child_b[jr]
         ent_v[a] = child_v[jr]
         ent_u[a, 0], ent_u[a, 1], ent_u[a, 2] = child_u[jr, 0], child_u[jr, 1], child_u[jr, 2]
+        live[n_live + j] = a
     return n_ent + k
 
 
@@ -558,13 +601,32 @@ def unit_axes(axis):
 
 
 def pack_points(points):
-    pt_f = np.empty((len(points), 28))
+    """The shading points in the kernels' layout (PT_COLUMNS): the inputs, plus what the kernels
+    would otherwise recompute per (point, cluster) pair: unit normal and mirror axes with their
+    cos_bound frames, kd / pi, (exponent + 2) / 2 pi (the same operations as per pair)."""
+    pt_f = np.empty((len(points), PT_COLUMNS))
     pt_f[:, 0:3], pt_f[:, 3:6], pt_f[:, 6:9] = points.position, points.normal, points.geo_normal
     pt_f[:, 9:12], pt_f[:, 12:15], pt_f[:, 15:18] = points.refl, points.kd, points.ks
     pt_f[:, 18], pt_f[:, 19] = points.exponent, points.ray_offset
     pt_f[:, 20:23], pt_f[:, 23] = unit_axes(points.normal)
     pt_f[:, 24:27], pt_f[:, 27] = unit_axes(points.refl)
+    pt_f[:, 28:31] = points.kd / _PI
+    pt_f[:, 31] = (points.exponent + 2.0) / _TWO_PI
+    pt_f[:, 32:38] = frames(pt_f[:, 20:23])
+    pt_f[:, 38:44] = frames(pt_f[:, 24:27])
+    pt_f[:, 44] = points.ks.max(axis=1) if len(points) else 0.0
     return pt_f
+
+
+def frames(unit):
+    """Rows t1, t2 (k, 6) of the frame _cos_bound builds about unit axes (k, 3): the same
+    operations in the same order (so the same bits as computing them per pair)."""
+    ax, ay, az = unit[:, 0], unit[:, 1], unit[:, 2]
+    sign = np.copysign(1.0, az)
+    fa = -1.0 / (sign + az)
+    fb = ax * ay * fa
+    return np.stack([1.0 + sign * ax * ax * fa, sign * fb, -sign * ax,
+                     fb, sign + ay * ay * fa, -ay], axis=1)
 
 
 # ------------------------------------------------------------------------------ the tile
@@ -598,34 +660,39 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
     # Work buffers live for the whole tile: large arrays allocated afresh every round come from
     # fresh mmap pages, and their page faults cost about as much as the kernels' arithmetic.
     work = _Work()
+    live = np.arange(cap)  # entries of the points still active (see _select)
+    n_live = k0
     while True:
-        cand = _select(n_ent, ent_p, ent_b, total, active, size, float(epsilon), max_cut,
-                       work.get("cand", n_ent, (), np.int64))
+        cand, n_live = _select(n_live, live, ent_p, ent_b, total, active, size, float(epsilon),
+                               max_cut, work.get("cand", n_live, (), np.int64))
         k = len(cand)
         if k == 0:
             break
         if n_ent + k > cap:  # grow the entry arrays (amortised, as _Entries)
             cap = max(2 * cap, n_ent + k)
-            ent_p, ent_node, ent_u, ent_b, ent_v = (
-                _grown(a, cap, n_ent) for a in (ent_p, ent_node, ent_u, ent_b, ent_v))
+            ent_p, ent_node, ent_u, ent_b, ent_v, live = (
+                _grown(a, cap, n) for a, n in ((ent_p, n_ent), (ent_node, n_ent), (ent_u, n_ent),
+                                               (ent_b, n_ent), (ent_v, n_ent), (live, n_live)))
         m = 2 * k
         child, child_p = work.get("child", m, (), np.int64), work.get("child_p", m, (), np.int64)
         child_u = work.get("child_u", m, (3,), np.float64)
+        child_i = work.get("child_i", m, (3,), np.float64)
         child_v = work.get("child_v", m, (), np.int8)
         child_b = work.get("child_b", m, (), np.float64)
         ray_o = work.get("ray_o", m, (3,), np.float32)
         ray_d = work.get("ray_d", m, (3,), np.float32)
         ray_t, ray_row = work.get("ray_t", m, (), np.float32), work.get("ray_row", m, (), np.int64)
         nr = _expand(cand, pidx_all, ent_p, ent_node, ent_u, ent_v, child, child_p, child_u,
-                     child_v, child_b, ray_o, ray_d, ray_t, ray_row,
+                     child_v, child_b, child_i, ray_o, ray_d, ray_t, ray_row,
                      *(work.get(f, m, (), np.int64) for f in ("pts", "fl", "fp", "fr")),
                      node_f, node_i, light_f, light_set, set_f, pt_f)
         rays += nr
         if nr:  # one Embree call per round, from Python (embreex releases the GIL)
             _set_vis(tracer.occluded(ray_o[:nr], ray_d[:nr], ray_t[:nr]), ray_row, nr,
                      child_u, child_v)
-        n_ent = _apply(cand, n_ent, child, child_p, child_u, child_v, child_b, ent_p, ent_node,
-                       ent_u, ent_b, ent_v, node_f, total, size, acc)
+        n_ent = _apply(cand, n_ent, n_live, live, child, child_p, child_u, child_v, child_b,
+                       child_i, ent_p, ent_node, ent_u, ent_b, ent_v, node_f, total, size, acc)
+        n_live += k
     indirect, ratio = np.zeros((n, 3)), np.zeros(n)
     _finish(n_ent, ent_p, ent_node, ent_u, ent_b, node_f, node_i, set_f, total, indirect, ratio)
     final = ((ent_p[:n_ent].copy(), ent_node[:n_ent].copy(), ent_v[:n_ent].copy())

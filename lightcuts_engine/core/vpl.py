@@ -39,6 +39,8 @@ this removes is estimated by `clamp_loss` and written to the render stats.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from .conversion import LUMINANCE, oriented_set, tangent_frame
@@ -337,8 +339,8 @@ def frame_points(scene, tracer, seed=0, samples=1024):
 
     x0, y0, x1, y1 = (float(v) for v in scene.crop)
     w, h = x1 - x0, y1 - y0
-    gx = max(1, min(int(round(np.sqrt(samples * w / h))), int(w)))
-    gy = max(1, min(int(round(samples / gx)), int(h)))
+    gx = max(1, int(round(np.sqrt(samples * w / h))))
+    gy = max(1, int(round(samples / gx)))
     rng = np.random.default_rng([seed, 607])
     sx, sy = np.meshgrid(np.arange(gx), np.arange(gy))
     jit = rng.random((gx * gy, 2))
@@ -392,8 +394,16 @@ def clamp_loss(points, vpls, tracer, seed=0, samples=32, forest=None, epsilon=0.
                                               side="right")))
             if keep < len(points):
                 sub = points.take(np.sort(perm[:keep]))
-        clamped = np.zeros((len(sub), 3))
-        lightcuts_direct(sub, forest, tracer, epsilon, max_cut, 1, indirect_out=clamped)
+        cap = max_cut if max_cut > 0 else np.iinfo(np.int64).max  # 0: no limit (the setting)
+        # The cut through the indirect trees alone, so that epsilon is relative to the indirect
+        # light (in the render's cut it is relative to direct + indirect: where direct light
+        # dominates, the indirect part is much less precise; 14% high in a test scene). Same
+        # node arrays (and compiled-kernel pack), other roots.
+        ids = [k for k in forest.indirect_ids if forest.names[k] == "vpl"]
+        vf = dataclasses.replace(forest, roots=forest.roots[ids])
+        if getattr(forest, "_kernel_pack", None) is not None:
+            vf._kernel_pack = forest._kernel_pack
+        clamped = lightcuts_direct(sub, vf, tracer, epsilon, cap, 1)[0]
     b = float((clamped @ LUMINANCE).sum())
     li, pi = _near_pairs(sub.position, vpls, grid)
     extra = 0.0

@@ -152,3 +152,88 @@ def test_vpls_on_a_surface_seen_at_a_grazing_angle_are_not_shadowed_by_it():
     free = np.stack([np.bincount(pi, (rad * f)[:, c], minlength=k) for c in range(3)], axis=1)
     assert free.min() > 0
     np.testing.assert_allclose(shadowed, free, rtol=1e-9)
+
+
+def test_near_pairs_from_the_grid_are_the_brute_force_pairs():
+    """The grid (cells r / 2 wide, only the neighbouring cells closer than r) finds exactly the
+    pairs the all-pairs distance matrix finds: points inside, at the edge of and far outside
+    the VPLs' box, clamp radii from a fraction of the VPL spacing to the whole box."""
+    rng = np.random.default_rng(7)
+    pos = rng.uniform(-1.0, 1.0, (1500, 3))
+    pos[:300, 2] = 0.0  # a plane of VPLs: many exactly on cell boundaries
+    vp = conversion.oriented_set(pos, np.tile([0, 0, 1.0], (1500, 1)), np.ones((1500, 3)),
+                                 np.full(1500, -1))
+    pts = np.concatenate([rng.uniform(-1.3, 1.3, (200, 3)), pos[:60] + 0.004,
+                          [[0, 0, 0], [5, 5, 5], [-1, -1, -1]]])
+    for r in (0.01, 0.07, 0.3, 4.0):
+        vp.clamp2 = r * r
+        li, pi = vpl._near_pairs(pts, vp)
+        d = pos[:, None, :] - pts[None, :, :]
+        bl, bp = np.nonzero(np.einsum("ijk,ijk->ij", d, d) < r * r)
+        assert len(bl) > 0
+        got = np.unique(li * len(pts) + pi)
+        assert len(got) == len(li)  # no pair twice
+        np.testing.assert_array_equal(got, np.sort(bl * len(pts) + bp))
+
+
+def _vpl_frame(clamp=0.1):
+    from lightcuts_engine.core.forest import build_forest
+    from lightcuts_engine.core.render import all_light_sets
+
+    from .test_lightcuts import many_light_scene
+    s = many_light_scene(100, kinds=("point",), res=(24, 18))
+    st = RenderSettings(indirect=True, vpl_count=1500, vpl_clamp=clamp)
+    tr = raytracer.RayTracer(s.vertices, s.triangles)
+    sets = all_light_sets(s, st, tr, {}, lambda stage: None)
+    lo, hi = s.bounds
+    return s, tr, sets["vpl"], build_forest(sets, float(np.linalg.norm(hi - lo)), 0)
+
+
+def test_frame_clamp_loss_is_the_exact_fraction_at_frame_wide_points():
+    """Issue 11: the render's clamp-loss figure came from the first tile's 32 points (0 in the
+    demo). Now: 1024 points stratified over the whole frame, the clamped sum from the lightcut,
+    the near pairs exact. Against the definition at the same points (both exact sums over
+    every VPL, with visibility, traced in full)."""
+    s, tr, vp, forest = _vpl_frame()
+    # epsilon 0: the cut is every light, so the clamped sum is the exact one.
+    loss = vpl.frame_clamp_loss(s, vp, forest, tr, seed=1, epsilon=0.0, max_cut=0)
+    pts = vpl.frame_points(s, tr, seed=1)
+    assert 900 < len(pts) <= 1024
+    clamped, _ = exact_direct(pts, {"vpl": vp}, tr)
+    free = vp.subset(np.arange(len(vp)))
+    free.clamp2 = 0.0
+    unclamped, _ = exact_direct(pts, {"vpl": free}, tr)
+    a, b = (unclamped @ LUMINANCE).sum(), (clamped @ LUMINANCE).sum()
+    assert 0.01 < (a - b) / a < 0.5
+    assert loss == pytest.approx((a - b) / a, rel=1e-9)
+    # The render's settings (epsilon 2%): the clamped sum within the cut's error (a few %).
+    default = vpl.frame_clamp_loss(s, vp, forest, tr, seed=1)
+    assert default == pytest.approx((a - b) / a, rel=0.05)
+    # Deterministic, from the seed alone; another seed draws other points.
+    assert vpl.frame_clamp_loss(s, vp, forest, tr, seed=1) == default
+    assert not np.array_equal(vpl.frame_points(s, tr, seed=2).position, pts.position)
+
+
+def test_frame_points_cover_the_frame():
+    s = mesh_scene([quad((0, 0, 0), 50.0)], resolution=(40, 30))  # fills the view
+    tr = raytracer.RayTracer(s.vertices, s.triangles)
+    pts = vpl.frame_points(s, tr, seed=0, samples=1024)
+    assert len(pts) == 1036  # the 37 x 28 strata of a 4:3 frame, every one a hit
+    from lightcuts_engine.core.camera import project
+    px, py, _ = project(s, pts.position)
+    x0, y0, x1, y1 = s.crop
+    # One sample per stratum: every 1/8 x 1/8 block of the frame holds about 1/64 of them.
+    hist, _, _ = np.histogram2d(px, py, bins=8, range=[[x0, x1], [y0, y1]])
+    assert hist.min() >= 0.6 * len(pts) / 64 and hist.max() <= 1.4 * len(pts) / 64
+
+
+def test_frame_clamp_loss_bounds_the_near_pair_rays(monkeypatch):
+    """A clamp as wide as the scene makes every pair a near pair: the points are cut down to a
+    seeded subset so that the near pairs stay within NEAR_PAIR_BUDGET (not 1024 x every VPL)."""
+    s, tr, vp, forest = _vpl_frame(clamp=1.0)
+    monkeypatch.setattr(vpl, "NEAR_PAIR_BUDGET", 20_000)
+    counting = _CountingTracer(tr)
+    loss = vpl.frame_clamp_loss(s, vp, forest, counting, seed=0)
+    assert 0.0 < loss < 1.0
+    # Near pairs within the budget, plus the cut (of the points kept: at most 1500 VPLs each).
+    assert counting.rays <= 20_000 + (20_000 // 1500 + 1) * 1500
