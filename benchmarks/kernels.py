@@ -1,7 +1,8 @@
 """Cut kernels: compiled (numba) vs NumPy, side by side in one run (issue #11 targets).
 
-    PYTHONPATH=<numba site> python -m benchmarks.kernels            # both scenes, 1 and 2 threads
-    python -m benchmarks.kernels --threads 1 2 4 --scaling-res 160x120 --demo-res 320x240
+    python -m benchmarks.kernels            # both scenes, 1 and 2 threads
+    python -m benchmarks.kernels --threads 1 2 4 --lights 10000 100000 1000000 \
+        --scaling-res 160x120 --demo-res 640x480 --render demo
 
 Scenes: the scaling benchmark's bunny scene (benchmarks/scenes.py, 10k point+spot lights) and the
 built-in demo (lightcuts_engine/demo.py, needs bpy; exported as the engine would, with its
@@ -11,7 +12,11 @@ stage `lightcuts_direct` is timed (the best of --repeat runs). Reported per path
   cut seconds (wall), Embree seconds (the tracer's own timer over the same shadow rays: summed
   over threads, so with T threads wall / Embree is a per-thread-second ratio), wall / Embree,
   shadow rays per pixel, and whether cut sizes, ray counts and pixels (max relative difference)
-  match the NumPy path. Plus the whole core render per path (render(), same settings) at 1 thread.
+  match the NumPy path. Plus the whole core render per path (render(), same settings) at 1 thread
+  (--render: for which scenes), its stages, and the VPL stages measured on their own: VPL tracing
+  and the clamp-loss estimate, the render's (vpl.clamp_loss on the first tile's points, what
+  core/render.py calls today) and the frame-wide one meant to replace it (vpl.frame_clamp_loss):
+  "render_with_frame_clamp" is the render's time with the one swapped for the other.
 Targets (issue #11): cut wall / Embree <= 3; compiled >= 5x faster than NumPy on the demo.
 Writes --out (JSON).
 """
@@ -74,7 +79,41 @@ def demo_scene(res):
     return core, render_settings(scene.lightcuts)
 
 
-def measure(name, scene, settings, threads, repeat):
+def vpl_stages(scene, settings, tracer, sets, forest):
+    """VPL tracing and the clamp-loss estimates on their own: seconds, Embree seconds, rays."""
+    from lightcuts_engine.core import vpl
+    from lightcuts_engine.core.conversion import direct_light_sets
+    out = {}
+    if "vpl" not in sets:
+        return out
+
+    def timed(name, fn):
+        s0, r0, t0 = tracer.seconds, tracer.rays, time.perf_counter()
+        value = fn()
+        wall = time.perf_counter() - t0
+        emb = tracer.seconds - s0
+        out[name] = {"seconds": wall, "embree_seconds": emb,
+                     "wall_over_embree": wall / max(emb, 1e-12), "rays": tracer.rays - r0}
+        log(f"  {name}: {wall:.2f} s, Embree {emb:.2f} s, rays {tracer.rays - r0}")
+        return value
+
+    direct = direct_light_sets(scene, settings)
+    timed("vpl_tracing", lambda: vpl.trace_vpls(scene, direct, tracer, settings.vpl_count,
+                                                settings.max_bounces, settings.vpl_clamp,
+                                                settings.seed))
+    pts = camera_points(scene, tracer)
+    first = pts.take(np.arange(min(len(pts), 128 * 128)))  # about the render's first tile
+    out["clamp_loss_first_tile_value"] = timed(
+        "clamp_loss_first_tile", lambda: vpl.clamp_loss(first, sets["vpl"], tracer,
+                                                        settings.seed))
+    out["frame_clamp_loss_value"] = timed(
+        "frame_clamp_loss", lambda: vpl.frame_clamp_loss(scene, sets["vpl"], forest, tracer,
+                                                         settings.seed, settings.epsilon,
+                                                         settings.max_cut))
+    return out
+
+
+def measure(name, scene, settings, threads, repeat, do_render=True):
     tracer = RayTracer(scene.vertices, scene.triangles)
     points = camera_points(scene, tracer)
     sets = all_light_sets(scene, settings, tracer, {}, lambda stage: None)
@@ -125,6 +164,9 @@ def measure(name, scene, settings, threads, repeat):
         p: by[(p, threads[0])]["cut_seconds"] / by[(p, threads[-1])]["cut_seconds"]
         for p in ("numpy", "numba") if (p, threads[-1]) in by}
     # The whole core render per path, 1 thread (includes camera rays, VPLs, trees, passes).
+    row["vpl_stages"] = vpl_stages(scene, settings, tracer, sets, forest)
+    if not do_render:
+        return row
     row["render"] = {}
     for path in ("numpy", "numba"):
         old = kernels.KERNELS
@@ -133,16 +175,31 @@ def measure(name, scene, settings, threads, repeat):
             s1 = RenderSettings(**{**settings.__dict__, "threads": 1})
             t0 = time.perf_counter()
             out = render(scene, s1)
-            row["render"][path] = {"seconds": time.perf_counter() - t0,
+            secs = time.perf_counter() - t0
+            row["render"][path] = {"seconds": secs,
                                    "cuts_seconds": out.stats["seconds"].get("cuts"),
+                                   "stages": out.stats["seconds"],
                                    "kernels": out.stats.get("kernels"),
                                    "embree_seconds": out.stats["embree_seconds"]}
+            fc = row["vpl_stages"].get("frame_clamp_loss")
+            if fc is not None:
+                row["render"][path]["render_with_frame_clamp"] = (
+                    secs - out.stats["seconds"].get("clamp_estimate", 0.0) + fc["seconds"])
+            log(f"[{name}] render {path}: {secs:.2f} s, stages "
+                f"{ {k: round(v, 2) for k, v in out.stats['seconds'].items()} }")
         finally:
             kernels.KERNELS = old
     r = row["render"]
     row["render_speedup"] = r["numpy"]["seconds"] / r["numba"]["seconds"]
     log(f"[{name}] render 1 thread: numpy {r['numpy']['seconds']:.2f} s, numba "
         f"{r['numba']['seconds']:.2f} s ({row['render_speedup']:.2f}x)")
+    if "render_with_frame_clamp" in r["numba"]:
+        row["render_speedup_frame_clamp"] = (r["numpy"]["render_with_frame_clamp"]
+                                             / r["numba"]["render_with_frame_clamp"])
+        log(f"[{name}] with frame_clamp_loss in place of clamp_loss: numpy "
+            f"{r['numpy']['render_with_frame_clamp']:.2f} s, numba "
+            f"{r['numba']['render_with_frame_clamp']:.2f} s "
+            f"({row['render_speedup_frame_clamp']:.2f}x)")
     return row
 
 
@@ -154,7 +211,10 @@ def _res(text):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--scaling-lights", type=int, default=10_000)
+    ap.add_argument("--lights", "--scaling-lights", type=int, nargs="+", default=[10_000],
+                    help="light counts of the scaling scene (10000 100000 1000000)")
+    ap.add_argument("--render", default="scaling,demo",
+                    help="scenes that also get the whole-render comparison (or 'none')")
     ap.add_argument("--scaling-res", type=_res, default=(160, 120))
     ap.add_argument("--demo-res", type=_res, default=(320, 240))
     ap.add_argument("--scenes", default="scaling,demo")
@@ -169,14 +229,17 @@ def main(argv=None):
            "numpy": np.__version__, "numba": numba.__version__, "cpus": os.cpu_count(),
            "threads": args.threads, "scenes": []}
     names = args.scenes.split(",")
+    renders = args.render.split(",")
     if "scaling" in names:
-        sc, st = scaling_scene(args.scaling_res, args.scaling_lights)
-        row = measure(f"scaling {args.scaling_lights} lights", sc, st, args.threads, args.repeat)
-        row["resolution"] = list(args.scaling_res)
-        res["scenes"].append(row)
+        for n_lights in args.lights:
+            sc, st = scaling_scene(args.scaling_res, n_lights)
+            row = measure(f"scaling {n_lights} lights", sc, st, args.threads, args.repeat,
+                          "scaling" in renders)
+            row["resolution"] = list(args.scaling_res)
+            res["scenes"].append(row)
     if "demo" in names:
         sc, st = demo_scene(args.demo_res)
-        row = measure("demo", sc, st, args.threads, args.repeat)
+        row = measure("demo", sc, st, args.threads, args.repeat, "demo" in renders)
         row["resolution"] = list(args.demo_res)
         res["scenes"].append(row)
     print("| scene | path | threads | cut s | Embree s | wall/Embree | rays/px | same cuts+rays |")
@@ -187,19 +250,37 @@ def main(argv=None):
                   f"| {r['threads']} | {r['cut_seconds']:.2f} | {r['embree_seconds']:.2f} | "
                   f"{r['wall_over_embree']:.2f} | {r['rays_per_pixel']:.1f} | "
                   f"{r['same_cuts_as_numpy'] and r['same_rays_as_numpy']} |")
+    print("\n| scene | stage | s | Embree s | wall/Embree | rays |")
+    print("|---|---|---|---|---|---|")
     for row in res["scenes"]:
+        for stage, v in row["vpl_stages"].items():
+            if isinstance(v, dict):
+                print(f"| {row['scene']} | {stage} | {v['seconds']:.2f} | "
+                      f"{v['embree_seconds']:.2f} | {v['wall_over_embree']:.2f} | {v['rays']} |")
+        if row["vpl_stages"]:
+            print(f"  clamp loss: first tile {row['vpl_stages']['clamp_loss_first_tile_value']:.4f}"
+                  f", frame {row['vpl_stages']['frame_clamp_loss_value']:.4f}")
+    for row in res["scenes"]:
+        rs = (f", core render 1 thread {row['render_speedup']:.2f}x" if "render_speedup" in row
+              else "")
+        if "render_speedup_frame_clamp" in row:
+            rs += f" ({row['render_speedup_frame_clamp']:.2f}x with frame_clamp_loss)"
         print(f"{row['scene']}: cut-stage speed-up numba/numpy {row['cut_speedup']}, "
-              f"thread scaling {row['thread_scaling']}, core render 1 thread "
-              f"{row['render_speedup']:.2f}x")
+              f"thread scaling {row['thread_scaling']}{rs}")
         one = [r["wall_over_embree"] for r in row["runs"]
                if r["path"] == "numba" and r["threads"] == 1]
         if one:  # judged at 1 thread: there Embree's timer is wall time of the same rays
             print(f"  {'PASS' if one[0] <= RATIO_TARGET else 'FAIL'} cut wall/Embree <= "
                   f"{RATIO_TARGET} (numba, 1 thread: {one[0]:.2f})")
-        if row["scene"] == "demo":
-            sp = row["render_speedup"]
-            print(f"  {'PASS' if sp >= DEMO_SPEEDUP_TARGET else 'FAIL'} demo render >= "
-                  f"{DEMO_SPEEDUP_TARGET}x faster ({sp:.2f}x at {row['resolution']}, not 640x480)")
+        if row["scene"] == "demo" and "render_speedup" in row:
+            for key, what in (("render_speedup", "render"),
+                              ("render_speedup_frame_clamp", "render with frame_clamp_loss")):
+                sp = row.get(key)
+                if sp is None:
+                    continue
+                at = "" if tuple(row["resolution"]) == (640, 480) else ", not 640x480"
+                print(f"  {'PASS' if sp >= DEMO_SPEEDUP_TARGET else 'FAIL'} demo {what} >= "
+                      f"{DEMO_SPEEDUP_TARGET}x faster ({sp:.2f}x at {row['resolution']}{at})")
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w") as f:
         json.dump(res, f, indent=1)

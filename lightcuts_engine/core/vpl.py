@@ -35,7 +35,8 @@ The random stream is fixed by the seed: same scene + seed -> same VPLs, bit for 
 
 The 1/d^2 of a VPL spikes where it lies close to the shading point (corners). The documented clamp:
 a VPL's falloff uses max(d^2, r^2) with r = clamp x scene diagonal (LightSet.clamp2); the energy
-this removes is estimated by `clamp_loss` and written to the render stats.
+this removes is estimated by `frame_clamp_loss` (1024 points over the whole frame: the clamped sum
+from a cut through the VPL tree, the pairs within r exact) and written to the render stats.
 """
 from __future__ import annotations
 
