@@ -14,8 +14,9 @@ stage `lightcuts_direct` is timed (the best of --repeat runs). Reported per path
   shadow rays per pixel, and whether cut sizes, ray counts and pixels (max relative difference)
   match the NumPy path. Plus the whole core render per path (render(), same settings) at 1 thread
   (--render: for which scenes), its stages, and the VPL stages measured on their own: VPL tracing
-  and the clamp-loss estimate, the render's (vpl.clamp_loss on the first tile's points, what
-  core/render.py calls today) and the frame-wide one meant to replace it (vpl.frame_clamp_loss):
+  and the clamp-loss estimate, the render's (vpl.clamp_loss, exact sums at 32 of 256 pixel
+  centres: what pipeline.prepare calls today) and the frame-wide one meant to replace it
+  (vpl.frame_clamp_loss):
   "render_with_frame_clamp" is the render's time with the one swapped for the other.
 Targets (issue #11): cut wall / Embree <= 3; compiled >= 5x faster than NumPy on the demo.
 Writes --out (JSON).
@@ -37,10 +38,9 @@ if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
 from lightcuts_engine.core import kernels  # noqa: E402
-from lightcuts_engine.core.forest import build_forest  # noqa: E402
 from lightcuts_engine.core.lightcuts import lightcuts_direct  # noqa: E402
-from lightcuts_engine.core.raytracer import RayTracer  # noqa: E402
-from lightcuts_engine.core.render import RenderSettings, all_light_sets, render  # noqa: E402
+from lightcuts_engine.core.pipeline import prepare  # noqa: E402
+from lightcuts_engine.core.render import RenderSettings, render  # noqa: E402
 from lightcuts_engine.core.surface import camera_points  # noqa: E402
 
 DEFAULT_OUT = os.path.join(HERE, "results", "kernels.json")
@@ -101,11 +101,10 @@ def vpl_stages(scene, settings, tracer, sets, forest):
     timed("vpl_tracing", lambda: vpl.trace_vpls(scene, direct, tracer, settings.vpl_count,
                                                 settings.max_bounces, settings.vpl_clamp,
                                                 settings.seed))
-    pts = camera_points(scene, tracer)
-    first = pts.take(np.arange(min(len(pts), 128 * 128)))  # about the render's first tile
-    out["clamp_loss_first_tile_value"] = timed(
-        "clamp_loss_first_tile", lambda: vpl.clamp_loss(first, sets["vpl"], tracer,
-                                                        settings.seed))
+    from lightcuts_engine.core.pipeline import _clamp_points
+    pts = _clamp_points(scene, tracer, settings.seed)  # what prepare() calls today
+    out["clamp_loss_prepare_value"] = timed(
+        "clamp_loss_prepare", lambda: vpl.clamp_loss(pts, sets["vpl"], tracer, settings.seed))
     out["frame_clamp_loss_value"] = timed(
         "frame_clamp_loss", lambda: vpl.frame_clamp_loss(scene, sets["vpl"], forest, tracer,
                                                          settings.seed, settings.epsilon,
@@ -114,11 +113,9 @@ def vpl_stages(scene, settings, tracer, sets, forest):
 
 
 def measure(name, scene, settings, threads, repeat, do_render=True):
-    tracer = RayTracer(scene.vertices, scene.triangles)
+    frame = prepare(scene, settings)
+    tracer, forest, sets = frame.tracer(), frame.forest, frame.light_sets
     points = camera_points(scene, tracer)
-    sets = all_light_sets(scene, settings, tracer, {}, lambda stage: None)
-    lo, hi = scene.bounds
-    forest = build_forest(sets, float(np.linalg.norm(hi - lo)), settings.seed)
     max_cut = settings.max_cut if settings.max_cut > 0 else np.iinfo(np.int64).max
     pixels = int(np.prod(scene.crop_size))
     row = {"scene": name, "pixels": pixels, "hits": len(points),
@@ -258,7 +255,7 @@ def main(argv=None):
                 print(f"| {row['scene']} | {stage} | {v['seconds']:.2f} | "
                       f"{v['embree_seconds']:.2f} | {v['wall_over_embree']:.2f} | {v['rays']} |")
         if row["vpl_stages"]:
-            print(f"  clamp loss: first tile {row['vpl_stages']['clamp_loss_first_tile_value']:.4f}"
+            print(f"  clamp loss: prepare() today {row['vpl_stages']['clamp_loss_prepare_value']:.4f}"
                   f", frame {row['vpl_stages']['frame_clamp_loss_value']:.4f}")
     for row in res["scenes"]:
         rs = (f", core render 1 thread {row['render_speedup']:.2f}x" if "render_speedup" in row
