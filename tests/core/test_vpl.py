@@ -177,16 +177,12 @@ def test_near_pairs_from_the_grid_are_the_brute_force_pairs():
 
 
 def _vpl_frame(clamp=0.1):
-    from lightcuts_engine.core.forest import build_forest
-    from lightcuts_engine.core.render import all_light_sets
+    from lightcuts_engine.core.pipeline import prepare
 
     from .test_lightcuts import many_light_scene
     s = many_light_scene(100, kinds=("point",), res=(24, 18))
-    st = RenderSettings(indirect=True, vpl_count=1500, vpl_clamp=clamp)
-    tr = raytracer.RayTracer(s.vertices, s.triangles)
-    sets = all_light_sets(s, st, tr, {}, lambda stage: None)
-    lo, hi = s.bounds
-    return s, tr, sets["vpl"], build_forest(sets, float(np.linalg.norm(hi - lo)), 0)
+    frame = prepare(s, RenderSettings(indirect=True, vpl_count=1500, vpl_clamp=clamp))
+    return s, frame.tracer(), frame.light_sets["vpl"], frame.forest
 
 
 def test_frame_clamp_loss_is_the_exact_fraction_at_frame_wide_points():
