@@ -255,8 +255,9 @@ def main(argv=None):
                 print(f"| {row['scene']} | {stage} | {v['seconds']:.2f} | "
                       f"{v['embree_seconds']:.2f} | {v['wall_over_embree']:.2f} | {v['rays']} |")
         if row["vpl_stages"]:
-            print(f"  clamp loss: prepare() today {row['vpl_stages']['clamp_loss_prepare_value']:.4f}"
-                  f", frame {row['vpl_stages']['frame_clamp_loss_value']:.4f}")
+            vs = row["vpl_stages"]
+            print(f"  clamp loss: prepare() today {vs['clamp_loss_prepare_value']:.4f}, "
+                  f"frame {vs['frame_clamp_loss_value']:.4f}")
     for row in res["scenes"]:
         rs = (f", core render 1 thread {row['render_speedup']:.2f}x" if "render_speedup" in row
               else "")

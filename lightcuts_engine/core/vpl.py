@@ -340,8 +340,8 @@ def frame_points(scene, tracer, seed=0, samples=1024):
 
     x0, y0, x1, y1 = (float(v) for v in scene.crop)
     w, h = x1 - x0, y1 - y0
-    gx = max(1, int(round(np.sqrt(samples * w / h))))
-    gy = max(1, int(round(samples / gx)))
+    gx = max(1, int(np.rint(np.sqrt(samples * w / h))))
+    gy = max(1, int(np.rint(samples / gx)))
     rng = np.random.default_rng([seed, 607])
     sx, sy = np.meshgrid(np.arange(gx), np.arange(gy))
     jit = rng.random((gx * gy, 2))
