@@ -67,6 +67,7 @@ def scaling_scene(res, n):
 
 def demo_scene(res):
     import bpy  # noqa: F401  (the demo is built in Blender, then exported as a render would)
+
     from lightcuts_engine import demo, register
     from lightcuts_engine.export.scene import export_scene
     from lightcuts_engine.properties import render_settings

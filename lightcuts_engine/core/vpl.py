@@ -430,12 +430,14 @@ def clamp_loss(points, vpls, tracer, seed=0, samples=32, forest=None, epsilon=0.
 
 
 def frame_clamp_loss(scene, vpls, forest, tracer, seed=0, epsilon=0.02, max_cut=1000,
-                     samples=1024):
+                     samples=1024, camera_tracer=None):
     """The render's figure (stats "vpl_clamp_energy_removed"): clamp_loss over `samples`
-    stratified points of the whole frame (frame_points), the clamped sum from the lightcut.
-    Deterministic (seed only), independent of tiles and threads; costs about the cut of
-    `samples` pixels plus one shadow ray per near pair (0.1 s for the demo, issue 11)."""
+    stratified points of the whole frame (frame_points), the clamped sum from a cut through the
+    VPL tree. Deterministic (seed only), independent of resolution, tiles and threads; costs
+    about the cut of `samples` pixels plus one shadow ray per near pair (demo: 184k rays).
+    `tracer` traces the shadow rays, `camera_tracer` (default: tracer) the camera rays."""
     if vpls is None or vpls.clamp2 <= 0:
         return 0.0
-    return clamp_loss(frame_points(scene, tracer, seed, samples), vpls, tracer, seed,
-                      forest=forest, epsilon=epsilon, max_cut=max_cut)
+    points = frame_points(scene, camera_tracer or tracer, seed, samples)
+    return clamp_loss(points, vpls, tracer, seed, forest=forest, epsilon=epsilon,
+                      max_cut=max_cut)
