@@ -32,11 +32,8 @@ from .settings import BACKGROUND_DEPTH, F32_MAX, PASSES, RenderOutput, RenderSet
 from .sampling import sample_offsets
 from .scene import Scene
 from .surface import shading_points
-from .vpl import clamp_loss, trace_vpls
+from .vpl import frame_clamp_loss, trace_vpls
 
-# Pixel centres the VPL clamp statistic looks at: a fixed, frame-wide stratified sample (a
-# statistic, not an image: its cost must not grow with the resolution).
-CLAMP_SAMPLE_POINTS = 256
 PIXEL_PASSES = tuple(name for name, *_ in PASSES if name != "Cut Heatmap")
 
 
@@ -170,23 +167,6 @@ def all_light_sets(scene: Scene, settings: RenderSettings, tracer, stats: FrameS
     return light_sets
 
 
-def _clamp_points(scene: Scene, tracer, seed: int):
-    """Shading points at a stratified set of pixel centres over the whole crop (deterministic):
-    where the clamp statistic looks."""
-    w, h = (int(v) for v in scene.crop_size)
-    k = max(1, int(np.sqrt(CLAMP_SAMPLE_POINTS)))
-    cols = np.unique(np.minimum(w - 1, ((np.arange(k) + 0.5) * w / k).astype(np.int64)))
-    rows = np.unique(np.minimum(h - 1, ((np.arange(k) + 0.5) * h / k).astype(np.int64)))
-    jj, ii = np.meshgrid(rows, cols, indexing="ij")
-    x0c, _, _, y1c = (int(v) for v in scene.crop)
-    i_px, j_px = x0c + ii.ravel(), y1c - 1 - jj.ravel()
-    origins, dirs, tmax, _ = generate_rays(scene, i_px.astype(np.float64),
-                                           j_px.astype(np.float64))
-    prim, _, u, v = tracer.intersect(origins, dirs, tmax)
-    hit = np.nonzero(prim >= 0)[0]
-    return shading_points(scene, hit, prim[hit], u[hit], v[hit], origins[hit], dirs[hit])
-
-
 def prepare(scene: Scene, settings: RenderSettings | None = None, tile_size: int = 128,
             tracer: RayTracer | None = None) -> Frame:
     """Everything per frame, before any pixel: refuse what cannot fit in memory (one line,
@@ -217,10 +197,10 @@ def prepare(scene: Scene, settings: RenderSettings | None = None, tile_size: int
         warnings.append("objects with Shadow visibility off still block indirect light (VPL "
                         "particles see every object)")
     if "vpl" in light_sets:
-        points = _clamp_points(scene, frame.tracer("camera"), settings.seed)
-        if len(points):
-            stats.vpl_clamp_energy_removed = clamp_loss(points, light_sets["vpl"],
-                                                        frame.tracer("shadow"), settings.seed)
+        # A statistic of the frame, not of a tile: stratified points over the whole crop.
+        stats.vpl_clamp_energy_removed = frame_clamp_loss(
+            scene, light_sets["vpl"], forest, frame.tracer("shadow"), settings.seed,
+            settings.epsilon, settings.max_cut, camera_tracer=frame.tracer("camera"))
         lap("clamp_estimate")
     frame._tracers["all"] = tracer
     return frame
