@@ -46,7 +46,7 @@ def main(argv=None):
     import bpy
 
     import lightcuts_engine
-    from tests.blender import scenes
+    from lightcuts_engine import scenes
 
     lightcuts_engine.register()
     tmp = Path(tempfile.mkdtemp())

@@ -6,10 +6,10 @@ import bpy
 import numpy as np
 import pytest
 
+from lightcuts_engine import scenes
 from lightcuts_engine.export.hair import tubes
+from lightcuts_engine.scenes import render_run
 
-from . import scenes
-from .runs import render_run
 from .test_object_visibility import _difference
 
 

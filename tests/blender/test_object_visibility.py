@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from . import scenes
-from .runs import render_run
+from lightcuts_engine import scenes
+from lightcuts_engine.scenes import render_run
 
 pytestmark = pytest.mark.cycles
 

@@ -176,8 +176,8 @@ def test_near_pairs_from_the_grid_are_the_brute_force_pairs():
 
 def _vpl_frame(clamp=0.1):
     from lightcuts_engine.core.pipeline import prepare
+    from lightcuts_engine.core.scenes import many_light_scene
 
-    from .test_lightcuts import many_light_scene
     s = many_light_scene(100, kinds=("point",), res=(24, 18))
     frame = prepare(s, RenderSettings(indirect=True, vpl_count=1500, vpl_clamp=clamp))
     return s, frame.tracer(), frame.light_sets["vpl"], frame.forest
