@@ -509,16 +509,9 @@ def pack_forest(forest):
     cached = getattr(forest, "_kernel_pack", None)
     if cached is not None:
         return cached
-    m = len(forest.rep)
-    node_f = np.empty((m, 20))
-    node_f[:, 0:3], node_f[:, 3:6], node_f[:, 6:9] = forest.bmin, forest.bmax, forest.cone_axis
-    node_f[:, 9], node_f[:, 10] = forest.cone_cos, forest.cos_outer_min
-    node_f[:, 11:14] = forest.intensity
-    node_f[:, 14], node_f[:, 15] = forest.spread_tan, forest.spread_norm
+    # forest.py builds the nodes in this layout (forest.NODE_F / NODE_I): no copy of them here.
+    node_f, node_i = forest.node_f, forest.node_i
     node_f[:, 16:19], node_f[:, 19] = unit_axes(forest.cone_axis)
-    node_i = np.stack([forest.node_set.astype(np.int64), forest.has_spot.astype(np.int64),
-                       forest.spread_lambert.astype(np.int64), forest.rep, forest.left,
-                       forest.right], axis=1).astype(np.int64)
     sets = [forest.light_sets[name] for name in forest.names]
     n_light = sum(len(ls) for ls in sets)
     light_f = np.zeros((n_light, 10))

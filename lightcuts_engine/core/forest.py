@@ -4,6 +4,13 @@ The cut of a shading point starts from all roots and mixes nodes of every tree (
 kind, plus one for the VPLs of indirect light), so the cut machinery wants one node index space.
 Node k of tree t becomes node offset[t] + k; a node's representative becomes an index into the
 concatenated lights (set offset + local index). Only sets the scene has get a tree.
+
+Memory: the trees are built straight into the forest's node arrays, which are two packed tables
+in the compiled cut kernels' layout (cutkernels.py: `node_f` float64 and `node_i` int64, one row
+per node, columns below); the Forest's per-field arrays (bmin, rep, ...) and the trees' arrays
+are views into them. So a node is stored once, not three times (tree, concatenated forest,
+kernel pack: ~1.1 GB at 1M lights before, ~0.45 GB now). The first tree's node and light offsets
+are 0, so even its rep/left/right are views; later trees keep their own local-index copies.
 """
 from __future__ import annotations
 
@@ -14,6 +21,15 @@ import numpy as np
 
 from .lightset import INDIRECT_SETS, SET_NAMES, LightSet
 from .lighttree import LightTree, build_tree
+
+# Columns of node_f / node_i: cutkernels.py's layout (its "Column layout" comment). Columns 16-19
+# of node_f (the cone axis divided by its norm, and norm > 0) are cutkernels.pack_forest's.
+NODE_F_COLUMNS = 20
+NODE_F = {"bmin": slice(0, 3), "bmax": slice(3, 6), "cone_axis": slice(6, 9), "cone_cos": 9,
+          "cos_outer_min": 10, "intensity": slice(11, 14), "spread_tan": 14, "spread_norm": 15}
+NODE_I = {"node_set": 0, "has_spot": 1, "spread_lambert": 2, "rep": 3, "left": 4, "right": 5}
+# build_tree's output names for the node_f fields
+_TREE_NAME = {"cone_axis": "axis"}
 from .visibility import base_kind, class_code
 
 
@@ -39,6 +55,8 @@ class Forest:
     roots: np.ndarray  # (K,) one per tree
     light_offset: dict  # set name -> first global light index
     build_seconds: float
+    node_f: np.ndarray | None = None  # (M, NODE_F_COLUMNS) float64: the fields above, packed
+    node_i: np.ndarray | None = None  # (M, 6) int64
 
     def __len__(self):
         return len(self.rep)
@@ -77,49 +95,51 @@ class Forest:
         return [k for k, n in enumerate(self.names) if n in INDIRECT_SETS]
 
 
-def _or(value, default):
-    return default if value is None else value
-
-
 def build_forest(light_sets: dict, scene_diagonal: float, seed: int = 0,
                  method: str = "fast") -> Forest | None:
     """One tree per light set present (None when the scene has no light)."""
     t0 = time.perf_counter()
-    trees, parts, names = {}, [], []
-    node_off, light_off, light_offset = 0, 0, {}
     # Forest order: by kind (SET_NAMES), then visibility class (visibility.py).
-    ordered = sorted((n for n in light_sets if base_kind(n) in SET_NAMES),
-                     key=lambda n: (SET_NAMES.index(base_kind(n)), class_code(n)))
-    for name in ordered:
-        lights: LightSet | None = light_sets.get(name)
-        if lights is None or len(lights) == 0:
-            continue
+    ordered = [n for n in sorted((n for n in light_sets if base_kind(n) in SET_NAMES),
+                                 key=lambda n: (SET_NAMES.index(base_kind(n)), class_code(n)))
+               if light_sets.get(n) is not None and len(light_sets[n])]
+    if not ordered:
+        return None
+    m = sum(2 * len(light_sets[n]) - 1 for n in ordered)
+    node_f = np.empty((m, NODE_F_COLUMNS))
+    node_i = np.empty((m, len(NODE_I)), np.int64)
+    fields = {k: node_f[:, c] for k, c in NODE_F.items()}
+    fields.update(node_set=np.empty(m, np.int8), has_spot=np.empty(m, bool),
+                  spread_lambert=np.empty(m, bool), rep=node_i[:, NODE_I["rep"]],
+                  left=node_i[:, NODE_I["left"]], right=node_i[:, NODE_I["right"]])
+    trees, roots, light_offset = {}, [], {}
+    node_off = light_off = 0
+    for k, name in enumerate(ordered):
+        lights: LightSet = light_sets[name]
+        size = 2 * len(lights) - 1
+        rows = slice(node_off, node_off + size)
+        out = {_TREE_NAME.get(f, f): fields[f][rows] for f in (*NODE_F, "has_spot",
+                                                                 "spread_lambert", "rep", "left",
+                                                                 "right")}
         # Seed per set, so adding a sun does not reshuffle the point lights' representatives
         # (the ordinary class keeps the seed it always had).
         set_seed = seed * 7919 + SET_NAMES.index(base_kind(name)) + 4 * class_code(name)
         tree: LightTree = build_tree(lights, scene_diagonal=scene_diagonal, seed=set_seed,
-                                     method=method)
+                                     method=method, out=out)
+        if node_off or light_off:  # the tree keeps local indices, the forest global ones
+            tree.rep, tree.left, tree.right = tree.rep.copy(), tree.left.copy(), tree.right.copy()
+            out["rep"] += light_off
+            for side in (out["left"], out["right"]):
+                side[side >= 0] += node_off
+        fields["node_set"][rows] = k
         trees[name] = tree
         light_offset[name] = light_off
-
-        def shift(a, off):
-            return np.where(a >= 0, a + off, -1)
-
-        parts.append(dict(
-            node_set=np.full(len(tree), len(names), np.int8), bmin=tree.bmin, bmax=tree.bmax,
-            cone_axis=tree.cone_axis, cone_cos=tree.cone_cos, has_spot=tree.has_spot,
-            cos_outer_min=tree.cos_outer_min, intensity=tree.intensity,
-            spread_lambert=_or(tree.spread_lambert, np.ones(len(tree), bool)),
-            spread_tan=_or(tree.spread_tan, np.zeros(len(tree))),
-            spread_norm=_or(tree.spread_norm, np.zeros(len(tree))),
-            rep=tree.rep + light_off, left=shift(tree.left, node_off),
-            right=shift(tree.right, node_off), root=tree.root + node_off))
-        names.append(name)
-        node_off += len(tree)
+        roots.append(tree.root + node_off)
+        node_off += size
         light_off += len(lights)
-    if not parts:
-        return None
-    cat = {k: np.concatenate([p[k] for p in parts]) for k in parts[0] if k != "root"}
-    return Forest(trees=trees, light_sets=light_sets, names=tuple(names),
-                  roots=np.array([p["root"] for p in parts]),
-                  light_offset=light_offset, build_seconds=time.perf_counter() - t0, **cat)
+    for f in ("node_set", "has_spot", "spread_lambert"):
+        node_i[:, NODE_I[f]] = fields[f]
+    return Forest(trees=trees, light_sets=light_sets, names=tuple(ordered),
+                  roots=np.array(roots), light_offset=light_offset,
+                  build_seconds=time.perf_counter() - t0, node_f=node_f, node_i=node_i,
+                  **fields)

@@ -17,6 +17,7 @@ LIGHTCUTS_KERNELS=numpy (environment) forces the NumPy path; `KERNELS` is the pr
 """
 from __future__ import annotations
 
+import importlib
 import os
 import sys
 import tempfile
@@ -40,7 +41,7 @@ def _cache_dir():
     return None
 
 
-def _load():
+def _load(module="cutkernels"):
     if not os.environ.get("NUMBA_CACHE_DIR"):
         d = _cache_dir()
         if d is None:
@@ -56,10 +57,10 @@ def _load():
         except Exception:
             pass
     try:
-        from . import cutkernels
+        mod = importlib.import_module(f"{__package__}.{module}")
     except Exception as exc:  # ImportError, numpy too new, no cache locator, LLVM failure
         return None, f"numba unavailable: {type(exc).__name__}: {str(exc).splitlines()[0][:120]}"
-    return cutkernels, ""
+    return mod, ""
 
 
 # The path lightcut renders take by default; tests and benchmarks may set it (or pass
@@ -94,3 +95,16 @@ def load():
     """Load the compiled kernels now (what the first cut would do); returns the path that will
     run: "numba" or "numpy"."""
     return "numba" if KERNELS == "numba" and compiled() is not None else "numpy"
+
+
+_tree = None
+
+
+def tree_builder():
+    """The compiled light-tree builder loops (treekernels.py), or None where numba cannot load
+    (then lighttree.py runs its NumPy loops: the same tree)."""
+    global _tree
+    with _lock:
+        if _tree is None:
+            _tree = (_load("treekernels")[0],)
+        return _tree[0]

@@ -57,6 +57,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import kernels as _kernels
 from .lightset import NO_CONE, LightSet
 from .spread import leaf_terms
 
@@ -66,6 +67,8 @@ DEFAULT_WINDOW = 8
 MIN_MERGE_FRACTION = 1.0 / 64.0
 # Padding (radians) on every merged cone, so rounding can never leave a direction outside it.
 CONE_PAD = 1e-12
+# Fewer lights than this build with the NumPy loops by default (a few ms; no numba import).
+COMPILED_MIN_LIGHTS = 4096
 
 
 @dataclass
@@ -162,12 +165,23 @@ def _angle(a, b):
     return np.arctan2(np.sqrt(np.sum(cr * cr, axis=0)), np.sum(a * b, axis=0))
 
 
-def _merged_half_angle(ax_a, th_a, ax_b, th_b):
-    """Half-angle of the union of two cones (the metric's beta; the axis is not needed):
-    min(pi, max(th_a, th_b, (th_a + th_b + angle(a, b)) / 2))."""
-    dot = np.clip(ax_a[0] * ax_b[0] + ax_a[1] * ax_b[1] + ax_a[2] * ax_b[2], -1.0, 1.0)
-    t = (th_a + th_b + np.arccos(dot)) * 0.5
-    return np.minimum(np.maximum(t, np.maximum(th_a, th_b)), np.pi)
+def _merged_cos(cone_a, cone_b):
+    """Cosine of the metric's beta for merging two clusters, from their cone terms
+    ((CONE_ROWS, ...) arrays, see _cone_terms): beta = min(pi, max(th_a, th_b, h + d / 2)),
+    h = (th_a + th_b) / 2, d the angle between the axes. Only +, -, *, sqrt, min and max --
+    operations every IEEE machine and the compiled builder (treekernels.py) round alike, where
+    NumPy's arccos does not (SIMD vs libm differ in the last bit) -- so both builders pick the
+    same pairs: cos(d / 2) = sqrt((1 + dot) / 2), then the angle-sum formulas."""
+    dot = np.clip(cone_a[0] * cone_b[0] + cone_a[1] * cone_b[1] + cone_a[2] * cone_b[2],
+                  -1.0, 1.0)
+    cd = np.sqrt((1.0 + dot) * 0.5)
+    sd = np.sqrt((1.0 - dot) * 0.5)
+    ch = cone_a[3] * cone_b[3] - cone_a[4] * cone_b[4]  # cos h (h in [0, pi])
+    sh = cone_a[4] * cone_b[3] + cone_a[3] * cone_b[4]  # sin h
+    ct = ch * cd - sh * sd  # cos(h + d / 2)
+    st = sh * cd + ch * sd  # its sine: < 0 past pi (h + d / 2 <= 3 pi / 2)
+    ct = np.where(st < 0.0, -1.0, ct)
+    return np.minimum(ct, np.minimum(cone_a[5], cone_b[5]))
 
 
 def _cone_union(ax_a, th_a, ax_b, th_b):
@@ -203,8 +217,9 @@ def _cone_union(ax_a, th_a, ax_b, th_b):
     return ax, th
 
 
-def _pair_metric(lo_a, hi_a, w_a, lo_b, hi_b, w_b, c2, ax_a=None, th_a=None, ax_b=None, th_b=None):
-    """Metric of merging clusters a and b; (3, ...) box arrays, broadcasting."""
+def _pair_metric(lo_a, hi_a, w_a, lo_b, hi_b, w_b, c2, cone_a=None, cone_b=None):
+    """Metric of merging clusters a and b; (3, ...) box arrays and (CONE_ROWS, ...) cone terms,
+    broadcasting. treekernels._metric is this, operation for operation."""
     s = None
     for d in range(3):  # one axis at a time: small temporaries
         e = np.maximum(hi_a[d], hi_b[d])
@@ -215,13 +230,12 @@ def _pair_metric(lo_a, hi_a, w_a, lo_b, hi_b, w_b, c2, ax_a=None, th_a=None, ax_
         else:
             s += e
     if c2 > 0.0:
-        # A negative half-angle marks a cluster of point lights only (omni trees with spots):
-        # two such clusters merge without a cone term, a point light with a spot costs the whole
-        # sphere (it spreads the spot's power in every direction of the estimate).
-        free_a, free_b = th_a < 0.0, th_b < 0.0
-        beta = _merged_half_angle(ax_a, np.maximum(th_a, 0.0), ax_b, np.maximum(th_b, 0.0))
-        beta = np.where(free_a & free_b, 0.0, np.where(free_a | free_b, np.pi, beta))
-        t = 1.0 - np.cos(beta)
+        # A cluster of point lights only (omni trees with spots; row 6 = 1): two such clusters
+        # merge without a cone term, a point light with a spot costs the whole sphere (it
+        # spreads the spot's power in every direction of the estimate).
+        free_a, free_b = cone_a[6] > 0.5, cone_b[6] > 0.5
+        t = 1.0 - _merged_cos(cone_a, cone_b)
+        t = np.where(free_a & free_b, 0.0, np.where(free_a | free_b, 2.0, t))
         s += c2 * t * t
     return (w_a + w_b) * s
 
@@ -246,17 +260,26 @@ def _quantise(p, bits):
     return np.clip((p - lo) * scale, 0, 2 ** bits - 1).astype(np.uint64)
 
 
-def _morton_order(points, normals=None):
+def _morton_order(points, normals=None, tk=None):
     """Light order along a Morton curve: 3-D on points (21 bits a coordinate), or 6-D on points
     and normals (10 bits each; positions scaled to a unit extent and normals left in [-1, 1], as
-    the metric weighs a cone by the scene diagonal). Stable: coincident lights keep index order."""
+    the metric weighs a cone by the scene diagonal). Stable: coincident lights keep index order.
+    tk (treekernels) computes the same codes in one compiled loop."""
     if normals is None:
-        q = _quantise(points, 21)
+        src, bits = points, 21
+    else:
+        ext = float((points.max(axis=0) - points.min(axis=0)).max())
+        src, bits = np.concatenate([points / (ext if ext > 0 else 1.0), normals], axis=1), 10
+    if tk is not None:
+        lo = src.min(axis=0)
+        ext = float((src.max(axis=0) - lo).max())
+        scale = (2 ** bits - 1) / ext if ext > 0.0 else 0.0
+        return tk.argsort_codes(tk.morton(np.ascontiguousarray(src), lo, scale, bits))
+    q = _quantise(src, bits)
+    if normals is None:
         code = (_spread3(q[:, 0]) | (_spread3(q[:, 1]) << np.uint64(1))
                 | (_spread3(q[:, 2]) << np.uint64(2)))
     else:
-        ext = float((points.max(axis=0) - points.min(axis=0)).max())
-        q = _quantise(np.concatenate([points / (ext if ext > 0 else 1.0), normals], axis=1), 10)
         code = np.zeros(len(points), np.uint64)
         for bit in range(10):
             for d in range(6):
@@ -265,43 +288,68 @@ def _morton_order(points, normals=None):
 
 
 # ---------------------------------------------------------------------------------- builders
-class _Nodes:
-    """The output arrays, filled leaf-first, then merge by merge."""
+# The output fields build_tree can write into caller-owned arrays (forest.py's packed layout).
+OUT_FIELDS = ("bmin", "bmax", "axis", "intensity", "cone_cos", "cos_outer_min", "spread_tan",
+              "spread_norm", "rep", "left", "right", "has_spot", "spread_lambert")
 
-    def __init__(self, lights: LightSet, points, axis, theta, rng):
+
+class _Nodes:
+    """The output arrays, filled leaf-first, then merge by merge. `out`: arrays (views) of
+    2N - 1 rows for some of OUT_FIELDS to fill instead of allocating them."""
+
+    def __init__(self, lights: LightSet, points, axis, theta, rng, out=None):
         n = len(lights)
         m = 2 * n - 1
+        out = out or {}
         self.rng = rng
-        self.bmin = np.empty((m, 3))
-        self.bmax = np.empty((m, 3))
+
+        def array(name, shape, dtype=np.float64):
+            a = out.get(name)
+            if a is None:
+                return np.empty(shape, dtype)
+            if a.shape != shape or a.dtype != dtype:
+                raise ValueError(f"build_tree: out[{name!r}] must be {dtype.__name__} {shape}")
+            return a
+
+        self.out_cone_cos = out.get("cone_cos")
+        self.bmin = array("bmin", (m, 3))
+        self.bmax = array("bmax", (m, 3))
         self.bmin[:n] = points
         self.bmax[:n] = points
-        self.axis = np.empty((m, 3))
-        self.axis[:n] = axis.T
+        self.axis = array("axis", (m, 3))
+        for d in range(3):
+            self.axis[:n, d] = axis[d]
         self.theta = np.empty(m)
         self.theta[:n] = theta
-        self.intensity = np.empty((m, 3))
+        self.intensity = array("intensity", (m, 3))
         self.intensity[:n] = lights.intensity
-        self.spread_lambert = np.ones(m, bool)
-        self.spread_tan = np.zeros(m)
-        self.spread_norm = np.zeros(m)
+        self.spread_lambert = array("spread_lambert", (m,), np.bool_)
+        self.spread_tan = array("spread_tan", (m,))
+        self.spread_norm = array("spread_norm", (m,))
         if lights.spread_tan is not None:
             (self.spread_lambert[:n], self.spread_tan[:n],
              self.spread_norm[:n]) = leaf_terms(lights.spread_tan, lights.spread_norm)
+        else:
+            self.spread_lambert[:n], self.spread_tan[:n], self.spread_norm[:n] = True, 0.0, 0.0
+        inten = self.intensity[:n]
         self.weight = np.empty(m)
-        self.weight[:n] = lights.intensity.sum(axis=1)
+        self.weight[:n] = inten[:, 0] + inten[:, 1] + inten[:, 2]  # (a 3-long axis-1 sum: slow)
         cos_outer = np.asarray(lights.cos_outer, np.float64)
-        self.has_spot = np.empty(m, bool)
+        self.has_spot = array("has_spot", (m,), np.bool_)
         self.has_spot[:n] = cos_outer > NO_CONE
-        self.any_spot = self.has_spot.copy()
-        self.cos_outer_min = np.empty(m)
+        self.any_spot = np.empty(m, bool)
+        self.any_spot[:n] = self.has_spot[:n]
+        self.cos_outer_min = array("cos_outer_min", (m,))
         self.cos_outer_min[:n] = cos_outer
-        self.rep = np.empty(m, np.int64)
+        self.rep = array("rep", (m,), np.int64)
         self.rep[:n] = np.arange(n)
-        self.left = np.full(m, -1, np.int64)
-        self.right = np.full(m, -1, np.int64)
-        self.light = np.full(m, -1, np.int64)
+        self.left = array("left", (m,), np.int64)
+        self.right = array("right", (m,), np.int64)
+        self.left[:n] = -1
+        self.right[:n] = -1
+        self.light = np.empty(m, np.int64)
         self.light[:n] = np.arange(n)
+        self.light[n:] = -1
         self.next = n
 
     def merge(self, left, right, bmin=None, bmax=None, wl=None, wr=None):
@@ -337,11 +385,15 @@ class _Nodes:
         self.theta[new] = np.pi
         self.axis[new] = self.axis[left]
         if len(bounded):
-            lb, rb = left[bounded], right[bounded]
-            ax, th = _cone_union(self.axis[lb].T, th_l[bounded], self.axis[rb].T, th_r[bounded])
-            self.axis[new[bounded]] = ax.T
-            self.theta[new[bounded]] = th
+            self.cone_union(new[bounded])
         return new
+
+    def cone_union(self, new):
+        """Cones of the merged nodes `new` from their children's (both bounded)."""
+        lb, rb = self.left[new], self.right[new]
+        ax, th = _cone_union(self.axis[lb].T, self.theta[lb], self.axis[rb].T, self.theta[rb])
+        self.axis[new] = ax.T
+        self.theta[new] = th
 
 
 def _leaf_cones(lights: LightSet):
@@ -357,13 +409,54 @@ def _leaf_cones(lights: LightSet):
     return np.ascontiguousarray(axis.T), theta
 
 
-def _metric_theta(nodes: _Nodes, idx):
-    """Half-angles the metric sees: the cone's, or -1 for clusters of point lights only in an
-    omni tree (see _pair_metric); oriented and directional clusters always have a cone."""
+# Rows of the cone terms the metric reads (_cone_terms): unit axis 0-2, cos(th / 2) 3,
+# sin(th / 2) 4, cos th 5, 1.0 for a cluster of point lights only in an omni tree 6.
+CONE_ROWS = 7
+_HALF_PI_COS = float(np.cos(0.5 * np.pi))  # cos(pi / 2) = 6.1e-17 in floating point
+
+
+def _cone_terms(nodes: _Nodes, idx):
+    """(CONE_ROWS, len(idx)) cone terms of nodes idx for the metric (_merged_cos). The one place
+    that takes a cosine of a half-angle: both builders call it, so they see the same bits."""
     th = nodes.theta[idx]
-    if nodes.kind == "omni":
-        th = np.where(nodes.any_spot[idx], th, -1.0)
-    return th
+    out = np.empty((CONE_ROWS, len(idx)))
+    ax = nodes.axis[idx]
+    for d in range(3):  # (a transposed (k, 3) -> (3, k) assignment is 10x slower)
+        out[d] = ax[:, d]
+    # Leaves (0) and whole spheres (pi) are most nodes: their terms are constants.
+    out[3], out[4], out[5] = 1.0, 0.0, 1.0
+    full = th >= np.pi
+    out[3, full], out[4, full], out[5, full] = _HALF_PI_COS, 1.0, -1.0
+    mid = np.nonzero((th > 0.0) & ~full)[0]
+    if len(mid):
+        out[3, mid] = np.cos(0.5 * th[mid])
+        out[4, mid] = np.sin(0.5 * th[mid])
+        out[5, mid] = np.cos(th[mid])
+    out[6] = 0.0
+    if nodes.kind == "omni":  # oriented and directional clusters always have a cone
+        out[6] = ~nodes.any_spot[idx]
+    return out
+
+
+def _pairs(best_p):
+    """The round's merges from each cluster's best partner: all mutual pairs (first < second,
+    ascending), plus -- when they are fewer than MIN_MERGE_FRACTION of the clusters -- the
+    non-mutual clusters paired with their next non-mutual neighbour. Returns (first, second,
+    forced)."""
+    k = len(best_p)
+    ar = np.arange(k)
+    mutual = best_p[best_p] == ar
+    first = np.nonzero(mutual & (ar < best_p))[0]
+    second = best_p[first]
+    forced = len(first) < MIN_MERGE_FRACTION * k
+    if forced:
+        rest = np.nonzero(~mutual)[0]
+        pairs = len(rest) // 2
+        first = np.concatenate([first, rest[0:2 * pairs:2]])
+        second = np.concatenate([second, rest[1:2 * pairs:2]])
+        o = np.argsort(first)
+        first, second = first[o], second[o]
+    return first, second, forced
 
 
 def _build_fast(nodes: _Nodes, points, c2, window, normals_in_key):
@@ -373,8 +466,7 @@ def _build_fast(nodes: _Nodes, points, c2, window, normals_in_key):
     lo = np.ascontiguousarray(points[order].T)
     hi = lo.copy()
     w = nodes.weight[order]
-    ax = np.ascontiguousarray(nodes.axis[order].T) if c2 > 0.0 else None
-    th = _metric_theta(nodes, order) if c2 > 0.0 else None
+    cone = _cone_terms(nodes, order) if c2 > 0.0 else None
     del order
     rounds = forced = 0
     while len(node) > 1:
@@ -387,7 +479,7 @@ def _build_fast(nodes: _Nodes, points, c2, window, normals_in_key):
         for j in range(1, min(window, k - 1) + 1):
             a, b = slice(0, k - j), slice(j, k)
             m = _pair_metric(lo[:, a], hi[:, a], w[a], lo[:, b], hi[:, b], w[b], c2,
-                             *((ax[:, a], th[a], ax[:, b], th[b]) if c2 > 0.0 else ()))
+                             *((cone[:, a], cone[:, b]) if c2 > 0.0 else ()))
             # element e + j, partner e: nearer candidates (already seen) win ties.
             bm, bp = best_m[b], best_p[b]
             upd = m < bm
@@ -403,33 +495,61 @@ def _build_fast(nodes: _Nodes, points, c2, window, normals_in_key):
                     upd |= tie & (fp == ar[a] - j) & even[a]
             np.copyto(fm, m, where=upd)
             np.copyto(fp, ar[b], where=upd)
-        mutual = best_p[best_p] == ar
-        first = np.nonzero(mutual & (ar < best_p))[0]
-        second = best_p[first]
-        if len(first) < MIN_MERGE_FRACTION * k:
-            forced += 1
-            rest = np.nonzero(~mutual)[0]
-            pairs = len(rest) // 2
-            first = np.concatenate([first, rest[0:2 * pairs:2]])
-            second = np.concatenate([second, rest[1:2 * pairs:2]])
-            o = np.argsort(first)
-            first, second = first[o], second[o]
+        del best_m, ar, even
+        first, second, was_forced = _pairs(best_p)
+        forced += was_forced
         lo_new = np.minimum(lo[:, first], lo[:, second])
         hi_new = np.maximum(hi[:, first], hi[:, second])
-        del best_m, best_p, mutual, ar, even
+        del best_p
         new = nodes.merge(node[first], node[second], lo_new, hi_new, w[first], w[second])
         node[first] = new
         lo[:, first] = lo_new
         hi[:, first] = hi_new
         w[first] = nodes.weight[new]
         if c2 > 0.0:
-            ax[:, first] = nodes.axis[new].T
-            th[first] = _metric_theta(nodes, new)
+            cone[:, first] = _cone_terms(nodes, new)
         keep = np.ones(k, bool)
         keep[second] = False
         node, lo, hi, w = node[keep], lo[:, keep], hi[:, keep], w[keep]
         if c2 > 0.0:
-            ax, th = ax[:, keep], th[keep]
+            cone = cone[:, keep]
+    return {"rounds": rounds, "forced_rounds": forced}
+
+
+def _build_fast_compiled(nodes: _Nodes, points, c2, window, normals_in_key, tk):
+    """_build_fast with its loops in numba (treekernels.py): the same Morton order, rounds,
+    pairs, merges and random draws (drawn here, per round, from the same generator), and the
+    cone unions and cone terms from the same NumPy functions -- so the same tree bytes."""
+    n = len(points)
+    order = _morton_order(points, nodes.axis[:n] if normals_in_key else None, tk)
+    node = order
+    lo = np.ascontiguousarray(points[order].T)
+    hi = lo.copy()
+    w = nodes.weight[order]
+    cone = _cone_terms(nodes, order) if c2 > 0.0 else np.zeros((CONE_ROWS, 0))
+    del order
+    best_p = np.empty(n, np.int64)
+    rounds = forced = 0
+    k = n
+    while k > 1:
+        rounds += 1
+        tk.best_partners(lo, hi, w, cone, c2, int(window), k, best_p)
+        first, second, was_forced = _pairs(best_p[:k])
+        forced += was_forced
+        u = nodes.rng.random(len(first))
+        new0 = nodes.next
+        bounded = tk.merge(first, second, u, node, lo, hi, w, new0, nodes.bmin, nodes.bmax,
+                           nodes.intensity, nodes.weight, nodes.rep, nodes.left, nodes.right,
+                           nodes.has_spot, nodes.any_spot, nodes.cos_outer_min,
+                           nodes.spread_lambert, nodes.spread_tan, nodes.spread_norm,
+                           nodes.theta, nodes.axis)
+        nodes.next += len(first)
+        new = np.arange(new0, nodes.next)
+        if len(bounded):
+            nodes.cone_union(new[bounded])
+        if c2 > 0.0:
+            cone[:, first] = _cone_terms(nodes, new)
+        k = tk.compact(second, node, lo, hi, w, cone, k)
     return {"rounds": rounds, "forced_rounds": forced}
 
 
@@ -441,8 +561,7 @@ def _build_greedy(nodes: _Nodes, points, c2):
     lo = np.ascontiguousarray(points.T)
     hi = lo.copy()
     w = nodes.weight[:n].copy()
-    ax = np.ascontiguousarray(nodes.axis[:n].T)
-    th = _metric_theta(nodes, np.arange(n))
+    cone = _cone_terms(nodes, np.arange(n))
     node = np.arange(n)
     live = np.ones(n, bool)
 
@@ -454,8 +573,7 @@ def _build_greedy(nodes: _Nodes, points, c2):
         for s in range(0, len(idx), step):
             r = idx[s:s + step]
             m = _pair_metric(lo[:, r, None], hi[:, r, None], w[r, None], lo[:, None, :],
-                             hi[:, None, :], w[None, :], c2, ax[:, r, None], th[r, None],
-                             ax[:, None, :], th[None, :])
+                             hi[:, None, :], w[None, :], c2, cone[:, r, None], cone[:, None, :])
             m[:, ~live] = np.inf
             m[np.arange(len(r)), r] = np.inf
             bp[s:s + step] = np.argmin(m, axis=1)
@@ -468,8 +586,8 @@ def _build_greedy(nodes: _Nodes, points, c2):
             keep = np.nonzero(live)[0]
             slot = np.full(len(live), -1, np.int64)
             slot[keep] = np.arange(len(keep))
-            lo, hi, ax = lo[:, keep], hi[:, keep], ax[:, keep]
-            w, th, node = w[keep], th[keep], node[keep]
+            lo, hi, cone = lo[:, keep], hi[:, keep], cone[:, keep]
+            w, node = w[keep], node[keep]
             best_m, best_p = best_m[keep], slot[best_p[keep]]
             live = np.ones(len(keep), bool)
             n = len(keep)
@@ -483,12 +601,11 @@ def _build_greedy(nodes: _Nodes, points, c2):
         lo[:, a] = nodes.bmin[new]
         hi[:, a] = nodes.bmax[new]
         w[a] = nodes.weight[new]
-        ax[:, a] = nodes.axis[new]
-        th[a] = _metric_theta(nodes, np.array([new]))[0]
+        cone[:, a] = _cone_terms(nodes, np.array([new]))[:, 0]
         if count == 2:
             break
         row = _pair_metric(lo[:, a, None], hi[:, a, None], w[a], lo, hi, w, c2,
-                           ax[:, a, None], th[a], ax, th)
+                           cone[:, a, None], cone)
         row[~live] = np.inf
         row[a] = np.inf
         stale = live & ((best_p == a) | (best_p == b))
@@ -505,12 +622,28 @@ def _build_greedy(nodes: _Nodes, points, c2):
             best_m[s], best_p[s] = rows(s)
 
 
+def _compiled_builder(n, choice):
+    """The compiled builder's module, or None for the NumPy loops (forced, too few lights for
+    the compiled loops to matter, or numba unavailable: kernels.py says why)."""
+    if choice is None:
+        if n < COMPILED_MIN_LIGHTS:
+            return None
+        choice = _kernels.KERNELS
+    if choice not in ("numba", "numpy"):
+        raise ValueError(f"build_tree: kernels must be 'numba' or 'numpy', not {choice!r}")
+    return _kernels.tree_builder() if choice == "numba" else None
+
+
 def build_tree(lights: LightSet, scene_diagonal: float = 1.0, seed: int = 0, method: str = "fast",
-               window: int = DEFAULT_WINDOW) -> LightTree:
+               window: int = DEFAULT_WINDOW, kernels: str | None = None,
+               out: dict | None = None) -> LightTree:
     """Build the light tree of one LightSet (see the module doc for the metric and methods).
 
     scene_diagonal is the metric's c for oriented lights (ignored for the other kinds); window is
-    the fast builder's neighbourhood on each side of a cluster in Morton order."""
+    the fast builder's neighbourhood on each side of a cluster in Morton order. kernels: "numba"
+    or "numpy" for the fast builder's loops (None: kernels.KERNELS, and NumPy below
+    COMPILED_MIN_LIGHTS lights); both give the same tree bytes. out: arrays for some of
+    OUT_FIELDS (2N - 1 rows, views allowed) the tree's fields are written into (forest.py)."""
     t0 = time.perf_counter()
     n = len(lights)
     if n == 0:
@@ -527,7 +660,7 @@ def build_tree(lights: LightSet, scene_diagonal: float = 1.0, seed: int = 0, met
     if not np.isfinite(points).all() or not np.isfinite(lights.direction).all():
         raise ValueError("build_tree: light positions and directions must be finite")
     axis, theta = _leaf_cones(lights)
-    nodes = _Nodes(lights, points, axis, theta, np.random.default_rng(seed))
+    nodes = _Nodes(lights, points, axis, theta, np.random.default_rng(seed), out)
     nodes.kind = lights.kind
     # The cone term: oriented lights (emitter normals) and omni trees with spots (spot axes).
     spots = lights.kind == "omni" and bool(nodes.has_spot[:n].any())
@@ -535,16 +668,26 @@ def build_tree(lights: LightSet, scene_diagonal: float = 1.0, seed: int = 0, met
     info = {}
     if n > 1:
         if method == "fast":
-            info = _build_fast(nodes, points, c2, int(window), lights.kind == "oriented" or spots)
+            tk = _compiled_builder(n, kernels)
+            key6 = lights.kind == "oriented" or spots
+            if tk is None:
+                info = _build_fast(nodes, points, c2, int(window), key6)
+            else:
+                info = _build_fast_compiled(nodes, points, c2, int(window), key6, tk)
             info["window"] = int(window)
+            info["kernels"] = "numpy" if tk is None else "numba"
         else:
             _build_greedy(nodes, points, c2)
     cone_cos = np.cos(nodes.theta)
     cone_cos[nodes.theta >= np.pi] = -1.0
+    if nodes.out_cone_cos is not None:
+        nodes.out_cone_cos[:] = cone_cos
+        cone_cos = nodes.out_cone_cos
     return LightTree(
         kind=lights.kind, bmin=nodes.bmin, bmax=nodes.bmax, cone_axis=nodes.axis,
         cone_cos=cone_cos, has_spot=nodes.has_spot, cos_outer_min=nodes.cos_outer_min,
         intensity=nodes.intensity, spread_lambert=nodes.spread_lambert,
-        spread_tan=nodes.spread_tan, spread_norm=nodes.spread_norm, rep=nodes.rep, left=nodes.left, right=nodes.right,
+        spread_tan=nodes.spread_tan, spread_norm=nodes.spread_norm, rep=nodes.rep,
+        left=nodes.left, right=nodes.right,
         light=nodes.light, root=2 * n - 2, build_seconds=time.perf_counter() - t0, method=method,
         scene_diagonal=float(scene_diagonal), seed=seed, build_info=info)

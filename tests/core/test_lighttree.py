@@ -379,3 +379,89 @@ def test_cone_union_bounds_both(a, b, ta, tb, flip, same, seed):
     for axis, theta in ((a, ta), (b, tb)):
         d = sphere_cap_samples(axis, theta, rng) @ ax
         assert (d >= math.cos(th) - 1e-9).all()
+
+
+# ------------------------------------------------------------------ compiled builder (numba)
+TREE_FIELDS = ("bmin", "bmax", "cone_axis", "cone_cos", "has_spot", "cos_outer_min", "intensity",
+               "rep", "left", "right", "light", "spread_lambert", "spread_tan", "spread_norm")
+
+
+def _tree_kernels():
+    from lightcuts_engine.core import kernels
+
+    tk = kernels.tree_builder()
+    if tk is None:
+        pytest.skip(f"numba unavailable: {kernels.reason}")
+    return tk
+
+
+def assert_same_tree(a, b):
+    for name in TREE_FIELDS:
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), name
+    assert a.build_info["rounds"] == b.build_info["rounds"]
+
+
+@pytest.mark.parametrize("case", ["omni", "spot", "oriented", "directional", "coincident",
+                                  "zero", "chain"])
+def test_compiled_builder_gives_the_numpy_tree_bytes(case):
+    """Same Morton order, pairs, ties, merges, draws and cone terms: the same bytes. Covers the
+    cone term (spot, oriented), exact ties (coincident, zero intensity: the parity rule) and
+    the forced merges (chain)."""
+    _tree_kernels()
+    n = 3000
+    if case == "chain":
+        x = 1.01 ** np.arange(n)
+        lights = LightSet("omni", np.stack([x, 0 * x, 0 * x], axis=1), np.zeros((n, 3)),
+                          np.ones((n, 3)), np.full(n, NO_CONE), np.zeros(n), np.arange(n))
+    elif case in ("coincident", "zero"):
+        lights = make_lights("spot", n, 5)
+        if case == "coincident":
+            lights.position[: n // 2] = [0.5, -1.0, 2.0]
+        else:
+            lights.intensity[::3] = 0.0
+    else:
+        lights = make_lights(case, n, 8, clustered=True)
+    a = build_tree(lights, scene_diagonal=5.0, seed=4, kernels="numba")
+    b = build_tree(lights, scene_diagonal=5.0, seed=4, kernels="numpy")
+    assert (a.build_info["kernels"], b.build_info["kernels"]) == ("numba", "numpy")
+    assert_same_tree(a, b)
+    if case == "chain":
+        assert a.build_info["forced_rounds"] > 0
+
+
+def test_compiled_builder_is_valid_and_deterministic():
+    """Checked on its own too (not only through equality): structure, conservative boxes and
+    cones, representatives; same seed -> same bytes, another seed -> another representative."""
+    _tree_kernels()
+    lights = make_lights("spot", 500, 12, clustered=True)
+    tree = build_tree(lights, scene_diagonal=5.0, seed=2, kernels="numba")
+    check_bounds(tree, lights, check_structure(tree, 500))
+    assert_same_tree(tree, build_tree(lights, scene_diagonal=5.0, seed=2, kernels="numba"))
+    other = build_tree(lights, scene_diagonal=5.0, seed=3, kernels="numba")
+    assert np.array_equal(other.left, tree.left) and not np.array_equal(other.rep, tree.rep)
+
+
+def test_radix_argsort_is_the_stable_argsort():
+    tk = _tree_kernels()
+    r = np.random.default_rng(3)
+    for code in (r.integers(0, 2**63, 5000, dtype=np.uint64),
+                 r.integers(0, 40, 5000).astype(np.uint64) << np.uint64(50),  # duplicates
+                 np.zeros(7, np.uint64), np.zeros(0, np.uint64)):
+        assert np.array_equal(tk.argsort_codes(code), np.argsort(code, kind="stable"))
+
+
+def test_kernel_choice(monkeypatch):
+    from lightcuts_engine.core import kernels, lighttree
+
+    lights = make_lights("omni", 300, 1)
+    with pytest.raises(ValueError, match="kernels must be"):
+        build_tree(lights, kernels="cuda")
+    # below COMPILED_MIN_LIGHTS and under LIGHTCUTS_KERNELS=numpy (kernels.KERNELS): NumPy
+    assert build_tree(lights).build_info["kernels"] == "numpy"
+    monkeypatch.setattr(lighttree, "COMPILED_MIN_LIGHTS", 100)
+    monkeypatch.setattr(kernels, "KERNELS", "numpy")
+    assert build_tree(lights).build_info["kernels"] == "numpy"
+    if kernels.tree_builder() is not None:
+        monkeypatch.setattr(kernels, "KERNELS", "numba")
+        assert build_tree(lights).build_info["kernels"] == "numba"

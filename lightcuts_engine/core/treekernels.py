@@ -1,0 +1,207 @@
+"""Compiled (numba) loops of the fast light-tree builder (lighttree._build_fast_compiled).
+
+Why: the NumPy builder spends its time on temporaries of the window search (8 offsets x every
+cluster x every round) and on the 6-D Morton key's 60 passes; at 1M lights with spots that was
+~4.4 s. These loops do the same arithmetic per element in registers.
+
+Same tree bytes as the NumPy builder, by construction: the pair metric here is
+lighttree._pair_metric operation for operation (+, -, *, sqrt, min, max only: IEEE-exact on
+every machine, no FMA contraction without fastmath), the tie rules and the order of updates are
+the NumPy loop's, and everything that takes a transcendental function (the cone unions, the cone
+terms' cos/sin) or a random draw stays in NumPy, called by the caller between these kernels.
+
+Arrays are passed whole; per-pair work is inlined in the loops (a numba helper taking arrays pays
+~110 ns of reference counting per call, GUIDE section 7).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_JIT = dict(nogil=True, cache=True, error_model="numpy")
+
+
+@njit(**_JIT)
+def _mx(a, b):  # np.maximum's choice (a on ties and NaN)
+    return a if (a >= b or a != a) else b
+
+
+@njit(**_JIT)
+def _mn(a, b):  # np.minimum's choice
+    return a if (a <= b or a != a) else b
+
+
+@njit(**_JIT)
+def morton(src, lo, scale, bits):
+    """(N,) uint64 Morton codes of the (N, D) points: lighttree._quantise's grid coordinates
+    ((p - lo) * scale, clipped, truncated), bit b of coordinate d at position D * b + d."""
+    n, dims = src.shape
+    top = float(2 ** bits - 1)
+    code = np.zeros(n, np.uint64)
+    for i in range(n):
+        c = np.uint64(0)
+        for d in range(dims):
+            v = (src[i, d] - lo[d]) * scale
+            v = _mn(_mx(v, 0.0), top)
+            q = np.uint64(v)
+            for b in range(bits):
+                c |= ((q >> np.uint64(b)) & np.uint64(1)) << np.uint64(dims * b + d)
+        code[i] = c
+    return code
+
+
+@njit(**_JIT)
+def argsort_codes(code):
+    """np.argsort(code, kind="stable") for uint64 codes: an LSD radix sort, 16 bits a pass
+    (a stable sort has one answer, so this is that permutation)."""
+    n = len(code)
+    idx = np.arange(n)
+    key = code.copy()
+    idx2 = np.empty(n, np.int64)
+    key2 = np.empty(n, np.uint64)
+    mask = np.uint64(0xFFFF)
+    for p in range(4):
+        shift = np.uint64(16 * p)
+        count = np.zeros(65537, np.int64)
+        for i in range(n):
+            count[np.int64((key[i] >> shift) & mask) + 1] += 1
+        if count.max() == n:  # every code has the same digit: this pass changes nothing
+            continue
+        for d in range(65536):
+            count[d + 1] += count[d]
+        for i in range(n):
+            d = np.int64((key[i] >> shift) & mask)
+            j = count[d]
+            count[d] = j + 1
+            idx2[j] = idx[i]
+            key2[j] = key[i]
+        idx, idx2 = idx2, idx
+        key, key2 = key2, key
+    return idx
+
+
+@njit(**_JIT)
+def best_partners(lo, hi, w, cone, c2, window, k, best_p):
+    """best_p[:k]: each live cluster's cheapest partner among its `window` neighbours on each
+    side, with lighttree._build_fast's tie rules and update order (offset by offset; per offset
+    first every element as the upper of its pair, then as the lower)."""
+    best_m = np.full(k, np.inf)
+    best_p[:k] = -1
+    buf = np.empty(k)
+    for j in range(1, min(window, k - 1) + 1):
+        for e in range(k - j):
+            f = e + j
+            s = 0.0
+            for d in range(3):
+                x = _mx(hi[d, e], hi[d, f]) - _mn(lo[d, e], lo[d, f])
+                x = x * x
+                s = x if d == 0 else s + x
+            if c2 > 0.0:
+                free_a = cone[6, e] > 0.5
+                free_b = cone[6, f] > 0.5
+                if free_a and free_b:
+                    t = 0.0
+                elif free_a or free_b:
+                    t = 2.0
+                else:  # lighttree._merged_cos
+                    dot = cone[0, e] * cone[0, f] + cone[1, e] * cone[1, f]
+                    dot = dot + cone[2, e] * cone[2, f]
+                    dot = _mn(_mx(dot, -1.0), 1.0)
+                    cd = np.sqrt((1.0 + dot) * 0.5)
+                    sd = np.sqrt((1.0 - dot) * 0.5)
+                    ch = cone[3, e] * cone[3, f] - cone[4, e] * cone[4, f]
+                    sh = cone[4, e] * cone[3, f] + cone[3, e] * cone[4, f]
+                    ct = ch * cd - sh * sd
+                    st = sh * cd + ch * sd
+                    if st < 0.0:
+                        ct = -1.0
+                    t = 1.0 - _mn(ct, _mn(cone[5, e], cone[5, f]))
+                s = s + c2 * t * t
+            m = (w[e] + w[f]) * s
+            buf[e] = m
+            if m < best_m[f]:  # element e + j, partner e: nearer candidates win ties
+                best_m[f] = m
+                best_p[f] = e
+        odd = j % 2 == 1
+        for e in range(k - j):
+            m = buf[e]
+            fm = best_m[e]
+            upd = m < fm
+            if odd and not upd and m == fm and best_p[e] == e - j and e % 2 == 0:
+                upd = True
+            if upd:
+                best_m[e] = m
+                best_p[e] = e + j
+
+
+@njit(**_JIT)
+def merge(first, second, u, node, lo, hi, w, new0, bmin, bmax, intensity, weight, rep, left,
+          right, has_spot, any_spot, cos_outer_min, spread_lambert, spread_tan, spread_norm,
+          theta, axis):
+    """Nodes new0 + q merging clusters first[q] and second[q] (lighttree._Nodes.merge, field by
+    field, with the representative drawn from u[q]); the cluster arrays at first[q] become the
+    merged cluster. Returns the q whose children both have a bounded cone: their cone union is
+    the caller's (NumPy, as the NumPy builder's)."""
+    nm = len(first)
+    bounded = np.empty(nm, np.int64)
+    nb = 0
+    for q in range(nm):
+        a = first[q]
+        b = second[q]
+        nl = node[a]
+        nr = node[b]
+        nw = new0 + q
+        left[nw] = nl
+        right[nw] = nr
+        for d in range(3):
+            lo_d = _mn(lo[d, a], lo[d, b])
+            hi_d = _mx(hi[d, a], hi[d, b])
+            bmin[nw, d] = lo_d
+            bmax[nw, d] = hi_d
+            lo[d, a] = lo_d
+            hi[d, a] = hi_d
+            intensity[nw, d] = intensity[nl, d] + intensity[nr, d]
+        spread_lambert[nw] = spread_lambert[nl] or spread_lambert[nr]
+        spread_tan[nw] = _mx(spread_tan[nl], spread_tan[nr])
+        spread_norm[nw] = _mx(spread_norm[nl], spread_norm[nr])
+        wl = w[a]
+        tot = wl + w[b]
+        weight[nw] = tot
+        w[a] = tot
+        pick_left = (u[q] * tot < wl) if tot > 0.0 else True
+        rep[nw] = rep[nl] if pick_left else rep[nr]
+        has_spot[nw] = has_spot[nl] and has_spot[nr]
+        any_spot[nw] = any_spot[nl] or any_spot[nr]
+        cos_outer_min[nw] = _mn(cos_outer_min[nl], cos_outer_min[nr])
+        theta[nw] = np.pi
+        for d in range(3):
+            axis[nw, d] = axis[nl, d]
+        if theta[nl] < np.pi and theta[nr] < np.pi:
+            bounded[nb] = q
+            nb += 1
+        node[a] = nw
+    return bounded[:nb]
+
+
+@njit(**_JIT)
+def compact(second, node, lo, hi, w, cone, k):
+    """Drop the clusters at positions `second` (merged into their partner), keeping the order;
+    returns the new number of live clusters."""
+    gone = np.zeros(k, np.bool_)
+    for q in range(len(second)):
+        gone[second[q]] = True
+    rows = cone.shape[0] if cone.shape[1] else 0
+    out = 0
+    for i in range(k):
+        if gone[i]:
+            continue
+        if out != i:
+            node[out] = node[i]
+            w[out] = w[i]
+            for d in range(3):
+                lo[d, out] = lo[d, i]
+                hi[d, out] = hi[d, i]
+            for r in range(rows):
+                cone[r, out] = cone[r, i]
+        out += 1
+    return out
