@@ -1,12 +1,16 @@
-"""Light-tree build benchmark: fast-builder time against N, and fast/greedy metric cost.
+"""Light-tree build benchmark: fast-builder time against N, compiled (numba) vs NumPy loops, and
+the fast/greedy metric cost.
 
-    python benchmarks/tree_build.py                       # omni, N = 1k 10k 100k 1M
-    python benchmarks/tree_build.py --sizes 1000 100000 --kinds omni oriented
+    python -m benchmarks.tree_build                          # point, mixed; N = 10k 100k 1M
+    python -m benchmarks.tree_build --sizes 1000 100000 --kinds point oriented --paths numba
 
-Random lights, uniform in the unit cube, random RGB intensity (oriented: random normals,
-scene diagonal sqrt(3)). Prints one line per (kind, N) with the best of --repeat builds and the
-growth ratio t(N) / t(previous N) next to the N log N ratio, then the fast/greedy cost ratio for
-the sizes in --greedy-sizes, and writes everything to benchmarks/results/tree_build.json.
+Random lights, uniform in the unit cube, random RGB intensity. Kinds: `point` (omni, no spot),
+`mixed` (omni, every second light a spot: random axis, 35 deg cone -- the cone term and the 6-D
+Morton key), `oriented` (random normals). Scene diagonal sqrt(3). Prints one line per (kind, N,
+path) with the best of --repeat builds (wall and CPU seconds: the machine is shared, CPU time is
+the steadier figure), the NumPy / numba ratio of the same run, whether both paths built the same
+tree bytes, and the fast/greedy cost ratio for --greedy-sizes; writes
+benchmarks/results/tree_build.json.
 """
 from __future__ import annotations
 
@@ -16,74 +20,104 @@ import math
 import os
 import platform
 import sys
-import tracemalloc
+import time
 
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
+from lightcuts_engine.core import kernels  # noqa: E402
 from lightcuts_engine.core.lightset import NO_CONE, LightSet  # noqa: E402
 from lightcuts_engine.core.lighttree import DEFAULT_WINDOW, build_tree, tree_stats  # noqa: E402
+
+FIELDS = ("bmin", "bmax", "cone_axis", "cone_cos", "has_spot", "cos_outer_min", "intensity",
+          "rep", "left", "right", "light", "spread_lambert", "spread_tan", "spread_norm")
 
 
 def random_lights(kind: str, n: int, seed: int = 0) -> LightSet:
     r = np.random.default_rng(seed)
     pos = r.random((n, 3))
     inten = r.random((n, 3))
-    if kind == "oriented":
+    cos_outer = np.full(n, NO_CONE)
+    d = np.zeros((n, 3))
+    if kind in ("oriented", "mixed"):
         d = r.normal(size=(n, 3))
         d /= np.linalg.norm(d, axis=1, keepdims=True)
-    else:
-        d = np.zeros((n, 3))
-    return LightSet(kind, pos, d, inten, np.full(n, NO_CONE), np.zeros(n), np.arange(n))
+    if kind == "mixed":
+        cos_outer[1::2] = np.cos(np.radians(35.0))
+        d[0::2] = 0.0
+    set_kind = "oriented" if kind == "oriented" else "omni"
+    return LightSet(set_kind, pos, d, inten, cos_outer, np.where(cos_outer > NO_CONE, 0.05, 0.0),
+                    np.arange(n))
+
+
+def timed(lights, diag, window, path, repeat):
+    walls, cpus, tree = [], [], None
+    for _ in range(repeat):
+        del tree
+        c0 = time.process_time()
+        tree = build_tree(lights, scene_diagonal=diag, window=window, kernels=path)
+        cpus.append(time.process_time() - c0)
+        walls.append(tree.build_seconds)
+    return tree, walls, cpus
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--sizes", type=int, nargs="+", default=[1_000, 10_000, 100_000, 1_000_000])
-    ap.add_argument("--kinds", nargs="+", default=["omni"], choices=["omni", "oriented"])
-    ap.add_argument("--greedy-sizes", type=int, nargs="*", default=[1_000, 10_000])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
+    ap.add_argument("--kinds", nargs="+", default=["point", "mixed"],
+                    choices=["point", "mixed", "oriented"])
+    ap.add_argument("--paths", nargs="+", default=["numba", "numpy"], choices=["numba", "numpy"])
+    ap.add_argument("--greedy-sizes", type=int, nargs="*", default=[1_000])
     ap.add_argument("--window", type=int, default=DEFAULT_WINDOW)
     ap.add_argument("--repeat", type=int, default=2, help="builds per size (best is kept)")
     ap.add_argument("--out", default=os.path.join(HERE, "results", "tree_build.json"))
     args = ap.parse_args(argv)
     diag = math.sqrt(3.0)
+    paths = list(args.paths)
+    if "numba" in paths:
+        t0 = time.perf_counter()
+        if kernels.tree_builder() is None:
+            print(f"numba unavailable ({kernels.reason}): NumPy only")
+            paths.remove("numba")
+        else:  # import numba, load (or compile) the kernels: not part of any build below
+            build_tree(random_lights("mixed", 5000), kernels="numba")
+            print(f"numba import + kernel load/compile: {time.perf_counter() - t0:.2f} s")
     result = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                          "numpy": np.__version__},
+                          "numpy": np.__version__, "load": os.getloadavg()},
               "window": args.window, "fast": [], "greedy": []}
-
     for kind in args.kinds:
-        prev = None
         for n in sorted(args.sizes):
             lights = random_lights(kind, n)
-            times = []
-            for _ in range(args.repeat):
-                tree = build_tree(lights, scene_diagonal=diag, window=args.window)
-                times.append(tree.build_seconds)
-            best = min(times)
-            stats = tree_stats(tree)
-            row = {"kind": kind, "n": n, "seconds": best, "all_seconds": times,
-                   "rounds": tree.build_info.get("rounds", 0),
-                   "forced_rounds": tree.build_info.get("forced_rounds", 0),
-                   "depth_max": stats["depth_max"], "depth_mean": stats["depth_mean"],
-                   "cost": stats["cost"]}
-            growth = ""
-            if prev is not None:
-                row["growth"] = best / prev[1]
-                row["nlogn_growth"] = (n * math.log(n)) / (prev[0] * math.log(prev[0]))
-                growth = f"  growth x{row['growth']:.1f} (N log N: x{row['nlogn_growth']:.1f})"
-            if n == max(args.sizes):  # peak traced memory of one extra build, largest N only
-                tracemalloc.start()
-                build_tree(lights, scene_diagonal=diag, window=args.window)
-                row["peak_traced_mb"] = tracemalloc.get_traced_memory()[1] / 2 ** 20
-                tracemalloc.stop()
-                growth += f"  peak {row['peak_traced_mb']:.0f} MB"
-            print(f"fast   {kind:8s} N={n:>9,d}  {best:8.3f} s  rounds {row['rounds']:3d}  "
-                  f"depth {row['depth_max']:3d}/{row['depth_mean']:.1f}{growth}", flush=True)
-            result["fast"].append(row)
-            prev = (n, best)
-
+            trees = {}
+            for path in paths:
+                tree, walls, cpus = timed(lights, diag, args.window, path, args.repeat)
+                stats = tree_stats(tree)
+                row = {"kind": kind, "n": n, "path": path, "seconds": min(walls),
+                       "cpu_seconds": min(cpus), "all_seconds": walls, "all_cpu_seconds": cpus,
+                       "rounds": tree.build_info.get("rounds", 0),
+                       "forced_rounds": tree.build_info.get("forced_rounds", 0),
+                       "depth_max": stats["depth_max"], "depth_mean": stats["depth_mean"],
+                       "cost": stats["cost"]}
+                trees[path] = tree
+                extra = ""
+                if path == "numpy" and "numba" in trees:
+                    a, b = trees["numba"], tree
+                    fast = next(r for r in result["fast"] if r["kind"] == kind and r["n"] == n
+                                and r["path"] == "numba")
+                    row["numpy_over_numba"] = row["seconds"] / fast["seconds"]
+                    row["numpy_over_numba_cpu"] = row["cpu_seconds"] / fast["cpu_seconds"]
+                    row["same_tree"] = all(getattr(a, f).tobytes() == getattr(b, f).tobytes()
+                                           for f in FIELDS)
+                    extra = (f"  numpy/numba x{row['numpy_over_numba']:.1f} wall, "
+                             f"x{row['numpy_over_numba_cpu']:.1f} cpu, "
+                             f"same tree: {row['same_tree']}")
+                print(f"fast  {kind:8s} N={n:>9,d} {path:5s} {row['seconds']:7.3f} s "
+                      f"(cpu {row['cpu_seconds']:6.3f} s)  rounds {row['rounds']:3d}  "
+                      f"depth {row['depth_max']:3d}/{row['depth_mean']:.1f}{extra}", flush=True)
+                result["fast"].append(row)
+            del trees
         for n in args.greedy_sizes:
             lights = random_lights(kind, n)
             fast = build_tree(lights, scene_diagonal=diag, window=args.window)
@@ -94,7 +128,7 @@ def main(argv=None):
             print(f"greedy {kind:8s} N={n:>9,d}  {greedy.build_seconds:8.3f} s  "
                   f"cost fast/greedy = {row['cost_ratio']:.4f}", flush=True)
             result["greedy"].append(row)
-
+    result["machine"]["load_after"] = os.getloadavg()
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as f:
         json.dump(result, f, indent=1)

@@ -23,10 +23,15 @@ from .scene import SUN, Scene
 
 # Bytes per item (measured, rounded up; see the module docstring).
 PASS_BYTES_PER_PIXEL = 4 * 22  # nine float32 passes, 22 channels
-LIGHT_BYTES = 700  # a converted light: light set + its share of the tree and the build
-# The compiled kernels' packed copy of the forest (cutkernels.pack_forest): 26 float64/int64
-# fields per node, two nodes per light, plus 11 per light: 504 B, rounded up.
-KERNEL_LIGHT_BYTES = 520
+# A converted light: its light set (96 B) + its two nodes in the forest's packed tables
+# (forest.py: 2 x 208 B, + the tree's leaf index and flags: 439 B measured) + the build's
+# temporaries at their peak (the NumPy builder's window search: 846 B in all, measured
+# with tracemalloc; the compiled builder needs less). tests/core/test_budget.py measures it.
+LIGHT_BYTES = 900
+# What the compiled kernels pack on top of the forest (cutkernels.pack_forest): the node tables
+# are the forest's own (forest.py builds them in the kernels' layout), so only the per-light
+# table, 10 float64 + the set index: 88 B, rounded up.
+KERNEL_LIGHT_BYTES = 100
 VPL_BYTES = 1500  # a VPL: particle batches, the VPL light set and tree
 TRIANGLE_BYTES = 200  # Embree's BVH and its float32 copies
 WORLD_PIXEL_BYTES = 64  # importance sampling an environment image

@@ -260,21 +260,16 @@ def _quantise(p, bits):
     return np.clip((p - lo) * scale, 0, 2 ** bits - 1).astype(np.uint64)
 
 
-def _morton_order(points, normals=None, tk=None):
+def _morton_order(points, normals=None):
     """Light order along a Morton curve: 3-D on points (21 bits a coordinate), or 6-D on points
     and normals (10 bits each; positions scaled to a unit extent and normals left in [-1, 1], as
     the metric weighs a cone by the scene diagonal). Stable: coincident lights keep index order.
-    tk (treekernels) computes the same codes in one compiled loop."""
+    treekernels.morton_key computes the same codes in one compiled loop."""
     if normals is None:
         src, bits = points, 21
     else:
         ext = float((points.max(axis=0) - points.min(axis=0)).max())
         src, bits = np.concatenate([points / (ext if ext > 0 else 1.0), normals], axis=1), 10
-    if tk is not None:
-        lo = src.min(axis=0)
-        ext = float((src.max(axis=0) - lo).max())
-        scale = (2 ** bits - 1) / ext if ext > 0.0 else 0.0
-        return tk.argsort_codes(tk.morton(np.ascontiguousarray(src), lo, scale, bits))
     q = _quantise(src, bits)
     if normals is None:
         code = (_spread3(q[:, 0]) | (_spread3(q[:, 1]) << np.uint64(1))
@@ -521,13 +516,12 @@ def _build_fast_compiled(nodes: _Nodes, points, c2, window, normals_in_key, tk):
     pairs, merges and random draws (drawn here, per round, from the same generator), and the
     cone unions and cone terms from the same NumPy functions -- so the same tree bytes."""
     n = len(points)
-    order = _morton_order(points, nodes.axis[:n] if normals_in_key else None, tk)
-    node = order
-    lo = np.ascontiguousarray(points[order].T)
-    hi = lo.copy()
-    w = nodes.weight[order]
-    cone = _cone_terms(nodes, order) if c2 > 0.0 else np.zeros((CONE_ROWS, 0))
-    del order
+    normals = nodes.axis[:n] if normals_in_key else np.zeros((0, 3))
+    node = tk.argsort_codes(tk.morton_key(points, normals, 10 if normals_in_key else 21))
+    lo, hi, w = np.empty((3, n)), np.empty((3, n)), np.empty(n)
+    cone = np.empty((CONE_ROWS, n if c2 > 0.0 else 0))
+    tk.leaf_clusters(node, points, nodes.weight, nodes.axis, nodes.theta, nodes.any_spot,
+                     nodes.kind == "omni", _HALF_PI_COS, lo, hi, w, cone)
     best_p = np.empty(n, np.int64)
     rounds = forced = 0
     k = n

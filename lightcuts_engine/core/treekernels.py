@@ -32,22 +32,75 @@ def _mn(a, b):  # np.minimum's choice
 
 
 @njit(**_JIT)
-def morton(src, lo, scale, bits):
-    """(N,) uint64 Morton codes of the (N, D) points: lighttree._quantise's grid coordinates
-    ((p - lo) * scale, clipped, truncated), bit b of coordinate d at position D * b + d."""
-    n, dims = src.shape
+def morton_key(points, normals, bits):
+    """lighttree._morton_order's codes without its temporaries: the points (N, 3), or the 6-D
+    key of points / their largest extent and the normals (N, 3; empty: 3-D). Same operations:
+    the same grid coordinates and codes."""
+    n = points.shape[0]
+    six = normals.shape[0] > 0
+    dims = 6 if six else 3
+    div = 1.0
+    if six:  # ext = max over axes of (max - min) of the points
+        ext = 0.0
+        for d in range(3):
+            a = points[0, d]
+            b = points[0, d]
+            for i in range(1, n):
+                a = _mn(a, points[i, d])
+                b = _mx(b, points[i, d])
+            ext = _mx(ext, b - a) if d else b - a
+        div = ext if ext > 0 else 1.0
+    lo = np.empty(dims)
+    hi = np.empty(dims)
+    for d in range(dims):
+        for i in range(n):
+            v = points[i, d] / div if d < 3 and six else (
+                points[i, d] if d < 3 else normals[i, d - 3])
+            if i == 0:
+                lo[d] = v
+                hi[d] = v
+            else:
+                lo[d] = _mn(lo[d], v)
+                hi[d] = _mx(hi[d], v)
+    span = hi[0] - lo[0]
+    for d in range(1, dims):
+        span = _mx(span, hi[d] - lo[d])
+    scale = (2 ** bits - 1) / span if span > 0.0 else 0.0
     top = float(2 ** bits - 1)
     code = np.zeros(n, np.uint64)
     for i in range(n):
         c = np.uint64(0)
         for d in range(dims):
-            v = (src[i, d] - lo[d]) * scale
-            v = _mn(_mx(v, 0.0), top)
+            v = points[i, d] / div if d < 3 and six else (
+                points[i, d] if d < 3 else normals[i, d - 3])
+            v = _mn(_mx((v - lo[d]) * scale, 0.0), top)
             q = np.uint64(v)
             for b in range(bits):
                 c |= ((q >> np.uint64(b)) & np.uint64(1)) << np.uint64(dims * b + d)
         code[i] = c
     return code
+
+
+@njit(**_JIT)
+def leaf_clusters(order, points, weight, axis, theta, any_spot, omni, half_pi_cos, lo, hi, w,
+                  cone):
+    """The first round's cluster arrays, leaves in Morton order: lighttree._build_fast's
+    gathers and _cone_terms of leaves (whose half-angle is 0 or pi, _leaf_cones) in one pass."""
+    with_cone = cone.shape[1] > 0
+    for i in range(len(order)):
+        k = order[i]
+        for d in range(3):
+            lo[d, i] = points[k, d]
+            hi[d, i] = points[k, d]
+        w[i] = weight[k]
+        if with_cone:
+            for d in range(3):
+                cone[d, i] = axis[k, d]
+            if theta[k] >= np.pi:
+                cone[3, i], cone[4, i], cone[5, i] = half_pi_cos, 1.0, -1.0
+            else:
+                cone[3, i], cone[4, i], cone[5, i] = 1.0, 0.0, 1.0
+            cone[6, i] = 1.0 if (omni and not any_spot[k]) else 0.0
 
 
 @njit(**_JIT)

@@ -10,6 +10,8 @@ from lightcuts_engine.core import budget, conversion
 from lightcuts_engine.core import render as render_mod
 from lightcuts_engine.core.render import RANGES, RenderSettings, render, render_warnings
 
+from lightcuts_engine.core.scene import SPOT
+
 from .builders import mesh_scene, point, quad
 from .test_conversion import with_area
 
@@ -86,8 +88,9 @@ def test_an_area_lights_own_samples_are_capped_with_a_warning(monkeypatch):
     est = budget.estimate(s, RenderSettings(indirect=False))
     assert est.parts["area light 'Panel' Samples=2147483647"] == \
         conversion.MAX_AREA_SAMPLES * budget.LIGHT_BYTES
+    mib = conversion.MAX_AREA_SAMPLES * budget.LIGHT_BYTES / 2**20
     _refused_before_allocating(monkeypatch, s, RenderSettings(indirect=False),
-                               "area light 'Panel' Samples=2147483647 needs ~700.0 MiB",
+                               f"area light 'Panel' Samples=2147483647 needs ~{mib:.1f} MiB",
                                available=512 << 20)
 
 
@@ -114,9 +117,35 @@ def test_render_reports_its_estimate_and_fits():
     assert budget.available_memory() is None or budget.available_memory() > 0
 
 
+def test_light_bytes_cover_the_light_set_and_the_forest_build(monkeypatch):
+    """LIGHT_BYTES against what conversion and build_forest really allocate (tracemalloc; the
+    NumPy builder, whose window temporaries are the larger and all traced): at least the peak,
+    at most 1.5x it."""
+    from lightcuts_engine.core import kernels
+    from lightcuts_engine.core.forest import build_forest
+
+    monkeypatch.setattr(kernels, "KERNELS", "numpy")
+    rng = np.random.default_rng(1)
+    n = 20000
+    s = mesh_scene([quad((0, 0, 0), 6.0)],
+                   [point(tuple(p), 1.0) for p in rng.uniform(-2, 2, (n, 3)) + [0, 0, 3]],
+                   resolution=(8, 8))
+    s.light_type[::2] = SPOT  # spots: the cone term and the 6-D Morton key
+    tracemalloc.start()
+    try:
+        sets = conversion.direct_light_sets(s, RenderSettings(indirect=False))
+        forest = build_forest(sets, 10.0, 0)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert len(forest) == 2 * n - 1
+    per_light = peak / n
+    assert per_light <= budget.LIGHT_BYTES <= 1.5 * per_light, per_light
+
+
 def test_the_compiled_kernels_forest_copy_is_counted(monkeypatch):
-    """With the compiled kernels, the forest is packed once more (cutkernels.pack_forest): the
-    estimate counts at least what that copy really holds."""
+    """With the compiled kernels, the forest is packed (cutkernels.pack_forest): the node tables
+    are the forest's own, and the estimate counts at least what the pack adds to them."""
     from lightcuts_engine.core import kernels
     from lightcuts_engine.core.forest import build_forest
 
@@ -132,7 +161,9 @@ def test_the_compiled_kernels_forest_copy_is_counted(monkeypatch):
     sets = conversion.direct_light_sets(s, settings)
     lo, hi = s.bounds
     forest = build_forest(sets, float(np.linalg.norm(hi - lo)), 0)
-    packed = sum(a.nbytes for a in mod.pack_forest(forest))
+    pack = mod.pack_forest(forest)
+    assert pack[0] is forest.node_f and pack[1] is forest.node_i  # no copy of the nodes
+    packed = sum(a.nbytes for a in pack[2:])
     assert packed <= part <= 1.5 * packed, (packed, part)
     monkeypatch.setattr(kernels, "KERNELS", "numpy")
     assert "compiled kernels' forest copy" not in budget.estimate(s, settings).parts
