@@ -13,6 +13,15 @@ per-pixel and per-light memory), so
                      + Blender's own float32 render result (22 channels) per pixel
 
 and the table shows it against the measurement. Writes benchmarks/results/memory.json.
+
+    python -m benchmarks.memory --lights 1000000          # many lights, core only
+
+renders benchmarks/scenes.py's bunny scene (111k triangles) with that many point + spot lights
+at 640x480 (--resolution), default settings (100k VPLs), through core.render.render() in a child
+process (one per kernel path, --paths), and reports the child's peak RSS (ru_maxrss, with the
+stage it was reached in) next to budget.estimate() and the scene's own baseline (RSS after
+building the scene, before the render). Writes benchmarks/results/memory_lights.json. Target:
+<= 2 GB at 1M lights, 640x480.
 """
 from __future__ import annotations
 
@@ -57,10 +66,89 @@ def run(size: str, tmp: str) -> dict:
                 parts=est.parts, lights=report.get("stats", report).get("lights"))
 
 
+def _rss():
+    """(current, peak) RSS of this process in bytes (Linux /proc)."""
+    vals = {}
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(("VmRSS:", "VmHWM:")):
+                vals[line[:5]] = int(line.split()[1]) * 1024
+    return vals.get("VmRSS", 0), vals.get("VmHWM", 0)
+
+
+def child(n_lights: int, resolution: str) -> dict:
+    """Runs in the child: build the scene, render it, report RSS per stage (JSON on stdout)."""
+    import time
+
+    from benchmarks.scenes import bunny_scene
+    from lightcuts_engine.core import kernels
+    from lightcuts_engine.core import render as render_mod
+
+    w, h = (int(v) for v in resolution.split("x"))
+    scene = bunny_scene(n_lights, (w, h), kinds=("point", "spot"))
+    base = _rss()[0]
+    stages = [("scene", *_rss())]
+    settings = RenderSettings()
+    orig = render_mod.build_forest
+
+    def build_forest(*a, **k):  # RSS before and after the light trees
+        stages.append(("light sets", *_rss()))
+        forest = orig(*a, **k)
+        stages.append(("forest", *_rss()))
+        return forest
+
+    def on_tile(done, total, *a):
+        if done in (1, total // 2, total):
+            stages.append((f"tile {done}/{total}", *_rss()))
+
+    render_mod.build_forest = build_forest
+    t0 = time.perf_counter()
+    out = render_mod.render(scene, settings, on_tile=on_tile)
+    stages.append(("done", *_rss()))
+    est = budget.estimate(scene, settings)
+    return dict(lights=n_lights, resolution=resolution, kernels=out.stats.get("kernels"),
+                wanted=kernels.KERNELS, seconds=time.perf_counter() - t0,
+                stage_seconds=out.stats["seconds"], baseline=base, stages=stages,
+                peak=_rss()[1], estimate=est.total, parts=est.parts)
+
+
+def many_lights(args):
+    rows = []
+    for path in args.paths:
+        env = dict(os.environ, LIGHTCUTS_KERNELS=path)
+        cmd = [sys.executable, "-m", "benchmarks.memory", "--child", str(args.lights),
+               "--resolution", args.resolution]
+        proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
+        if proc.returncode != 0:
+            raise SystemExit(f"{' '.join(cmd)} failed:\n{proc.stderr[-2000:]}")
+        r = json.loads(proc.stdout.strip().splitlines()[-1])
+        rows.append(r)
+        at = max(r["stages"], key=lambda st: st[2])
+        print(f"{r['lights']:,} lights, {r['resolution']}, kernels {r['kernels']}: peak RSS "
+              f"{r['peak'] / 2**30:.2f} GiB ({r['peak'] / 1e9:.2f} GB; reached by '{at[0]}'), "
+              f"scene alone {r['baseline'] / 2**30:.2f} GiB, estimate {r['estimate'] / 2**30:.2f}"
+              f" GiB on top, render {r['seconds']:.0f} s", flush=True)
+        for name, cur, peak in r["stages"]:
+            print(f"    {name:12s} RSS {cur / 2**20:7.0f} MiB   peak so far {peak / 2**20:7.0f} MiB")
+    os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
+    with open(os.path.join(HERE, "results", "memory_lights.json"), "w") as f:
+        json.dump(rows, f, indent=1)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--sizes", nargs="+", default=["16x12", "320x240", "640x480"])
+    ap.add_argument("--lights", type=int, default=0, help="many-light mode (see the doc)")
+    ap.add_argument("--resolution", default="640x480", help="many-light mode's resolution")
+    ap.add_argument("--paths", nargs="+", default=["numba", "numpy"], choices=["numba", "numpy"])
+    ap.add_argument("--child", type=int, default=0, help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.child:
+        print(json.dumps(child(args.child, args.resolution)))
+        return
+    if args.lights:
+        many_lights(args)
+        return
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for size in args.sizes:

@@ -11,7 +11,11 @@ import numpy as np
 
 from lightcuts_engine.core.scene import POINT, SPOT, SUN, Scene
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+# ../shared/data next to the checkout (/work/main -> /work/shared; a worktree /work/wt/x -> also
+# /work/shared: the first parent that has it).
+DATA = next((p / "shared" / "data" for p in Path(__file__).resolve().parents[2:4]
+             if (p / "shared" / "data").is_dir()),
+            Path(__file__).resolve().parents[2] / "shared" / "data")
 
 
 def read_obj(path):

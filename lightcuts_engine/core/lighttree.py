@@ -395,13 +395,17 @@ def _leaf_cones(lights: LightSet):
     """Unit axes (3, N) and half-angles (N,) of the leaves. No direction (a zero vector, or an
     omni light without spot, whatever its direction vector says) -> whole sphere."""
     d = np.asarray(lights.direction, np.float64)
-    n = np.linalg.norm(d, axis=1)
+    d0, d1, d2 = d[:, 0], d[:, 1], d[:, 2]  # column by column: (N, 3) row reductions are slow
+    n = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
     ok = n > 0.0
     if lights.kind == "omni":
         ok &= np.asarray(lights.cos_outer) > NO_CONE
-    axis = np.where(ok[:, None], d / np.where(ok, n, 1.0)[:, None], [0.0, 0.0, 1.0])
+    den = np.where(ok, n, 1.0)
+    axis = np.empty((3, len(d)))
+    for k, (col, default) in enumerate(((d0, 0.0), (d1, 0.0), (d2, 1.0))):
+        axis[k] = np.where(ok, col / den, default)
     theta = np.where(ok, 0.0, np.pi)
-    return np.ascontiguousarray(axis.T), theta
+    return axis, theta
 
 
 # Rows of the cone terms the metric reads (_cone_terms): unit axis 0-2, cos(th / 2) 3,
@@ -540,11 +544,28 @@ def _build_fast_compiled(nodes: _Nodes, points, c2, window, normals_in_key, tk):
         nodes.next += len(first)
         new = np.arange(new0, nodes.next)
         if len(bounded):
-            nodes.cone_union(new[bounded])
+            _cone_union_compiled(nodes, new[bounded], tk)
         if c2 > 0.0:
             cone[:, first] = _cone_terms(nodes, new)
         k = tk.compact(second, node, lo, hi, w, cone, k)
     return {"rounds": rounds, "forced_rounds": forced}
+
+
+def _cone_union_compiled(nodes: _Nodes, new, tk):
+    """_Nodes.cone_union(new) with the arithmetic in numba and NumPy's arctan2, cos and sin in
+    between (treekernels.union_stage*): the same bits."""
+    k = len(new)
+    y, x = np.empty(k), np.empty(k)
+    tk.union_stage1(new, nodes.left, nodes.right, nodes.axis, y, x)
+    th_d = np.arctan2(y, x)
+    u, th_r = np.empty((3, k)), np.empty(k)
+    tk.union_stage2(new, nodes.left, nodes.right, nodes.axis, nodes.theta, x, th_d, u, th_r)
+    w, full = np.empty((3, k)), np.empty(k, np.bool_)
+    y2, x2, y3, x3 = np.empty(k), np.empty(k), np.empty(k), np.empty(k)
+    tk.union_stage3(new, nodes.left, nodes.right, nodes.axis, nodes.theta, th_d, u,
+                    np.cos(th_r), np.sin(th_r), w, full, y2, x2, y3, x3)
+    tk.union_stage4(new, nodes.left, nodes.right, nodes.axis, nodes.theta, th_d, w, full,
+                    np.arctan2(y2, x2), np.arctan2(y3, x3), CONE_PAD)
 
 
 def _build_greedy(nodes: _Nodes, points, c2):

@@ -258,3 +258,101 @@ def compact(second, node, lo, hi, w, cone, k):
                 cone[r, out] = cone[r, i]
         out += 1
     return out
+
+
+# ------------------------------------------------------------------ cone union, in stages
+# lighttree._cone_union split where it takes a transcendental function: the caller runs
+# np.arctan2 / np.cos / np.sin between the stages on the arrays these return, so the compiled
+# builder gets the NumPy builder's bits (NumPy's SIMD arctan2 is not libm's).
+@njit(**_JIT)
+def union_stage1(new, left, right, axis, y, x):
+    """|a x b| and a . b of the children's axes (_angle's atan2 arguments)."""
+    for q in range(len(new)):
+        i, j = left[new[q]], right[new[q]]
+        a0, a1, a2 = axis[i, 0], axis[i, 1], axis[i, 2]
+        b0, b1, b2 = axis[j, 0], axis[j, 1], axis[j, 2]
+        c0 = a1 * b2 - a2 * b1
+        c1 = a2 * b0 - a0 * b2
+        c2 = a0 * b1 - a1 * b0
+        y[q] = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        x[q] = a0 * b0 + a1 * b1 + a2 * b2
+
+
+@njit(**_JIT)
+def union_stage2(new, left, right, axis, theta, x, th_d, u, th_r):
+    """The unit direction u from a towards b (or any perpendicular) and the rotation th_r."""
+    for q in range(len(new)):
+        i, j = left[new[q]], right[new[q]]
+        a0, a1, a2 = axis[i, 0], axis[i, 1], axis[i, 2]
+        dot = x[q]
+        u0 = axis[j, 0] - dot * a0
+        u1 = axis[j, 1] - dot * a1
+        u2 = axis[j, 2] - dot * a2
+        un = np.sqrt(u0 * u0 + u1 * u1 + u2 * u2)
+        if un > 1e-9:
+            u[0, q], u[1, q], u[2, q] = u0 / un, u1 / un, u2 / un
+        else:
+            if abs(a0) < 0.9:
+                e0, e1, e2 = 1.0, 0.0, 0.0
+            else:
+                e0, e1, e2 = 0.0, 1.0, 0.0
+            p0 = a1 * e2 - a2 * e1
+            p1 = a2 * e0 - a0 * e2
+            p2 = a0 * e1 - a1 * e0
+            pn = np.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+            u[0, q], u[1, q], u[2, q] = p0 / pn, p1 / pn, p2 / pn
+        th_o = (theta[i] + th_d[q] + theta[j]) * 0.5
+        th_r[q] = th_o - theta[i]
+
+
+@njit(**_JIT)
+def union_stage3(new, left, right, axis, theta, th_d, u, c, s, w, full, y2, x2, y3, x3):
+    """The new axis w, whether the union is the whole sphere, and the atan2 arguments of the
+    angles from w to both children's axes."""
+    for q in range(len(new)):
+        i, j = left[new[q]], right[new[q]]
+        a0, a1, a2 = axis[i, 0], axis[i, 1], axis[i, 2]
+        b0, b1, b2 = axis[j, 0], axis[j, 1], axis[j, 2]
+        w0 = c[q] * a0 + s[q] * u[0, q]
+        w1 = c[q] * a1 + s[q] * u[1, q]
+        w2 = c[q] * a2 + s[q] * u[2, q]
+        wn = np.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+        th_o = (theta[i] + th_d[q] + theta[j]) * 0.5
+        f = th_o >= np.pi or wn < 0.5
+        full[q] = f
+        if not f:
+            w0, w1, w2 = w0 / wn, w1 / wn, w2 / wn
+        w[0, q], w[1, q], w[2, q] = w0, w1, w2
+        c0 = w1 * a2 - w2 * a1
+        c1 = w2 * a0 - w0 * a2
+        c2 = w0 * a1 - w1 * a0
+        y2[q] = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        x2[q] = w0 * a0 + w1 * a1 + w2 * a2
+        c0 = w1 * b2 - w2 * b1
+        c1 = w2 * b0 - w0 * b2
+        c2 = w0 * b1 - w1 * b0
+        y3[q] = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        x3[q] = w0 * b0 + w1 * b1 + w2 * b2
+
+
+@njit(**_JIT)
+def union_stage4(new, left, right, axis, theta, th_d, w, full, t2, t3, pad):
+    """The union's axis and half-angle into the merged nodes (_cone_union's selection)."""
+    for q in range(len(new)):
+        nw = new[q]
+        i, j = left[nw], right[nw]
+        th_a, th_b = theta[i], theta[j]
+        a_holds = th_d[q] + th_b <= th_a
+        b_holds = (not a_holds) and th_d[q] + th_a <= th_b
+        th_w = _mn(_mx(t2[q] + th_a, t3[q] + th_b) + pad, np.pi)
+        if a_holds:
+            th, src = th_a, i
+        elif b_holds:
+            th, src = th_b, j
+        elif full[q]:
+            th, src = np.pi, i
+        else:
+            th, src = th_w, -1
+        theta[nw] = th
+        for d in range(3):
+            axis[nw, d] = axis[src, d] if src >= 0 else w[d, q]
