@@ -28,6 +28,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.dirname(HERE))
 
 from lightcuts_engine.core import kernels  # noqa: E402
+from lightcuts_engine.core.forest import build_forest  # noqa: E402
 from lightcuts_engine.core.lightset import NO_CONE, LightSet  # noqa: E402
 from lightcuts_engine.core.lighttree import DEFAULT_WINDOW, build_tree, tree_stats  # noqa: E402
 
@@ -57,7 +58,10 @@ def timed(lights, diag, window, path, repeat):
     for _ in range(repeat):
         del tree
         c0 = time.process_time()
-        tree = build_tree(lights, scene_diagonal=diag, window=window, kernels=path)
+        if path == "forest":  # as a render builds it: into the forest's packed node tables
+            tree = build_forest({lights.kind: lights}, diag).trees[lights.kind]
+        else:
+            tree = build_tree(lights, scene_diagonal=diag, window=window, kernels=path)
         cpus.append(time.process_time() - c0)
         walls.append(tree.build_seconds)
     return tree, walls, cpus
@@ -68,7 +72,10 @@ def main(argv=None):
     ap.add_argument("--sizes", type=int, nargs="+", default=[10_000, 100_000, 1_000_000])
     ap.add_argument("--kinds", nargs="+", default=["point", "mixed"],
                     choices=["point", "mixed", "oriented"])
-    ap.add_argument("--paths", nargs="+", default=["numba", "numpy"], choices=["numba", "numpy"])
+    ap.add_argument("--paths", nargs="+", default=["numba", "numpy"],
+                    choices=["numba", "numpy", "forest"],
+                    help="forest: build_forest's default path (numba where it loads), into the "
+                         "forest's packed tables, as a render does")
     ap.add_argument("--greedy-sizes", type=int, nargs="*", default=[1_000])
     ap.add_argument("--window", type=int, default=DEFAULT_WINDOW)
     ap.add_argument("--repeat", type=int, default=2, help="builds per size (best is kept)")
@@ -102,18 +109,18 @@ def main(argv=None):
                        "cost": stats["cost"]}
                 trees[path] = tree
                 extra = ""
-                if path == "numpy" and "numba" in trees:
+                if path in ("numpy", "forest") and "numba" in trees:
                     a, b = trees["numba"], tree
                     fast = next(r for r in result["fast"] if r["kind"] == kind and r["n"] == n
                                 and r["path"] == "numba")
-                    row["numpy_over_numba"] = row["seconds"] / fast["seconds"]
-                    row["numpy_over_numba_cpu"] = row["cpu_seconds"] / fast["cpu_seconds"]
+                    row["over_numba"] = row["seconds"] / fast["seconds"]
+                    row["over_numba_cpu"] = row["cpu_seconds"] / fast["cpu_seconds"]
                     row["same_tree"] = all(getattr(a, f).tobytes() == getattr(b, f).tobytes()
                                            for f in FIELDS)
-                    extra = (f"  numpy/numba x{row['numpy_over_numba']:.1f} wall, "
-                             f"x{row['numpy_over_numba_cpu']:.1f} cpu, "
+                    extra = (f"  {path}/numba x{row['over_numba']:.2f} wall, "
+                             f"x{row['over_numba_cpu']:.2f} cpu, "
                              f"same tree: {row['same_tree']}")
-                print(f"fast  {kind:8s} N={n:>9,d} {path:5s} {row['seconds']:7.3f} s "
+                print(f"fast  {kind:8s} N={n:>9,d} {path:6s} {row['seconds']:7.3f} s "
                       f"(cpu {row['cpu_seconds']:6.3f} s)  rounds {row['rounds']:3d}  "
                       f"depth {row['depth_max']:3d}/{row['depth_mean']:.1f}{extra}", flush=True)
                 result["fast"].append(row)
