@@ -465,3 +465,26 @@ def test_kernel_choice(monkeypatch):
     if kernels.tree_builder() is not None:
         monkeypatch.setattr(kernels, "KERNELS", "numba")
         assert build_tree(lights).build_info["kernels"] == "numba"
+
+
+@pytest.mark.parametrize("pre,env", [("sys.modules['numba'] = None", {}),
+                                     ("", {"LIGHTCUTS_KERNELS": "numpy"})])
+def test_builder_falls_back_to_numpy(pre, env):
+    """numba blocked at import, or NumPy forced: a big tree still builds, with the NumPy loops
+    (a child process: this one may have numba loaded already)."""
+    import os
+    import subprocess
+    import sys
+
+    code = (f"import sys\n{pre}\n"
+            "from tests.core.test_lighttree import make_lights\n"
+            "from lightcuts_engine.core.lighttree import build_tree\n"
+            "t = build_tree(make_lights('spot', 5000, 1), scene_diagonal=5.0)\n"
+            "print(t.build_info['kernels'], t.n_lights)\n")
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    full_env = {k: v for k, v in os.environ.items() if k != "LIGHTCUTS_KERNELS"}
+    full_env.update(env)
+    r = subprocess.run([sys.executable, "-c", code], cwd=root, env=full_env,
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.split() == ["numpy", "5000"]
