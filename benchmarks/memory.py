@@ -81,7 +81,7 @@ def child(n_lights: int, resolution: str) -> dict:
     import time
 
     from benchmarks.scenes import bunny_scene
-    from lightcuts_engine.core import kernels
+    from lightcuts_engine.core import kernels, pipeline
     from lightcuts_engine.core import render as render_mod
 
     w, h = (int(v) for v in resolution.split("x"))
@@ -89,7 +89,7 @@ def child(n_lights: int, resolution: str) -> dict:
     base = _rss()[0]
     stages = [("scene", *_rss())]
     settings = RenderSettings()
-    orig = render_mod.build_forest
+    orig = pipeline.build_forest
 
     def build_forest(*a, **k):  # RSS before and after the light trees
         stages.append(("light sets", *_rss()))
@@ -101,7 +101,7 @@ def child(n_lights: int, resolution: str) -> dict:
         if done in (1, total // 2, total):
             stages.append((f"tile {done}/{total}", *_rss()))
 
-    render_mod.build_forest = build_forest
+    pipeline.build_forest = build_forest
     t0 = time.perf_counter()
     out = render_mod.render(scene, settings, on_tile=on_tile)
     stages.append(("done", *_rss()))
