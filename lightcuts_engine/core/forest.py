@@ -30,6 +30,14 @@ NODE_F = {"bmin": slice(0, 3), "bmax": slice(3, 6), "cone_axis": slice(6, 9), "c
 NODE_I = {"node_set": 0, "has_spot": 1, "spread_lambert": 2, "rep": 3, "left": 4, "right": 5}
 # build_tree's output names for the node_f fields
 _TREE_NAME = {"cone_axis": "axis"}
+# The Forest fields that are views of node_f / node_i.
+_VIEWS = (*NODE_F, "rep", "left", "right")
+
+
+def _views(node_f, node_i):
+    out = {k: node_f[:, c] for k, c in NODE_F.items()}
+    out.update({k: node_i[:, NODE_I[k]] for k in ("rep", "left", "right")})
+    return out
 from .visibility import base_kind, class_code
 
 
@@ -89,6 +97,40 @@ class Forest:
             self._intervals = (tin, tin + size)
         return self._intervals
 
+    def __getstate__(self):
+        """Pickled (a Frame shipped to Dask workers) as the packed tables plus what is not a
+        view of them: pickle would otherwise write every view as its own copy (~2x the bytes)
+        and the copies would no longer share the tables after loading."""
+        state = dict(self.__dict__)
+        for f in _VIEWS:
+            state.pop(f)
+        trees, off = {}, 0
+        for name in self.names:
+            tree = self.trees[name]
+            rows = slice(off, off + len(tree))
+            d = dict(tree.__dict__)
+            shared = [f for f in _VIEWS + ("has_spot", "spread_lambert")
+                      if np.shares_memory(d[f], getattr(self, f)[rows])]
+            for f in shared:
+                d[f] = None
+            trees[name] = (d, shared, off)
+            off += len(tree)
+        state["trees"] = trees
+        return state
+
+    def __setstate__(self, state):
+        trees = state.pop("trees")
+        self.__dict__.update(state)
+        self.__dict__.update(_views(self.node_f, self.node_i))
+        self.trees = {}
+        for name, (d, shared, off) in trees.items():
+            tree = LightTree.__new__(LightTree)
+            tree.__dict__.update(d)
+            rows = slice(off, off + (len(d["light"])))
+            for f in shared:
+                setattr(tree, f, getattr(self, f)[rows])
+            self.trees[name] = tree
+
     @property
     def indirect_ids(self):
         """Indices (into names) of the sets that carry indirect light."""
@@ -108,10 +150,9 @@ def build_forest(light_sets: dict, scene_diagonal: float, seed: int = 0,
     m = sum(2 * len(light_sets[n]) - 1 for n in ordered)
     node_f = np.empty((m, NODE_F_COLUMNS))
     node_i = np.empty((m, len(NODE_I)), np.int64)
-    fields = {k: node_f[:, c] for k, c in NODE_F.items()}
+    fields = _views(node_f, node_i)
     fields.update(node_set=np.empty(m, np.int8), has_spot=np.empty(m, bool),
-                  spread_lambert=np.empty(m, bool), rep=node_i[:, NODE_I["rep"]],
-                  left=node_i[:, NODE_I["left"]], right=node_i[:, NODE_I["right"]])
+                  spread_lambert=np.empty(m, bool))
     trees, roots, light_offset = {}, [], {}
     node_off = light_off = 0
     for k, name in enumerate(ordered):

@@ -73,3 +73,29 @@ def test_kernel_pack_reuses_the_node_tables():
     unit, ok = mod.unit_axes(np.ascontiguousarray(f.cone_axis))
     assert np.array_equal(node_f[:, 16:19], unit) and np.array_equal(node_f[:, 19], ok)
     assert forest_mod.NODE_F_COLUMNS == node_f.shape[1] == 20
+
+
+def test_pickled_forest_keeps_one_copy_of_the_nodes():
+    """A Frame goes to Dask workers pickled: the forest must arrive equal, with its fields and
+    its trees' fields still views of the packed tables, and be pickled about once, not twice."""
+    import pickle
+
+    f = build_forest(_sets(), 6.0, seed=2)
+    blob = pickle.dumps(f)
+    g = pickle.loads(blob)
+    # default pickling (every view its own copy) of the same attributes: 2.05x measured
+    plain = len(pickle.dumps(dict(f.__dict__)))
+    assert len(blob) < 0.6 * plain, (len(blob), plain)
+    for field in (*NODE_F, *NODE_I, "roots"):
+        assert np.array_equal(getattr(g, field), getattr(f, field)), field
+    for field in NODE_F:
+        assert np.shares_memory(getattr(g, field), g.node_f), field
+    assert g.names == f.names and g.light_offset == f.light_offset
+    for name in f.names:
+        for field in TREE_FIELDS:
+            assert np.array_equal(getattr(g.trees[name], field), getattr(f.trees[name], field))
+        assert g.trees[name].root == f.trees[name].root
+    assert np.shares_memory(g.trees["omni"].bmin, g.node_f)
+    assert np.shares_memory(g.trees["vpl"].cone_cos, g.node_f)
+    assert not np.shares_memory(g.trees["vpl"].left, g.node_i)  # local indices: its own
+    assert np.array_equal(g.intervals()[0], f.intervals()[0])
