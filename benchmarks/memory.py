@@ -129,7 +129,8 @@ def many_lights(args):
               f"scene alone {r['baseline'] / 2**30:.2f} GiB, estimate {r['estimate'] / 2**30:.2f}"
               f" GiB on top, render {r['seconds']:.0f} s", flush=True)
         for name, cur, peak in r["stages"]:
-            print(f"    {name:12s} RSS {cur / 2**20:7.0f} MiB   peak so far {peak / 2**20:7.0f} MiB")
+            print(f"    {name:12s} RSS {cur / 2**20:7.0f} MiB   "
+                  f"peak so far {peak / 2**20:7.0f} MiB")
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     with open(os.path.join(HERE, "results", "memory_lights.json"), "w") as f:
         json.dump(rows, f, indent=1)
@@ -156,7 +157,7 @@ def main():
             print(f"{size}: peak {rows[-1]['peak'] / 2**20:.0f} MiB, wall {rows[-1]['wall']}",
                   flush=True)
     base = rows[0]
-    print(f"\n| size | measured peak RSS | predicted | predicted / measured | core estimate |")
+    print("\n| size | measured peak RSS | predicted | predicted / measured | core estimate |")
     print("|---|---:|---:|---:|---:|")
     for r in rows:
         pred = (base["peak"] + r["estimate"] - base["estimate"]

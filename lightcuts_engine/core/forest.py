@@ -21,6 +21,7 @@ import numpy as np
 
 from .lightset import INDIRECT_SETS, SET_NAMES, LightSet
 from .lighttree import LightTree, build_tree
+from .visibility import base_kind, class_code
 
 # Columns of node_f / node_i: cutkernels.py's layout (its "Column layout" comment). Columns 16-19
 # of node_f (the cone axis divided by its norm, and norm > 0) are cutkernels.pack_forest's.
@@ -38,7 +39,6 @@ def _views(node_f, node_i):
     out = {k: node_f[:, c] for k, c in NODE_F.items()}
     out.update({k: node_i[:, NODE_I[k]] for k in ("rep", "left", "right")})
     return out
-from .visibility import base_kind, class_code
 
 
 @dataclass

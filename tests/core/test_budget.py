@@ -10,7 +10,6 @@ from lightcuts_engine.core import budget, conversion
 from lightcuts_engine.core import pipeline as render_mod
 from lightcuts_engine.core.pipeline import render_warnings
 from lightcuts_engine.core.render import RANGES, RenderSettings, render
-
 from lightcuts_engine.core.scene import SPOT
 
 from .builders import mesh_scene, point, quad

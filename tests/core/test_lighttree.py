@@ -14,7 +14,12 @@ from hypothesis import strategies as st
 
 from lightcuts_engine.core.lightset import NO_CONE, LightSet
 from lightcuts_engine.core.lighttree import (
-    LightTree, _cone_union, build_tree, dump_tree, tree_stats)
+    LightTree,
+    _cone_union,
+    build_tree,
+    dump_tree,
+    tree_stats,
+)
 
 METHODS = ("fast", "greedy")
 KINDS = ("omni", "spot", "oriented", "directional")  # "spot": omni set mixing spots and points
