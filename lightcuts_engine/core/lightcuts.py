@@ -29,8 +29,9 @@ from .raytracer import shadow_rays
 from .shading import bsdf_cos
 
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
-# Entries (shading point x cut node) held at once: bounds the memory of one tile.
-ENTRIES_PER_TILE = 1 << 22
+# Entries (shading point x cut node) held at once: bounds the memory of one tile (2M: ~0.2 GB
+# per thread at 1M lights, issue 11; smaller calls were also measured faster, not slower).
+ENTRIES_PER_TILE = 1 << 21
 
 
 def _lum(rgb):

@@ -208,7 +208,7 @@ def prepare(scene: Scene, settings: RenderSettings | None = None, tile_size: int
 
 def _warm_kernel_pack(forest):
     """Pack the forest for the compiled kernels once, here, rather than racing to do it in the
-    first tiles of every thread (each pack of a 1M-light forest is ~0.5 GB)."""
+    first tiles of every thread (the pack fills columns of the forest's node tables in place)."""
     from . import kernels
 
     if kernels.KERNELS != "numba":
