@@ -28,6 +28,7 @@ from .heatmap import heatmap
 from .lightcuts import lightcuts_direct
 from .raytracer import RayTracer
 from .reconstruction import reconstruct_tile
+from .specular import sharp_materials, trace_paths
 from .settings import BACKGROUND_DEPTH, F32_MAX, PASSES, RenderOutput, RenderSettings
 from .sampling import sample_offsets
 from .scene import Scene
@@ -64,6 +65,8 @@ class Frame:
         self._lock = threading.Lock()
         # (camera, shadow, holdout) per triangle, None when every object is ordinary.
         self.visibility = self.scene.triangle_visibility()
+        # Materials with sharp specular paths (specular.py), None when the scene has none.
+        self.sharp = sharp_materials(self.scene)
 
     def tracer(self, rays: str = "all") -> RayTracer:
         """This process's Embree scene for `rays`: "all" (particles: the whole geometry),
@@ -304,6 +307,10 @@ def render_tile(frame: Frame, tile) -> TileResult:
     result.kernels = istats.get("kernels")  # which cut path ran: "numba" or "numpy"
     result.hits = n_hit
     lap("cuts" if settings.integrator == "lightcuts" else "exact")
+    spec = _specular(frame, hit, prim, u, v, origins, dirs, tracer, result) \
+        if frame.sharp is not None and n_hit else None
+    if spec is not None:
+        lap("specular")
 
     # Per sample -> per pixel: the filter is importance sampled, so every sample of a pixel
     # weighs 1 / S. Depth is the first sample's (the pixel centre when S = 1).
@@ -322,12 +329,17 @@ def render_tile(frame: Frame, tile) -> TileResult:
     if held is not None:
         comb[held] = 0.0  # a holdout: a hole in the image (Cycles: alpha 0, film or not)
     passes = result.passes
+    if spec is not None:  # what the sharp paths bring: lit ends, emitters, the sky
+        comb[:, :3] += spec[0] + spec[1] + spec[2]
     per_sample = {"Combined": comb}
     for name, value in (("Normal", points.normal), ("Albedo", points.kd),
                         ("Direct", direct), ("Indirect", indirect)):
         arr = np.zeros((ns, value.shape[1]))
         arr[hit] = value
         per_sample[name] = arr
+    if spec is not None:
+        per_sample["Direct"] += spec[0]
+        per_sample["Indirect"] += spec[1]
     for name, arr in per_sample.items():
         passes[name] = _sanitize(arr.reshape(npx, S, -1).mean(axis=1), result, name)
     first = hit[hit % S == 0]
@@ -340,15 +352,56 @@ def render_tile(frame: Frame, tile) -> TileResult:
         depth[hf // S] = scene.camera_clip[0] + t[hf] * depth_per_t[hf]
     sizes, bound = np.zeros(npx), np.zeros(npx)
     sizes[px] = cut_size[fi]
+    if spec is not None:  # a pixel's cost includes its paths' cuts
+        sizes[px] += spec[3][first]
     # Error Bound: the final largest node bound / the estimate. inf (a pixel lit only by bounds,
     # with a zero estimate) is written as the largest float32: no inf in a pixel.
     bound[px] = np.minimum(bound_ratio[fi], F32_MAX)
     for name, value in (("Depth", depth), ("Cut Size", sizes), ("Error Bound", bound)):
         passes[name] = _sanitize(value[:, None], result, name)
     lap("passes")
-    result.embree_seconds = tracer.seconds + camera_tracer.seconds
-    result.embree_rays = tracer.rays + camera_tracer.rays
+    result.embree_seconds += tracer.seconds + camera_tracer.seconds
+    result.embree_rays += tracer.rays + camera_tracer.rays
     return result
+
+
+def _specular(frame: Frame, hit, prim, u, v, origins, dirs, tracer, result):
+    """Per-sample (direct, indirect, emitted + sky, cut sizes) of the sharp paths leaving the
+    tile's camera hits on sharp materials (specular.py), or None when no hit is on one. Paths
+    see every object (the full Embree scene); their ends' shadow rays use `tracer`."""
+    scene, settings = frame.scene, frame.settings
+    on = frame.sharp[scene.tri_material[prim[hit]]]
+    if not on.any():
+        return None
+    ns = len(prim)
+    idx = hit[on]
+    paths = frame.tracer("all").view()
+    ends, owner, (e_idx, e_rgb) = trace_paths(scene, frame.sharp, idx, prim[idx], u[idx],
+                                              v[idx], origins[idx], dirs[idx], paths)
+    direct, indirect = np.zeros((ns, 3)), np.zeros((ns, 3))
+    emitted, cuts = np.zeros((ns, 3)), np.zeros(ns)
+    for c in range(3):
+        emitted[:, c] = np.bincount(e_idx, e_rgb[:, c], ns)
+    if ends is not None:
+        ind = np.zeros((len(ends), 3))
+        if settings.integrator == "exact":
+            direct_sets = {k: s for k, s in frame.light_sets.items() if k != "vpl"}
+            total, st = exact_direct(ends, direct_sets, tracer)
+            if "vpl" in frame.light_sets:
+                ind, vs = exact_direct(ends, {"vpl": frame.light_sets["vpl"]}, tracer)
+                st["shadow_rays"] += vs["shadow_rays"]
+                total = total + ind
+        else:
+            total, cs, _, st = lightcuts_direct(ends, frame.forest, tracer, settings.epsilon,
+                                                frame.max_cut, 1, indirect_out=ind)
+            cuts = np.bincount(owner, cs, ns)
+        for c in range(3):
+            direct[:, c] = np.bincount(owner, total[:, c] - ind[:, c], ns)
+            indirect[:, c] = np.bincount(owner, ind[:, c], ns)
+        result.shadow_rays += int(st["shadow_rays"])
+    result.embree_seconds += paths.seconds
+    result.embree_rays += paths.rays
+    return direct, indirect, emitted, cuts
 
 
 class Assembly:

@@ -93,6 +93,13 @@ SCHEMA = {
     "mat_exponent": Member(shape=("M",), **dict(_F, lo=0.0, hi=1e10), **_MAT),
     "mat_emission": Member(shape=("M", 3), **_RAD, **_MAT, empty_ok=True),
     "mat_names": Member(shape=("M",), **_NAMES),
+    # Sharp specular paths (core/specular.py; all empty when no material has one): conductor
+    # reflectance at normal incidence (Schlick), the weights of a dielectric interface's
+    # Fresnel-split reflection and transmission, and its IOR.
+    "mat_mirror": Member(shape=("M", 3), **dict(_F, lo=0.0, hi=1.0), **_MAT, empty_ok=True),
+    "mat_reflect": Member(shape=("M", 3), **dict(_F, lo=0.0, hi=1.0), **_MAT, empty_ok=True),
+    "mat_transmit": Member(shape=("M", 3), **dict(_F, lo=0.0, hi=1.0), **_MAT, empty_ok=True),
+    "mat_ior": Member(shape=("M",), **dict(_F, lo=1e-3, hi=1e3), **_MAT, empty_ok=True),
     # Holdout shader (1) or not (0); older files: none.
     "mat_holdout": Member("i", ("M",), lo=0, hi=1, empty_ok=True, **_MAT),
     "light_type": Member("i", ("L",), lo=POINT, hi=SUN, **_LIGHT),
@@ -133,6 +140,10 @@ SCHEMA = {
     "world_image": Member(shape=("H", "W", 3), **dict(_RAD, dtype="float32")),
     "world_lighting": Member("b", ()),
     "film_transparent": Member("b", ()),
+    # Bounce limits of the specular paths (Cycles' Light Paths: glossy, transmission, total).
+    "glossy_bounces": Member("i", (), lo=0, hi=1024),
+    "transmission_bounces": Member("i", (), lo=0, hi=1024),
+    "max_bounces": Member("i", (), lo=0, hi=1024),
 }
 _KIND_NAMES = {"f": "floats", "i": "integers", "b": "a boolean", "U": "text"}
 
@@ -200,6 +211,10 @@ class Scene:
     mat_emission: np.ndarray = _f64(1, 3)  # emitted radiance (M, 3), W/(m² sr), both sides
     mat_names: np.ndarray = field(default_factory=lambda: np.array(["<default>"], "U64"))
     mat_holdout: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # (M,) 0/1
+    mat_mirror: np.ndarray = _f64(0, 3)  # (M, 3) or empty: conductor F0
+    mat_reflect: np.ndarray = _f64(0, 3)  # (M, 3) or empty: dielectric reflection weight
+    mat_transmit: np.ndarray = _f64(0, 3)  # (M, 3) or empty: dielectric transmission weight
+    mat_ior: np.ndarray = _f64(0)  # (M,) or empty
 
     # --- lights ---
     light_type: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # (L,)
@@ -244,6 +259,9 @@ class Scene:
     world_image: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3), np.float32))
     world_lighting: bool = False
     film_transparent: bool = False
+    glossy_bounces: int = 4  # Cycles' defaults
+    transmission_bounces: int = 12
+    max_bounces: int = 12
 
     def __post_init__(self):
         self.validate()

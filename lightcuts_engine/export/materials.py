@@ -17,17 +17,15 @@ DEFAULT = dict(name="<default>", kd=(0.8, 0.8, 0.8), ks=(0.0, 0.0, 0.0), exponen
 
 # Principled inputs the model has no term for: (socket, value at which it is inactive, what).
 _UNSUPPORTED = (
-    ("Transmission Weight", 0.0, "Transmission"),
     ("Coat Weight", 0.0, "Coat"),
     ("Sheen Weight", 0.0, "Sheen"),
     ("Subsurface Weight", 0.0, "Subsurface"),
 )
 
 
-# Below this roughness a strong specular lobe reflects a recognisable image of the scene, which
-# this renderer does not trace (warned).
+# Below this roughness a specular lobe reflects a recognisable image of the scene: it is traced
+# as a sharp path (core/specular.py) instead of lit as a lobe.
 SHARP_ROUGHNESS = 0.1
-SHARP_EXPONENT = float(phong_exponent(SHARP_ROUGHNESS))
 
 
 def _surface_node(mat):
@@ -67,6 +65,7 @@ def _principled(mat, node, warnings):
     rough = r.get("Roughness", mat.roughness)
     ior = r.get("IOR", 1.5)
     level = r.get("Specular IOR Level", 0.5)
+    transmission = r.get("Transmission Weight", 0.0)
     for sock, inactive, what in _UNSUPPORTED:
         if r.get(sock, inactive) != inactive:
             warnings.append(f"material '{mat.name}': {what} not supported, ignored")
@@ -74,13 +73,25 @@ def _principled(mat, node, warnings):
         warnings.append(f"material '{mat.name}': Alpha not supported, rendered opaque")
     # Principled: F0 of the dielectric from IOR, scaled by 2 x Specular IOR Level (0.5 = as is).
     f0 = min(((ior - 1.0) / (ior + 1.0)) ** 2 * 2.0 * level, 1.0)
-    ks = (1.0 - metallic) * f0 + metallic * base
-    kd = base * (1.0 - metallic) * (1.0 - f0)
     emission = (np.array(r.get("Emission Color", (0.0, 0.0, 0.0)), np.float64)
                 * float(r.get("Emission Strength", 0.0)))
     if r.linked:
         warnings.append(f"material '{mat.name}': {', '.join(r.linked)} linked to nodes, "
                         "using the viewport display values")
+    if rough < SHARP_ROUGHNESS:
+        # Sharp: the specular part is a traced path (core/specular.py), not a lobe for the
+        # lights -- the metal's reflection (Schlick from the base colour), the dielectric's
+        # Fresnel-split reflection (untinted) and transmission (tinted by the base colour).
+        tw = float(np.clip(transmission, 0.0, 1.0))
+        return dict(kd=base * (1.0 - metallic) * (1.0 - tw) * (1.0 - f0), ks=np.zeros(3),
+                    exponent=0.0, emission=emission, mirror=metallic * base,
+                    reflect=np.full(3, (1.0 - metallic) * min(1.0, 2.0 * level)),
+                    transmit=(1.0 - metallic) * tw * base, ior=max(ior, 1e-3))
+    if transmission > 0.0:
+        warnings.append(f"material '{mat.name}': Transmission not supported at roughness "
+                        f">= {SHARP_ROUGHNESS}, ignored")
+    ks = (1.0 - metallic) * f0 + metallic * base
+    kd = base * (1.0 - metallic) * (1.0 - f0)
     return dict(kd=kd, ks=ks, exponent=float(phong_exponent(rough)), emission=emission)
 
 
@@ -110,6 +121,23 @@ def export_material(mat, warnings):
     elif kind == "ShaderNodeHoldout":
         # A hole in the image where the camera sees it (alpha 0); it still casts shadows.
         values = dict(kd=np.zeros(3), ks=np.zeros(3), exponent=0.0, holdout=True)
+    elif kind == "ShaderNodeBsdfGlass" and _Reader(node).get("Roughness", 0.0) \
+            < SHARP_ROUGHNESS:
+        r = _Reader(node)
+        c = np.array(r.get("Color", (1.0, 1.0, 1.0)), np.float64)
+        values = dict(kd=np.zeros(3), ks=np.zeros(3), exponent=0.0, reflect=c, transmit=c,
+                      ior=max(float(r.get("IOR", 1.5)), 1e-3))
+        if r.linked:
+            warnings.append(f"material '{mat.name}': inputs linked to nodes, "
+                            "using their constant values")
+    elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic") and _Reader(node).get(
+            "Roughness", mat.roughness) < SHARP_ROUGHNESS:
+        r = _Reader(node)
+        values = dict(kd=np.zeros(3), ks=np.zeros(3), exponent=0.0,
+                      mirror=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])))
+        if r.linked:
+            warnings.append(f"material '{mat.name}': inputs linked to nodes, "
+                            "using the viewport display values")
     elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
         r = _Reader(node)
         values = dict(kd=np.zeros(3), ks=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])),
@@ -132,14 +160,12 @@ def export_material(mat, warnings):
         if linked:  # a normal or bump map: shading uses the mesh's own normals
             warnings.append(f"material '{mat.name}': {', '.join(linked)} linked to nodes "
                             "(normal/bump map) not supported, ignored")
-    if float(np.max(values["ks"], initial=0.0)) > 0.2 and values["exponent"] > SHARP_EXPONENT:
-        # A mirror-like surface: the lights' highlights are rendered, reflections of the scene
-        # (and of the world) are not -- no specular paths yet.
-        warnings.append(f"material '{mat.name}': mirror-like (roughness < {SHARP_ROUGHNESS}): "
-                        "reflections of the scene are not rendered, only the lights' highlights")
     values["name"] = mat.name
     values.setdefault("emission", np.zeros(3))
     values["emission"] = np.maximum(np.asarray(values["emission"], np.float64), 0.0)
+    for key in ("mirror", "reflect", "transmit"):
+        values[key] = np.clip(np.asarray(values.get(key, np.zeros(3)), np.float64), 0.0, 1.0)
+    values.setdefault("ior", 1.5)
     values["kd"] = np.clip(np.asarray(values["kd"], np.float64), 0.0, 1.0)
     values["ks"] = np.clip(np.asarray(values["ks"], np.float64), 0.0, 1.0)
     return values

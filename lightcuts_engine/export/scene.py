@@ -11,6 +11,16 @@ from .materials import export_material
 from .world import export_world
 
 
+def _bounce_limits(scene):
+    """Cycles' Light Paths limits, which bound the specular paths (Cycles' defaults where
+    the Cycles settings are absent)."""
+    c = getattr(scene, "cycles", None)
+    get = (lambda k, d: int(getattr(c, k, d))) if c is not None else (lambda k, d: d)
+    return dict(glossy_bounces=get("glossy_bounces", 4),
+                transmission_bounces=get("transmission_bounces", 12),
+                max_bounces=get("max_bounces", 12))
+
+
 class ExportError(ValueError):
     """A scene that cannot be rendered; the message is one line for the user."""
 
@@ -27,6 +37,17 @@ class _MaterialTable:
             self.rows.append(export_material(mat, self.warnings))
         return self.index[key]
 
+    def _specular(self):
+        """The sharp-path arrays, empty when no material has one (nothing to pay)."""
+        keys = ("mirror", "reflect", "transmit")
+        if not any(np.any(r.get(k, 0.0)) for r in self.rows for k in keys):
+            return dict(mat_mirror=np.zeros((0, 3)), mat_reflect=np.zeros((0, 3)),
+                        mat_transmit=np.zeros((0, 3)), mat_ior=np.zeros(0))
+        out = {f"mat_{k}": np.array([r.get(k, np.zeros(3)) for r in self.rows],
+                                    np.float64).reshape(-1, 3) for k in keys}
+        out["mat_ior"] = np.array([r.get("ior", 1.5) for r in self.rows], np.float64)
+        return out
+
     def arrays(self):
         return dict(
             mat_diffuse=np.array([r["kd"] for r in self.rows], np.float64).reshape(-1, 3),
@@ -34,6 +55,7 @@ class _MaterialTable:
             mat_exponent=np.array([r["exponent"] for r in self.rows], np.float64),
             mat_emission=np.array([r["emission"] for r in self.rows], np.float64).reshape(-1, 3),
             mat_names=np.array([r["name"] for r in self.rows], "U64"),
+            **self._specular(),
             mat_holdout=np.array([int(r.get("holdout", False)) for r in self.rows]
                                  if any(r.get("holdout") for r in self.rows) else [], np.int8))
 
@@ -66,7 +88,8 @@ def export_scene(depsgraph, resolution=None):
     world = export_world(scene.world, warnings)
     try:
         core = Scene(**geometry.arrays(), **materials.arrays(), **pack_lights(lights),
-                     **pack_area_lights(areas), **cam_fields, **world)
+                     **pack_area_lights(areas), **cam_fields, **world,
+                     **_bounce_limits(scene))
     except ValueError as e:
         raise ExportError(str(e)) from None
     # One warning per distinct message, in order: an instanced object warns once.
