@@ -196,6 +196,15 @@ def prepare(scene: Scene, settings: RenderSettings | None = None, tile_size: int
     frame = Frame(scene, settings, light_sets, forest, tile_size, tiles_of(scene, tile_size),
                   stats, warnings)
     frame._tracers["all"] = tracer
+    if frame.sharp is not None:  # what the sharp paths leave out, named once per render
+        names = [str(n) for n in scene.mat_names[np.nonzero(frame.sharp)[0][:3]]]
+        what = ", ".join(f"'{n}'" for n in names) + (" ..." if frame.sharp.sum() > 3 else "")
+        if len(scene.light_type) or len(scene.area_position):
+            warnings.append(f"mirror/glass materials ({what}): lamps (point, spot, area, sun) "
+                            "do not appear in their reflections and refractions")
+        if "vpl" in light_sets:
+            warnings.append(f"mirror/glass materials ({what}): indirect light stops at them "
+                            "(no caustics)")
     if frame.visibility is not None and "vpl" in light_sets and not frame.visibility[1].all():
         warnings.append("objects with Shadow visibility off still block indirect light (VPL "
                         "particles see every object)")

@@ -5,6 +5,7 @@ import math
 import bmesh
 import bpy
 import numpy as np
+import pytest
 
 
 from . import scenes
@@ -106,7 +107,8 @@ def test_materials_map_onto_the_model_and_warn_about_what_is_approximated(addon,
     scenes.add_light("AREA", name="Panel", location=(0, 0, 4), spread=math.radians(90))
     core, stats = _render(scene, tmp_path)
     warnings = stats["warnings"]
-    assert "material 'Glass': Transmission not supported, ignored" in warnings
+    assert "material 'Glass': Transmission not supported at roughness >= 0.1, ignored" \
+        in warnings
     assert any("material 'Textured': Base Color linked to nodes" in w for w in warnings)
     # The spread is modelled now (core/spread.py): kept, not warned.
     np.testing.assert_allclose(core.area_spread, [math.radians(90)], rtol=1e-6)
@@ -141,9 +143,9 @@ def test_light_units_follow_cycles(addon, tmp_path):
 
 
 def test_normal_maps_and_mirrors_are_warned_about(addon, tmp_path):
-    """What the reduced model drops is named: a normal map on the Normal input, and the
-    reflections of the scene in a mirror-like surface (no specular paths). An ordinary glossy
-    surface warns about neither."""
+    """What the reduced model drops is named: a normal map on the Normal input, and what a
+    mirror's traced reflections leave out (the lamps, caustics). An ordinary glossy surface
+    warns about neither."""
     scene = _base()
     bumpy = scenes.principled_material("Bumpy")
     tree = bumpy.node_tree
@@ -158,5 +160,35 @@ def test_normal_maps_and_mirrors_are_warned_about(addon, tmp_path):
     warnings = stats["warnings"]
     assert "material 'Bumpy': Normal linked to nodes (normal/bump map) not supported, " \
            "ignored" in warnings, warnings
-    assert any(w.startswith("material 'Chrome': mirror-like") for w in warnings), warnings
+    assert any(w.startswith("mirror/glass materials ('Chrome'): lamps") for w in warnings), \
+        warnings
     assert not any("'Satin'" in w for w in warnings), warnings
+
+
+def test_sharp_materials_export_as_specular_paths(addon, tmp_path):
+    """Glass BSDF, a sharp Principled glass and a chrome become specular paths (no lobe for the
+    lights), a rough one stays a lobe; a scene without any exports no path arrays."""
+    scene = _base()
+    scenes.add_cube("Plain", material=scenes.principled_material("Plain"))
+    core, _ = _render(scene, tmp_path)
+    assert core.mat_mirror.size == 0 and core.mat_transmit.size == 0
+    glass = scenes.single_node_material("Glass", "ShaderNodeBsdfGlass", "BSDF",
+                                        Roughness=0.0, IOR=1.45,
+                                        Color=(0.9, 1.0, 0.9, 1.0))
+    clear = scenes.principled_material("Clear", **{"Transmission Weight": 1.0,
+                                                   "Roughness": 0.0, "IOR": 1.33})
+    chrome = scenes.principled_material("Chrome", **{"Metallic": 1.0, "Roughness": 0.05,
+                                                     "Base Color": (0.9, 0.8, 0.7, 1.0)})
+    for k, m in enumerate((glass, clear, chrome)):
+        scenes.add_cube(m.name, material=m, location=(2 * (k + 1), 0, 0))
+    core, _ = _render(scene, tmp_path)
+    names = list(core.mat_names)
+    g, c, m, p = (names.index(n) for n in ("Glass", "Clear", "Chrome", "Plain"))
+    np.testing.assert_allclose(core.mat_transmit[g], [0.9, 1.0, 0.9], rtol=1e-6)
+    np.testing.assert_allclose(core.mat_reflect[g], [0.9, 1.0, 0.9], rtol=1e-6)
+    assert core.mat_ior[g] == pytest.approx(1.45) and core.mat_ior[c] == pytest.approx(1.33)
+    np.testing.assert_allclose(core.mat_transmit[c], core.mat_diffuse[p] * 0 + 0.8, rtol=1e-6)
+    np.testing.assert_allclose(core.mat_mirror[m], [0.9, 0.8, 0.7], rtol=1e-6)
+    for i in (g, c, m):
+        assert not core.mat_specular[i].any() and not core.mat_diffuse[i].any()
+    assert not core.mat_mirror[p].any() and not core.mat_transmit[p].any()
