@@ -77,3 +77,39 @@ def test_the_cone_union_turns_antiparallel_axes_through_the_owners_tangent():
     ax, th = _cone_union(a.T, np.zeros(len(a)), -a.T, np.zeros(len(a)))
     np.testing.assert_allclose(th, np.pi / 2, atol=1e-9)
     np.testing.assert_allclose(ax.T, conversion.tangent_frame(a)[0], atol=1e-12)
+
+
+def test_the_compiled_cone_union_is_the_owners():
+    """The compiled tree builder's cone union (treekernels.union_stage*, with its own copy of
+    tangent_frame's perpendicular) gives _cone_union's bits, also on the cases a random tree
+    rarely meets: (anti)parallel and axis-aligned axes, nested cones and the whole sphere."""
+    from types import SimpleNamespace
+
+    from lightcuts_engine.core import kernels, lighttree
+
+    tk = kernels.tree_builder()
+    if tk is None:
+        pytest.skip(f"numba unavailable: {kernels.reason}")
+    rng = np.random.default_rng(11)
+    k = 3000
+    a, b = rng.normal(size=(k, 3)), rng.normal(size=(k, 3))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    b[:300], b[300:600] = -a[:300], a[300:600]  # antiparallel, parallel
+    a[:6] = b[:6] = 0.0
+    a[np.arange(6), [0, 1, 2, 0, 1, 2]] = [1, 1, 1, -1, -1, -1]
+    b[:6] = -a[:6]
+    th_a = rng.uniform(0, np.pi, k) * rng.choice([0.0, 0.01, 1.0], k)
+    th_b = rng.uniform(0, np.pi, k) * rng.choice([0.0, 0.01, 1.0], k)
+    th_b[::97] = np.pi
+    nodes = SimpleNamespace(left=np.arange(2 * k, dtype=np.int64) % k,
+                            right=np.arange(2 * k, dtype=np.int64) % k + k,
+                            axis=np.concatenate([a, b, np.zeros((k, 3))]),
+                            theta=np.concatenate([th_a, th_b, np.zeros(k)]))
+    nodes.left, nodes.right = np.concatenate([nodes.left, nodes.left[:k]]), \
+        np.concatenate([nodes.right, nodes.right[:k]])
+    new = np.arange(2 * k, 3 * k, dtype=np.int64)
+    lighttree._cone_union_compiled(nodes, new, tk)
+    want_ax, want_th = _cone_union(a.T, th_a, b.T, th_b)
+    assert np.array_equal(nodes.theta[new], want_th)
+    assert np.array_equal(nodes.axis[new], want_ax.T)
