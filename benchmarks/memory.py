@@ -80,9 +80,9 @@ def child(n_lights: int, resolution: str) -> dict:
     """Runs in the child: build the scene, render it, report RSS per stage (JSON on stdout)."""
     import time
 
-    from benchmarks.scenes import bunny_scene
     from lightcuts_engine.core import kernels, pipeline
     from lightcuts_engine.core import render as render_mod
+    from lightcuts_engine.core.scenes import bunny_scene
 
     w, h = (int(v) for v in resolution.split("x"))
     scene = bunny_scene(n_lights, (w, h), kinds=("point", "spot"))

@@ -8,8 +8,9 @@ import bpy
 import numpy as np
 import pytest
 
-from . import scenes
-from .runs import render_run
+from lightcuts_engine import scenes
+from lightcuts_engine.scenes import render_run
+
 from .test_object_visibility import _difference
 
 pytestmark = pytest.mark.cycles

@@ -5,9 +5,8 @@ import numpy as np
 import pytest
 
 from lightcuts_engine.core.render import RenderSettings, render
+from lightcuts_engine.core.scenes import mesh_scene, point, quad, top_camera
 from lightcuts_engine.core.specular import fresnel_dielectric
-
-from .builders import mesh_scene, point, quad, top_camera
 
 
 def _with_materials(s, tri_material, **mats):
