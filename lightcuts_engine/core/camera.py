@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .conversion import _concentric_disc
 from .scene import Scene
 
 
@@ -27,12 +28,42 @@ def _plane_point(scene: Scene, px, py):
     return x, y
 
 
-def generate_rays(scene: Scene, i=None, j=None, jitter=(0.5, 0.5)):
+def aperture_points(scene: Scene, lens):
+    """Uniform [0, 1)^2 samples (n, 2) -> camera-space points (n, 2) on the aperture: a disc of
+    radius camera_aperture, or a regular polygon of camera_blades (rotated by
+    camera_blade_rotation); x divided by camera_aperture_ratio (anamorphic bokeh), as Cycles."""
+    lens = np.asarray(lens, np.float64)
+    blades = int(scene.camera_blades)
+    if blades < 3:
+        xy = _concentric_disc(lens)
+    else:
+        # Pick a triangle (centre, corner k, corner k + 1) by u, then a uniform point in it.
+        u = lens[:, 0] * blades
+        k = np.minimum(u.astype(np.int64), blades - 1)
+        a = u - k
+        b = lens[:, 1]
+        rot = float(scene.camera_blade_rotation)
+        t0 = 2 * np.pi * k / blades + rot
+        t1 = 2 * np.pi * (k + 1) / blades + rot
+        c0 = np.stack([np.cos(t0), np.sin(t0)], axis=1)
+        c1 = np.stack([np.cos(t1), np.sin(t1)], axis=1)
+        r = np.sqrt(b)[:, None]
+        xy = r * ((1 - a)[:, None] * c0 + a[:, None] * c1)
+        # (equal-area polygon triangles, radius to the corners: a corner lies on the unit
+        # circle like the round aperture's edge)
+    xy = xy * float(scene.camera_aperture)
+    xy[:, 0] /= float(scene.camera_aperture_ratio)
+    return xy
+
+
+def generate_rays(scene: Scene, i=None, j=None, jitter=(0.5, 0.5), lens=None):
     """World-space camera rays through pixels (i, j) (default: the whole crop, top-down).
 
     Returns origins (n, 3), unit directions (n, 3), tmax (n,) and the factor that converts ray
     distance into planar depth along the view axis. Origins already sit on the near clip plane
-    (Embree's tnear is fixed at 0), and tmax reaches the far clip plane.
+    (Embree's tnear is fixed at 0), and tmax reaches the far clip plane. With a thin lens
+    (scene.camera_aperture > 0) and `lens` samples (n, 2) in [0, 1)^2, each ray leaves its
+    aperture point towards where the pinhole ray crosses the (planar) focus distance.
     """
     if i is None:
         i, j = pixel_grid(scene)
@@ -41,6 +72,8 @@ def generate_rays(scene: Scene, i=None, j=None, jitter=(0.5, 0.5)):
     rot, eye = m[:3, :3], m[:3, 3]
     near, far = float(scene.camera_clip[0]), float(scene.camera_clip[1])
     n = len(x)
+    if lens is not None and float(scene.camera_aperture) > 0:
+        return _thin_lens(scene, x, y, aperture_points(scene, lens), rot, eye, near, far)
     if scene.camera_ortho:
         local = np.stack([x, y, np.zeros(n)], axis=1)
         view = -rot[:, 2] / np.linalg.norm(rot[:, 2])
@@ -59,6 +92,29 @@ def generate_rays(scene: Scene, i=None, j=None, jitter=(0.5, 0.5)):
         depth_per_t = 1.0 / length
         origins = eye + dirs * (near / depth_per_t)[:, None]
         tmax = (far - near) / depth_per_t
+    return origins, dirs, tmax, depth_per_t
+
+
+def _thin_lens(scene, x, y, ap, rot, eye, near, far):
+    """Camera rays through a thin lens: from aperture point (ap, 0) to the point the pinhole
+    ray reaches at planar distance camera_focus. Clipping stays planar."""
+    n = len(x)
+    focus = float(scene.camera_focus)
+    lens_pt = np.stack([ap[:, 0], ap[:, 1], np.zeros(n)], axis=1)
+    if scene.camera_ortho:
+        start = np.stack([x, y, np.zeros(n)], axis=1)
+        target = start + np.array([0.0, 0.0, -focus])
+        origin_local = start + lens_pt
+    else:
+        target = np.stack([x, y, -np.ones(n)], axis=1) * focus
+        origin_local = lens_pt
+    d_local = target - origin_local
+    length = np.linalg.norm(d_local, axis=1)
+    d_local /= length[:, None]
+    depth_per_t = -d_local[:, 2]  # planar depth gained per unit of ray length (> 0)
+    dirs = d_local @ rot.T
+    origins = origin_local @ rot.T + eye + dirs * (near / depth_per_t)[:, None]
+    tmax = (far - near) / depth_per_t
     return origins, dirs, tmax, depth_per_t
 
 

@@ -30,7 +30,7 @@ from .raytracer import RayTracer
 from .reconstruction import reconstruct_tile
 from .specular import sharp_materials, trace_paths
 from .settings import BACKGROUND_DEPTH, F32_MAX, PASSES, RenderOutput, RenderSettings
-from .sampling import sample_offsets
+from .sampling import lens_samples, sample_offsets
 from .scene import Scene
 from .surface import shading_points
 from .vpl import frame_clamp_loss, trace_vpls
@@ -267,9 +267,13 @@ def render_tile(frame: Frame, tile) -> TileResult:
     off = sample_offsets(j_px * int(scene.resolution[0]) + i_px, S, settings.seed,
                          settings.filter_type, settings.filter_width)
     ns = npx * S  # samples of the tile, pixel-major: sample q = pixel * S + s
+    lens = None
+    if float(scene.camera_aperture) > 0:  # depth of field: a lens point per sample
+        lens = lens_samples(j_px * int(scene.resolution[0]) + i_px, S,
+                            settings.seed).reshape(-1, 2)
     origins, dirs, tmax, depth_per_t = generate_rays(
         scene, np.repeat(i_px, S) + off[..., 0].ravel() - 0.5,
-        np.repeat(j_px, S) + off[..., 1].ravel() - 0.5)
+        np.repeat(j_px, S) + off[..., 1].ravel() - 0.5, lens=lens)
     prim, t, u, v = camera_tracer.intersect(origins, dirs, tmax)
     hit = np.nonzero(prim >= 0)[0]
     held = None  # samples on a holdout: alpha 0, no light computed

@@ -55,3 +55,19 @@ def sample_offsets(pixel_ids, samples, seed=0, filter_type="blackman_harris", wi
         cdf, x = _blackman_harris_inverse(width)
         ox, oy = np.interp(u, cdf, x), np.interp(v, cdf, x)
     return np.stack([ox + 0.5, oy + 0.5], axis=-1)
+
+
+def lens_samples(pixel_ids, samples, seed=0):
+    """Aperture samples (n, samples, 2) in [0, 1)^2 for depth of field: stratified over the
+    pixel's samples like the filter offsets, in a per-pixel shuffled order of strata (so lens
+    position and sub-pixel position are not correlated). One sample per pixel: one uniform
+    point (depth of field is then noise around the right value, like Cycles at 1 sample)."""
+    n = len(pixel_ids)
+    pid = np.asarray(pixel_ids)[:, None]
+    s = np.arange(samples)
+    g = int(np.ceil(np.sqrt(samples)))
+    order = np.argsort(hash_uniform(pid, s, seed, 5), axis=1, kind="stable")
+    sx, sy = order % g, order // g % g
+    u = (sx + hash_uniform(pid, s, seed, 3)) / g
+    v = (sy + hash_uniform(pid, s, seed, 4)) / g
+    return np.stack([u, v], axis=-1).reshape(n, samples, 2)

@@ -134,6 +134,13 @@ SCHEMA = {
     "camera_ortho": Member("b", ()),
     "camera_plane": Member(shape=(4,), **_POS),
     "camera_clip": Member(shape=(2,), **dict(_F, lo=0.0, hi=RAD_MAX)),
+    # Depth of field (thin lens, core/camera.py): aperture radius (m; 0: a pinhole), planar
+    # focus distance, blades (0: round), their rotation and the aperture ratio.
+    "camera_aperture": Member("f", (), lo=0.0, hi=POS_MAX, dtype="float64"),
+    "camera_focus": Member("f", (), lo=0.0, hi=POS_MAX, dtype="float64"),
+    "camera_blades": Member("i", (), lo=0, hi=100),
+    "camera_blade_rotation": Member("f", (), lo=-1e3, hi=1e3, dtype="float64"),
+    "camera_aperture_ratio": Member("f", (), lo=1e-3, hi=1e3, dtype="float64"),
     "resolution": Member("i", (2,), lo=1, hi=RESOLUTION_MAX),
     "crop": Member("i", (4,), lo=0, hi=RESOLUTION_MAX),
     "world_color": Member(shape=(3,), **_RAD),
@@ -244,6 +251,11 @@ class Scene:
     # --- camera ---
     camera_to_world: np.ndarray = field(default_factory=lambda: np.eye(4))
     camera_ortho: bool = False
+    camera_aperture: float = 0.0  # thin-lens aperture radius, m (0: pinhole)
+    camera_focus: float = 10.0  # planar focus distance, m
+    camera_blades: int = 0
+    camera_blade_rotation: float = 0.0
+    camera_aperture_ratio: float = 1.0
     # Image plane extent (xmin, xmax, ymin, ymax), shift included: at distance 1 for a
     # perspective camera, in world units for an orthographic one.
     camera_plane: np.ndarray = field(default_factory=lambda: np.array([-0.5, 0.5, -0.5, 0.5]))

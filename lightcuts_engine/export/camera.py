@@ -71,10 +71,7 @@ def export_camera(scene, depsgraph, resolution=None):
         warnings.append(f"camera '{cam_obj.name}': panoramic cameras are not supported, "
                         "rendered as perspective")
     render = scene.render
-    # Ignored, so said: a pinhole camera at one instant.
-    if getattr(cam, "dof", None) is not None and cam.dof.use_dof:
-        warnings.append(f"camera '{cam_obj.name}': depth of field is not supported, "
-                        "rendered in focus")
+    # Ignored, so said: one instant.
     if render.use_motion_blur:
         warnings.append("motion blur is not supported, rendered at the frame's instant")
     width, height = resolution or render_size(render)
@@ -104,5 +101,30 @@ def export_camera(scene, depsgraph, resolution=None):
         resolution=np.array([width, height], np.int64),
         crop=np.array(crop_region(render, width, height), np.int64),
         film_transparent=bool(render.film_transparent),
+        **_depth_of_field(cam_obj, cam, m, warnings),
     )
     return fields, warnings
+
+
+def _depth_of_field(cam_obj, cam, m, warnings):
+    """Thin-lens fields as Cycles derives them: aperture radius lens / (2 f-stop) (orthographic:
+    1 / (2 f-stop)), the focus distance or the focus object's planar distance along the view
+    axis, blades, rotation and ratio."""
+    dof = getattr(cam, "dof", None)
+    if dof is None or not dof.use_dof:
+        return {}
+    fstop = max(float(dof.aperture_fstop), 1e-5)
+    aperture = 1.0 / (2.0 * fstop) if cam.type == "ORTHO" else cam.lens * 1e-3 / (2.0 * fstop)
+    focus = float(dof.focus_distance)
+    target = dof.focus_object
+    if target is not None:
+        view = -m[:3, 2]
+        pos = np.array(target.matrix_world.translation, np.float64)
+        focus = abs(float(np.dot(view, pos - m[:3, 3])))
+    if getattr(dof, "focus_subtarget", "") and target is not None:
+        warnings.append(f"camera '{cam_obj.name}': depth of field focus bone is not supported, "
+                        "using the object's origin")
+    return dict(camera_aperture=aperture, camera_focus=max(focus, 1e-6),
+                camera_blades=int(dof.aperture_blades) if dof.aperture_blades >= 3 else 0,
+                camera_blade_rotation=float(dof.aperture_rotation),
+                camera_aperture_ratio=max(float(dof.aperture_ratio), 1e-3))

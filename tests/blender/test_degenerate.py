@@ -3,6 +3,7 @@ one line; values that are clamped or ignored, and frames outside the scene's ran
 from __future__ import annotations
 
 import bpy
+from mathutils import Vector
 import numpy as np
 import pytest
 
@@ -75,14 +76,28 @@ def test_negative_world_strength_is_clamped_with_a_warning(empty_scene):
     assert any("Strength -2 is negative" in w for w in warnings), warnings
 
 
-def test_depth_of_field_and_motion_blur_are_not_ignored_silently(empty_scene):
+def test_depth_of_field_is_exported_and_motion_blur_not_ignored_silently(empty_scene):
     cam = _scene(empty_scene)
-    assert not [w for w in _export(empty_scene)[1] if "depth of field" in w or "motion" in w]
+    core, warnings = _export(empty_scene)
+    assert not [w for w in warnings if "depth of field" in w or "motion" in w]
+    assert core.camera_aperture == 0
     cam.data.dof.use_dof = True
+    cam.data.dof.aperture_fstop = 2.0
+    cam.data.dof.focus_distance = 3.5
+    cam.data.dof.aperture_blades = 6
     empty_scene.render.use_motion_blur = True
-    warnings = _export(empty_scene)[1]
-    assert "camera 'Camera': depth of field is not supported, rendered in focus" in warnings
+    core, warnings = _export(empty_scene)
+    # Cycles' thin lens: radius = focal length / (2 f-stop).
+    assert core.camera_aperture == pytest.approx(cam.data.lens * 1e-3 / 4.0)
+    assert core.camera_focus == pytest.approx(3.5) and core.camera_blades == 6
+    assert not [w for w in warnings if "depth of field" in w]
     assert "motion blur is not supported, rendered at the frame's instant" in warnings
+    # A focus object: its planar distance along the view axis.
+    target = bpy.data.objects.new("Target", None)
+    empty_scene.collection.objects.link(target)
+    target.location = cam.matrix_world @ Vector((0.7, -0.2, -6.0))
+    cam.data.dof.focus_object = target
+    assert _export(empty_scene)[0].camera_focus == pytest.approx(6.0, rel=1e-6)
 
 
 def test_camera_with_a_non_finite_transform_is_refused(empty_scene):
