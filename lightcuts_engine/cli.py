@@ -55,6 +55,13 @@ def _parser():
     r.add_argument("--overwrite", action="store_true", help="replace existing output files")
     r.add_argument("--save-scene", metavar="NPZ", help="also save the exported core scene "
                    "(*.npz; the same no-overwrite rule as -o)")
+    r.add_argument("--frames", metavar="A-B", help="render an animation: frames A to B (or a "
+                   "list: 1-10,20); -o names the files with '#' for the frame number, e.g. "
+                   "out_####.exr -> out_0001.exr")
+    r.add_argument("--cluster", metavar="tcp://HOST:PORT", help="render the tiles on the Dask "
+                   "cluster of this scheduler (needs the dask and distributed packages)")
+    r.add_argument("--workers", metavar="N", help="render the tiles on a local Dask cluster of "
+                   "N processes, started and stopped by this command")
     t = sub.add_parser("tree", help="build the light trees of a .blend file (or the demo) and "
                        "print them (Figure 2 format) with statistics")
     t.add_argument("blend", nargs="?", help=".blend file; omitted: the built-in demo scene")
@@ -146,6 +153,8 @@ def _render_outputs(args):
     out = Path(args.output)
     if out.suffix.lower() != ".exr":
         raise CliError(f"{args.output}: output must be an .exr file")
+    if args.frames:
+        return _frame_outputs(args, out)
     finals = {"exr": out, "png": out.with_suffix(".png"), "json": out.with_suffix(".json")}
     if args.save_scene:
         npz = Path(args.save_scene)
@@ -255,10 +264,16 @@ def _space_hint(path: Path) -> str:
 
 
 def _render(args, argv) -> int:
+    _check_cluster_args(args)
     finals = _render_outputs(args)
     if args.resolution:
         _parse_resolution(args.resolution)
-    return _supervised(args, argv, finals)
+    if args.blend is not None:
+        _check_blend(args.blend)  # before a local cluster takes seconds to start
+    with _cluster(args):
+        if args.frames:
+            return _supervised_frames(args, argv, finals)
+        return _supervised(args, argv, finals)
 
 
 def main(argv=None) -> int:
@@ -278,6 +293,9 @@ def main(argv=None) -> int:
     except CliError as e:
         print(f"lightcuts: error: {e}", file=sys.stderr)
         return EXIT_USAGE
+    except Terminated as e:  # SIGTERM / SIGHUP while a local cluster starts or stops
+        print("lightcuts: terminated", file=sys.stderr)
+        return 128 + int(e.signum)
     except KeyboardInterrupt:  # before the child started, or while moving files
         print("lightcuts: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
@@ -394,7 +412,7 @@ def _worker_command(command, args, temps, send) -> int:
 
     try:
         if command == "render":
-            return _render_files(bpy, scene, args, temps, send)
+            return _render_job(bpy, scene, args, temps, send)
         return _tree(bpy, scene, args, send)
     finally:
         unregister()
@@ -505,7 +523,7 @@ class EngineError(Exception):
         self.tb = tb
 
 
-def _render_files(bpy, scene, args, temps, send) -> int:
+def _render_files(bpy, scene, args, temps, send, run_tiles=None) -> int:
     from .core.render import PASSES
     from .engine import LightcutsRenderEngine as E
 
@@ -641,3 +659,206 @@ class ProgressBar:
         self.stream.flush()
 
 
+
+
+# ---------------------------------------------------------------------------------------------
+# Animations (--frames) and Dask clusters (--cluster / --workers). Dask is imported only when a
+# cluster is asked for (distributed.py); without it those options fail in one line.
+
+def _check_cluster_args(args) -> None:
+    """Every check that needs no connection, before anything starts."""
+    from . import distributed
+
+    if args.cluster is not None and args.workers is not None:
+        raise CliError("--cluster and --workers: choose one (a scheduler to use, or a local "
+                       "cluster to start)")
+    try:
+        if args.cluster is not None:
+            args.cluster = distributed.check_address(args.cluster)
+        if args.workers is not None:
+            args.workers = distributed.check_workers(args.workers)
+        if args.frames is not None:
+            if args.frame is not None:
+                raise CliError("--frame and --frames: choose one")
+            if args.save_scene:
+                raise CliError("--save-scene renders one frame: it cannot go with --frames")
+            args.frame_list = distributed.parse_frames(args.frames)
+        if args.cluster is not None or args.workers is not None:
+            distributed.require_dask()
+    except distributed.ClusterError as e:
+        raise CliError(str(e)) from None
+
+
+def _frame_outputs(args, pattern: Path) -> dict:
+    """{frame: {"exr", "png", "json": path}}, every name checked before the render."""
+    from . import distributed
+
+    finals = {}
+    for f in args.frame_list:
+        try:
+            exr = distributed.frame_path(pattern, f)
+        except distributed.ClusterError as e:
+            raise CliError(str(e)) from None
+        finals[f] = {"exr": exr, "png": exr.with_suffix(".png"),
+                     "json": exr.with_suffix(".json")}
+        for path in finals[f].values():
+            _check_output(path, args.overwrite)
+    return finals
+
+
+def _frame_temps(finals: dict, pid: int, token: str, frame: int) -> dict:
+    """The temporary names of one frame: the same in both processes (pid and token are the
+    command line's), so only the token travels to the Blender process."""
+    return {k: outputs.temp_name(p, pid, f"{token}f{frame}") for k, p in finals.items()}
+
+
+class _Signals:
+    """SIGTERM / SIGHUP raise Terminated here while a local cluster lives in this process, so
+    it is shut down on the way out (run_child forwards them to Blender meanwhile)."""
+
+    def __enter__(self):
+        def raise_terminated(signum, frame):
+            raise Terminated(signum)
+
+        self.old = {s: signal.signal(s, raise_terminated) for s in supervisor.FORWARDED[1:]}
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self.old.items():
+            signal.signal(s, h)
+
+
+class _cluster:
+    """The cluster's lifetime in this (the supervising) process: a LocalCluster of --workers
+    processes is started here and closed on every way out (its processes also end when this
+    process is killed: each watches its parent); a --cluster scheduler is checked (reachable,
+    workers running the same core) before Blender starts. The Blender process connects to
+    args.scheduler."""
+
+    def __init__(self, args):
+        self.args, self.local, self.signals = args, None, None
+
+    def __enter__(self):
+        from . import distributed
+
+        args = self.args
+        args.scheduler = None
+        if args.workers is None and args.cluster is None:
+            return self
+        self.signals = _Signals().__enter__()
+        try:
+            if args.workers is not None:
+                self.local = distributed.start_local_cluster(args.workers)
+                args.scheduler = self.local.scheduler_address
+                distributed.check_cluster(args.scheduler)
+            else:
+                distributed.check_cluster(args.cluster)
+                args.scheduler = args.cluster
+        except distributed.ClusterError as e:
+            self.__exit__()
+            raise CliError(str(e)) from None
+        except BaseException:
+            self.__exit__()
+            raise
+        return self
+
+    def __exit__(self, *exc):
+        local, self.local = self.local, None
+        try:
+            if local is not None:
+                local.close()
+        finally:
+            if self.signals is not None:
+                self.signals.__exit__()
+                self.signals = None
+
+
+def _supervised_frames(args, argv, finals) -> int:
+    """An animation: one Blender process renders every frame; each frame's files are checked
+    and moved into place as soon as that frame is done (an interrupt keeps the frames already
+    placed, complete; the frame in progress is dropped)."""
+    import secrets
+
+    pid, token = os.getpid(), secrets.token_hex(6)
+    args.frame_temps = {"pid": pid, "token": token}
+    temps = {f: _frame_temps(fin, pid, token, f) for f, fin in finals.items()}
+    for folder in {p.parent if str(p.parent) else Path(".") for fin in finals.values()
+                   for p in fin.values()}:
+        outputs.remove_stale_temps(folder)
+    log = supervisor.new_log_path()
+    # (The frame list stays here: 100000 frames would not fit in one command-line argument.)
+    job = {"command": args.command, "log": str(log), "temps": {},
+           "args": {k: v for k, v in vars(args).items() if k != "frame_list"}}
+    placed, failed = [], []
+
+    def on_message(msg):
+        ready = msg.get("ready")
+        if not isinstance(ready, dict) or ready.get("frame") not in finals:
+            return
+        f = ready["frame"]
+        code = _check_and_place(ready, temps[f], finals[f], args.overwrite)
+        (placed if code == 0 else failed).append(f)
+
+    try:
+        child = supervisor.run_child(job, on_message)
+        code = _after_child(child, args, argv, log, {}, {})
+    finally:
+        outputs.unlink_quietly(*(p for t in temps.values() for p in t.values()))
+    if code != 0:
+        if placed:
+            print(f"lightcuts: {len(placed)} of {len(finals)} frames were written before "
+                  "that", file=sys.stderr)
+        return code
+    if failed:
+        return EXIT_FAILED
+    if len(placed) != len(finals):
+        print(f"lightcuts: internal error: the render process wrote {len(placed)} of "
+              f"{len(finals)} frames", file=sys.stderr)
+        return EXIT_FAILED
+    return 0
+
+
+def _render_job(bpy, scene, args, temps, send) -> int:
+    """The Blender process's `render`: one frame or an animation, tiles on local threads or on
+    the Dask cluster at args.scheduler (one client for every frame)."""
+    run_tiles, client = None, None
+    if getattr(args, "scheduler", None):
+        from . import distributed
+
+        try:
+            client = distributed.connect(args.scheduler)
+        except distributed.ClusterError as e:
+            raise CliError(str(e)) from None
+        run_tiles = distributed.dask_tiles(client)
+    try:
+        if not getattr(args, "frames", None):
+            return _render_files(bpy, scene, args, temps, send, run_tiles=run_tiles)
+        from . import distributed
+
+        pattern = Path(args.output)
+        token, pid = args.frame_temps["token"], args.frame_temps["pid"]
+        for f in distributed.parse_frames(args.frames):
+            exr = distributed.frame_path(pattern, f)
+            finals = {"exr": exr, "png": exr.with_suffix(".png"),
+                      "json": exr.with_suffix(".json")}
+            # The frame's temporaries are the ones to remove if it fails (the ones of frames
+            # already reported ready belong to the command line, which moves them).
+            temps.clear()
+            temps.update(_frame_temps(finals, pid, token, f))
+            scene.frame_set(f)
+            send(stage="frame", frame=f)
+
+            def send_frame(frame=f, **msg):
+                if "ready" in msg:
+                    msg["ready"] = dict(msg["ready"], frame=frame)
+                send(**msg)
+
+            frame_args = argparse.Namespace(**{**vars(args), "output": str(exr)})
+            code = _render_files(bpy, scene, frame_args, temps, send_frame, run_tiles=run_tiles)
+            if code != 0:
+                return code
+            temps.clear()
+        return 0
+    finally:
+        if client is not None:
+            client.close()

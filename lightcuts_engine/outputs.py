@@ -31,13 +31,15 @@ def _host() -> str:
     return "".join(c if c.isalnum() else "_" for c in socket.gethostname())[:32] or "host"
 
 
-def temp_name(final: Path, pid: int | None = None) -> Path:
+def temp_name(final: Path, pid: int | None = None, token: str | None = None) -> Path:
     """A unique hidden name next to `final` (same folder: same file system, so the final move is
     a link, not a copy). Nothing is created: Blender creates the file itself, with the umask's
-    mode (a reserved mkstemp file is 0600 whatever the umask says)."""
+    mode (a reserved mkstemp file is 0600 whatever the umask says). A given `token` (a run's
+    random token plus the frame) makes the name reproducible in the Blender process, so an
+    animation's names need not all travel on its command line."""
     pid = os.getpid() if pid is None else pid
-    return final.parent / (f"{TEMP_PREFIX}{_host()}-{pid}-{secrets.token_hex(6)}"
-                           f"{final.suffix.lower()}")
+    token = secrets.token_hex(6) if token is None else token
+    return final.parent / f"{TEMP_PREFIX}{_host()}-{pid}-{token}{final.suffix.lower()}"
 
 
 def _pid_alive(pid: int) -> bool:

@@ -61,8 +61,10 @@ class ChildResult:
         return self.messages.get("exit")
 
 
-def run_child(job: dict) -> ChildResult:
-    """Run `python -m lightcuts_engine _worker JOB` and follow its messages until it is gone."""
+def run_child(job: dict, on_message=None) -> ChildResult:
+    """Run `python -m lightcuts_engine _worker JOB` and follow its messages until it is gone;
+    on_message(msg) sees each message as it arrives (an animation's frames are moved into
+    place as they are done)."""
     read_fd, write_fd = os.pipe()
     job = dict(job, message_fd=write_fd, parent_pid=os.getpid())
     result = ChildResult()
@@ -112,6 +114,8 @@ def run_child(job: dict) -> ChildResult:
                 if "stage" in msg:
                     result.stage = msg["stage"]
                 result.messages.update(msg)
+                if on_message is not None:
+                    on_message(msg)
         result.returncode = proc.wait()
     finally:
         if write_fd is not None:
