@@ -713,15 +713,45 @@ def _frame_temps(finals: dict, pid: int, token: str, frame: int) -> dict:
 
 
 class _Signals:
-    """SIGTERM / SIGHUP raise Terminated here while a local cluster lives in this process, so
-    it is shut down on the way out (run_child forwards them to Blender meanwhile)."""
+    """While a local cluster lives in this process, SIGTERM / SIGHUP raise Terminated so that it
+    is shut down on the way out (run_child forwards them to Blender meanwhile). While it starts
+    or stops, SIGINT / SIGTERM / SIGHUP wait (`deferred`): Dask's start and close interrupted
+    halfway leave a cluster its exit handler chokes on (a traceback); a second one ends this
+    process at once (the workers end with it)."""
+
+    def __init__(self):
+        self.pending, self.deferring = [], False
 
     def __enter__(self):
-        def raise_terminated(signum, frame):
-            raise Terminated(signum)
+        def handler(signum, frame):
+            if not self.deferring:
+                if signum == signal.SIGINT:
+                    raise KeyboardInterrupt
+                raise Terminated(signum)
+            if self.pending:
+                print("lightcuts: terminated", file=sys.stderr)
+                os._exit(128 + int(signum))
+            self.pending.append(signum)
 
-        self.old = {s: signal.signal(s, raise_terminated) for s in supervisor.FORWARDED[1:]}
+        self.old = {s: signal.signal(s, handler) for s in supervisor.FORWARDED}
         return self
+
+    def deferred(self):
+        signals = self
+
+        class Deferred:
+            def __enter__(self):
+                signals.deferring = True
+
+            def __exit__(self, *exc):
+                signals.deferring = False
+                if signals.pending and exc[0] is None:
+                    signum = signals.pending.pop(0)
+                    if signum == signal.SIGINT:
+                        raise KeyboardInterrupt
+                    raise Terminated(signum)
+
+        return Deferred()
 
     def __exit__(self, *exc):
         for s, h in self.old.items():
@@ -748,7 +778,8 @@ class _cluster:
         self.signals = _Signals().__enter__()
         try:
             if args.workers is not None:
-                self.local = distributed.start_local_cluster(args.workers)
+                with self.signals.deferred():
+                    self.local = distributed.start_local_cluster(args.workers)
                 args.scheduler = self.local.scheduler_address
                 distributed.check_cluster(args.scheduler)
             else:
@@ -766,7 +797,8 @@ class _cluster:
         local, self.local = self.local, None
         try:
             if local is not None:
-                local.close()
+                with self.signals.deferred():
+                    local.close()
         finally:
             if self.signals is not None:
                 self.signals.__exit__()

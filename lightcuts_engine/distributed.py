@@ -63,7 +63,10 @@ def require_dask():
                            " (pip install dask distributed); it is not installed") from None
     # The command line speaks for itself in one line; Dask's own log lines (a worker restarted,
     # a connection retried) would interleave with its progress bar.
-    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    # (Dask's logging config gives several of its loggers their own level: quiet them all.)
+    for name in ["distributed", *logging.root.manager.loggerDict]:
+        if name == "distributed" or name.startswith("distributed."):
+            logging.getLogger(name).setLevel(logging.CRITICAL)
     return distributed
 
 

@@ -276,3 +276,70 @@ def commit(pairs, overwrite: bool) -> None:
             unlink_quietly(*placed)
         raise
     unlink_quietly(*(tmp for tmp, _ in pairs))
+
+
+# --- comparing renders ---------------------------------------------------------------------------
+
+# Header attributes of Blender's EXR that change with every run, whatever was rendered: the
+# stamp metadata's wall-clock date and render time (measured: everything else repeats).
+TIME_ATTRIBUTES = ("Date", "RenderTime")
+
+
+def exr_differences(a: Path, b: Path, ignore=TIME_ATTRIBUTES) -> list[str]:
+    """How two EXR files differ: every part's header attribute (but `ignore`) and every
+    channel's pixels, bit for bit (their bytes, so NaN or -0.0 count too). [] means the same
+    image: the files' bytes then differ only where the ignored attributes are written. Needs
+    the OpenEXR module."""
+    import OpenEXR
+    import numpy as np
+
+    fa, fb = (OpenEXR.File(str(p), separate_channels=True) for p in (a, b))
+    out = []
+    if len(fa.parts) != len(fb.parts):
+        return [f"{len(fa.parts)} parts vs {len(fb.parts)}"]
+    for i, (pa, pb) in enumerate(zip(fa.parts, fb.parts)):
+        for key in sorted(set(pa.header) | set(pb.header)):
+            if key in ignore:
+                continue
+            va, vb = pa.header.get(key), pb.header.get(key)
+            # repr: the attribute types (channel lists, windows as arrays, enums) have no
+            # useful ==; their reprs hold every field.
+            if repr(va) != repr(vb):
+                out.append(f"part {i} header {key}: {va!r} vs {vb!r}"[:300])
+        ca, cb = pa.channels, pb.channels
+        for name in sorted(set(ca) | set(cb)):
+            if name not in ca or name not in cb:
+                out.append(f"part {i} channel {name} in one file only")
+                continue
+            xa, xb = ca[name].pixels, cb[name].pixels
+            if xa.dtype != xb.dtype or xa.shape != xb.shape or xa.tobytes() != xb.tobytes():
+                n = int((xa != xb).sum()) if xa.shape == xb.shape else -1
+                out.append(f"part {i} channel {name}: {n} values differ")
+    return out
+
+
+def exr_bytes_without(path: Path, ignore=TIME_ATTRIBUTES) -> bytes:
+    """The file's bytes with the values of the `ignore` header attributes zeroed (their names,
+    types and lengths stay): two renders of the same image give equal results here iff their
+    files differ in nothing but those values. Single- and multi-part headers."""
+    data = bytearray(Path(path).read_bytes())
+    if data[:4] != b"\x76\x2f\x31\x01":
+        raise OutputError(f"{path}: not an EXR file")
+    (version,) = struct.unpack_from("<I", data, 4)
+    multipart = bool(version & 0x1000)
+    pos, names = 8, {n.encode() for n in ignore}
+    while True:
+        if data[pos] == 0:  # an empty attribute name ends a header
+            pos += 1
+            if not multipart or data[pos] == 0:  # (multi-part: an empty header ends them)
+                break
+            continue
+        end = data.index(0, pos)
+        name = bytes(data[pos:end])
+        tend = data.index(0, end + 1)
+        (size,) = struct.unpack_from("<i", data, tend + 1)
+        start = tend + 5
+        if name in names:
+            data[start:start + size] = bytes(size)
+        pos = start + size
+    return bytes(data)

@@ -1,0 +1,119 @@
+"""The command line on a Dask cluster: `--workers 2` (a LocalCluster of 2 processes started by
+the command) renders an animation (`--frames`) to the same files as a local render, and every
+cluster or frame mistake is one line, exit 2.
+
+"The same files": Blender's EXR header carries the stamp's wall clock (Date, RenderTime), which
+differs between any two renders; the files are compared byte for byte with those two values
+zeroed (outputs.exr_bytes_without), i.e. every pixel bit and every other header field."""
+import os
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import bpy
+import pytest
+
+from lightcuts_engine import outputs
+
+from . import scenes
+from .test_cli import assert_usage_error, run_cli
+
+pytest.importorskip("distributed")
+
+ROOT = Path(__file__).resolve().parents[2]
+# 4 tiles of 128 px: both workers get some.
+SETTINGS = ("--resolution", "200x150", "--set", "vpl_count=2000", "--set", "seed=5")
+
+
+@pytest.fixture(scope="module")
+def animated_blend(tmp_path_factory):
+    """The plane-and-cube scene with the light moving between frames 1 and 2."""
+    scene, _ = scenes.plane_cube_scene()
+    light = bpy.data.objects["Point"] if "Point" in bpy.data.objects else [
+        o for o in scene.objects if o.type == "LIGHT"][0]
+    for frame, x in ((1, 1.0), (2, -1.5)):
+        light.location.x = x
+        light.keyframe_insert("location", frame=frame)
+    path = tmp_path_factory.mktemp("blend") / "anim.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path), copy=True)
+    return path
+
+
+def test_workers_render_the_local_animation_byte_for_byte(animated_blend, tmp_path):
+    local = run_cli("render", animated_blend, "-o", tmp_path / "local_#.exr", "--frames", "1-2",
+                    *SETTINGS)
+    assert local.returncode == 0, local.stderr[-3000:]
+    dist = run_cli("render", animated_blend, "-o", tmp_path / "dist_###.exr", "--frames",
+                   "1-2", "--workers", "2", *SETTINGS)
+    assert dist.returncode == 0, dist.stderr[-3000:]
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == sorted(f"{kind}_{n}.{ext}" for kind, n in (("local", "1"), ("local", "2"),
+                                                                ("dist", "001"), ("dist", "002"))
+                           for ext in ("exr", "png", "json"))  # no temporaries left
+    for f in (1, 2):
+        a, b = tmp_path / f"local_{f}.exr", tmp_path / f"dist_{f:03d}.exr"
+        assert outputs.exr_differences(a, b) == []
+        assert outputs.exr_bytes_without(a) == outputs.exr_bytes_without(b)
+    # The frames are the animation's: the light moved, and the stamp says which frame.
+    assert outputs.exr_bytes_without(tmp_path / "dist_001.exr") != outputs.exr_bytes_without(
+        tmp_path / "dist_002.exr")
+    assert any("Frame: '001' vs '002'" in d for d in outputs.exr_differences(
+        tmp_path / "dist_001.exr", tmp_path / "dist_002.exr"))
+    assert dist.stdout.count("lightcuts: wrote") == 2
+    # Never overwrite: an existing frame stops the run before anything starts.
+    before = (tmp_path / "dist_002.exr").read_bytes()
+    again = run_cli("render", animated_blend, "-o", tmp_path / "dist_###.exr", "--frames",
+                    "2-3", "--workers", "2", *SETTINGS)
+    assert_usage_error(again, "dist_002.exr exists", "--overwrite")
+    assert (tmp_path / "dist_002.exr").read_bytes() == before
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.parametrize("case", ["unreachable", "not_an_address", "both", "zero_workers",
+                                  "frames_without_hash", "frames_backwards", "frames_and_frame",
+                                  "frames_and_save_scene"])
+def test_cluster_and_frame_mistakes_are_one_line_exit_2(animated_blend, tmp_path, case):
+    out = tmp_path / "o_#.exr"
+    args = {
+        "unreachable": ("--cluster", f"tcp://127.0.0.1:{_free_port()}"),
+        "not_an_address": ("--cluster", "farm-head"),
+        "both": ("--cluster", "tcp://a:1", "--workers", "2"),
+        "zero_workers": ("--workers", "0"),
+        "frames_without_hash": ("--frames", "1-2", "-o", tmp_path / "plain.exr"),
+        "frames_backwards": ("--frames", "3-1"),
+        "frames_and_frame": ("--frames", "1-2", "--frame", "1"),
+        "frames_and_save_scene": ("--frames", "1-2", "--save-scene", tmp_path / "s.npz"),
+    }[case]
+    words = {"unreachable": "cannot reach a Dask scheduler", "not_an_address": "tcp://HOST:PORT",
+             "both": "choose one", "zero_workers": "from 1 to", "frames_without_hash": "'#'",
+             "frames_backwards": "ends before", "frames_and_frame": "choose one",
+             "frames_and_save_scene": "--save-scene"}[case]
+    if "-o" not in args:
+        args = ("-o", out, *args)
+    env = dict(os.environ, PYTHONPATH=str(ROOT), LIGHTCUTS_CLUSTER_TIMEOUT="2")
+    proc = subprocess.run([sys.executable, "-m", "lightcuts_engine", "render", str(animated_blend),
+                           *map(str, args)], capture_output=True, text=True, cwd=ROOT, env=env,
+                          timeout=120)
+    assert_usage_error(proc, words)
+    assert not list(tmp_path.iterdir())
+
+
+def test_without_dask_the_cluster_options_say_what_is_missing(animated_blend, tmp_path):
+    """A Python without the distributed package: simulated by a package of that name that
+    cannot be imported, first on the path."""
+    shim = tmp_path / "shim" / "distributed"
+    shim.mkdir(parents=True)
+    (shim / "__init__.py").write_text(
+        "raise ModuleNotFoundError(\"No module named 'distributed'\", name='distributed')\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(shim.parent), str(ROOT)]))
+    proc = subprocess.run([sys.executable, "-m", "lightcuts_engine", "render", str(animated_blend),
+                           "-o", str(tmp_path / "o.exr"), "--workers", "2"],
+                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=120)
+    assert_usage_error(proc, "'distributed'", "not installed")
+    assert not (tmp_path / "o.exr").exists()
