@@ -245,33 +245,42 @@ def check_cluster(address: str) -> int:
 
 # --- the run_tiles hook ----------------------------------------------------------------------
 
-def dask_tiles(client, retries: int = RETRIES):
-    """run_tiles(frame, tiles, should_stop) for core.render.render: every tile a task on the
-    cluster, results yielded as they complete. When should_stop() turns true (Esc) or the
-    consumer stops (an interrupt, an error), the tiles not yet done are cancelled."""
+class FrameJob:
+    """One prepared frame's tiles on the cluster: submitted at once (so the workers can be busy
+    with them while this process exports and prepares the next frame), collected by results().
+    The frame is scattered to every worker (broadcast): losing one worker loses none of its
+    data (scattered data has no task to recompute it from)."""
 
-    def run(frame, tiles, should_stop):
+    def __init__(self, client, frame, tiles=None, retries: int = RETRIES):
         from .core.pipeline import render_tile
 
-        tiles = list(tiles)
+        self.client = client
+        tiles = list(frame.tiles if tiles is None else tiles)
+        self.finished = queue.Queue()  # filled from the client's event-loop thread
+        self.futures = []
+        self.remote = None
         if not tiles:
             return
-        # broadcast: every worker holds the frame, so losing one loses none of its data
-        # (scattered data has no task to recompute it from).
-        [remote] = client.scatter([frame], broadcast=True, hash=False)
+        [self.remote] = client.scatter([frame], broadcast=True, hash=False)
         token = uuid.uuid4().hex[:12]
-        finished = queue.Queue()  # filled from the client's event-loop thread
-        futures = []
         try:
             for i, tile in enumerate(tiles):
-                fut = client.submit(render_tile, remote, tile, key=f"lightcuts-tile-{token}-{i}",
-                                    retries=retries, pure=False)
-                fut.add_done_callback(finished.put)
-                futures.append(fut)
-            left = len(futures)
+                fut = client.submit(render_tile, self.remote, tile, retries=retries,
+                                    key=f"lightcuts-tile-{token}-{i}", pure=False)
+                fut.add_done_callback(self.finished.put)
+                self.futures.append(fut)
+        except BaseException:
+            self.cancel()
+            raise
+
+    def results(self, should_stop=None):
+        """TileResults as they complete; returns early when should_stop() turns true. The
+        tiles not yet done are cancelled when this ends, however it ends."""
+        try:
+            left = len(self.futures)
             while left:
                 try:
-                    fut = finished.get(timeout=POLL_SECONDS)
+                    fut = self.finished.get(timeout=POLL_SECONDS)
                 except queue.Empty:  # nothing finished meanwhile: is the user waiting?
                     if should_stop is not None and should_stop():
                         return
@@ -283,7 +292,23 @@ def dask_tiles(client, retries: int = RETRIES):
                 if left and should_stop is not None and should_stop():
                     return
         finally:
-            client.cancel([f for f in futures if not f.done()] + [remote])
+            self.cancel()
+
+    def cancel(self):
+        rest = [f for f in self.futures if not f.done()]
+        if self.remote is not None:
+            rest.append(self.remote)
+        if rest:
+            self.client.cancel(rest)
+
+
+def dask_tiles(client, retries: int = RETRIES):
+    """run_tiles(frame, tiles, should_stop) for core.render.render: every tile a task on the
+    cluster, results yielded as they complete. When should_stop() turns true (Esc) or the
+    consumer stops (an interrupt, an error), the tiles not yet done are cancelled."""
+
+    def run(frame, tiles, should_stop):
+        yield from FrameJob(client, frame, tiles, retries).results(should_stop)
 
     return run
 
