@@ -119,14 +119,14 @@ def test_cluster_render_is_the_local_render_byte_for_byte(client):
 
     from lightcuts_engine.core.render import RenderSettings
 
-    scene = many_light_scene(300, res=(64, 48))
-    settings = RenderSettings(vpl_count=2000, threads=2)  # direct + indirect, lightcuts
+    scene = many_light_scene(300, res=(48, 32))
+    settings = RenderSettings(vpl_count=1000, threads=2)  # direct + indirect, lightcuts
     local = _render(scene, settings)
     with get_task_stream(client) as ts:
         remote = _render(scene, settings, run_tiles=D.dask_tiles(client))
     _assert_same_bytes(local, remote)
     ran = [t for t in ts.data if str(t["key"]).startswith("lightcuts-tile-")]
-    assert len(ran) == remote.stats["tiles"] == 12
+    assert len(ran) == remote.stats["tiles"] == 6
     assert len({t["worker"] for t in ran}) == 2  # both workers rendered tiles
     # The workers imported the core and rendered without Blender.
     facts = client.run(D.worker_facts)
@@ -134,12 +134,40 @@ def test_cluster_render_is_the_local_render_byte_for_byte(client):
     assert D.check_workers_match(client) == 2
 
 
+def test_stop_cancels_the_tiles_not_yet_done(client):
+    from lightcuts_engine.core.render import RenderSettings
+
+    scene = many_light_scene(300, res=(48, 32))
+    settings = RenderSettings(integrator="exact", vpl_count=600)
+    seen = []
+    out = _render(scene, settings, run_tiles=D.dask_tiles(client),
+                  on_tile=lambda *a: seen.append(a[0]), should_stop=lambda: len(seen) >= 2)
+    assert out.stats["cancelled"] and 2 <= out.stats["tiles_done"] < 6
+    # Nothing of the render is left on the cluster (not running, not held).
+    done = threading.Event()
+    for _ in range(50):
+        left = [k for keys in client.processing().values() for k in keys] + [
+            k for k in client.who_has() if str(k).startswith("lightcuts-")]
+        if not left:
+            done.set()
+            break
+        threading.Event().wait(0.1)
+    assert done.is_set(), left
+
+
+def test_workers_with_other_sources_are_refused(client, monkeypatch):
+    monkeypatch.setattr(D, "source_digest", lambda root=None: "another checkout")
+    with pytest.raises(D.ClusterError, match="other lightcuts_engine core sources"):
+        D.check_workers_match(client)
+
+
+# (Last in the file: the other tests need no restarted worker.)
 def test_a_worker_killed_mid_render_has_its_tiles_rerun(client):
     from lightcuts_engine.core.render import RenderSettings
 
-    scene = many_light_scene(300, res=(64, 48))
-    # Exact sums: slow enough tiles (~0.1 s) that the kill lands while tiles are running.
-    settings = RenderSettings(integrator="exact", vpl_count=1500)
+    scene = many_light_scene(300, res=(48, 32))
+    # Exact sums: slow enough tiles that the kill lands while tiles are running.
+    settings = RenderSettings(integrator="exact", vpl_count=600)
     local = _render(scene, settings)
     pids = client.run(os.getpid)
     killed = {}
@@ -158,31 +186,3 @@ def test_a_worker_killed_mid_render_has_its_tiles_rerun(client):
     assert killed["worker"] not in client.scheduler_info()["workers"]
     _assert_same_bytes(local, remote)
     assert not remote.stats["cancelled"]
-    client.wait_for_workers(2, timeout=60)  # the nanny restarts it for the next tests
-
-
-def test_stop_cancels_the_tiles_not_yet_done(client):
-    from lightcuts_engine.core.render import RenderSettings
-
-    scene = many_light_scene(300, res=(64, 48))
-    settings = RenderSettings(integrator="exact", vpl_count=1500)
-    seen = []
-    out = _render(scene, settings, run_tiles=D.dask_tiles(client),
-                  on_tile=lambda *a: seen.append(a[0]), should_stop=lambda: len(seen) >= 2)
-    assert out.stats["cancelled"] and 2 <= out.stats["tiles_done"] < 12
-    # Nothing of the render is left on the cluster (not running, not held).
-    done = threading.Event()
-    for _ in range(50):
-        left = [k for keys in client.processing().values() for k in keys] + [
-            k for k in client.who_has() if str(k).startswith("lightcuts-")]
-        if not left:
-            done.set()
-            break
-        threading.Event().wait(0.1)
-    assert done.is_set(), left
-
-
-def test_workers_with_other_sources_are_refused(client, monkeypatch):
-    monkeypatch.setattr(D, "source_digest", lambda root=None: "another checkout")
-    with pytest.raises(D.ClusterError, match="other lightcuts_engine core sources"):
-        D.check_workers_match(client)
