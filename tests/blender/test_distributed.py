@@ -40,19 +40,26 @@ def animated_blend(tmp_path_factory):
     return path
 
 
-def test_workers_render_the_local_animation_byte_for_byte(animated_blend, tmp_path):
-    local = run_cli("render", animated_blend, "-o", tmp_path / "local_#.exr", "--frames", "1-2",
+@pytest.fixture(scope="module")
+def local_frames(animated_blend, tmp_path_factory):
+    """Frames 1 and 2 rendered locally (no cluster): local_1.exr, local_2.exr."""
+    folder = tmp_path_factory.mktemp("local")
+    local = run_cli("render", animated_blend, "-o", folder / "local_#.exr", "--frames", "1-2",
                     *SETTINGS)
     assert local.returncode == 0, local.stderr[-3000:]
+    return folder
+
+
+def test_workers_render_the_local_animation_byte_for_byte(animated_blend, local_frames,
+                                                          tmp_path):
     dist = run_cli("render", animated_blend, "-o", tmp_path / "dist_###.exr", "--frames",
                    "1-2", "--workers", "2", *SETTINGS)
     assert dist.returncode == 0, dist.stderr[-3000:]
     names = sorted(p.name for p in tmp_path.iterdir())
-    assert names == sorted(f"{kind}_{n}.{ext}" for kind, n in (("local", "1"), ("local", "2"),
-                                                                ("dist", "001"), ("dist", "002"))
+    assert names == sorted(f"dist_{n}.{ext}" for n in ("001", "002")
                            for ext in ("exr", "png", "json"))  # no temporaries left
     for f in (1, 2):
-        a, b = tmp_path / f"local_{f}.exr", tmp_path / f"dist_{f:03d}.exr"
+        a, b = local_frames / f"local_{f}.exr", tmp_path / f"dist_{f:03d}.exr"
         assert outputs.exr_differences(a, b) == []
         assert outputs.exr_bytes_without(a) == outputs.exr_bytes_without(b)
     # The frames are the animation's: the light moved, and the stamp says which frame.
@@ -67,6 +74,39 @@ def test_workers_render_the_local_animation_byte_for_byte(animated_blend, tmp_pa
                     "2-3", "--workers", "2", *SETTINGS)
     assert_usage_error(again, "dist_002.exr exists", "--overwrite")
     assert (tmp_path / "dist_002.exr").read_bytes() == before
+
+
+@pytest.fixture(scope="module")
+def scheduler():
+    """A scheduler with 2 worker processes, as a farm's would be (started by the test)."""
+    import distributed
+
+    from lightcuts_engine import distributed as D
+
+    cluster = D.start_local_cluster(2)
+    client = distributed.Client(cluster, set_as_default=False)
+    client.get_task_stream()  # installs the scheduler's task-stream record
+    yield cluster.scheduler_address, client
+    client.close()
+    cluster.close()
+
+
+def test_cluster_renders_one_frame_like_the_local_render(animated_blend, local_frames, tmp_path,
+                                                        scheduler):
+    import time
+
+    address, client = scheduler
+    t0 = time.time()
+    dist = run_cli("render", animated_blend, "-o", tmp_path / "dist.exr", "--frame", "2",
+                   "--cluster", address, *SETTINGS)
+    assert dist.returncode == 0, dist.stderr[-3000:]
+    assert outputs.exr_differences(local_frames / "local_2.exr", tmp_path / "dist.exr") == []
+    assert outputs.exr_bytes_without(local_frames / "local_2.exr") == outputs.exr_bytes_without(
+        tmp_path / "dist.exr")
+    # The tiles were the cluster's: 4 tile tasks, on both workers.
+    tiles = [t for t in client.get_task_stream(start=t0)
+             if str(t["key"]).startswith("lightcuts-tile-")]
+    assert len(tiles) == 4 and len({t["worker"] for t in tiles}) == 2
 
 
 def _free_port():
