@@ -196,11 +196,14 @@ def start_local_cluster(n: int):
     processes are the parallelism) on this machine; the caller must close() it."""
     distributed = require_dask()
     try:
-        # No dashboard (it needs bokeh and a port); no memory limit: one machine, the memory a
-        # local render would use anyway (the nanny would otherwise kill a big frame's worker).
+        # No dashboard (it needs bokeh); the scheduler's plain HTTP server on a free port (by
+        # default it takes 8787 and warns when another cluster has it); this machine only. No
+        # memory limit: one machine, the memory a local render would use anyway (the nanny
+        # would otherwise kill a big frame's worker).
         return distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                        dashboard_address=None, memory_limit=0,
-                                        silence_logs=logging.CRITICAL)
+                                        host="127.0.0.1", dashboard_address=None,
+                                        scheduler_kwargs={"dashboard_address": ":0"},
+                                        memory_limit=0, silence_logs=logging.CRITICAL)
     except Exception as e:
         from .core.report import message_line
 
