@@ -15,6 +15,7 @@ import json
 import os
 import signal
 import sys
+import time
 import traceback
 from pathlib import Path
 
@@ -522,7 +523,9 @@ class EngineError(Exception):
         self.tb = tb
 
 
-def _render_files(bpy, scene, args, temps, send, run_tiles=None) -> int:
+def _render_files(bpy, scene, args, temps, send, **asked) -> int:
+    """One frame's files; `asked`: more session.RenderRequest fields (run_tiles: the tiles on a
+    cluster; output: a frame rendered there already, only to be written)."""
     from .core.render import PASSES
 
     settings = scene.render.image_settings
@@ -533,7 +536,8 @@ def _render_files(bpy, scene, args, temps, send, run_tiles=None) -> int:
     settings.exr_codec = "ZIP"
     scene.render.use_file_extension = False
     scene.render.filepath = str(temps["exr"])
-    run = _run_engine(bpy, scene, send, {"write_still": True}, progress=ProgressBar())
+    run = _run_engine(bpy, scene, send, {"write_still": True}, progress=ProgressBar(),
+                      **asked)
     stats = run.stats
     send(stage="write")
     core = run.scene
@@ -852,6 +856,8 @@ def _render_job(bpy, scene, args, temps, send) -> int:
     try:
         if not getattr(args, "frames", None):
             return _render_files(bpy, scene, args, temps, send, run_tiles=run_tiles)
+        if client is not None:
+            return _render_animation(bpy, scene, args, temps, send, client)
         from . import distributed
 
         pattern = Path(args.output)
@@ -881,3 +887,65 @@ def _render_job(bpy, scene, args, temps, send) -> int:
     finally:
         if client is not None:
             client.close()
+
+
+def _render_animation(bpy, scene, args, temps, send, client) -> int:
+    """--frames on a cluster, pipelined: while the workers render frame k's tiles, this
+    process exports and prepares frame k+1 (an export-only render, then pipeline.prepare) and
+    submits its tiles behind them; then frame k's tiles are assembled here and Blender writes
+    its files (a render that is handed the finished output: the same bytes as rendering it).
+    Each frame is exported twice (once to prepare it, once by the render that writes it):
+    cheaper than the preparation (VPLs, trees) it takes off the workers' critical path."""
+    from . import distributed
+    from .core.pipeline import Assembly, prepare
+
+    pattern = Path(args.output)
+    token, pid = args.frame_temps["token"], args.frame_temps["pid"]
+    jobs = []  # (frame number, Frame, FrameJob) submitted, not yet written
+
+    def submit(f):
+        scene.frame_set(f)
+        send(stage="frame", frame=f)
+        run = _run_engine(bpy, scene, send, export_only=True)
+        frame = prepare(run.scene, run.settings)
+        jobs.append((f, frame, distributed.FrameJob(client, frame)))
+
+    def write(f, frame, job):
+        bar, t0 = ProgressBar(), time.perf_counter()
+        asm = Assembly(frame)
+        for done, result in enumerate(job.results(), start=1):
+            asm.add(result)
+            bar(done, len(frame.tiles), time.perf_counter() - t0)
+        output = asm.finish()
+        exr = distributed.frame_path(pattern, f)
+        finals = {"exr": exr, "png": exr.with_suffix(".png"), "json": exr.with_suffix(".json")}
+        temps.clear()
+        temps.update(_frame_temps(finals, pid, token, f))
+        scene.frame_set(f)
+
+        def send_frame(**msg):
+            if "ready" in msg:
+                msg["ready"] = dict(msg["ready"], frame=f)
+            send(**msg)
+
+        frame_args = argparse.Namespace(**{**vars(args), "output": str(exr)})
+        code = _render_files(bpy, scene, frame_args, temps, send_frame, output=output)
+        if code == 0:
+            temps.clear()
+        return code
+
+    try:
+        for f in distributed.parse_frames(args.frames):
+            submit(f)
+            if len(jobs) > 1:
+                code = write(*jobs.pop(0))
+                if code != 0:
+                    return code
+        while jobs:
+            code = write(*jobs.pop(0))
+            if code != 0:
+                return code
+        return 0
+    finally:
+        for _, _, job in jobs:
+            job.cancel()
