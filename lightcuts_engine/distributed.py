@@ -158,7 +158,7 @@ def worker_facts() -> dict:
     """What decides a tile's bytes in this process (run on every worker; also here)."""
     import numpy
 
-    facts = {"python": "%d.%d" % sys.version_info[:2], "numpy": numpy.__version__,
+    facts = {"python": "{}.{}".format(*sys.version_info[:2]), "numpy": numpy.__version__,
              "lightcuts_engine": source_digest(), "bpy": "bpy" in sys.modules}
     for name in ("embreex", "numba", "llvmlite"):
         facts[name] = _version(name)

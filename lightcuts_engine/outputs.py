@@ -291,7 +291,6 @@ def exr_differences(a: Path, b: Path, ignore=TIME_ATTRIBUTES) -> list[str]:
     image: the files' bytes then differ only where the ignored attributes are written. Needs
     the OpenEXR module."""
     import OpenEXR
-    import numpy as np
 
     fa, fb = (OpenEXR.File(str(p), separate_channels=True) for p in (a, b))
     out = []

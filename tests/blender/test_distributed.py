@@ -30,8 +30,7 @@ SETTINGS = ("--resolution", "200x150", "--set", "vpl_count=2000", "--set", "seed
 def animated_blend(tmp_path_factory):
     """The plane-and-cube scene with the light moving between frames 1 and 2."""
     scene, _ = scenes.plane_cube_scene()
-    light = bpy.data.objects["Point"] if "Point" in bpy.data.objects else [
-        o for o in scene.objects if o.type == "LIGHT"][0]
+    light = next(o for o in scene.objects if o.type == "LIGHT")
     for frame, x in ((1, 1.0), (2, -1.5)):
         light.location.x = x
         light.keyframe_insert("location", frame=frame)

@@ -14,7 +14,6 @@ from lightcuts_engine import outputs
 
 from .test_lightcuts import many_light_scene
 
-
 # --- arguments -------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("text, frames", [
@@ -176,7 +175,7 @@ def test_a_worker_killed_mid_render_has_its_tiles_rerun(client):
         if not killed:
             busy = {w: keys for w, keys in client.processing().items()
                     if any(str(k).startswith("lightcuts-tile-") for k in keys)}
-            victim = sorted(busy)[0]
+            victim = min(busy)
             killed.update(worker=victim, keys=busy[victim])
             os.kill(pids[victim], signal.SIGKILL)
         return False
