@@ -134,24 +134,30 @@ def test_cluster_render_is_the_local_render_byte_for_byte(client):
 
 
 def test_stop_cancels_the_tiles_not_yet_done(client):
+    from lightcuts_engine.core.pipeline import prepare
     from lightcuts_engine.core.render import RenderSettings
 
     scene = many_light_scene(300, res=(48, 32))
     settings = RenderSettings(integrator="exact", vpl_count=600)
+    # The hook itself ends once should_stop() says so (not only when its consumer stops).
+    frame = prepare(scene, settings, tile_size=16)
+    got = []
+    for result in D.dask_tiles(client)(frame, frame.tiles, lambda: len(got) >= 2):
+        got.append(result)
+    assert 2 <= len(got) < len(frame.tiles) == 6
+    # Through render(): the finished tiles are kept, the render says it was cancelled.
     seen = []
     out = _render(scene, settings, run_tiles=D.dask_tiles(client),
                   on_tile=lambda *a: seen.append(a[0]), should_stop=lambda: len(seen) >= 2)
     assert out.stats["cancelled"] and 2 <= out.stats["tiles_done"] < 6
-    # Nothing of the render is left on the cluster (not running, not held).
-    done = threading.Event()
+    # Nothing of either is left on the cluster (not running, not held).
     for _ in range(50):
         left = [k for keys in client.processing().values() for k in keys] + [
             k for k in client.who_has() if str(k).startswith("lightcuts-")]
         if not left:
-            done.set()
             break
         threading.Event().wait(0.1)
-    assert done.is_set(), left
+    assert not left
 
 
 def test_workers_with_other_sources_are_refused(client, monkeypatch):
