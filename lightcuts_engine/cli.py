@@ -7,6 +7,10 @@ child wrote into place (outputs.py). Exit codes: 0 done; 2 bad input (one line o
 130 on SIGINT, 143 on SIGTERM (129 on SIGHUP). An existing file is never overwritten without
 --overwrite (not even by a concurrent render), never half-written, and temporary files are
 removed on every exit but SIGKILL (a later render removes those of dead processes).
+
+`--frames` renders an animation (each frame moved into place when done); `--cluster` /
+`--workers` send the tiles to a Dask cluster (distributed.py): a local one of --workers processes
+lives in this process, the Blender child connects to it or to the given scheduler.
 """
 from __future__ import annotations
 
