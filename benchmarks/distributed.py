@@ -6,9 +6,9 @@
 Core part (no Blender): the scaling benchmark's bunny scene (benchmarks/scenes.py, point + spot
 lights, direct light), `render()` on local threads (settings.threads = --threads, default all
 cores) vs `render(run_tiles=distributed.dask_tiles(client))` on a LocalCluster of --workers
-processes (1 thread each). The cluster's start-up is timed apart; the render times include
-shipping the frame to every worker and each worker's own Embree build and kernel load. Passes
-compared byte for byte.
+processes (1 thread each), --repeat times interleaved (medians reported). The cluster's
+start-up is timed apart; the render times include shipping the frame to every worker and each
+worker's own Embree build and kernel load. Passes compared byte for byte.
 
 CLI part (needs bpy): `python -m lightcuts_engine render -o ... --resolution --cli-res` of the
 built-in demo (default settings: 100k VPLs), without and with `--workers N`; wall time of the
@@ -24,6 +24,7 @@ import argparse
 import json
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -70,20 +71,24 @@ def core_part(args) -> dict:
     kernels.load()
     render(scene, settings)  # warm: kernel cache, first-touch costs
     t = time.perf_counter()
-    local = render(scene, settings)
-    t_local = time.perf_counter() - t
-    t = time.perf_counter()
     cluster = D.start_local_cluster(args.workers)
     client = dd.Client(cluster, set_as_default=False)
     t_start = time.perf_counter() - t
+    # Interleaved repeats (local, cluster, local, ...): a shared machine's load drifts by more
+    # than the difference; the medians of neighbouring runs compare.
+    t_local, t_remote = [], []
     try:
         run = D.dask_tiles(client)
         t = time.perf_counter()
         first = render(scene, settings, run_tiles=run)  # each worker's first frame
         t_first = time.perf_counter() - t
-        t = time.perf_counter()
-        remote = render(scene, settings, run_tiles=run)
-        t_remote = time.perf_counter() - t
+        for _ in range(args.repeat):
+            t = time.perf_counter()
+            local = render(scene, settings)
+            t_local.append(time.perf_counter() - t)
+            t = time.perf_counter()
+            remote = render(scene, settings, run_tiles=run)
+            t_remote.append(time.perf_counter() - t)
     finally:
         client.close()
         cluster.close()
@@ -91,9 +96,12 @@ def core_part(args) -> dict:
                first.passes[k].tobytes() for k in local.passes)
     return {"scene": f"bunnies, {args.lights} point+spot lights, direct", "resolution":
             args.core_res, "tiles": local.stats["tiles"], "local_threads": settings.thread_count,
-            "workers": args.workers, "local_seconds": t_local, "cluster_start_seconds": t_start,
-            "dask_first_frame_seconds": t_first, "dask_seconds": t_remote,
-            "speedup": t_local / t_remote, "byte_identical": same,
+            "workers": args.workers, "repeats": args.repeat,
+            "local_seconds": statistics.median(t_local), "local_runs": t_local,
+            "cluster_start_seconds": t_start, "dask_first_frame_seconds": t_first,
+            "dask_seconds": statistics.median(t_remote), "dask_runs": t_remote,
+            "speedup": statistics.median(t_local) / statistics.median(t_remote),
+            "byte_identical": same,
             "kernels": remote.stats.get("kernels")}
 
 
@@ -134,6 +142,7 @@ def main(argv=None):
     p.add_argument("--threads", type=int, default=0, help="local render threads (0: all)")
     p.add_argument("--core-res", default="320x240")
     p.add_argument("--lights", type=int, default=10000)
+    p.add_argument("--repeat", type=int, default=3, help="interleaved core runs (median)")
     p.add_argument("--cli-res", default="640x480")
     p.add_argument("--skip-core", action="store_true")
     p.add_argument("--skip-cli", action="store_true")
@@ -146,8 +155,9 @@ def main(argv=None):
         result["core"] = c = core_part(args)
         print(f"core, {c['scene']}, {c['resolution']} ({c['tiles']} tiles): local "
               f"{c['local_threads']} threads {c['local_seconds']:.2f} s | {c['workers']} Dask "
-              f"workers {c['dask_seconds']:.2f} s (first frame {c['dask_first_frame_seconds']:.2f}"
-              f" s, cluster start {c['cluster_start_seconds']:.2f} s) | x{c['speedup']:.2f} | "
+              f"workers {c['dask_seconds']:.2f} s (medians of {c['repeats']}; first frame "
+              f"{c['dask_first_frame_seconds']:.2f} s, cluster start "
+              f"{c['cluster_start_seconds']:.2f} s) | x{c['speedup']:.2f} | "
               f"byte-identical: {c['byte_identical']}")
     if not args.skip_cli:
         log("CLI part ...")
