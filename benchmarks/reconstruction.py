@@ -1,12 +1,18 @@
-"""Reconstruction cuts vs full lightcuts at every anti-aliasing sample, and the 2-core speed-up.
+"""Reconstruction cuts vs full lightcuts at every anti-aliasing sample, NumPy and compiled paths
+side by side in one run, and the 2-core speed-up.
 
-    python -m benchmarks.reconstruction [--samples 16] [--lights 1500]
+    python -m benchmarks.reconstruction [--samples 16] [--lights 1500] [--threads 0]
 
-On the same scene and pixels: shadow rays per sample, wall time and error vs Exact (mean relative
-error of luminance over lit pixels) for full cuts at every sample and for reconstruction cuts;
-then the lightcut render of the light-tree benchmark scene (bunnies, 10k lights, 1 sample) on 1
-and 2 threads. Targets: >= 3x fewer shadow rays per sample at 16 spp with error within 1.5x of
-full cuts; >= 1.7x on 2 cores. Writes benchmarks/results/reconstruction.json.
+On the same scene and pixels, for each cut path (NumPy, the reference; numba, the compiled
+kernels: core/cutkernels.py for full cuts, core/reconkernels.py for reconstruction cuts): shadow
+rays per sample, wall time of the core render, its cut stage, and error vs Exact at the same
+samples (relative error of luminance over lit pixels, mean and p99) for full cuts at every sample
+and for reconstruction cuts. Each path renders a small image first, so kernel compilation or
+the cache load is not timed. Then the lightcut render of the light-tree benchmark scene (bunnies,
+10k lights, 1 sample) on 1 and 2 threads. Targets (issue #11): reconstruction >= 3x fewer shadow
+rays per sample at 16 spp with error within 1.5x of full cuts; on the compiled path
+reconstruction cuts >= 2x faster in wall time than full cuts; >= 1.7x on 2 cores.
+Writes benchmarks/results/reconstruction.json.
 """
 from __future__ import annotations
 
@@ -17,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from lightcuts_engine.core import kernels
 from lightcuts_engine.core.lightcuts import LUMINANCE
 from lightcuts_engine.core.render import RenderSettings, render
 from tests.core.test_lightcuts import many_light_scene
@@ -24,12 +31,19 @@ from tests.core.test_lightcuts import many_light_scene
 from .scenes import bunny_scene
 
 RESULTS = Path(__file__).resolve().parent / "results"
+PATHS = ("numpy", "numba")
 
 
-def _timed(scene, settings):
-    t0 = time.perf_counter()
-    out = render(scene, settings)
-    return out, time.perf_counter() - t0
+def _timed(scene, settings, path=None):
+    old = kernels.KERNELS
+    if path is not None:
+        kernels.KERNELS = path
+    try:
+        t0 = time.perf_counter()
+        out = render(scene, settings)
+        return out, time.perf_counter() - t0
+    finally:
+        kernels.KERNELS = old
 
 
 def main(argv=None):
@@ -37,45 +51,72 @@ def main(argv=None):
     ap.add_argument("--samples", type=int, default=16)
     ap.add_argument("--lights", type=int, default=1500)
     ap.add_argument("--resolution", default="48x36")
+    ap.add_argument("--threads", type=int, default=0, help="0: every core")
     args = ap.parse_args(argv)
     w, h = (int(v) for v in args.resolution.split("x"))
+    paths = [p for p in PATHS if p == "numpy" or kernels.load() == "numba"]
+    if "numba" not in paths:
+        print(f"numba not available ({kernels.reason}): NumPy path only")
+    warm = many_light_scene(50, ("point", "spot"), res=(8, 6), suns=1)
+    for path in paths:  # compile / load the kernels outside the timings
+        _timed(warm, RenderSettings(indirect=False, samples=4, threads=args.threads), path)
     rows = {}
     scenes = {"garland (points + spots + 2 suns)":
               many_light_scene(args.lights, ("point", "spot"), res=(w, h), suns=2),
               "bunnies (point lights on a dome)": bunny_scene(args.lights, (w, h))}
-    print(f"{args.samples} samples per pixel, {w}x{h}, {args.lights} lights")
-    print("| scene | method | rays/sample | wall s | error mean | error p99 |")
-    print("|---|---|---|---|---|---|")
+    print(f"{args.samples} samples per pixel, {w}x{h}, {args.lights} lights, "
+          f"threads {args.threads or 'all'}")
+    print("| scene | path | method | rays/sample | wall s | cut stage s | error mean | error p99 |")
+    print("|---|---|---|---|---|---|---|---|")
     for name, scene in scenes.items():
-        common = dict(indirect=False, samples=args.samples)
+        common = dict(indirect=False, samples=args.samples, threads=args.threads)
         ex, t_ex = _timed(scene, RenderSettings(integrator="exact", **common))
         lum_ex = ex.passes["Combined"][..., :3] @ LUMINANCE
         lit = lum_ex > 1e-6 * lum_ex.max()
         rows[name] = {"exact_seconds": t_ex}
-        for method, rec in (("full cuts", False), ("reconstruction", True)):
-            out, t = _timed(scene, RenderSettings(reconstruction=rec, **common))
-            lum = out.passes["Combined"][..., :3] @ LUMINANCE
-            err = np.abs(lum - lum_ex)[lit] / lum_ex[lit]
-            rows[name][method] = dict(rays_per_sample=out.stats["shadow_rays_per_sample"],
-                                      seconds=t, error_mean=float(err.mean()),
-                                      error_p99=float(np.percentile(err, 99)))
-            r = rows[name][method]
-            print(f"| {name} | {method} | {r['rays_per_sample']:.1f} | {t:.2f} | "
-                  f"{100 * r['error_mean']:.3f}% | {100 * r['error_p99']:.2f}% |")
-        f, r = rows[name]["full cuts"], rows[name]["reconstruction"]
-        ok = (f["rays_per_sample"] / r["rays_per_sample"] >= 3
-              and r["error_mean"] <= 1.5 * f["error_mean"])
-        print(f"  {f['rays_per_sample'] / r['rays_per_sample']:.1f}x fewer shadow rays, error "
-              f"x{r['error_mean'] / f['error_mean']:.2f}, wall x{f['seconds'] / r['seconds']:.2f} "
-              f"faster: {'PASS' if ok else 'FAIL'}")
+        for path in paths:
+            res = rows[name][path] = {}
+            for method, rec in (("full cuts", False), ("reconstruction", True)):
+                out, t = _timed(scene, RenderSettings(reconstruction=rec, **common), path)
+                assert out.stats["kernels"] == path
+                lum = out.passes["Combined"][..., :3] @ LUMINANCE
+                err = np.abs(lum - lum_ex)[lit] / lum_ex[lit]
+                r = res[method] = dict(
+                    rays_per_sample=out.stats["shadow_rays_per_sample"], seconds=t,
+                    cut_seconds=out.stats["seconds"]["cuts"], error_mean=float(err.mean()),
+                    error_p99=float(np.percentile(err, 99)), shadow_rays=out.stats["shadow_rays"])
+                print(f"| {name} | {path} | {method} | {r['rays_per_sample']:.1f} | {t:.2f} | "
+                      f"{r['cut_seconds']:.2f} | {100 * r['error_mean']:.3f}% | "
+                      f"{100 * r['error_p99']:.2f}% |", flush=True)
+            f, r = res["full cuts"], res["reconstruction"]
+            res["fewer_rays"] = f["rays_per_sample"] / r["rays_per_sample"]
+            res["error_ratio"] = r["error_mean"] / f["error_mean"]
+            res["wall_speedup"] = f["seconds"] / r["seconds"]
+            res["cut_speedup"] = f["cut_seconds"] / r["cut_seconds"]
+            ok = res["fewer_rays"] >= 3 and res["error_ratio"] <= 1.5
+            fast = res["wall_speedup"] >= 2
+            print(f"  {path}: {res['fewer_rays']:.1f}x fewer shadow rays, error "
+                  f"x{res['error_ratio']:.2f} (p99 x{r['error_p99'] / f['error_p99']:.2f}): "
+                  f"{'PASS' if ok else 'FAIL'}; reconstruction {res['wall_speedup']:.2f}x "
+                  f"faster in wall time (cut stage {res['cut_speedup']:.2f}x)"
+                  + (f": {'PASS' if fast else 'FAIL'} >= 2x" if path == "numba" else ""))
+        if len(paths) == 2:
+            a, b = rows[name]["numpy"], rows[name]["numba"]
+            same = all(a[m]["shadow_rays"] == b[m]["shadow_rays"]
+                       for m in ("full cuts", "reconstruction"))
+            rows[name]["same_rays_both_paths"] = same
+            gain = {m: a[m]["seconds"] / b[m]["seconds"] for m in ("reconstruction", "full cuts")}
+            rows[name]["compiled_speedup"] = gain
+            print(f"  compiled vs NumPy: reconstruction {gain['reconstruction']:.1f}x, full cuts "
+                  f"{gain['full cuts']:.1f}x faster; same shadow rays: {same}")
     # Two cores: the light-tree benchmark scene, one sample.
     scene = bunny_scene(10_000, (160, 120))
     times = {}
     for threads in (1, 2):
         _, times[threads] = _timed(scene, RenderSettings(indirect=False, threads=threads))
     speedup = times[1] / times[2]
-    print(f"2 cores vs 1 (bunnies, 10k lights, 160x120): {times[1]:.2f} s / {times[2]:.2f} s = "
-          f"{speedup:.2f}x ({'PASS' if speedup >= 1.7 else 'FAIL'} >= 1.7x)")
+    print(f"2 cores vs 1 (bunnies, 10k lights, 160x120, default path): {times[1]:.2f} s / "
+          f"{times[2]:.2f} s = {speedup:.2f}x ({'PASS' if speedup >= 1.7 else 'FAIL'} >= 1.7x)")
     rows["threads"] = {"one": times[1], "two": times[2], "speedup": speedup}
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "reconstruction.json").write_text(json.dumps(dict(args=vars(args), rows=rows),

@@ -11,7 +11,10 @@ import numpy as np
 
 from lightcuts_engine.core.scene import POINT, SPOT, SUN, Scene
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
+# shared/data sits beside the repo, or beside a folder of worktrees of it (one level up).
+DATA = next((d / "shared" / "data" for d in Path(__file__).resolve().parents[2:4]
+             if (d / "shared" / "data" / "bunny").exists()),
+            Path(__file__).resolve().parents[2] / "shared" / "data")
 
 
 def read_obj(path):

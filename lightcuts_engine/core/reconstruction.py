@@ -9,24 +9,55 @@ Visibility is where the saving is: the voters report what their shadow rays foun
 representative light; when at least `min_votes` (2) of them know and all agree (all visible, or all
 occluded) the sample takes that visibility without a shadow ray; where they disagree (a shadow
 boundary) or too few know, it traces one.
+
+Two paths give the same cuts, rays and pixels (to summation order): the compiled kernels
+(reconkernels.py, the default where numba loads, as for full cuts: kernels.py) and the NumPy code
+below, the reference and the fallback (`LIGHTCUTS_KERNELS=numpy` forces it).
 """
 from __future__ import annotations
 
 import numpy as np
 
+from . import kernels as _kernels
 from .lightcuts import lightcuts_direct, rep_contributions
 
 NO_VOTE = -2
+MIN_VOTES = 2  # voters that must know a cluster's visibility (and agree) to skip its ray
+_recon = []  # the compiled module once imported, or None when it could not be
 
 
-def reconstruct(forest, points, base_anchor, voters, anchor_cut, tracer, offset, min_votes=2):
+def compiled(forest, kernels=None):
+    """The compiled reconstruction kernels for this forest, or None (then NumPy runs): numba
+    must be the chosen path and load (kernels.py), and the forest's lights ones it covers."""
+    if (kernels or _kernels.KERNELS) != "numba" or forest is None or _kernels.compiled() is None:
+        return None
+    if not _recon:
+        try:
+            from . import reconkernels
+        except Exception:  # as kernels.py: numba trouble must never break a render
+            reconkernels = None
+        _recon.append(reconkernels)
+    mod = _recon[0]
+    return mod if mod is not None and mod.supports(forest) else None
+
+
+def reconstruct(forest, points, base_anchor, voters, anchor_cut, tracer, offset,
+                min_votes=MIN_VOTES, kernels=None, threads=1):
     """Lighting of sample shading points from their anchors' cuts.
 
     points: ShadingPoints of the samples (k); base_anchor (k,): index of the anchor whose cut is
     reused (>= 0); voters (k, m): anchors whose visibility votes count (-1: none);
-    anchor_cut: (anchor (E,), node (E,), vis (E,)) final cuts of the anchors, vis 1 visible,
-    0 occluded, -1 never tested. Returns (rgb (k, 3), indirect (k, 3), shadow rays)."""
+    anchor_cut: (anchor (E,), node (E,), vis (E,)) final cuts of the anchors (each a whole cut,
+    as lightcuts_direct keeps them), vis 1 visible, 0 occluded, -1 never tested.
+    kernels: None (the default path), "numpy" or "numba", as lightcuts_direct.
+    Returns (rgb (k, 3), indirect (k, 3), shadow rays)."""
     k = len(base_anchor)
+    mod = compiled(forest, kernels)
+    if mod is not None:
+        pt_f = mod.pack_points(points)
+        pt_f[:, 19] = offset
+        return mod.reconstruct(forest, mod.pack_forest(forest), pt_f, np.arange(k), voters,
+                               anchor_cut, tracer, min_votes, threads)
     rgb, ind = np.zeros((k, 3)), np.zeros((k, 3))
     if k == 0:
         return rgb, ind, 0
@@ -96,8 +127,8 @@ def reconstruct(forest, points, base_anchor, voters, anchor_cut, tracer, offset,
 
 
 def reconstruct_tile(forest, points, hit, full, S, th, tw, anchor_cut, tracer, direct,
-                      indirect, cut_size, bound_ratio, fp, settings, max_cut, eye, pixel_size,
-                      ortho):
+                     indirect, cut_size, bound_ratio, fp, settings, max_cut, eye, pixel_size,
+                     ortho, kernels=None):
     """Samples other than the anchors get reconstruction cuts from the anchors of their pixel
     and its 4 neighbours within the tile; a sample with no anchor around gets a full cut.
     Fills direct/indirect in place; returns the shadow rays traced."""
@@ -108,6 +139,44 @@ def reconstruct_tile(forest, points, hit, full, S, th, tw, anchor_cut, tracer, d
     anchor_of_pixel[anchors // S, (anchors % S != 0).astype(int)] = idx
     rest = np.nonzero(~full)[0]
     pix = hit[rest] // S
+    mod = compiled(forest, kernels)
+    if mod is not None:
+        pt_f = mod.pack_points(points)
+        voters = mod.select_voters(pt_f, rest, pix, th, tw, anchor_of_pixel, np.nonzero(full)[0],
+                                   eye, pixel_size, ortho)
+    else:
+        voters = _select_voters(points, fp, rest, pix, th, tw, anchor_of_pixel, eye, pixel_size,
+                                ortho)
+    # Base cut: the pixel's own anchor, else the first neighbour that has one.
+    has = voters >= 0
+    base = np.where(has.any(axis=1), voters[np.arange(len(rest)), np.argmax(has, axis=1)], -1)
+    rays = 0
+    lone = rest[base < 0]
+    if len(lone):  # no anchor anywhere near: a full cut of its own
+        sub = points.take(lone)
+        ind = np.zeros((len(lone), 3))
+        total, cs, br, st = lightcuts_direct(sub, forest, tracer, settings.epsilon, max_cut,
+                                             settings.thread_count, indirect_out=ind,
+                                             kernels=kernels)
+        direct[lone], indirect[lone] = total - ind, ind
+        rays += st["shadow_rays"]
+    ok = base >= 0
+    rec = rest[ok]
+    if mod is not None:
+        rgb, ind, r2 = mod.reconstruct(forest, mod.pack_forest(forest), pt_f, rec, voters[ok],
+                                       anchor_cut, tracer, MIN_VOTES, settings.thread_count)
+    else:
+        sub = points.take(rec)
+        rgb, ind, r2 = reconstruct(forest, sub, base[ok], voters[ok], anchor_cut, tracer,
+                                   sub.ray_offset, MIN_VOTES, kernels="numpy")
+    direct[rec], indirect[rec] = rgb - ind, ind
+    return rays + r2
+
+
+def _select_voters(points, fp, rest, pix, th, tw, anchor_of_pixel, eye, pixel_size, ortho):
+    """Voters (k, 6) of the samples `rest` (NumPy path; reconkernels.select_voters compiled):
+    the pixel's two anchors and the first anchor of each 4-neighbour pixel, -1 where none or
+    not similar."""
     r, c = np.divmod(pix, tw)
     votes = [anchor_of_pixel[pix, 0], anchor_of_pixel[pix, 1]]
     for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
@@ -132,22 +201,4 @@ def reconstruct_tile(forest, points, hit, full, S, th, tw, anchor_cut, tracer, d
         gap = np.linalg.norm(fp.position[ai] - sp.position, axis=1)
         near = gap <= 3.0 * footprint
         voters[:, j] = np.where(ok & same & close_n & near, a, -1)
-    # Base cut: the pixel's own anchor, else the first neighbour that has one.
-    has = voters >= 0
-    base = np.where(has.any(axis=1), voters[np.arange(len(rest)), np.argmax(has, axis=1)], -1)
-    rays = 0
-    lone = rest[base < 0]
-    if len(lone):  # no anchor anywhere near: a full cut of its own
-        sub = points.take(lone)
-        ind = np.zeros((len(lone), 3))
-        total, cs, br, st = lightcuts_direct(sub, forest, tracer, settings.epsilon, max_cut,
-                                             settings.thread_count, indirect_out=ind)
-        direct[lone], indirect[lone] = total - ind, ind
-        rays += st["shadow_rays"]
-    ok = base >= 0
-    rec = rest[ok]
-    sub = points.take(rec)
-    rgb, ind, r2 = reconstruct(forest, sub, base[ok], voters[ok], anchor_cut, tracer,
-                               sub.ray_offset)
-    direct[rec], indirect[rec] = rgb - ind, ind
-    return rays + r2
+    return voters

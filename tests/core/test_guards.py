@@ -11,7 +11,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from lightcuts_engine.core import exact, lightcuts
+from lightcuts_engine.core import exact, kernels, lightcuts
 from lightcuts_engine.core.conversion import direct_light_sets
 from lightcuts_engine.core.forest import build_forest
 from lightcuts_engine.core.raytracer import RayTracer
@@ -23,6 +23,10 @@ from .builders import direct_only, mesh_scene, point, quad, sun, top_camera
 from .test_lightcuts import _lum, _setup, many_light_scene
 
 LUM = lightcuts.LUMINANCE
+# Reconstruction cuts have two implementations (NumPy, the reference; compiled kernels): the
+# reconstruction guards run on both.
+PATHS = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(
+    kernels.compiled() is None, reason=f"numba not importable here ({kernels.reason})"))]
 
 
 # ------------------------------------------------------------------------- Error Bound pass
@@ -120,8 +124,9 @@ def _strip_scene(height, tan_elev, tilt=0.0, own_material=False):
     return s
 
 
+@pytest.mark.parametrize("path", PATHS)
 @pytest.mark.parametrize("case", ["material", "normal", "distance"])
-def test_reconstruction_votes_only_from_similar_anchors(case):
+def test_reconstruction_votes_only_from_similar_anchors(case, path, monkeypatch):
     """Reconstruction cuts take visibility only from anchors on a similar surface: same
     material, normals within ~25 degrees, no farther than three pixel footprints. Each case
     differs from the floor in that one respect only (a strip of another material 1.5 px above
@@ -129,10 +134,13 @@ def test_reconstruction_votes_only_from_similar_anchors(case):
     the image equals Exact at the same samples (one sun: every cut is exact) only if that term
     of the filter works.
 
-    Guards core/render.py `_reconstruct_tile`, one case per term (each change alone passed every
-    other test): `same = (fp.kd[ai] == sp.kd).all(...) & ...` -> `same = ok` (material; 27% of
-    the brightest pixel off), `... > 0.9` -> `... > -2.0` (normals; 62%),
-    `near = gap <= 3.0 * footprint` -> `near = gap >= 0.0` (distance; 38%)."""
+    Guards core/reconstruction.py `_select_voters`, one case per term (each change alone passed
+    every other test): `same = (fp.kd[ai] == sp.kd).all(...) & ...` -> `same = ok` (material;
+    27% of the brightest pixel off), `... > 0.9` -> `... > -2.0` (normals; 62%),
+    `near = gap <= 3.0 * footprint` -> `near = gap >= 0.0` (distance; 38%); and the same terms
+    of core/reconkernels.py `_select` on the compiled path: `same = False` never set, `dot > 0.9`
+    -> `dot > -2.0`, `gap <= 3.0 * footprint` -> `gap >= 0.0`."""
+    monkeypatch.setattr(kernels, "KERNELS", path)
     args = {"material": dict(height=0.15, tan_elev=0.75, own_material=True),
             "normal": dict(height=0.15, tan_elev=0.75, tilt=np.radians(-45)),  # faces the sun
             "distance": dict(height=0.6, tan_elev=3.0)}[case]
@@ -141,7 +149,7 @@ def test_reconstruction_votes_only_from_similar_anchors(case):
     ex = _lum(render(s, RenderSettings(integrator="exact", **common)).passes["Combined"])
     out = render(s, RenderSettings(**common))
     rec = _lum(out.passes["Combined"])
-    assert out.stats["nonfinite_values"] == 0
+    assert out.stats["nonfinite_values"] == 0 and out.stats["kernels"] == path
     # The scene is what the test needs: column 3 (the strip's) is darker than its lit
     # neighbours, i.e. the strip is in shadow while the floor around it is lit.
     assert np.all(ex[:, 3] < 0.9 * ex[:, 4]) and np.all(ex[:, 2] == ex[:, 4])
@@ -169,28 +177,34 @@ def _vote_setup():
     return tr, forest, pts.take(shadowed), st["cut"]
 
 
-def test_one_vote_is_not_a_consensus():
+@pytest.mark.parametrize("path", PATHS)
+def test_one_vote_is_not_a_consensus(path):
     """A sample with a single voter traces its own shadow ray (min_votes = 2): a lit voter must
     not light a sample in shadow. With two agreeing voters the sample takes their visibility
     without a ray -- the saving reconstruction cuts exist for -- even where it is wrong (here,
     on purpose: the samples are in shadow, both voters lit).
 
     Guards core/reconstruction.py `reconstruct`: deleting `known[n_votes < min_votes] = -1`, or
-    the default `min_votes=2` -> `1` (one vote; every other test still passed), and
-    `n_votes < min_votes` -> `n_votes <= min_votes` (two votes)."""
+    `MIN_VOTES = 2` (the default, and what renders pass) -> `1` (one vote; every other test
+    still passed), and `n_votes < min_votes` -> `n_votes <= min_votes` (two votes); on the
+    compiled path
+    core/reconkernels.py `_merge`: `known == NO_VOTE or votes < min_votes` -> `known ==
+    NO_VOTE`, or `votes < min_votes` -> `votes <= min_votes`."""
     tr, forest, samples, anchor_cut = _vote_setup()
     k = len(samples)
     base = np.zeros(k, np.int64)
     one = np.stack([np.zeros(k, np.int64), np.full(k, -1)], axis=1)
-    rgb, _, rays = reconstruct(forest, samples, base, one, anchor_cut, tr, samples.ray_offset)
+    rgb, _, rays = reconstruct(forest, samples, base, one, anchor_cut, tr, samples.ray_offset,
+                               kernels=path)
     assert rays == k  # each sample traced its light (one leaf: the cut is the light)
     assert np.all(rgb == 0)  # ... and found it blocked
     two = np.stack([np.zeros(k, np.int64), np.ones(k, np.int64)], axis=1)
-    rgb2, _, rays2 = reconstruct(forest, samples, base, two, anchor_cut, tr, samples.ray_offset)
+    rgb2, _, rays2 = reconstruct(forest, samples, base, two, anchor_cut, tr, samples.ray_offset,
+                                 kernels=path)
     assert rays2 == 0 and np.all(rgb2 @ LUM > 0)
     # min_votes is honoured as given: with 1, one voter suffices.
     rgb1, _, rays1 = reconstruct(forest, samples, base, one, anchor_cut, tr, samples.ray_offset,
-                                 min_votes=1)
+                                 min_votes=1, kernels=path)
     assert rays1 == 0 and np.allclose(rgb1, rgb2)
 
 
