@@ -1,14 +1,14 @@
 """Reconstruction cuts vs full lightcuts at every anti-aliasing sample, NumPy and compiled paths
 side by side in one run, and the 2-core speed-up.
 
-    python -m benchmarks.reconstruction [--samples 16] [--lights 1500] [--threads 0]
+    python -m benchmarks.reconstruction [--samples 16] [--lights 1500] [--threads 0] [--repeat 3]
 
 On the same scene and pixels, for each cut path (NumPy, the reference; numba, the compiled
 kernels: core/cutkernels.py for full cuts, core/reconkernels.py for reconstruction cuts): shadow
 rays per sample, wall time of the core render, its cut stage, and error vs Exact at the same
 samples (relative error of luminance over lit pixels, mean and p99) for full cuts at every sample
-and for reconstruction cuts. Each path renders a small image first, so kernel compilation or
-the cache load is not timed. Then the lightcut render of the light-tree benchmark scene (bunnies,
+and for reconstruction cuts; wall times are the best of --repeat runs. Each path renders a small
+image first, so kernel compilation or the cache load is not timed. Then the lightcut render of the light-tree benchmark scene (bunnies,
 10k lights, 1 sample) on 1 and 2 threads. Targets (issue #11): reconstruction >= 3x fewer shadow
 rays per sample at 16 spp with error within 1.5x of full cuts; on the compiled path
 reconstruction cuts >= 2x faster in wall time than full cuts; >= 1.7x on 2 cores.
@@ -34,14 +34,21 @@ RESULTS = Path(__file__).resolve().parent / "results"
 PATHS = ("numpy", "numba")
 
 
-def _timed(scene, settings, path=None):
+def _timed(scene, settings, path=None, repeat=1):
+    """render() on the given cut path; the output and the best wall time of `repeat` runs (the
+    machine is shared: the best run is the one least disturbed)."""
     old = kernels.KERNELS
     if path is not None:
         kernels.KERNELS = path
     try:
-        t0 = time.perf_counter()
-        out = render(scene, settings)
-        return out, time.perf_counter() - t0
+        best, best_out = np.inf, None
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            out = render(scene, settings)
+            t = time.perf_counter() - t0
+            if t < best:
+                best, best_out = t, out
+        return best_out, best
     finally:
         kernels.KERNELS = old
 
@@ -52,6 +59,11 @@ def main(argv=None):
     ap.add_argument("--lights", type=int, default=1500)
     ap.add_argument("--resolution", default="48x36")
     ap.add_argument("--threads", type=int, default=0, help="0: every core")
+    ap.add_argument("--repeat", type=int, default=3, help="timed renders: best of this many")
+    ap.add_argument("--demo", default="", metavar="WxH",
+                    help="also: the built-in demo (needs bpy) at its default settings with 1 and "
+                         "with 4 samples per pixel, default path: the cost of anti-aliasing")
+    ap.add_argument("--demo-only", action="store_true", help="only the --demo comparison")
     args = ap.parse_args(argv)
     w, h = (int(v) for v in args.resolution.split("x"))
     paths = [p for p in PATHS if p == "numpy" or kernels.load() == "numba"]
@@ -61,6 +73,11 @@ def main(argv=None):
     for path in paths:  # compile / load the kernels outside the timings
         _timed(warm, RenderSettings(indirect=False, samples=4, threads=args.threads), path)
     rows = {}
+    if args.demo:
+        rows["demo"] = demo_cost(args.demo, args.threads, args.repeat)
+        if args.demo_only:
+            _write(args, rows, "reconstruction-demo.json")
+            return
     scenes = {"garland (points + spots + 2 suns)":
               many_light_scene(args.lights, ("point", "spot"), res=(w, h), suns=2),
               "bunnies (point lights on a dome)": bunny_scene(args.lights, (w, h))}
@@ -77,7 +94,8 @@ def main(argv=None):
         for path in paths:
             res = rows[name][path] = {}
             for method, rec in (("full cuts", False), ("reconstruction", True)):
-                out, t = _timed(scene, RenderSettings(reconstruction=rec, **common), path)
+                out, t = _timed(scene, RenderSettings(reconstruction=rec, **common), path,
+                                args.repeat)
                 assert out.stats["kernels"] == path
                 lum = out.passes["Combined"][..., :3] @ LUMINANCE
                 err = np.abs(lum - lum_ex)[lit] / lum_ex[lit]
@@ -113,14 +131,41 @@ def main(argv=None):
     scene = bunny_scene(10_000, (160, 120))
     times = {}
     for threads in (1, 2):
-        _, times[threads] = _timed(scene, RenderSettings(indirect=False, threads=threads))
+        _, times[threads] = _timed(scene, RenderSettings(indirect=False, threads=threads),
+                                   repeat=args.repeat)
     speedup = times[1] / times[2]
     print(f"2 cores vs 1 (bunnies, 10k lights, 160x120, default path): {times[1]:.2f} s / "
           f"{times[2]:.2f} s = {speedup:.2f}x ({'PASS' if speedup >= 1.7 else 'FAIL'} >= 1.7x)")
     rows["threads"] = {"one": times[1], "two": times[2], "speedup": speedup}
+    _write(args, rows, "reconstruction.json")
+
+
+def _write(args, rows, name):
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / "reconstruction.json").write_text(json.dumps(dict(args=vars(args), rows=rows),
-                                                            indent=2))
+    (RESULTS / name).write_text(json.dumps(dict(args=vars(args), rows=rows), indent=2))
+
+
+def demo_cost(res, threads, repeat):
+    """The demo (640x480 in the issue) at the engine's default settings, with samples 1 and 4
+    (reconstruction cuts on), default cut path: core render seconds (best of `repeat`) and the
+    ratio. The cost of making anti-aliasing the default (target: <= 2x)."""
+    from .kernels import demo_scene
+    w, h = (int(v) for v in res.split("x"))
+    scene, settings = demo_scene((w, h))
+    row = {"resolution": res}
+    for spp in (1, 4):
+        s = RenderSettings(**{**settings.__dict__, "samples": spp, "threads": threads})
+        out, t = _timed(scene, s, repeat=repeat)
+        row[f"samples_{spp}"] = {"seconds": t, "cuts_seconds": out.stats["seconds"]["cuts"],
+                                 "shadow_rays": out.stats["shadow_rays"],
+                                 "kernels": out.stats.get("kernels")}
+        print(f"demo {res}, samples {spp}: core {t:.2f} s (cuts "
+              f"{out.stats['seconds']['cuts']:.2f} s), {out.stats['shadow_rays']} shadow rays, "
+              f"kernels {out.stats.get('kernels')}", flush=True)
+    row["ratio"] = row["samples_4"]["seconds"] / row["samples_1"]["seconds"]
+    print(f"demo: 4 samples cost {row['ratio']:.2f}x of 1 sample "
+          f"({'PASS' if row['ratio'] <= 2 else 'FAIL'} <= 2x)", flush=True)
+    return row
 
 
 if __name__ == "__main__":

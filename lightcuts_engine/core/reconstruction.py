@@ -155,16 +155,16 @@ def reconstruct_tile(forest, points, hit, full, S, th, tw, anchor_cut, tracer, d
     if len(lone):  # no anchor anywhere near: a full cut of its own
         sub = points.take(lone)
         ind = np.zeros((len(lone), 3))
-        total, cs, br, st = lightcuts_direct(sub, forest, tracer, settings.epsilon, max_cut,
-                                             settings.thread_count, indirect_out=ind,
-                                             kernels=kernels)
+        # One thread per tile: the tiles themselves run on the threads (render.py).
+        total, cs, br, st = lightcuts_direct(sub, forest, tracer, settings.epsilon, max_cut, 1,
+                                             indirect_out=ind, kernels=kernels)
         direct[lone], indirect[lone] = total - ind, ind
         rays += st["shadow_rays"]
     ok = base >= 0
     rec = rest[ok]
     if mod is not None:
         rgb, ind, r2 = mod.reconstruct(forest, mod.pack_forest(forest), pt_f, rec, voters[ok],
-                                       anchor_cut, tracer, MIN_VOTES, settings.thread_count)
+                                       anchor_cut, tracer, MIN_VOTES, 1)
     else:
         sub = points.take(rec)
         rgb, ind, r2 = reconstruct(forest, sub, base[ok], voters[ok], anchor_cut, tracer,

@@ -7,7 +7,7 @@ import pytest
 
 from lightcuts_engine.core import kernels, lightcuts
 from lightcuts_engine.core import reconstruction as rc
-from lightcuts_engine.core import render as render_mod
+from lightcuts_engine.core import pipeline
 from lightcuts_engine.core.render import RenderSettings, render
 
 from .test_kernels import CASES, needs_numba
@@ -52,7 +52,7 @@ def _render_both(monkeypatch, scene, settings):
         direct[:], indirect[:] = res["numba"][0], res["numba"][1]
         return res["numba"][2]
 
-    monkeypatch.setattr(render_mod, "reconstruct_tile", both)
+    monkeypatch.setattr(pipeline, "reconstruct_tile", both)
     out = render(scene, settings)
     assert tiles and out.stats["nonfinite_values"] == 0
     return tiles, out
@@ -63,7 +63,7 @@ def _render_both(monkeypatch, scene, settings):
 def test_compiled_reconstruction_is_the_numpy_reconstruction(monkeypatch, case):
     build, kw = CASES[case]
     samples = 16 if case == "point+spot+sun" else 4
-    tiles, out = _render_both(monkeypatch, build(), RenderSettings(threads=2, samples=samples,
+    tiles, out = _render_both(monkeypatch, build(), RenderSettings(threads=1, samples=samples,
                                                                   **kw))
     rays = settled = 0
     for res, rest in tiles:
