@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
 import time
 from pathlib import Path
 
@@ -86,7 +88,7 @@ def main(argv=None):
     print("| scene | path | method | rays/sample | wall s | cut stage s | error mean | error p99 |")
     print("|---|---|---|---|---|---|---|---|")
     for name, scene in scenes.items():
-        common = dict(indirect=False, samples=args.samples, threads=args.threads)
+        common = {"indirect": False, "samples": args.samples, "threads": args.threads}
         ex, t_ex = _timed(scene, RenderSettings(integrator="exact", **common))
         lum_ex = ex.passes["Combined"][..., :3] @ LUMINANCE
         lit = lum_ex > 1e-6 * lum_ex.max()
@@ -99,10 +101,11 @@ def main(argv=None):
                 assert out.stats["kernels"] == path
                 lum = out.passes["Combined"][..., :3] @ LUMINANCE
                 err = np.abs(lum - lum_ex)[lit] / lum_ex[lit]
-                r = res[method] = dict(
-                    rays_per_sample=out.stats["shadow_rays_per_sample"], seconds=t,
-                    cut_seconds=out.stats["seconds"]["cuts"], error_mean=float(err.mean()),
-                    error_p99=float(np.percentile(err, 99)), shadow_rays=out.stats["shadow_rays"])
+                r = res[method] = {
+                    "rays_per_sample": out.stats["shadow_rays_per_sample"], "seconds": t,
+                    "cut_seconds": out.stats["seconds"]["cuts"], "error_mean": float(err.mean()),
+                    "error_p99": float(np.percentile(err, 99)),
+                    "shadow_rays": out.stats["shadow_rays"]}
                 print(f"| {name} | {path} | {method} | {r['rays_per_sample']:.1f} | {t:.2f} | "
                       f"{r['cut_seconds']:.2f} | {100 * r['error_mean']:.3f}% | "
                       f"{100 * r['error_p99']:.2f}% |", flush=True)
@@ -142,7 +145,7 @@ def main(argv=None):
 
 def _write(args, rows, name):
     RESULTS.mkdir(exist_ok=True)
-    (RESULTS / name).write_text(json.dumps(dict(args=vars(args), rows=rows), indent=2))
+    (RESULTS / name).write_text(json.dumps({"args": vars(args), "rows": rows}, indent=2))
 
 
 def demo_cost(res, threads, repeat):
@@ -170,3 +173,8 @@ def demo_cost(res, threads, repeat):
 
 if __name__ == "__main__":
     main()
+    if "bpy" in sys.modules:
+        # bpy 4.2 can crash at interpreter exit after the work (as benchmarks/kernels.py notes);
+        # everything is written and flushed by now.
+        sys.stdout.flush()
+        os._exit(0)

@@ -34,7 +34,7 @@ def compiled(forest, kernels=None):
     if not _recon:
         try:
             from . import reconkernels
-        except Exception:  # as kernels.py: numba trouble must never break a render
+        except Exception:  # noqa: BLE001  (as kernels.py: numba trouble never breaks a render)
             reconkernels = None
         _recon.append(reconkernels)
     mod = _recon[0]
@@ -156,8 +156,8 @@ def reconstruct_tile(forest, points, hit, full, S, th, tw, anchor_cut, tracer, d
         sub = points.take(lone)
         ind = np.zeros((len(lone), 3))
         # One thread per tile: the tiles themselves run on the threads (render.py).
-        total, cs, br, st = lightcuts_direct(sub, forest, tracer, settings.epsilon, max_cut, 1,
-                                             indirect_out=ind, kernels=kernels)
+        total, _, _, st = lightcuts_direct(sub, forest, tracer, settings.epsilon, max_cut, 1,
+                                            indirect_out=ind, kernels=kernels)
         direct[lone], indirect[lone] = total - ind, ind
         rays += st["shadow_rays"]
     ok = base >= 0

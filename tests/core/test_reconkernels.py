@@ -5,9 +5,8 @@ independent of the thread count; the fallback when numba is forced off."""
 import numpy as np
 import pytest
 
-from lightcuts_engine.core import kernels, lightcuts
+from lightcuts_engine.core import kernels, lightcuts, pipeline
 from lightcuts_engine.core import reconstruction as rc
-from lightcuts_engine.core import pipeline
 from lightcuts_engine.core.render import RenderSettings, render
 
 from .test_kernels import CASES, needs_numba
