@@ -12,7 +12,7 @@ image first, so kernel compilation or the cache load is not timed. Then the ligh
 10k lights, 1 sample) on 1 and 2 threads. Targets (issue #11): reconstruction >= 3x fewer shadow
 rays per sample at 16 spp with error within 1.5x of full cuts; on the compiled path
 reconstruction cuts >= 2x faster in wall time than full cuts; >= 1.7x on 2 cores.
-Writes benchmarks/results/reconstruction.json.
+Writes benchmarks/results/reconstruction.json (reconstruction-WxH.json at another --resolution).
 """
 from __future__ import annotations
 
@@ -140,7 +140,8 @@ def main(argv=None):
     print(f"2 cores vs 1 (bunnies, 10k lights, 160x120, default path): {times[1]:.2f} s / "
           f"{times[2]:.2f} s = {speedup:.2f}x ({'PASS' if speedup >= 1.7 else 'FAIL'} >= 1.7x)")
     rows["threads"] = {"one": times[1], "two": times[2], "speedup": speedup}
-    _write(args, rows, "reconstruction.json")
+    _write(args, rows, "reconstruction.json" if args.resolution == "48x36"
+           else f"reconstruction-{args.resolution}.json")
 
 
 def _write(args, rows, name):
