@@ -11,9 +11,10 @@ import numpy as np
 
 from lightcuts_engine.core.scene import POINT, SPOT, SUN, Scene
 
-# shared/data sits beside the repo, or beside a folder of worktrees of it (one level up).
-DATA = next((d / "shared" / "data" for d in Path(__file__).resolve().parents[2:4]
-             if (d / "shared" / "data" / "bunny").exists()),
+# ../shared/data next to the checkout (/work/main -> /work/shared; a worktree /work/wt/x -> also
+# /work/shared: the first parent that has it).
+DATA = next((p / "shared" / "data" for p in Path(__file__).resolve().parents[2:4]
+             if (p / "shared" / "data").is_dir()),
             Path(__file__).resolve().parents[2] / "shared" / "data")
 
 

@@ -28,15 +28,13 @@ from .heatmap import heatmap
 from .lightcuts import lightcuts_direct
 from .raytracer import RayTracer
 from .reconstruction import reconstruct_tile
+from .specular import sharp_materials, trace_paths
 from .settings import BACKGROUND_DEPTH, F32_MAX, PASSES, RenderOutput, RenderSettings
 from .sampling import sample_offsets
 from .scene import Scene
 from .surface import shading_points
-from .vpl import clamp_loss, trace_vpls
+from .vpl import frame_clamp_loss, trace_vpls
 
-# Pixel centres the VPL clamp statistic looks at: a fixed, frame-wide stratified sample (a
-# statistic, not an image: its cost must not grow with the resolution).
-CLAMP_SAMPLE_POINTS = 256
 PIXEL_PASSES = tuple(name for name, *_ in PASSES if name != "Cut Heatmap")
 
 
@@ -63,21 +61,36 @@ class Frame:
     warnings: list  # known before any pixel: what the render caps or ignores
 
     def __post_init__(self):
-        self._tracer = None
+        self._tracers = {}
         self._lock = threading.Lock()
+        # (camera, shadow, holdout) per triangle, None when every object is ordinary.
+        self.visibility = self.scene.triangle_visibility()
+        # Materials with sharp specular paths (specular.py), None when the scene has none.
+        self.sharp = sharp_materials(self.scene)
 
-    def tracer(self) -> RayTracer:
-        """This process's Embree scene of the frame's geometry (built once, shared by threads;
-        Embree queries on a committed scene are thread-safe)."""
-        if self._tracer is None:
+    def tracer(self, rays: str = "all") -> RayTracer:
+        """This process's Embree scene for `rays`: "all" (particles: the whole geometry),
+        "camera" or "shadow" (the triangles those rays see -- the same Embree scene as "all"
+        unless some object is invisible to them). Built once, shared by threads (queries on a
+        committed Embree scene are thread-safe)."""
+        key = rays
+        if rays != "all":
+            seen = None if self.visibility is None else self.visibility[
+                0 if rays == "camera" else 1]
+            if seen is None or seen.all():
+                key = "all"
+        if key not in self._tracers:
             with self._lock:
-                if self._tracer is None:
-                    self._tracer = RayTracer(self.scene.vertices, self.scene.triangles)
-        return self._tracer
+                if key not in self._tracers:
+                    subset = None if key == "all" else np.nonzero(self.visibility[
+                        0 if key == "camera" else 1])[0]
+                    self._tracers[key] = RayTracer(self.scene.vertices, self.scene.triangles,
+                                                   subset)
+        return self._tracers[key]
 
     def __getstate__(self):
         state = dict(self.__dict__)
-        state["_tracer"], state["_lock"] = None, None
+        state["_tracers"], state["_lock"] = {}, None
         return state
 
     def __setstate__(self, state):
@@ -157,23 +170,6 @@ def all_light_sets(scene: Scene, settings: RenderSettings, tracer, stats: FrameS
     return light_sets
 
 
-def _clamp_points(scene: Scene, tracer, seed: int):
-    """Shading points at a stratified set of pixel centres over the whole crop (deterministic):
-    where the clamp statistic looks."""
-    w, h = (int(v) for v in scene.crop_size)
-    k = max(1, int(np.sqrt(CLAMP_SAMPLE_POINTS)))
-    cols = np.unique(np.minimum(w - 1, ((np.arange(k) + 0.5) * w / k).astype(np.int64)))
-    rows = np.unique(np.minimum(h - 1, ((np.arange(k) + 0.5) * h / k).astype(np.int64)))
-    jj, ii = np.meshgrid(rows, cols, indexing="ij")
-    x0c, _, _, y1c = (int(v) for v in scene.crop)
-    i_px, j_px = x0c + ii.ravel(), y1c - 1 - jj.ravel()
-    origins, dirs, tmax, _ = generate_rays(scene, i_px.astype(np.float64),
-                                           j_px.astype(np.float64))
-    prim, _, u, v = tracer.intersect(origins, dirs, tmax)
-    hit = np.nonzero(prim >= 0)[0]
-    return shading_points(scene, hit, prim[hit], u[hit], v[hit], origins[hit], dirs[hit])
-
-
 def prepare(scene: Scene, settings: RenderSettings | None = None, tile_size: int = 128,
             tracer: RayTracer | None = None) -> Frame:
     """Everything per frame, before any pixel: refuse what cannot fit in memory (one line,
@@ -186,6 +182,7 @@ def prepare(scene: Scene, settings: RenderSettings | None = None, tile_size: int
     warnings = render_warnings(scene, settings)
     tracer = tracer or RayTracer(scene.vertices, scene.triangles)
     lap("embree_build")
+    # Particles (VPLs) see the whole geometry; shadow and camera rays what they see.
     light_sets = all_light_sets(scene, settings, tracer, stats, lap, warnings)
     forest = None
     if settings.integrator == "lightcuts":
@@ -196,21 +193,34 @@ def prepare(scene: Scene, settings: RenderSettings | None = None, tile_size: int
                            for k, t in forest.trees.items()}
             _warm_kernel_pack(forest)
         lap("light_trees")
-    if "vpl" in light_sets:
-        points = _clamp_points(scene, tracer, settings.seed)
-        if len(points):
-            stats.vpl_clamp_energy_removed = clamp_loss(points, light_sets["vpl"], tracer,
-                                                        settings.seed)
-        lap("clamp_estimate")
     frame = Frame(scene, settings, light_sets, forest, tile_size, tiles_of(scene, tile_size),
                   stats, warnings)
-    frame._tracer = tracer
+    frame._tracers["all"] = tracer
+    if frame.sharp is not None:  # what the sharp paths leave out, named once per render
+        names = [str(n) for n in scene.mat_names[np.nonzero(frame.sharp)[0][:3]]]
+        what = ", ".join(f"'{n}'" for n in names) + (" ..." if frame.sharp.sum() > 3 else "")
+        if len(scene.light_type) or len(scene.area_position):
+            warnings.append(f"mirror/glass materials ({what}): lamps (point, spot, area, sun) "
+                            "do not appear in their reflections and refractions")
+        if "vpl" in light_sets:
+            warnings.append(f"mirror/glass materials ({what}): indirect light stops at them "
+                            "(no caustics)")
+    if frame.visibility is not None and "vpl" in light_sets and not frame.visibility[1].all():
+        warnings.append("objects with Shadow visibility off still block indirect light (VPL "
+                        "particles see every object)")
+    if "vpl" in light_sets:
+        # A statistic of the frame, not of a tile: stratified points over the whole crop.
+        stats.vpl_clamp_energy_removed = frame_clamp_loss(
+            scene, light_sets["vpl"], forest, frame.tracer("shadow"), settings.seed,
+            settings.epsilon, settings.max_cut, camera_tracer=frame.tracer("camera"))
+        lap("clamp_estimate")
+    frame._tracers["all"] = tracer
     return frame
 
 
 def _warm_kernel_pack(forest):
     """Pack the forest for the compiled kernels once, here, rather than racing to do it in the
-    first tiles of every thread (each pack of a 1M-light forest is ~0.5 GB)."""
+    first tiles of every thread (the pack fills columns of the forest's node tables in place)."""
     from . import kernels
 
     if kernels.KERNELS != "numba":
@@ -242,8 +252,9 @@ def render_tile(frame: Frame, tile) -> TileResult:
         tile = frame.tiles[int(tile)]
     tx, ty, tw, th = (int(v) for v in tile)
     scene, settings = frame.scene, frame.settings
-    # The tracer's counters are per tile (threads share the Embree scene, not the counts).
-    tracer = frame.tracer().view()
+    # The tracers' counters are per tile (threads share the Embree scenes, not the counts).
+    camera_tracer = frame.tracer("camera").view()
+    tracer = frame.tracer("shadow").view()
     result = TileResult((tx, ty, tw, th), {})
     lap = _Timer(result.seconds)
     w = int(scene.crop_size[0])
@@ -259,8 +270,13 @@ def render_tile(frame: Frame, tile) -> TileResult:
     origins, dirs, tmax, depth_per_t = generate_rays(
         scene, np.repeat(i_px, S) + off[..., 0].ravel() - 0.5,
         np.repeat(j_px, S) + off[..., 1].ravel() - 0.5)
-    prim, t, u, v = tracer.intersect(origins, dirs, tmax)
+    prim, t, u, v = camera_tracer.intersect(origins, dirs, tmax)
     hit = np.nonzero(prim >= 0)[0]
+    held = None  # samples on a holdout: alpha 0, no light computed
+    if frame.visibility is not None and frame.visibility[2].any() and len(hit):
+        on_holdout = frame.visibility[2][prim[hit]]
+        if on_holdout.any():
+            held, hit = hit[on_holdout], hit[~on_holdout]
     points = shading_points(scene, hit, prim[hit], u[hit], v[hit], origins[hit], dirs[hit])
     lap("camera_rays")
     n_hit = len(hit)
@@ -300,6 +316,10 @@ def render_tile(frame: Frame, tile) -> TileResult:
     result.kernels = istats.get("kernels")  # which cut path ran: "numba" or "numpy"
     result.hits = n_hit
     lap("cuts" if settings.integrator == "lightcuts" else "exact")
+    spec = _specular(frame, hit, prim, u, v, origins, dirs, tracer, result) \
+        if frame.sharp is not None and n_hit else None
+    if spec is not None:
+        lap("specular")
 
     # Per sample -> per pixel: the filter is importance sampled, so every sample of a pixel
     # weighs 1 / S. Depth is the first sample's (the pixel centre when S = 1).
@@ -315,13 +335,20 @@ def render_tile(frame: Frame, tile) -> TileResult:
     emission = scene.mat_emission[scene.tri_material[prim[hit]]]
     comb[hit, :3] = emission + direct + indirect
     comb[hit, 3] = 1.0
+    if held is not None:
+        comb[held] = 0.0  # a holdout: a hole in the image (Cycles: alpha 0, film or not)
     passes = result.passes
+    if spec is not None:  # what the sharp paths bring: lit ends, emitters, the sky
+        comb[:, :3] += spec[0] + spec[1] + spec[2]
     per_sample = {"Combined": comb}
     for name, value in (("Normal", points.normal), ("Albedo", points.kd),
                         ("Direct", direct), ("Indirect", indirect)):
         arr = np.zeros((ns, value.shape[1]))
         arr[hit] = value
         per_sample[name] = arr
+    if spec is not None:
+        per_sample["Direct"] += spec[0]
+        per_sample["Indirect"] += spec[1]
     for name, arr in per_sample.items():
         passes[name] = _sanitize(arr.reshape(npx, S, -1).mean(axis=1), result, name)
     first = hit[hit % S == 0]
@@ -329,16 +356,61 @@ def render_tile(frame: Frame, tile) -> TileResult:
     px = first // S
     depth = np.full(npx, BACKGROUND_DEPTH)
     depth[px] = scene.camera_clip[0] + t[first] * depth_per_t[first]
+    if held is not None:  # a holdout still has a depth (it hides what is behind it)
+        hf = held[held % S == 0]
+        depth[hf // S] = scene.camera_clip[0] + t[hf] * depth_per_t[hf]
     sizes, bound = np.zeros(npx), np.zeros(npx)
     sizes[px] = cut_size[fi]
+    if spec is not None:  # a pixel's cost includes its paths' cuts
+        sizes[px] += spec[3][first]
     # Error Bound: the final largest node bound / the estimate. inf (a pixel lit only by bounds,
     # with a zero estimate) is written as the largest float32: no inf in a pixel.
     bound[px] = np.minimum(bound_ratio[fi], F32_MAX)
     for name, value in (("Depth", depth), ("Cut Size", sizes), ("Error Bound", bound)):
         passes[name] = _sanitize(value[:, None], result, name)
     lap("passes")
-    result.embree_seconds, result.embree_rays = tracer.seconds, tracer.rays
+    result.embree_seconds += tracer.seconds + camera_tracer.seconds
+    result.embree_rays += tracer.rays + camera_tracer.rays
     return result
+
+
+def _specular(frame: Frame, hit, prim, u, v, origins, dirs, tracer, result):
+    """Per-sample (direct, indirect, emitted + sky, cut sizes) of the sharp paths leaving the
+    tile's camera hits on sharp materials (specular.py), or None when no hit is on one. Paths
+    see every object (the full Embree scene); their ends' shadow rays use `tracer`."""
+    scene, settings = frame.scene, frame.settings
+    on = frame.sharp[scene.tri_material[prim[hit]]]
+    if not on.any():
+        return None
+    ns = len(prim)
+    idx = hit[on]
+    paths = frame.tracer("all").view()
+    ends, owner, (e_idx, e_rgb) = trace_paths(scene, frame.sharp, idx, prim[idx], u[idx],
+                                              v[idx], origins[idx], dirs[idx], paths)
+    direct, indirect = np.zeros((ns, 3)), np.zeros((ns, 3))
+    emitted, cuts = np.zeros((ns, 3)), np.zeros(ns)
+    for c in range(3):
+        emitted[:, c] = np.bincount(e_idx, e_rgb[:, c], ns)
+    if ends is not None:
+        ind = np.zeros((len(ends), 3))
+        if settings.integrator == "exact":
+            direct_sets = {k: s for k, s in frame.light_sets.items() if k != "vpl"}
+            total, st = exact_direct(ends, direct_sets, tracer)
+            if "vpl" in frame.light_sets:
+                ind, vs = exact_direct(ends, {"vpl": frame.light_sets["vpl"]}, tracer)
+                st["shadow_rays"] += vs["shadow_rays"]
+                total = total + ind
+        else:
+            total, cs, _, st = lightcuts_direct(ends, frame.forest, tracer, settings.epsilon,
+                                                frame.max_cut, 1, indirect_out=ind)
+            cuts = np.bincount(owner, cs, ns)
+        for c in range(3):
+            direct[:, c] = np.bincount(owner, total[:, c] - ind[:, c], ns)
+            indirect[:, c] = np.bincount(owner, ind[:, c], ns)
+        result.shadow_rays += int(st["shadow_rays"])
+    result.embree_seconds += paths.seconds
+    result.embree_rays += paths.rays
+    return direct, indirect, emitted, cuts
 
 
 class Assembly:
@@ -411,8 +483,9 @@ class Assembly:
             stats["vpl_clamp_energy_removed"] = fs.vpl_clamp_energy_removed
         stats["pixels"] = n
         stats["hits"] = int(self.hits)
-        stats["embree_seconds"] = self.embree_seconds + frame.tracer().seconds
-        stats["embree_rays"] = self.embree_rays + frame.tracer().rays
+        prep = list({id(t): t for t in frame._tracers.values()}.values())
+        stats["embree_seconds"] = self.embree_seconds + sum(t.seconds for t in prep)
+        stats["embree_rays"] = self.embree_rays + sum(t.rays for t in prep)
         return stats
 
     def finish(self, cancelled: bool = False) -> RenderOutput:
