@@ -309,7 +309,7 @@ def render_tile(frame: Frame, tile) -> TileResult:
         direct[full], indirect[full] = total - ind, ind
         cut_size[full], bound_ratio[full] = cs, br
         result.cut_sizes = np.asarray(cs, np.int32)
-        if not full.all():
+        if not full.all() and frame.forest is not None:  # (no lights: nothing to reuse)
             istats["shadow_rays"] += reconstruct_tile(
                 frame.forest, points, hit, full, S, th, tw, istats.pop("cut"), tracer, direct,
                 indirect, cut_size, bound_ratio, fp, settings, frame.max_cut,

@@ -95,3 +95,15 @@ def test_memory_estimate_counts_a_tile_per_thread():
     small = many_light_scene(50, res=(16, 16))  # one tile: a second thread has nothing to do
     assert budget.estimate(small, RenderSettings(threads=2)).parts["samples=1"] == \
         budget.estimate(small, RenderSettings(threads=1)).parts["samples=1"]
+
+
+def test_anti_aliasing_without_lights_renders_black_not_an_error():
+    """No light at all (an empty forest) with several samples: the reconstruction has no cuts
+    to reuse, and the image is the emission alone (here: black), not a KeyError."""
+    from .builders import mesh_scene, quad
+
+    s = mesh_scene([quad((0, 0, 0), 4.0)], [])
+    out = render(s, RenderSettings(samples=4, threads=1))
+    assert out.stats["shadow_rays"] == 0
+    assert not out.passes["Combined"][..., :3].any()
+    assert (out.passes["Combined"][..., 3] == 1).all()
