@@ -35,6 +35,8 @@ from .scene import Scene
 from .surface import shading_points
 from .vpl import frame_clamp_loss, trace_vpls
 
+# Samples per pixel from which a pixel has two anchors (see render_tile).
+SECOND_ANCHOR_FROM = 8
 PIXEL_PASSES = tuple(name for name, *_ in PASSES if name != "Cut Heatmap")
 
 
@@ -288,8 +290,9 @@ def render_tile(frame: Frame, tile) -> TileResult:
     cut_size, bound_ratio = np.zeros(n_hit), np.zeros(n_hit)
     full = np.ones(n_hit, bool)  # samples that get a full lightcut / exact sum
     if settings.integrator == "lightcuts" and S > 1 and settings.reconstruction:
-        # The anchors: two samples per pixel (in different strata) get full cuts.
-        full = (hit % S == 0) | (hit % S == S // 2)
+        # The anchors: sample 0 of every pixel gets a full cut, and from SECOND_ANCHOR_FROM
+        # samples on a second one in another stratum (S // 2).
+        full = (hit % S == 0) | ((hit % S == S // 2) & (S >= SECOND_ANCHOR_FROM))
     fp = points.take(np.nonzero(full)[0])
     light_sets = frame.light_sets
     if settings.integrator == "exact":

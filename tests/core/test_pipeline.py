@@ -107,3 +107,19 @@ def test_anti_aliasing_without_lights_renders_black_not_an_error():
     assert out.stats["shadow_rays"] == 0
     assert not out.passes["Combined"][..., :3].any()
     assert (out.passes["Combined"][..., 3] == 1).all()
+
+
+def test_anchors_one_per_pixel_below_eight_samples_two_from_eight():
+    """Reconstruction anchors (full cuts): sample 0 of each pixel, plus sample S // 2 from
+    SECOND_ANCHOR_FROM samples on; every other sample is reconstructed."""
+    from lightcuts_engine.core.pipeline import SECOND_ANCHOR_FROM
+
+    from .builders import mesh_scene, point, quad
+
+    lights = [point((0.3 * k - 1.0, 0.2, 1.0 + 0.1 * k), 1.0) for k in range(8)]
+    s = mesh_scene([quad((0, 0, 0), 20.0)], lights, resolution=(16, 16))  # all floor
+    for samples, per_pixel in ((4, 1), (SECOND_ANCHOR_FROM, 2), (16, 2)):
+        frame = prepare(s, _settings(samples=samples, indirect=False), tile_size=16)
+        r = render_tile(frame, 0)
+        assert r.hits == 16 * 16 * samples
+        assert len(r.cut_sizes) == 16 * 16 * per_pixel, samples
