@@ -30,11 +30,13 @@ from .raytracer import RayTracer
 from .reconstruction import reconstruct_tile
 from .specular import sharp_materials, trace_paths
 from .settings import BACKGROUND_DEPTH, F32_MAX, PASSES, RenderOutput, RenderSettings
-from .sampling import sample_offsets
+from .sampling import lens_samples, sample_offsets
 from .scene import Scene
 from .surface import shading_points
 from .vpl import frame_clamp_loss, trace_vpls
 
+# Samples per pixel from which a pixel has two anchors (see render_tile).
+SECOND_ANCHOR_FROM = 8
 PIXEL_PASSES = tuple(name for name, *_ in PASSES if name != "Cut Heatmap")
 
 
@@ -267,9 +269,13 @@ def render_tile(frame: Frame, tile) -> TileResult:
     off = sample_offsets(j_px * int(scene.resolution[0]) + i_px, S, settings.seed,
                          settings.filter_type, settings.filter_width)
     ns = npx * S  # samples of the tile, pixel-major: sample q = pixel * S + s
+    lens = None
+    if float(scene.camera_aperture) > 0:  # depth of field: a lens point per sample
+        lens = lens_samples(j_px * int(scene.resolution[0]) + i_px, S,
+                            settings.seed).reshape(-1, 2)
     origins, dirs, tmax, depth_per_t = generate_rays(
         scene, np.repeat(i_px, S) + off[..., 0].ravel() - 0.5,
-        np.repeat(j_px, S) + off[..., 1].ravel() - 0.5)
+        np.repeat(j_px, S) + off[..., 1].ravel() - 0.5, lens=lens)
     prim, t, u, v = camera_tracer.intersect(origins, dirs, tmax)
     hit = np.nonzero(prim >= 0)[0]
     held = None  # samples on a holdout: alpha 0, no light computed
@@ -284,8 +290,9 @@ def render_tile(frame: Frame, tile) -> TileResult:
     cut_size, bound_ratio = np.zeros(n_hit), np.zeros(n_hit)
     full = np.ones(n_hit, bool)  # samples that get a full lightcut / exact sum
     if settings.integrator == "lightcuts" and S > 1 and settings.reconstruction:
-        # The anchors: two samples per pixel (in different strata) get full cuts.
-        full = (hit % S == 0) | (hit % S == S // 2)
+        # The anchors: sample 0 of every pixel gets a full cut, and from SECOND_ANCHOR_FROM
+        # samples on a second one in another stratum (S // 2).
+        full = (hit % S == 0) | ((hit % S == S // 2) & (S >= SECOND_ANCHOR_FROM))
     fp = points.take(np.nonzero(full)[0])
     light_sets = frame.light_sets
     if settings.integrator == "exact":
@@ -305,7 +312,7 @@ def render_tile(frame: Frame, tile) -> TileResult:
         direct[full], indirect[full] = total - ind, ind
         cut_size[full], bound_ratio[full] = cs, br
         result.cut_sizes = np.asarray(cs, np.int32)
-        if not full.all():
+        if not full.all() and frame.forest is not None:  # (no lights: nothing to reuse)
             istats["shadow_rays"] += reconstruct_tile(
                 frame.forest, points, hit, full, S, th, tw, istats.pop("cut"), tracer, direct,
                 indirect, cut_size, bound_ratio, fp, settings, frame.max_cut,
