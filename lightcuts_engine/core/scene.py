@@ -14,6 +14,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from . import textures
+
 # Light kinds as stored in `Scene.light_type`.
 POINT, SPOT, SUN = 0, 1, 2
 LIGHT_TYPE_NAMES = {POINT: "point", SPOT: "spot", SUN: "sun"}
@@ -87,6 +89,14 @@ SCHEMA = {
     "object_names": Member(shape=("O",), **_NAMES),
     # OBJ_* bits; older files: none (every object ordinary).
     "object_visibility": Member("i", ("O",), lo=0, hi=7, empty_ok=True),
+    # Texture inputs (core/textures.py); empty unless a material has a texture program.
+    "tri_uv": Member(shape=("T", "NU", 3, 2), **dict(_F, lo=-1e9, hi=1e9, dtype="float32"),
+                     empty_ok=True),
+    "tri_color": Member(shape=("T", "NC", 3, 4), **dict(_F, lo=-1e9, hi=1e9, dtype="float32"),
+                        empty_ok=True),
+    "object_local": Member(shape=("O", 3, 4), **dict(_F, lo=-RAD_MAX, hi=RAD_MAX),
+                           empty_ok=True),
+    "object_texspace": Member(shape=("O", 2, 3), **_POS, empty_ok=True),
     "mat_diffuse": Member(shape=("M", 3), **dict(_F, lo=0.0, hi=100.0), **_MAT),
     "mat_specular": Member(shape=("M", 3), **dict(_F, lo=0.0, hi=100.0), **_MAT),
     # (e + 2) / 2pi multiplies radiance in the Phong lobe: 1e10 x RAD_MAX stays finite.
@@ -95,6 +105,13 @@ SCHEMA = {
     "mat_names": Member(shape=("M",), **_NAMES),
     # Holdout shader (1) or not (0); older files: none.
     "mat_holdout": Member("i", ("M",), lo=0, hi=1, empty_ok=True, **_MAT),
+    # Texture programs (core/textures.py: layout, and the checks beyond these ranges).
+    "tex_mat": Member("i", ("M", 6), lo=-1, hi=2**31 - 1, empty_ok=True),
+    "tex_code": Member("i", ("NI", 8), lo=-1, hi=2**31 - 1, empty_ok=True),
+    "tex_const": Member(shape=("NK",), **dict(_F, lo=-RAD_MAX, hi=RAD_MAX), empty_ok=True),
+    "tex_images": Member("i", ("NX", 4), lo=0, hi=2**40, empty_ok=True),
+    "tex_pixels": Member(shape=("NP",), **dict(_F, lo=-RAD_MAX, hi=RAD_MAX, dtype="float32"),
+                         empty_ok=True),
     "light_type": Member("i", ("L",), lo=POINT, hi=SUN, **_LIGHT),
     "light_position": Member(shape=("L", 3), **_POS, **_LIGHT),
     "light_direction": Member(shape=("L", 3), **_POS, **_LIGHT),
@@ -192,6 +209,11 @@ class Scene:
     tri_object: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int32))  # (T,)
     object_names: np.ndarray = field(default_factory=lambda: np.zeros(0, "U64"))
     object_visibility: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # (O,)
+    # --- texture inputs (core/textures.py; empty for a scene without textures) ---
+    tri_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3, 2), np.float32))
+    tri_color: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3, 4), np.float32))
+    object_local: np.ndarray = _f64(0, 3, 4)  # world -> object space (O, 3, 4)
+    object_texspace: np.ndarray = _f64(0, 2, 3)  # texture space location, size (O, 2, 3)
 
     # --- materials: the reduced shading model of shading.py (diffuse + normalised Phong lobe) ---
     mat_diffuse: np.ndarray = field(default_factory=lambda: np.full((1, 3), 0.8))  # kd (M, 3)
@@ -200,6 +222,12 @@ class Scene:
     mat_emission: np.ndarray = _f64(1, 3)  # emitted radiance (M, 3), W/(m² sr), both sides
     mat_names: np.ndarray = field(default_factory=lambda: np.array(["<default>"], "U64"))
     mat_holdout: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # (M,) 0/1
+    # --- texture programs (core/textures.py; empty for a scene without textures) ---
+    tex_mat: np.ndarray = field(default_factory=lambda: np.zeros((0, 6), np.int32))
+    tex_code: np.ndarray = field(default_factory=lambda: np.zeros((0, 8), np.int32))
+    tex_const: np.ndarray = _f64(0)
+    tex_images: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.int64))
+    tex_pixels: np.ndarray = field(default_factory=lambda: np.zeros(0, np.float32))
 
     # --- lights ---
     light_type: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # (L,)
@@ -324,6 +352,10 @@ class Scene:
             if not np.isfinite(getattr(self, key)).all():
                 raise ValueError(f"{key} is not finite (NaN or inf)")
         self._check_ranges(dims)
+        for key in ("tri_uv", "tri_color", "object_local", "object_texspace"):
+            if not np.isfinite(getattr(self, key)).all():
+                raise ValueError(f"{key} is not finite (NaN or inf)")
+        textures.validate(self)
         self._check_camera()
         x0, y0, x1, y1 = (int(v) for v in self.crop)
         w, h = (int(v) for v in self.resolution)

@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import textures
 from .raytracer import shadow_ray_offset
 from .shading import reflect
 
@@ -56,6 +57,7 @@ def shading_points(scene, pixel, prim, u, v, ray_origins, ray_dirs) -> ShadingPo
     # Two-sided shading, as Cycles does: both normals face the viewer. The shading normal is
     # flipped with the geometric one so a back face of a smooth mesh shades like its front.
     flip = np.sum(ng * wo, axis=-1) < 0
+    ns_surface = ns.copy() if textures.has_textures(scene) else ns
     ng[flip] *= -1
     ns[flip] *= -1
     mat = scene.tri_material[prim]
@@ -63,8 +65,13 @@ def shading_points(scene, pixel, prim, u, v, ray_origins, ray_dirs) -> ShadingPo
     # at), not an absolute length: see shadow_ray_offset.
     tri_mag = np.maximum(np.maximum(np.abs(p0).max(axis=-1), np.abs(p1).max(axis=-1)),
                          np.abs(p2).max(axis=-1))
-    return ShadingPoints(pixel, position, ns, ng, wo, reflect(wo, ns), scene.mat_diffuse[mat],
-                         scene.mat_specular[mat], scene.mat_exponent[mat],
+    kd, ks, exponent = scene.mat_diffuse[mat], scene.mat_specular[mat], scene.mat_exponent[mat]
+    if textures.has_textures(scene):  # (a scene without textures pays this one test)
+        # Texture programs see the normal before the two-sided flip (Cycles' N is the
+        # surface's, not the viewer's side).
+        kd, ks, exponent = textures.shade(scene, mat, prim, u, v, position, ns_surface, kd, ks,
+                                          exponent)
+    return ShadingPoints(pixel, position, ns, ng, wo, reflect(wo, ns), kd, ks, exponent,
                          shadow_ray_offset(position, tri_mag))
 
 

@@ -83,6 +83,60 @@ def read_mesh(mesh):
     return co.reshape(nv, 3).astype(np.float64), vidx.reshape(nt, 3), cn, slot
 
 
+def read_layers(mesh, uv_names, color_names, owner, warnings):
+    """Per-corner UVs (T, NU, 3, 2) and colour attributes (T, NC, 3, 4) of the names a texture
+    program reads ("" is the mesh's active render layer); a missing one is 0 (Cycles too),
+    warned."""
+    mesh.calc_loop_triangles()
+    tris = mesh.loop_triangles
+    nt = len(tris)
+    loops = np.empty(nt * 3, np.int32)
+    tris.foreach_get("loops", loops)
+    vidx = np.empty(nt * 3, np.int32)
+    tris.foreach_get("vertices", vidx)
+    uv = np.zeros((nt, len(uv_names), 3, 2), np.float32)
+    for k, name in enumerate(uv_names):
+        layer = (next((x for x in mesh.uv_layers if x.active_render), None) if name == ""
+                 else mesh.uv_layers.get(name))
+        if layer is None:
+            warnings.append(f"object '{owner}': no UV map '{name or '(active)'}' for its "
+                            "textures: UV 0 used")
+            continue
+        buf = np.empty(len(mesh.loops) * 2, np.float32)
+        layer.uv.foreach_get("vector", buf)
+        uv[:, k] = buf.reshape(-1, 2)[loops].reshape(nt, 3, 2)
+    col = np.zeros((nt, len(color_names), 3, 4), np.float32)
+    attrs = mesh.color_attributes
+    for k, name in enumerate(color_names):
+        if name == "":
+            i = getattr(attrs, "render_color_index", -1)
+            attr = attrs[i] if 0 <= i < len(attrs) else None
+        else:
+            attr = attrs.get(name)
+        if attr is None or attr.domain not in ("POINT", "CORNER"):
+            warnings.append(f"object '{owner}': no colour attribute '{name or '(render)'}' "
+                            "for its textures: black used")
+            continue
+        buf = np.empty(len(attr.data) * 4, np.float32)
+        attr.data.foreach_get("color", buf)  # scene linear for byte and float attributes
+        idx = loops if attr.domain == "CORNER" else vidx
+        col[:, k] = buf.reshape(-1, 4)[idx].reshape(nt, 3, 4)
+    return uv, col
+
+
+def texture_space(co, mesh):
+    """(location, size) of a mesh's texture space, as Blender computes the automatic one: the
+    bounding box, a zero size replaced by 1 and tiny ones by 1e-5 (Generated coordinates)."""
+    if mesh is not None and not getattr(mesh, "use_auto_texspace", True):
+        return np.array(mesh.texspace_location), np.array(mesh.texspace_size)
+    if len(co) == 0:
+        return np.zeros(3), np.ones(3)
+    lo, hi = co.min(axis=0), co.max(axis=0)
+    size = (hi - lo) / 2.0
+    size = np.where(size == 0, 1.0, np.where(size < 1e-5, 1e-5, size))
+    return (lo + hi) / 2.0, size
+
+
 def _warn_particle_hair(obj, warnings):
     """Legacy particle hair is not a depsgraph instance: say it is missing, never drop it
     silently (convert it to a Curves object to render it)."""
@@ -95,12 +149,15 @@ def _warn_particle_hair(obj, warnings):
 
 class GeometryCollector:
     def __init__(self, material_index, view_layer=None):
-        self.material_index = material_index  # callable: bpy Material | None -> int
+        # callable: bpy Material | None -> int; with textures: .textured(i) and .pool
+        self.material_index = material_index
         self.view_layer = view_layer
         self.parts = []  # (vertices, triangles, normals, material, object id)
         self.object_names = []
         self.object_visibility = []
+        self.object_local, self.object_texspace, self.layers = [], [], []
         self._cache = {}
+        self._layer_cache = {}
 
     def add_instance(self, inst, warnings):
         obj = inst.object
@@ -124,6 +181,10 @@ class GeometryCollector:
         if local is None or len(local[1]) == 0:
             return
         co, tri, cn, slot = local
+        slots = obj.material_slots
+        lookup = np.array([self.material_index(s.material) for s in slots] or
+                          [self.material_index(None)], np.int32)
+        layers = self._texture_layers(obj, key, lookup, warnings)
         m = np.array(inst.matrix_world, np.float64)
         verts = co @ m[:3, :3].T + m[:3, 3]
         # Normals transform with the inverse transpose (non-uniform scale).
@@ -135,14 +196,66 @@ class GeometryCollector:
         normals = cn.astype(np.float64) @ nmat.T
         length = np.linalg.norm(normals, axis=-1, keepdims=True)
         normals = np.where(length > 0, normals / np.where(length > 0, length, 1.0), 0.0)
-        slots = obj.material_slots
-        lookup = np.array([self.material_index(s.material) for s in slots] or
-                          [self.material_index(None)], np.int32)
         mats = lookup[np.clip(slot, 0, len(lookup) - 1)]
+        inv = np.linalg.inv(m)
+        self.object_local.append(inv[:3, :4])
+        self.object_texspace.append(np.stack(texture_space(
+            co, obj.data if obj.type == "MESH" else None)))
+        self.layers.append(layers)
         self.object_names.append(obj.name)
         self.object_visibility.append(object_visibility(obj, self.view_layer, warnings))
         self.parts.append((verts, tri, normals.astype(np.float32), mats,
                            len(self.object_names) - 1))
+
+    def _texture_layers(self, obj, key, lookup, warnings):
+        """UV / colour layers of an instance whose materials have texture programs, else
+        None (a scene without textures reads none)."""
+        textured = getattr(self.material_index, "textured", None)
+        if textured is None or not any(textured(int(i)) for i in lookup):
+            return None
+        pool = self.material_index.pool
+        if not pool.uv_names and not pool.color_names:
+            return None
+        names = (tuple(pool.uv_names), tuple(pool.color_names))
+        cached = self._layer_cache.get(key) if key is not None else None
+        if cached is not None and cached[0] == names:
+            return cached[1]
+        if obj.type != "MESH" and obj.type not in ("CURVE", "SURFACE", "META", "FONT"):
+            return None
+        try:
+            with evaluated_mesh(obj) as mesh:
+                layers = (read_layers(mesh, *names, obj.name, warnings) + (names,)
+                          if mesh is not None else None)
+        except RuntimeError:
+            layers = None
+        if key is not None:
+            self._layer_cache[key] = (names, layers)
+        return layers
+
+    def texture_arrays(self):
+        """tri_uv, tri_color, object_local, object_texspace: only when some material has a
+        texture program (else nothing: the scene pays nothing for textures)."""
+        pool = getattr(self.material_index, "pool", None)
+        if pool is None or not self.material_index.any_textured() or not self.parts:
+            return {}
+        nu, nc = len(pool.uv_names), len(pool.color_names)
+        uv, col = [], []
+        for (_, tri, *_), layers in zip(self.parts, self.layers):
+            a = np.zeros((len(tri), nu, 3, 2), np.float32)
+            b = np.zeros((len(tri), nc, 3, 4), np.float32)
+            if layers is not None:
+                u, c, (un, cn) = layers
+                a[:, :len(un)] = u  # names only grow: a prefix of today's lists
+                b[:, :len(cn)] = c
+            uv.append(a)
+            col.append(b)
+        out = dict(object_local=np.array(self.object_local, np.float64).reshape(-1, 3, 4),
+                   object_texspace=np.array(self.object_texspace, np.float64).reshape(-1, 2, 3))
+        if nu:
+            out["tri_uv"] = np.concatenate(uv)
+        if nc:
+            out["tri_color"] = np.concatenate(col)
+        return out
 
     def arrays(self):
         if not self.parts:

@@ -11,6 +11,7 @@ import bpy
 import numpy as np
 
 from ..core.shading import phong_exponent
+from .texture_nodes import compile_program
 
 DEFAULT = dict(name="<default>", kd=(0.8, 0.8, 0.8), ks=(0.0, 0.0, 0.0), exponent=0.0,
                emission=(0.0, 0.0, 0.0))
@@ -44,24 +45,52 @@ def _surface_node(mat):
 
 
 class _Reader:
-    """Constant socket values; a linked socket falls back and is remembered for the warning."""
+    """Constant socket values; a linked socket falls back and is remembered for the warning,
+    unless it is one the texture program evaluates (`textured`)."""
 
-    def __init__(self, node):
-        self.node, self.linked = node, []
+    def __init__(self, node, textured=()):
+        self.node, self.linked, self.textured = node, [], textured
 
     def get(self, name, fallback):
         sock = self.node.inputs.get(name)
         if sock is None:
             return fallback
         if sock.is_linked:
-            self.linked.append(name)
+            if name not in self.textured:
+                self.linked.append(name)
             return fallback
         v = sock.default_value
         return tuple(v)[:3] if hasattr(v, "__len__") else float(v)
 
 
-def _principled(mat, node, warnings):
-    r = _Reader(node)
+# Inputs a texture program can drive, per shader: (base colour, roughness, metallic) socket
+# names; None: the model's fixed value (Diffuse: metallic 0, Glossy: metallic 1).
+TEXTURED = {
+    "ShaderNodeBsdfPrincipled": ("Base Color", "Roughness", "Metallic"),
+    "ShaderNodeBsdfDiffuse": ("Color", None, None),
+    "ShaderNodeBsdfGlossy": ("Color", "Roughness", None),
+    "ShaderNodeBsdfAnisotropic": ("Color", "Roughness", None),
+}
+
+
+def _program(mat, node, kind, f0, pool, warnings):
+    """The texture program of a shader whose colour/roughness/metallic is linked, else None."""
+    names = TEXTURED.get(kind)
+    if pool is None or names is None:
+        return None
+    socks = [node.inputs.get(n) if n else None for n in names]
+    if not any(s is not None and s.is_linked for s in socks):
+        return None
+    prog = compile_program(mat.name, pool, warnings, socks,
+                           fixed_metallic=1.0 if kind != "ShaderNodeBsdfPrincipled"
+                           and names[1] else 0.0)
+    if prog is not None:
+        prog["f0"] = f0
+    return prog
+
+
+def _principled(mat, node, warnings, textured=()):
+    r = _Reader(node, textured)
     base = np.array(r.get("Base Color", tuple(mat.diffuse_color)[:3]), np.float64)
     metallic = r.get("Metallic", mat.metallic)
     rough = r.get("Roughness", mat.roughness)
@@ -81,19 +110,21 @@ def _principled(mat, node, warnings):
     if r.linked:
         warnings.append(f"material '{mat.name}': {', '.join(r.linked)} linked to nodes, "
                         "using the viewport display values")
-    return dict(kd=kd, ks=ks, exponent=float(phong_exponent(rough)), emission=emission)
+    return dict(kd=kd, ks=ks, exponent=float(phong_exponent(rough)), emission=emission, f0=f0)
 
 
-def export_material(mat, warnings):
-    """One bpy Material (or None) -> dict(name, kd, ks, exponent)."""
+def export_material(mat, warnings, pool=None):
+    """One bpy Material (or None) -> dict(name, kd, ks, exponent[, program]). pool: the scene's
+    TexturePool (None: textures are not evaluated, the viewport values stand in, warned)."""
     if mat is None:
         return dict(DEFAULT)
     node = _surface_node(mat)
     kind = node.bl_idname if node is not None else None
+    textured = tuple(n for n in TEXTURED.get(kind, ()) if n) if pool is not None else ()
     if kind == "ShaderNodeBsdfPrincipled":
-        values = _principled(mat, node, warnings)
+        values = _principled(mat, node, warnings, textured)
     elif kind == "ShaderNodeBsdfDiffuse":
-        r = _Reader(node)
+        r = _Reader(node, textured)
         values = dict(kd=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])),
                       ks=np.zeros(3), exponent=0.0)
         if r.linked:
@@ -111,7 +142,7 @@ def export_material(mat, warnings):
         # A hole in the image where the camera sees it (alpha 0); it still casts shadows.
         values = dict(kd=np.zeros(3), ks=np.zeros(3), exponent=0.0, holdout=True)
     elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
-        r = _Reader(node)
+        r = _Reader(node, textured)
         values = dict(kd=np.zeros(3), ks=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])),
                       exponent=float(phong_exponent(r.get("Roughness", mat.roughness))))
         if r.linked:
@@ -137,6 +168,10 @@ def export_material(mat, warnings):
         # (and of the world) are not -- no specular paths yet.
         warnings.append(f"material '{mat.name}': mirror-like (roughness < {SHARP_ROUGHNESS}): "
                         "reflections of the scene are not rendered, only the lights' highlights")
+    if node is not None:
+        program = _program(mat, node, kind, float(values.get("f0", 0.0)), pool, warnings)
+        if program is not None:
+            values["program"] = program
     values["name"] = mat.name
     values.setdefault("emission", np.zeros(3))
     values["emission"] = np.maximum(np.asarray(values["emission"], np.float64), 0.0)

@@ -8,6 +8,7 @@ from .camera import CameraError, export_camera
 from .geometry import GeometryCollector
 from .lights import export_light, pack_area_lights, pack_lights
 from .materials import export_material
+from .texture_nodes import TexturePool
 from .world import export_world
 
 
@@ -18,14 +19,42 @@ class ExportError(ValueError):
 class _MaterialTable:
     def __init__(self, warnings):
         self.warnings, self.index, self.rows = warnings, {}, []
+        self.pool = TexturePool(warnings)
         self(None)  # index 0: the default material for empty slots
 
     def __call__(self, mat):
         key = None if mat is None else mat.name
         if key not in self.index:
             self.index[key] = len(self.rows)
-            self.rows.append(export_material(mat, self.warnings))
+            self.rows.append(export_material(mat, self.warnings, self.pool))
         return self.index[key]
+
+    def textured(self, index) -> bool:
+        return "program" in self.rows[index]
+
+    def any_textured(self) -> bool:
+        return any("program" in r for r in self.rows)
+
+    def texture_arrays(self):
+        """The programs of all materials in one instruction list (core/textures.py); nothing
+        for a scene without textures."""
+        if not self.any_textured():
+            return {}
+        code, const, tex_mat = [], [], []
+        for r in self.rows:
+            prog = r.get("program")
+            if prog is None:
+                tex_mat.append((0, 0, 0, 0, 0, 0))
+                continue
+            k0, start = len(const), len(code)
+            const.extend(prog["const"])
+            for op, out, a, b, c, d, e, k in prog["code"]:
+                code.append((op, out, a, b, c, d, e, k + k0))
+            const.append(prog["f0"])
+            tex_mat.append((start, len(code), *prog["outputs"], len(const) - 1))
+        return dict(tex_mat=np.array(tex_mat, np.int32).reshape(-1, 6),
+                    tex_code=np.array(code, np.int32).reshape(-1, 8),
+                    tex_const=np.array(const, np.float64), **self.pool.arrays())
 
     def arrays(self):
         return dict(
@@ -65,7 +94,9 @@ def export_scene(depsgraph, resolution=None):
             geometry.add_instance(inst, warnings)
     world = export_world(scene.world, warnings)
     try:
-        core = Scene(**geometry.arrays(), **materials.arrays(), **pack_lights(lights),
+        core = Scene(**geometry.arrays(), **geometry.texture_arrays(), **materials.arrays(),
+                     **materials.texture_arrays(),
+                     **pack_lights(lights),
                      **pack_area_lights(areas), **cam_fields, **world)
     except ValueError as e:
         raise ExportError(str(e)) from None

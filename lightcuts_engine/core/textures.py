@@ -1,0 +1,609 @@
+"""Texture programs: a material's shader-node graph, compiled to data, evaluated at many points.
+
+The exporter (export/texture_nodes.py) flattens the node graph that feeds a BSDF's Base Color,
+Roughness and Metallic into a short list of instructions over *registers*; each register holds
+one value per shading point, an (n, 3) float64 array (a float is stored in all three channels,
+so float -> colour/vector conversions cost nothing; colour -> float is an explicit LUM op, vector
+-> float an AVG op, as Cycles converts). Evaluation runs a material's instructions once for all
+of its points: the loops are over instructions and materials, never over points.
+
+Scene arrays (all empty for a scene without textures, which then pays nothing):
+  tex_code   (I, 8) int: op, out, a, b, c, d, e, k -- a..e register operands (-1: none; some ops
+             write a second output to e), k an offset into tex_const for the op's parameters
+  tex_const  (K,) float: parameters (integers stored as floats) and constant values
+  tex_mat    (M, 6) int: start, stop (instruction range; start == stop: no program), registers of
+             base colour, roughness, metallic, and the tex_const offset of the material's F0
+  tex_images (X, 4) int: offset into tex_pixels, width, height, sRGB flag (1: texels are
+             sRGB-encoded and converted to linear after interpolation, as Cycles does for 8-bit
+             sRGB images)
+  tex_pixels (P,) float32: RGBA texels, rows bottom-up (Blender's image.pixels order)
+  tri_uv     (T, NU, 3, 2) float32: UV per corner, per exported UV map
+  tri_color  (T, NC, 3, 4) float32: colour attribute per corner (scene linear RGBA)
+  object_local (O, 3, 4) float: world -> object space (Texture Coordinate's Object output)
+  object_texspace (O, 2, 3) float: texture space location and size (Generated output)
+The program is data only (no code, nothing unpickled) and is checked by `validate` on load.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .shading import phong_exponent
+
+# Op codes. Operand conventions are in the comment of each; "k:" lists the parameters read from
+# tex_const[k:].
+CONST = 1  # out = k: 3 values
+UV = 2  # out = (u, v, 0) of UV map k: index
+COLOR_ATTR = 3  # out = rgb of colour attribute k: index; e = alpha
+GENERATED = 4  # out = object-space position normalised to the texture space (0..1 over it)
+OBJECT = 5  # out = object-space position
+POSITION = 6  # out = world position
+NORMAL = 7  # out = world shading normal
+IMAGE = 10  # out = colour of image k: (image, interpolation, extension) at vector a; e = alpha
+MAPPING = 11  # out = Mapping node of a with location b, rotation c, scale d; k: type
+MIX = 12  # out = blend of b and c by factor a; k: mode, clamp factor, clamp result, uniform
+MATH = 13  # out = Math node of a, b, c; k: op, clamp
+VMATH = 14  # out = Vector Math node of a, b, c, scale d; k: op
+RAMP = 15  # out = Color Ramp at a; k: interpolation, n, n positions, n RGBA; e = alpha
+INVERT = 16  # out = mix(b, 1 - b, a)
+GAMMA = 17  # out = b > 0 ? b ** a : b  (a: gamma, b: colour)
+BRIGHT_CONTRAST = 18  # out = max(0, (1 + c) b + a - c / 2)  (a: bright, b: colour, c: contrast)
+HSV = 19  # out = Hue/Saturation/Value: hue a, saturation b, value c, factor d, colour e
+SEPARATE = 20  # out = channel k of a (broadcast float)
+COMBINE = 21  # out = (a, b, c) (channel 0 of each)
+LUM = 22  # out = luminance of colour a (Cycles' colour -> float)
+AVG = 23  # out = mean of vector a (Cycles' vector -> float)
+CHECKER = 24  # out = checker of vector a, colours b, c, scale d; e = factor
+GRADIENT = 25  # out = Gradient Texture factor of vector a; k: type
+MAP_RANGE = 26  # out = Map Range of a from [b, c] to [d, e]; k: interpolation, clamp
+CLAMP = 27  # out = Clamp a to [b, c]; k: type (0 min-max, 1 range)
+OPS = {CONST, UV, COLOR_ATTR, GENERATED, OBJECT, POSITION, NORMAL, IMAGE, MAPPING, MIX, MATH,
+       VMATH, RAMP, INVERT, GAMMA, BRIGHT_CONTRAST, HSV, SEPARATE, COMBINE, LUM, AVG, CHECKER,
+       GRADIENT, MAP_RANGE, CLAMP}
+# Registers per material at most (a graph needing more is refused by the exporter, warned).
+MAX_REGISTERS = 4096
+
+# Enumerations shared with the exporter (names are Blender's enum identifiers).
+INTERPOLATION = ("Linear", "Closest")  # Cubic / Smart: rendered Linear (warned)
+EXTENSION = ("REPEAT", "EXTEND", "CLIP", "MIRROR")
+MAPPING_TYPES = ("POINT", "TEXTURE", "VECTOR", "NORMAL")
+BLEND_MODES = ("MIX", "ADD", "MULTIPLY", "SUBTRACT", "SCREEN", "DIVIDE", "DIFFERENCE",
+               "DARKEN", "LIGHTEN", "OVERLAY")
+MATH_OPS = ("ADD", "SUBTRACT", "MULTIPLY", "DIVIDE", "MULTIPLY_ADD", "POWER", "LOGARITHM",
+            "SQRT", "INVERSE_SQRT", "ABSOLUTE", "EXPONENT", "MINIMUM", "MAXIMUM", "LESS_THAN",
+            "GREATER_THAN", "SIGN", "ROUND", "FLOOR", "CEIL", "TRUNC", "FRACT", "MODULO", "SNAP",
+            "SINE", "COSINE", "TANGENT", "RADIANS", "DEGREES")
+VMATH_OPS = ("ADD", "SUBTRACT", "MULTIPLY", "DIVIDE", "CROSS_PRODUCT", "DOT_PRODUCT",
+             "NORMALIZE", "LENGTH", "DISTANCE", "SCALE", "ABSOLUTE", "MINIMUM", "MAXIMUM",
+             "FLOOR", "CEIL", "FRACTION")
+RAMP_INTERPOLATION = ("LINEAR", "CONSTANT", "EASE")
+GRADIENT_TYPES = ("LINEAR", "QUADRATIC", "EASING", "DIAGONAL", "SPHERICAL", "QUADRATIC_SPHERE",
+                  "RADIAL")
+MAP_RANGE_TYPES = ("LINEAR", "SMOOTHSTEP", "SMOOTHERSTEP")
+# Cycles' colour -> float weights (scene linear Rec. 709 luminance).
+LUMINANCE = np.array([0.2126729, 0.7151522, 0.0721750])
+
+# Parameters per op: (count, which are enum indices with their sizes). RAMP's count depends
+# on its n.
+_PARAMS = {CONST: 3, UV: 1, COLOR_ATTR: 1, IMAGE: 3, MAPPING: 1, MIX: 4, MATH: 2, VMATH: 1,
+           SEPARATE: 1, GRADIENT: 1, MAP_RANGE: 2, CLAMP: 1}
+_ENUMS = {MAPPING: (len(MAPPING_TYPES),), MIX: (len(BLEND_MODES), 2, 2, 2),
+          MATH: (len(MATH_OPS), 2), VMATH: (len(VMATH_OPS),), SEPARATE: (3,),
+          GRADIENT: (len(GRADIENT_TYPES),), MAP_RANGE: (len(MAP_RANGE_TYPES), 2), CLAMP: (2,)}
+
+
+def has_textures(scene) -> bool:
+    """True when some material has a program (the only case that pays for any of this)."""
+    tm = scene.tex_mat
+    return len(tm) > 0 and bool((tm[:, 1] > tm[:, 0]).any())
+
+
+# ------------------------------------------------------------------ validation
+def validate(scene) -> None:
+    """One-line ValueError for a program that cannot be evaluated safely: unknown ops, registers
+    or parameters out of range, images whose texels lie outside tex_pixels."""
+    code = np.asarray(scene.tex_code, np.int64)
+    const = np.asarray(scene.tex_const, np.float64)
+    tm = np.asarray(scene.tex_mat, np.int64)
+    images = np.asarray(scene.tex_images, np.int64)
+    if len(tm) == 0 and len(code) == 0 and len(images) == 0:
+        return
+    if len(tm) and len(tm) != len(scene.mat_diffuse):
+        raise ValueError(f"tex_mat has {len(tm)} rows for {len(scene.mat_diffuse)} materials")
+    if not np.isfinite(const).all():
+        raise ValueError("tex_const is not finite (NaN or inf)")
+    n_pix = len(scene.tex_pixels)
+    for i, (off, w, h, srgb) in enumerate(images):
+        if w < 1 or h < 1 or off < 0 or off + 4 * w * h > n_pix or srgb not in (0, 1):
+            raise ValueError(f"tex_images[{i}] = {(off, w, h, srgb)} does not fit tex_pixels "
+                             f"({n_pix} values)")
+    if not np.isfinite(scene.tex_pixels).all():
+        raise ValueError("tex_pixels is not finite (NaN or inf)")
+    for m, (start, stop, *regs, f0) in enumerate(tm):
+        if not 0 <= start <= stop <= len(code):
+            raise ValueError(f"tex_mat[{m}]: instructions {start}..{stop} outside 0..{len(code)}")
+        if start < stop and (min(regs) < 0 or max(regs) >= MAX_REGISTERS
+                             or not 0 <= f0 < len(const)):
+            raise ValueError(f"tex_mat[{m}]: output register or F0 out of range")
+    nu = scene.tri_uv.shape[1] if scene.tri_uv.ndim == 4 else 0
+    nc = scene.tri_color.shape[1] if scene.tri_color.ndim == 4 else 0
+    for i, row in enumerate(code):
+        op, out, k = int(row[0]), row[1], int(row[7])
+        where = f"tex_code[{i}]"
+        if op not in OPS:
+            raise ValueError(f"{where}: unknown op {op}")
+        if not 0 <= out < MAX_REGISTERS or ((row[2:7] < -1) | (row[2:7] >= MAX_REGISTERS)).any():
+            raise ValueError(f"{where}: register out of range")
+        count = _PARAMS.get(op, 0)
+        if op == RAMP:
+            n = int(const[k + 1]) if 0 <= k + 1 < len(const) else -1
+            if not 1 <= n <= 1024:
+                raise ValueError(f"{where}: colour ramp with {n} stops")
+            count = 2 + 5 * n
+        if count and not (0 <= k and k + count <= len(const)):
+            raise ValueError(f"{where}: parameters {k}..{k + count} outside tex_const")
+        params = const[k:k + count] if count else const[:0]
+        sizes = _ENUMS.get(op, ())
+        if op == RAMP:
+            sizes = (len(RAMP_INTERPOLATION),)
+        limit = {UV: nu, COLOR_ATTR: nc, IMAGE: len(images)}.get(op)
+        if limit is not None:
+            sizes = (limit,) + ((len(INTERPOLATION), len(EXTENSION)) if op == IMAGE else ())
+        for j, size in enumerate(sizes):
+            if not (params[j] == int(params[j]) and 0 <= params[j] < size):
+                raise ValueError(f"{where}: parameter {j} = {params[j]:g} outside 0..{size - 1}")
+        if op in (UV, COLOR_ATTR) and len(scene.tri_uv if op == UV else scene.tri_color) \
+                != len(scene.triangles):
+            raise ValueError(f"{where}: needs per-corner data for every triangle")
+        if op in (GENERATED, OBJECT) and len(scene.object_local) != len(scene.object_names) \
+                or op == GENERATED and len(scene.object_texspace) != len(scene.object_names):
+            raise ValueError(f"{where}: needs per-object transforms")
+
+
+# ------------------------------------------------------------------ inputs at the points
+class _Inputs:
+    """Per-point inputs, computed on first use (a UV-only program never transforms positions)."""
+
+    def __init__(self, scene, prim, u, v, position, normal):
+        self.scene, self.prim, self.position, self.normal = scene, prim, position, normal
+        self.w = np.stack([1.0 - u - v, u, v], axis=1).astype(np.float64)
+        self._local = None
+
+    def corners(self, data, k):
+        c = data[self.prim, k].astype(np.float64)  # (n, 3, channels)
+        return np.einsum("nc,ncd->nd", self.w, c)
+
+    def uv(self, k):
+        uv = self.corners(self.scene.tri_uv, k)
+        return np.concatenate([uv, np.zeros((len(uv), 1))], axis=1)
+
+    def local(self):
+        if self._local is None:
+            obj = self.scene.tri_object[self.prim]
+            m = np.asarray(self.scene.object_local, np.float64)[obj]
+            self._local = np.einsum("nij,nj->ni", m[:, :, :3], self.position) + m[:, :, 3]
+        return self._local
+
+    def generated(self):
+        obj = self.scene.tri_object[self.prim]
+        ts = np.asarray(self.scene.object_texspace, np.float64)[obj]
+        size = ts[:, 1]
+        ok = np.abs(size) > 1e-30
+        return np.where(ok, (self.local() - ts[:, 0]) / np.where(ok, 2.0 * size, 1.0) + 0.5, 0.0)
+
+
+# ------------------------------------------------------------------ node kernels
+def _f(x):
+    """Channel 0 of a register: the float a float socket reads."""
+    return x[:, 0]
+
+
+def _bcast(f):
+    return np.repeat(f[:, None], 3, axis=1)
+
+
+def srgb_to_linear(c):
+    c = np.asarray(c, np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((np.maximum(c, 0.04045) + 0.055) / 1.055) ** 2.4)
+
+
+def _wrap(i, n, ext):
+    """Texel indices for an extension mode, and which are inside (CLIP: outside is zero)."""
+    inside = (i >= 0) & (i < n)
+    if ext == 0:  # REPEAT
+        return np.mod(i, n), np.ones_like(inside)
+    if ext == 3:  # MIRROR: ... 1 0 | 0 1 ... n-1 | n-1 n-2 ...
+        m = np.mod(i, 2 * n)
+        return np.where(m < n, m, 2 * n - 1 - m), np.ones_like(inside)
+    return np.clip(i, 0, n - 1), (inside if ext == 2 else np.ones_like(inside))
+
+
+def sample_image(texels, srgb, uvw, interpolation, extension):
+    """RGBA of an (h, w, 4) image at points uvw (n, >=2), rows bottom-up. Linear: bilinear with
+    texel centres at (i + 0.5) / w, as Cycles; Closest: the texel containing the point."""
+    h, w = texels.shape[:2]
+    x, y = uvw[:, 0] * w, uvw[:, 1] * h
+    if interpolation == 1:
+        ix, okx = _wrap(np.floor(x).astype(np.int64), w, extension)
+        iy, oky = _wrap(np.floor(y).astype(np.int64), h, extension)
+        out = texels[iy, ix].astype(np.float64) * (okx & oky)[:, None]
+    else:
+        x, y = x - 0.5, y - 0.5
+        x0, y0 = np.floor(x), np.floor(y)
+        fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+        x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
+        (ax, aok), (bx, bok) = _wrap(x0, w, extension), _wrap(x0 + 1, w, extension)
+        (ay, cok), (by, dok) = _wrap(y0, h, extension), _wrap(y0 + 1, h, extension)
+
+        def t(iy, ix, ok):
+            return texels[iy, ix].astype(np.float64) * ok[:, None]
+        out = ((1 - fy) * ((1 - fx) * t(ay, ax, aok & cok) + fx * t(ay, bx, bok & cok))
+               + fy * ((1 - fx) * t(by, ax, aok & dok) + fx * t(by, bx, bok & dok)))
+    # CLIP: texels outside the image are 0, so Linear fades to 0 over the half texel beyond the
+    # edge (as Cycles renders it; a hard cut at the edge was 4.6% off it on the test scene).
+    if srgb:
+        out[:, :3] = srgb_to_linear(out[:, :3])
+    return out
+
+
+def _euler(rot):
+    """Rotation matrices (n, 3, 3) of XYZ Euler angles (Blender: R = Rz Ry Rx)."""
+    cx, cy, cz = np.cos(rot).T
+    sx, sy, sz = np.sin(rot).T
+    return np.stack([
+        np.stack([cy * cz, sy * sx * cz - cx * sz, sy * cx * cz + sx * sz], axis=1),
+        np.stack([cy * sz, sy * sx * sz + cx * cz, sy * cx * sz - sx * cz], axis=1),
+        np.stack([-sy, cy * sx, cy * cx], axis=1)], axis=1)
+
+
+def _safe_div(a, b):
+    return np.where(b != 0, a / np.where(b != 0, b, 1.0), 0.0)
+
+
+def mapping(vec, loc, rot, scale, kind):
+    r = _euler(rot)
+    if kind == 0:  # POINT
+        return np.einsum("nij,nj->ni", r, vec * scale) + loc
+    if kind == 1:  # TEXTURE: the inverse of POINT
+        return _safe_div(np.einsum("nji,nj->ni", r, vec - loc), scale)
+    if kind == 2:  # VECTOR
+        return np.einsum("nij,nj->ni", r, vec * scale)
+    out = np.einsum("nij,nj->ni", r, _safe_div(vec, scale))  # NORMAL
+    length = np.linalg.norm(out, axis=1, keepdims=True)
+    return _safe_div(out, length)
+
+
+def mix(t, a, b, mode):
+    """Cycles' colour blend modes (svm_color_util.h), t the (clamped) factor."""
+    if mode == 0:
+        return (1 - t) * a + t * b
+    if mode == 1:
+        return a + t * b
+    if mode == 2:
+        return a * (1 - t + t * b)
+    if mode == 3:
+        return a - t * b
+    if mode == 4:
+        return 1 - (1 - t + t * (1 - b)) * (1 - a)
+    if mode == 5:
+        return np.where(b != 0, (1 - t) * a + t * _safe_div(a, b), a)
+    if mode == 6:
+        return (1 - t) * a + t * np.abs(a - b)
+    if mode == 7:
+        return (1 - t) * a + t * np.minimum(a, b)
+    if mode == 8:
+        return np.maximum(a, b * t)
+    return np.where(a < 0.5, a * (1 - t + 2 * t * b), 1 - (1 - t + 2 * t * (1 - b)) * (1 - a))
+
+
+def math_op(op, a, b, c):
+    """Cycles' Math node (its safe variants: 0 where the function is undefined)."""
+    name = MATH_OPS[op]
+    with np.errstate(all="ignore"):
+        if name == "ADD":
+            r = a + b
+        elif name == "SUBTRACT":
+            r = a - b
+        elif name == "MULTIPLY":
+            r = a * b
+        elif name == "DIVIDE":
+            r = _safe_div(a, b)
+        elif name == "MULTIPLY_ADD":
+            r = a * b + c
+        elif name == "POWER":
+            ok = (a >= 0) | (b == np.floor(b))
+            r = np.where(ok, np.abs(a) ** b * np.where((a < 0) & (np.mod(b, 2) == 1), -1, 1), 0)
+        elif name == "LOGARITHM":
+            ok = (a > 0) & (b > 0) & (b != 1)
+            r = np.where(ok, np.log(np.where(ok, a, 1)) / np.log(np.where(ok, b, 2)), 0)
+        elif name == "SQRT":
+            r = np.sqrt(np.maximum(a, 0))
+        elif name == "INVERSE_SQRT":
+            r = np.where(a > 0, 1 / np.sqrt(np.where(a > 0, a, 1)), 0)
+        elif name == "ABSOLUTE":
+            r = np.abs(a)
+        elif name == "EXPONENT":
+            r = np.exp(np.minimum(a, 700))
+        elif name == "MINIMUM":
+            r = np.minimum(a, b)
+        elif name == "MAXIMUM":
+            r = np.maximum(a, b)
+        elif name == "LESS_THAN":
+            r = (a < b).astype(np.float64)
+        elif name == "GREATER_THAN":
+            r = (a > b).astype(np.float64)
+        elif name == "SIGN":
+            r = np.sign(a)
+        elif name == "ROUND":
+            r = np.floor(a + 0.5)
+        elif name == "FLOOR":
+            r = np.floor(a)
+        elif name == "CEIL":
+            r = np.ceil(a)
+        elif name == "TRUNC":
+            r = np.trunc(a)
+        elif name == "FRACT":
+            r = a - np.floor(a)
+        elif name == "MODULO":  # C fmod, 0 for b == 0
+            r = np.where(b != 0, np.fmod(a, np.where(b != 0, b, 1)), 0)
+        elif name == "SNAP":
+            r = np.where(b != 0, np.floor(_safe_div(a, b)) * b, 0)
+        elif name == "SINE":
+            r = np.sin(a)
+        elif name == "COSINE":
+            r = np.cos(a)
+        elif name == "TANGENT":
+            r = np.tan(a)
+        elif name == "RADIANS":
+            r = np.radians(a)
+        else:  # DEGREES
+            r = np.degrees(a)
+    return np.nan_to_num(r, nan=0.0, posinf=0.0, neginf=0.0)
+
+
+def vector_math(op, a, b, c, s):
+    name = VMATH_OPS[op]
+    if name == "ADD":
+        return a + b
+    if name == "SUBTRACT":
+        return a - b
+    if name == "MULTIPLY":
+        return a * b
+    if name == "DIVIDE":
+        return _safe_div(a, b)
+    if name == "CROSS_PRODUCT":
+        return np.cross(a, b)
+    if name == "DOT_PRODUCT":
+        return _bcast(np.sum(a * b, axis=1))
+    if name == "NORMALIZE":
+        return _safe_div(a, np.linalg.norm(a, axis=1, keepdims=True))
+    if name == "LENGTH":
+        return _bcast(np.linalg.norm(a, axis=1))
+    if name == "DISTANCE":
+        return _bcast(np.linalg.norm(a - b, axis=1))
+    if name == "SCALE":
+        return a * s[:, :1]
+    if name == "ABSOLUTE":
+        return np.abs(a)
+    if name == "MINIMUM":
+        return np.minimum(a, b)
+    if name == "MAXIMUM":
+        return np.maximum(a, b)
+    if name == "FLOOR":
+        return np.floor(a)
+    if name == "CEIL":
+        return np.ceil(a)
+    return a - np.floor(a)  # FRACTION
+
+
+def color_ramp(t, interpolation, pos, rgba):
+    """Color Ramp at factors t (n,): stops at sorted positions pos (k,) with colours (k, 4)."""
+    order = np.argsort(pos, kind="stable")
+    pos, rgba = pos[order], rgba[order]
+    t = np.clip(t, 0.0, 1.0)
+    if len(pos) == 1:
+        return np.repeat(rgba[:1], len(t), axis=0)
+    i = np.clip(np.searchsorted(pos, t, side="right") - 1, 0, len(pos) - 2)
+    span = pos[i + 1] - pos[i]
+    f = np.clip(_safe_div(t - pos[i], span), 0.0, 1.0)
+    f = np.where(t < pos[0], 0.0, np.where(t >= pos[-1], 1.0, f))
+    if interpolation == 1:  # CONSTANT: the stop at or left of t
+        f = (t >= pos[-1]).astype(np.float64)
+        f = np.where(t < pos[0], 0.0, f)
+    elif interpolation == 2:  # EASE
+        f = f * f * (3 - 2 * f)
+    return (1 - f)[:, None] * rgba[i] + f[:, None] * rgba[i + 1]
+
+
+def checker(vec, scale):
+    """Cycles' checker: 1 where the parity of floor(x) + floor(y) + floor(z) of vec * scale is
+    even (its small offset avoids flicker on integer coordinates)."""
+    p = (vec * scale[:, :1] + 0.000001) * 0.999999
+    xi, yi, zi = (np.abs(np.floor(p[:, j])).astype(np.int64) % 2 for j in range(3))
+    return ((xi == yi) == zi.astype(bool)).astype(np.float64)
+
+
+def gradient(vec, kind):
+    x, y = vec[:, 0], vec[:, 1]
+    name = GRADIENT_TYPES[kind]
+    if name == "LINEAR":
+        f = x
+    elif name == "QUADRATIC":
+        f = np.maximum(x, 0) ** 2
+    elif name == "EASING":
+        r = np.clip(x, 0, 1)
+        f = r * r * (3 - 2 * r)
+    elif name == "DIAGONAL":
+        f = (x + y) * 0.5
+    elif name == "RADIAL":
+        f = np.arctan2(y, x) / (2 * np.pi) + 0.5
+    else:
+        r = np.maximum(0.999999 - np.linalg.norm(vec, axis=1), 0)
+        f = r * r if name == "QUADRATIC_SPHERE" else r
+    return np.clip(f, 0, 1)
+
+
+def map_range(v, fmin, fmax, tmin, tmax, kind, clamp):
+    if kind == 0:
+        f = _safe_div(v - fmin, fmax - fmin)
+    else:
+        lo, hi = np.minimum(fmin, fmax), np.maximum(fmin, fmax)
+        f = np.clip(_safe_div(v - lo, hi - lo), 0, 1)
+        f = f * f * (3 - 2 * f) if kind == 1 else f * f * f * (f * (f * 6 - 15) + 10)
+        f = np.where(fmin > fmax, 1 - f, f)
+    r = tmin + f * (tmax - tmin)
+    if clamp and kind == 0:
+        r = np.clip(r, np.minimum(tmin, tmax), np.maximum(tmin, tmax))
+    return r
+
+
+def _rgb_to_hsv(c):
+    r, g, b = c.T
+    mx, mn = c.max(axis=1), c.min(axis=1)
+    d = mx - mn
+    s = _safe_div(d, mx)
+    dd = np.where(d > 0, d, 1.0)
+    h = np.where(mx == r, (g - b) / dd, np.where(mx == g, 2 + (b - r) / dd, 4 + (r - g) / dd))
+    h = np.where(d > 0, np.mod(h / 6.0, 1.0), 0.0)
+    return h, s, mx
+
+
+def _hsv_to_rgb(h, s, v):
+    h6 = np.mod(h, 1.0) * 6.0
+    i = np.floor(h6).astype(np.int64) % 6
+    f = h6 - np.floor(h6)
+    p, q, t = v * (1 - s), v * (1 - s * f), v * (1 - s * (1 - f))
+    table = np.stack([np.stack(x, axis=1) for x in
+                      ((v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q))])
+    return table[i, np.arange(len(h))]
+
+
+def hue_sat_val(hue, sat, val, fac, color):
+    h, s, v = _rgb_to_hsv(color)
+    out = _hsv_to_rgb(np.mod(h + hue + 0.5, 1.0), np.clip(s * sat, 0, 1), v * val)
+    return np.maximum((1 - fac)[:, None] * color + fac[:, None] * out, 0.0)
+
+
+# ------------------------------------------------------------------ the interpreter
+def run_program(scene, start, stop, inputs: _Inputs):
+    """Registers after running instructions start..stop at the points of `inputs`."""
+    n = len(inputs.prim)
+    regs = {}
+    zero = np.zeros((n, 3))
+    const = scene.tex_const
+
+    def r(i):
+        return regs.get(int(i), zero) if i >= 0 else zero
+
+    for row in scene.tex_code[start:stop]:
+        op, out, a, b, c, d, e, k = (int(x) for x in row)
+        if op == CONST:
+            res = np.broadcast_to(const[k:k + 3], (n, 3)).copy()
+        elif op == UV:
+            res = inputs.uv(int(const[k]))
+        elif op == COLOR_ATTR:
+            rgba = inputs.corners(scene.tri_color, int(const[k]))
+            res = rgba[:, :3]
+            if e >= 0:
+                regs[e] = _bcast(rgba[:, 3])
+        elif op == GENERATED:
+            res = inputs.generated()
+        elif op == OBJECT:
+            res = inputs.local()
+        elif op == POSITION:
+            res = inputs.position.astype(np.float64)
+        elif op == NORMAL:
+            res = inputs.normal.astype(np.float64)
+        elif op == IMAGE:
+            img, interp, ext = (int(x) for x in const[k:k + 3])
+            off, w, h, srgb = (int(x) for x in scene.tex_images[img])
+            texels = scene.tex_pixels[off:off + 4 * w * h].reshape(h, w, 4)
+            rgba = sample_image(texels, srgb, r(a), interp, ext)
+            res = rgba[:, :3]
+            if e >= 0:
+                regs[e] = _bcast(rgba[:, 3])
+        elif op == MAPPING:
+            res = mapping(r(a), r(b), r(c), r(d), int(const[k]))
+        elif op == MIX:
+            mode, clamp_fac, clamp_res, uniform = (int(x) for x in const[k:k + 4])
+            t = r(a)[:, :1] if uniform else r(a)
+            if clamp_fac:
+                t = np.clip(t, 0.0, 1.0)
+            res = mix(t, r(b), r(c), mode)
+            if clamp_res:
+                res = np.clip(res, 0.0, 1.0)
+        elif op == MATH:
+            res = math_op(int(const[k]), _f(r(a)), _f(r(b)), _f(r(c)))
+            if int(const[k + 1]):
+                res = np.clip(res, 0.0, 1.0)
+            res = _bcast(res)
+        elif op == VMATH:
+            res = vector_math(int(const[k]), r(a), r(b), r(c), r(d))
+        elif op == RAMP:
+            m = int(const[k + 1])
+            block = const[k + 2:k + 2 + 5 * m]
+            rgba = color_ramp(_f(r(a)), int(const[k]), block[:m], block[m:].reshape(m, 4))
+            res = rgba[:, :3]
+            if e >= 0:
+                regs[e] = _bcast(rgba[:, 3])
+        elif op == INVERT:
+            t = _f(r(a))[:, None]
+            res = (1 - t) * r(b) + t * (1 - r(b))
+        elif op == GAMMA:
+            col, g = r(b), r(a)[:, :1]
+            with np.errstate(all="ignore"):
+                res = np.where(col > 0, np.abs(col) ** g, col)
+        elif op == BRIGHT_CONTRAST:
+            con = r(c)[:, :1]
+            res = np.maximum((1 + con) * r(b) + r(a)[:, :1] - con * 0.5, 0.0)
+        elif op == HSV:
+            res = hue_sat_val(_f(r(a)), _f(r(b)), _f(r(c)), _f(r(d)), r(e))
+        elif op == SEPARATE:
+            res = _bcast(r(a)[:, int(const[k])])
+        elif op == COMBINE:
+            res = np.stack([_f(r(a)), _f(r(b)), _f(r(c))], axis=1)
+        elif op == LUM:
+            res = _bcast(r(a) @ LUMINANCE)
+        elif op == AVG:
+            res = _bcast(r(a).mean(axis=1))
+        elif op == CHECKER:
+            f = checker(r(a), r(d))
+            res = np.where(f[:, None] == 1.0, r(b), r(c))
+            if e >= 0:
+                regs[e] = _bcast(f)
+        elif op == GRADIENT:
+            res = _bcast(gradient(r(a), int(const[k])))
+        elif op == MAP_RANGE:
+            res = _bcast(map_range(_f(r(a)), _f(r(b)), _f(r(c)), _f(r(d)), _f(r(e)),
+                                   int(const[k]), int(const[k + 1])))
+        else:  # CLAMP
+            lo, hi = _f(r(b)), _f(r(c))
+            if int(const[k]):
+                lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+            res = _bcast(np.minimum(np.maximum(_f(r(a)), lo), hi))
+        regs[out] = np.nan_to_num(np.asarray(res, np.float64), nan=0.0, posinf=1e30,
+                                  neginf=-1e30)
+    return regs, r
+
+
+def shade(scene, mat, prim, u, v, position, normal, kd, ks, exponent):
+    """Per-point kd, ks, exponent: the constants of untextured materials, the programs' outputs
+    where a material has one. Loops over the textured materials present, not over points."""
+    tm = scene.tex_mat
+    textured = tm[:, 1] > tm[:, 0]
+    sel = textured[mat]
+    if not sel.any():
+        return kd, ks, exponent
+    kd, ks, exponent = kd.copy(), ks.copy(), exponent.copy()
+    for m in np.unique(mat[sel]):
+        idx = np.nonzero(mat == m)[0]
+        start, stop, r_base, r_rough, r_metal, k_f0 = (int(x) for x in tm[m])
+        inputs = _Inputs(scene, prim[idx], u[idx], v[idx], position[idx], normal[idx])
+        _, reg = run_program(scene, start, stop, inputs)
+        base = np.clip(reg(r_base), 0.0, 1.0)
+        rough = np.clip(_f(reg(r_rough)), 0.0, 1.0)
+        metal = np.clip(_f(reg(r_metal)), 0.0, 1.0)[:, None]
+        f0 = float(scene.tex_const[k_f0])
+        kd[idx] = base * (1 - metal) * (1 - f0)
+        ks[idx] = np.clip((1 - metal) * f0 + metal * base, 0.0, 1.0)
+        exponent[idx] = phong_exponent(rough)
+    return kd, ks, exponent
