@@ -221,11 +221,16 @@ def sample_image(texels, srgb, uvw, interpolation, extension):
     """RGBA of an (h, w, 4) image at points uvw (n, >=2), rows bottom-up. Linear: bilinear with
     texel centres at (i + 0.5) / w, as Cycles; Closest: the texel containing the point."""
     h, w = texels.shape[:2]
+    flat = texels.reshape(-1, 4)
     x, y = uvw[:, 0] * w, uvw[:, 1] * h
+
+    def t(iy, ix, ok):  # texels of rows iy, columns ix (flat gathers: the fast kind)
+        v = flat.take(iy * w + ix, axis=0)
+        return v * ok[:, None] if extension == 2 else v
     if interpolation == 1:
         ix, okx = _wrap(np.floor(x).astype(np.int64), w, extension)
         iy, oky = _wrap(np.floor(y).astype(np.int64), h, extension)
-        out = texels[iy, ix].astype(np.float64) * (okx & oky)[:, None]
+        out = t(iy, ix, okx & oky).astype(np.float64)
     else:
         x, y = x - 0.5, y - 0.5
         x0, y0 = np.floor(x), np.floor(y)
@@ -233,9 +238,6 @@ def sample_image(texels, srgb, uvw, interpolation, extension):
         x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
         (ax, aok), (bx, bok) = _wrap(x0, w, extension), _wrap(x0 + 1, w, extension)
         (ay, cok), (by, dok) = _wrap(y0, h, extension), _wrap(y0 + 1, h, extension)
-
-        def t(iy, ix, ok):
-            return texels[iy, ix].astype(np.float64) * ok[:, None]
         out = ((1 - fy) * ((1 - fx) * t(ay, ax, aok & cok) + fx * t(ay, bx, bok & cok))
                + fy * ((1 - fx) * t(by, ax, aok & dok) + fx * t(by, bx, bok & dok)))
     # CLIP: texels outside the image are 0, so Linear fades to 0 over the half texel beyond the
@@ -259,15 +261,20 @@ def _safe_div(a, b):
     return np.where(b != 0, a / np.where(b != 0, b, 1.0), 0.0)
 
 
+def _rotate(r, v):
+    """r (n or 1, 3, 3) applied to v (n or 1, 3), broadcasting a constant rotation."""
+    return (r @ v[:, :, None])[:, :, 0]
+
+
 def mapping(vec, loc, rot, scale, kind):
-    r = _euler(rot)
+    r = _euler(rot)  # (1, 3, 3) for a constant rotation: computed once, not per point
     if kind == 0:  # POINT
-        return np.einsum("nij,nj->ni", r, vec * scale) + loc
+        return _rotate(r, vec * scale) + loc
     if kind == 1:  # TEXTURE: the inverse of POINT
-        return _safe_div(np.einsum("nji,nj->ni", r, vec - loc), scale)
+        return _safe_div(_rotate(r.transpose(0, 2, 1), vec - loc), scale)
     if kind == 2:  # VECTOR
-        return np.einsum("nij,nj->ni", r, vec * scale)
-    out = np.einsum("nij,nj->ni", r, _safe_div(vec, scale))  # NORMAL
+        return _rotate(r, vec * scale)
+    out = _rotate(r, _safe_div(vec, scale))  # NORMAL
     length = np.linalg.norm(out, axis=1, keepdims=True)
     return _safe_div(out, length)
 
@@ -468,6 +475,7 @@ def _rgb_to_hsv(c):
 
 
 def _hsv_to_rgb(h, s, v):
+    h, s, v = np.broadcast_arrays(h, s, v)
     h6 = np.mod(h, 1.0) * 6.0
     i = np.floor(h6).astype(np.int64) % 6
     f = h6 - np.floor(h6)
@@ -485,10 +493,11 @@ def hue_sat_val(hue, sat, val, fac, color):
 
 # ------------------------------------------------------------------ the interpreter
 def run_program(scene, start, stop, inputs: _Inputs):
-    """Registers after running instructions start..stop at the points of `inputs`."""
-    n = len(inputs.prim)
+    """Registers after running instructions start..stop at the points of `inputs`. A register
+    is (n, 3), or (1, 3) while it holds the same value at every point (constants and what
+    only they feed): those cost one row, whatever n."""
     regs = {}
-    zero = np.zeros((n, 3))
+    zero = np.zeros((1, 3))
     const = scene.tex_const
 
     def r(i):
@@ -496,8 +505,8 @@ def run_program(scene, start, stop, inputs: _Inputs):
 
     for row in scene.tex_code[start:stop]:
         op, out, a, b, c, d, e, k = (int(x) for x in row)
-        if op == CONST:
-            res = np.broadcast_to(const[k:k + 3], (n, 3)).copy()
+        if op == CONST:  # one row: constants broadcast against per-point registers
+            res = np.array(const[k:k + 3], np.float64)[None]
         elif op == UV:
             res = inputs.uv(int(const[k]))
         elif op == COLOR_ATTR:
@@ -560,7 +569,7 @@ def run_program(scene, start, stop, inputs: _Inputs):
         elif op == SEPARATE:
             res = _bcast(r(a)[:, int(const[k])])
         elif op == COMBINE:
-            res = np.stack([_f(r(a)), _f(r(b)), _f(r(c))], axis=1)
+            res = np.stack(np.broadcast_arrays(_f(r(a)), _f(r(b)), _f(r(c))), axis=1)
         elif op == LUM:
             res = _bcast(r(a) @ LUMINANCE)
         elif op == AVG:

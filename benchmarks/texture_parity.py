@@ -1,0 +1,93 @@
+"""Texture nodes vs Cycles, side by side, and the evaluator's cost per shading point.
+
+    .venv/blender-4.2/bin/python -m benchmarks.texture_parity
+
+For every scene of tests/blender/texture_scenes.py (64x48, direct light, pixel centres, Cycles 4
+samples): mean |difference| on 4x4 bins relative to Cycles' mean, the same for the scene with its
+texture links removed (what ignoring the texture renders), and docs/textures/<case>.png
+(Lightcuts | Cycles | |difference| of luminance, white = 25% of Cycles' mean, 2x upscaled). Then
+the exported core scenes' programs are timed at 1M random points (textures.shade). Writes
+benchmarks/results/texture_parity.json. Needs the bpy module.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.plotting import text, tonemap, write_png  # noqa: E402
+
+RESULTS = ROOT / "benchmarks" / "results"
+
+
+def _strip(ours, ref, scale=2):
+    lum = np.array([0.2126, 0.7152, 0.0722])
+    d = np.abs(ours[..., :3] @ lum - ref[..., :3] @ lum) / max(1e-6, float(ref[..., :3].mean()))
+    heat = (np.clip(d / 0.25, 0, 1)[..., None] * np.array([255, 255, 255])).astype(np.uint8)
+    img = np.concatenate([tonemap(ours[..., :3]), tonemap(ref[..., :3]), heat], axis=1)
+    return np.repeat(np.repeat(img, scale, axis=0), scale, axis=1)
+
+
+def main():
+    import bpy  # noqa: F401  (first: bmesh, which the scenes use, comes with it)
+
+    import lightcuts_engine
+    from lightcuts_engine.core import textures
+    from tests.blender import texture_scenes
+    from tests.blender.runs import export_run
+    from tests.blender.test_textures import difference, render_case
+
+    lightcuts_engine.register()
+    tmp = Path(tempfile.mkdtemp())
+    docs = ROOT / "docs" / "textures"
+    docs.mkdir(parents=True, exist_ok=True)
+    rows = []
+    print("| case | vs Cycles (4x4 bins) | texture ignored | evaluator ns/point |")
+    print("|---|---|---|---|")
+    try:
+        for case in texture_scenes.CASES:
+            ours, ref, flat, _ = render_case(case, tmp)
+            diff, ignored = difference(ours, ref), difference(flat, ref)
+            strip = _strip(ours, ref)
+            w = strip.shape[1] // 3
+            for k, label in enumerate(("LIGHTCUTS", "CYCLES", "DIFF 0-25%")):
+                text(strip, k * w + 3, 3, label, (255, 255, 0), scale=1)
+            png = docs / f"{case}.png"
+            write_png(png, strip)
+            # Evaluator cost: the exported scene's programs at 1M random points of its mesh.
+            scene, _ = texture_scenes.build(case, tmp)
+            core, _ = export_run(scene)
+            n = 1_000_000
+            rng = np.random.default_rng(0)
+            prim = rng.integers(0, len(core.triangles), n)
+            u, v = rng.random(n) * 0.5, rng.random(n) * 0.5
+            tri = core.vertices[core.triangles[prim]]
+            pos = (1 - u - v)[:, None] * tri[:, 0] + u[:, None] * tri[:, 1] + v[:, None] * tri[:, 2]
+            mat = core.tri_material[prim]
+            nrm = np.tile([0.0, 0.0, 1.0], (n, 1))
+            t0 = time.perf_counter()
+            textures.shade(core, mat, prim, u, v, pos, nrm, core.mat_diffuse[mat],
+                           core.mat_specular[mat], core.mat_exponent[mat])
+            ns = (time.perf_counter() - t0) / n * 1e9
+            rows.append(dict(case=case, mean_rel_diff_4x4=diff, ignored_mean_rel_diff_4x4=ignored,
+                             instructions=int(len(core.tex_code)), ns_per_point=ns,
+                             png=str(png.relative_to(ROOT))))
+            print(f"| {case} | {100 * diff:.2f}% | {100 * ignored:.1f}% | {ns:.0f} |")
+    finally:
+        lightcuts_engine.unregister()
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    out = RESULTS / "texture_parity.json"
+    out.write_text(json.dumps(dict(blender=bpy.app.version_string, resolution="64x48",
+                                   cycles_samples=4, rows=rows), indent=1))
+    print(f"-> {out}, {docs}/")
+
+
+if __name__ == "__main__":
+    main()
