@@ -156,6 +156,11 @@ def estimate(scene: Scene, settings, tile_size: int = 128) -> Estimate:
     if scene.world_image.size and scene.world_lighting:
         ih, iw = scene.world_image.shape[:2]
         parts[f"world image {iw}x{ih}"] = ih * iw * WORLD_PIXEL_BYTES
+    if scene.tex_pixels.size or scene.tri_uv.size or scene.tri_color.size:
+        # Texture data stays in the scene (its own bytes), and the evaluator's registers for
+        # a tile: ~a dozen (n, 3) float64 arrays per material at once.
+        parts["textures"] = (scene.tex_pixels.nbytes + scene.tri_uv.nbytes
+                             + scene.tri_color.nbytes + 12 * 24 * 128 * 128)
     if settings.integrator == "lightcuts" and kernels.KERNELS == "numba" and n_lights + vpls:
         parts["compiled kernels' forest copy"] = (n_lights + vpls) * KERNEL_LIGHT_BYTES
     s = settings.samples
