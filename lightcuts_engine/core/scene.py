@@ -94,6 +94,8 @@ SCHEMA = {
                      empty_ok=True),
     "tri_color": Member(shape=("T", "NC", 3, 4), **dict(_F, lo=-1e9, hi=1e9, dtype="float32"),
                         empty_ok=True),
+    "tri_tangent": Member(shape=("T", "NT", 3, 4), **dict(_F, lo=-1e9, hi=1e9,
+                                                          dtype="float32"), empty_ok=True),
     "object_local": Member(shape=("O", 3, 4), **dict(_F, lo=-RAD_MAX, hi=RAD_MAX),
                            empty_ok=True),
     "object_texspace": Member(shape=("O", 2, 3), **_POS, empty_ok=True),
@@ -106,7 +108,7 @@ SCHEMA = {
     # Holdout shader (1) or not (0); older files: none.
     "mat_holdout": Member("i", ("M",), lo=0, hi=1, empty_ok=True, **_MAT),
     # Texture programs (core/textures.py: layout, and the checks beyond these ranges).
-    "tex_mat": Member("i", ("M", 6), lo=-1, hi=2**31 - 1, empty_ok=True),
+    "tex_mat": Member("i", ("M", 7), lo=-1, hi=2**31 - 1, empty_ok=True),
     "tex_code": Member("i", ("NI", 8), lo=-1, hi=2**31 - 1, empty_ok=True),
     "tex_const": Member(shape=("NK",), **dict(_F, lo=-RAD_MAX, hi=RAD_MAX), empty_ok=True),
     "tex_images": Member("i", ("NX", 4), lo=0, hi=2**40, empty_ok=True),
@@ -212,6 +214,8 @@ class Scene:
     # --- texture inputs (core/textures.py; empty for a scene without textures) ---
     tri_uv: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3, 2), np.float32))
     tri_color: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3, 4), np.float32))
+    # object-space tangent + bitangent sign per corner, per UV map a Normal Map node uses
+    tri_tangent: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3, 4), np.float32))
     object_local: np.ndarray = _f64(0, 3, 4)  # world -> object space (O, 3, 4)
     object_texspace: np.ndarray = _f64(0, 2, 3)  # texture space location, size (O, 2, 3)
 
@@ -223,7 +227,7 @@ class Scene:
     mat_names: np.ndarray = field(default_factory=lambda: np.array(["<default>"], "U64"))
     mat_holdout: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # (M,) 0/1
     # --- texture programs (core/textures.py; empty for a scene without textures) ---
-    tex_mat: np.ndarray = field(default_factory=lambda: np.zeros((0, 6), np.int32))
+    tex_mat: np.ndarray = field(default_factory=lambda: np.zeros((0, 7), np.int32))
     tex_code: np.ndarray = field(default_factory=lambda: np.zeros((0, 8), np.int32))
     tex_const: np.ndarray = _f64(0)
     tex_images: np.ndarray = field(default_factory=lambda: np.zeros((0, 4), np.int64))
@@ -352,7 +356,7 @@ class Scene:
             if not np.isfinite(getattr(self, key)).all():
                 raise ValueError(f"{key} is not finite (NaN or inf)")
         self._check_ranges(dims)
-        for key in ("tri_uv", "tri_color", "object_local", "object_texspace"):
+        for key in ("tri_uv", "tri_color", "tri_tangent", "object_local", "object_texspace"):
             if not np.isfinite(getattr(self, key)).all():
                 raise ValueError(f"{key} is not finite (NaN or inf)")
         textures.validate(self)

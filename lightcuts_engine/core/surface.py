@@ -56,21 +56,20 @@ def shading_points(scene, pixel, prim, u, v, ray_origins, ray_dirs) -> ShadingPo
     wo = -ray_dirs
     # Two-sided shading, as Cycles does: both normals face the viewer. The shading normal is
     # flipped with the geometric one so a back face of a smooth mesh shades like its front.
+    mat = scene.tri_material[prim]
+    kd, ks, exponent = scene.mat_diffuse[mat], scene.mat_specular[mat], scene.mat_exponent[mat]
+    if textures.has_textures(scene):  # (a scene without textures pays this one test)
+        # Programs see the surface's own side (Cycles' N before any flip to the viewer); a
+        # normal map's result is flipped below like the mesh normal.
+        kd, ks, exponent, ns = textures.shade(scene, mat, prim, u, v, position, ns, kd, ks,
+                                              exponent)
     flip = np.sum(ng * wo, axis=-1) < 0
-    ns_surface = ns.copy() if textures.has_textures(scene) else ns
     ng[flip] *= -1
     ns[flip] *= -1
-    mat = scene.tri_material[prim]
     # The offset's floor is the magnitude of the point's own triangle (what float32 rounds it
     # at), not an absolute length: see shadow_ray_offset.
     tri_mag = np.maximum(np.maximum(np.abs(p0).max(axis=-1), np.abs(p1).max(axis=-1)),
                          np.abs(p2).max(axis=-1))
-    kd, ks, exponent = scene.mat_diffuse[mat], scene.mat_specular[mat], scene.mat_exponent[mat]
-    if textures.has_textures(scene):  # (a scene without textures pays this one test)
-        # Texture programs see the normal before the two-sided flip (Cycles' N is the
-        # surface's, not the viewer's side).
-        kd, ks, exponent = textures.shade(scene, mat, prim, u, v, position, ns_surface, kd, ks,
-                                          exponent)
     return ShadingPoints(pixel, position, ns, ng, wo, reflect(wo, ns), kd, ks, exponent,
                          shadow_ray_offset(position, tri_mag))
 

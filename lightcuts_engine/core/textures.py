@@ -11,14 +11,16 @@ Scene arrays (all empty for a scene without textures, which then pays nothing):
   tex_code   (I, 8) int: op, out, a, b, c, d, e, k -- a..e register operands (-1: none; some ops
              write a second output to e), k an offset into tex_const for the op's parameters
   tex_const  (K,) float: parameters (integers stored as floats) and constant values
-  tex_mat    (M, 6) int: start, stop (instruction range; start == stop: no program), registers of
-             base colour, roughness, metallic, and the tex_const offset of the material's F0
+  tex_mat    (M, 7) int: start, stop (instruction range; start == stop: no program), registers of
+             base colour, roughness, metallic, the tex_const offset of the material's F0, and
+             the register of the shading normal (-1: the mesh's own)
   tex_images (X, 4) int: offset into tex_pixels, width, height, sRGB flag (1: texels are
              sRGB-encoded and converted to linear after interpolation, as Cycles does for 8-bit
              sRGB images)
   tex_pixels (P,) float32: RGBA texels, rows bottom-up (Blender's image.pixels order)
   tri_uv     (T, NU, 3, 2) float32: UV per corner, per exported UV map
   tri_color  (T, NC, 3, 4) float32: colour attribute per corner (scene linear RGBA)
+  tri_tangent (T, NT, 3, 4) float32: object-space tangent and bitangent sign per corner
   object_local (O, 3, 4) float: world -> object space (Texture Coordinate's Object output)
   object_texspace (O, 2, 3) float: texture space location and size (Generated output)
 The program is data only (no code, nothing unpickled) and is checked by `validate` on load.
@@ -56,9 +58,10 @@ CHECKER = 24  # out = checker of vector a, colours b, c, scale d; e = factor
 GRADIENT = 25  # out = Gradient Texture factor of vector a; k: type
 MAP_RANGE = 26  # out = Map Range of a from [b, c] to [d, e]; k: interpolation, clamp
 CLAMP = 27  # out = Clamp a to [b, c]; k: type (0 min-max, 1 range)
+NORMAL_MAP = 28  # out = world normal of tangent-space map colour b, strength a; k: tangent map
 OPS = {CONST, UV, COLOR_ATTR, GENERATED, OBJECT, POSITION, NORMAL, IMAGE, MAPPING, MIX, MATH,
        VMATH, RAMP, INVERT, GAMMA, BRIGHT_CONTRAST, HSV, SEPARATE, COMBINE, LUM, AVG, CHECKER,
-       GRADIENT, MAP_RANGE, CLAMP}
+       GRADIENT, MAP_RANGE, CLAMP, NORMAL_MAP}
 # Registers per material at most (a graph needing more is refused by the exporter, warned).
 MAX_REGISTERS = 4096
 
@@ -84,7 +87,7 @@ LUMINANCE = np.array([0.2126729, 0.7151522, 0.0721750])
 
 # Parameters per op: (count, which are enum indices with their sizes). RAMP's count depends
 # on its n.
-_PARAMS = {CONST: 3, UV: 1, COLOR_ATTR: 1, IMAGE: 3, MAPPING: 1, MIX: 4, MATH: 2, VMATH: 1,
+_PARAMS = {CONST: 3, UV: 1, COLOR_ATTR: 1, NORMAL_MAP: 1, IMAGE: 3, MAPPING: 1, MIX: 4, MATH: 2, VMATH: 1,
            SEPARATE: 1, GRADIENT: 1, MAP_RANGE: 2, CLAMP: 1}
 _ENUMS = {MAPPING: (len(MAPPING_TYPES),), MIX: (len(BLEND_MODES), 2, 2, 2),
           MATH: (len(MATH_OPS), 2), VMATH: (len(VMATH_OPS),), SEPARATE: (3,),
@@ -118,11 +121,11 @@ def validate(scene) -> None:
                              f"({n_pix} values)")
     if not np.isfinite(scene.tex_pixels).all():
         raise ValueError("tex_pixels is not finite (NaN or inf)")
-    for m, (start, stop, *regs, f0) in enumerate(tm):
+    for m, (start, stop, *regs, f0, nreg) in enumerate(tm):
         if not 0 <= start <= stop <= len(code):
             raise ValueError(f"tex_mat[{m}]: instructions {start}..{stop} outside 0..{len(code)}")
         if start < stop and (min(regs) < 0 or max(regs) >= MAX_REGISTERS
-                             or not 0 <= f0 < len(const)):
+                             or not 0 <= f0 < len(const) or not -1 <= nreg < MAX_REGISTERS):
             raise ValueError(f"tex_mat[{m}]: output register or F0 out of range")
     nu = scene.tri_uv.shape[1] if scene.tri_uv.ndim == 4 else 0
     nc = scene.tri_color.shape[1] if scene.tri_color.ndim == 4 else 0
@@ -145,16 +148,18 @@ def validate(scene) -> None:
         sizes = _ENUMS.get(op, ())
         if op == RAMP:
             sizes = (len(RAMP_INTERPOLATION),)
-        limit = {UV: nu, COLOR_ATTR: nc, IMAGE: len(images)}.get(op)
+        nt = scene.tri_tangent.shape[1] if scene.tri_tangent.ndim == 4 else 0
+        limit = {UV: nu, COLOR_ATTR: nc, IMAGE: len(images), NORMAL_MAP: nt}.get(op)
         if limit is not None:
             sizes = (limit,) + ((len(INTERPOLATION), len(EXTENSION)) if op == IMAGE else ())
         for j, size in enumerate(sizes):
             if not (params[j] == int(params[j]) and 0 <= params[j] < size):
                 raise ValueError(f"{where}: parameter {j} = {params[j]:g} outside 0..{size - 1}")
-        if op in (UV, COLOR_ATTR) and len(scene.tri_uv if op == UV else scene.tri_color) \
-                != len(scene.triangles):
+        data = {UV: scene.tri_uv, COLOR_ATTR: scene.tri_color, NORMAL_MAP: scene.tri_tangent}
+        if op in data and len(data[op]) != len(scene.triangles):
             raise ValueError(f"{where}: needs per-corner data for every triangle")
-        if op in (GENERATED, OBJECT) and len(scene.object_local) != len(scene.object_names) \
+        if op in (GENERATED, OBJECT, NORMAL_MAP) \
+                and len(scene.object_local) != len(scene.object_names) \
                 or op == GENERATED and len(scene.object_texspace) != len(scene.object_names):
             raise ValueError(f"{where}: needs per-object transforms")
 
@@ -182,6 +187,30 @@ class _Inputs:
             m = np.asarray(self.scene.object_local, np.float64)[obj]
             self._local = np.einsum("nij,nj->ni", m[:, :, :3], self.position) + m[:, :, 3]
         return self._local
+
+    def normal_map(self, k, color, strength):
+        """Cycles' tangent-space Normal Map: computed in object space from the interpolated,
+        unnormalised tangent and normal (B = sign x cross(N, T)), then to world space with
+        the normal transform; Strength mixes with the mesh's normal."""
+        obj = self.scene.tri_object[self.prim]
+        local = np.asarray(self.scene.object_local, np.float64)[:, :, :3]  # world -> object
+        to_world = np.linalg.inv(local)[obj]  # object -> world (the object's matrix)
+        tan = self.corners(self.scene.tri_tangent, k)
+        t, sign = tan[:, :3], tan[:, 3:]
+        # The world normal back in object space (normals transform with M^T ... inverse).
+        n = np.einsum("nji,nj->ni", to_world, self.normal)
+        n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+        c = 2.0 * (color - 0.5)
+        b = sign * np.cross(n, t)
+        m = c[:, :1] * t + c[:, 1:2] * b + c[:, 2:3] * n
+        w = np.einsum("nji,nj->ni", local[obj], m)
+        w = _safe_div(w, np.linalg.norm(w, axis=1, keepdims=True))
+        s = np.maximum(strength, 0.0)
+        w = np.where(s != 1.0, self.normal + (w - self.normal) * s, w)
+        w = _safe_div(w, np.linalg.norm(w, axis=1, keepdims=True))
+        bad = ~(np.sum(w * w, axis=1) > 0.5)
+        w[bad] = self.normal[bad]
+        return w
 
     def generated(self):
         obj = self.scene.tri_object[self.prim]
@@ -584,6 +613,9 @@ def run_program(scene, start, stop, inputs: _Inputs):
         elif op == MAP_RANGE:
             res = _bcast(map_range(_f(r(a)), _f(r(b)), _f(r(c)), _f(r(d)), _f(r(e)),
                                    int(const[k]), int(const[k + 1])))
+        elif op == NORMAL_MAP:
+            col = np.broadcast_to(r(b), (len(inputs.prim), 3))
+            res = inputs.normal_map(int(const[k]), col, _f(r(a))[:, None])
         else:  # CLAMP
             lo, hi = _f(r(b)), _f(r(c))
             if int(const[k]):
@@ -595,17 +627,19 @@ def run_program(scene, start, stop, inputs: _Inputs):
 
 
 def shade(scene, mat, prim, u, v, position, normal, kd, ks, exponent):
-    """Per-point kd, ks, exponent: the constants of untextured materials, the programs' outputs
-    where a material has one. Loops over the textured materials present, not over points."""
+    """Per-point kd, ks, exponent and shading normal: the constants (and the mesh's normal)
+    where a material has no program, the programs' outputs where it has one. Loops over the
+    textured materials present, not over points. `normal`: the mesh's unit shading normal on
+    the surface's front side; the returned one is too (the caller flips both to the viewer)."""
     tm = scene.tex_mat
     textured = tm[:, 1] > tm[:, 0]
     sel = textured[mat]
     if not sel.any():
-        return kd, ks, exponent
-    kd, ks, exponent = kd.copy(), ks.copy(), exponent.copy()
+        return kd, ks, exponent, normal
+    kd, ks, exponent, normal_out = kd.copy(), ks.copy(), exponent.copy(), normal.copy()
     for m in np.unique(mat[sel]):
         idx = np.nonzero(mat == m)[0]
-        start, stop, r_base, r_rough, r_metal, k_f0 = (int(x) for x in tm[m])
+        start, stop, r_base, r_rough, r_metal, k_f0, r_normal = (int(x) for x in tm[m])
         inputs = _Inputs(scene, prim[idx], u[idx], v[idx], position[idx], normal[idx])
         _, reg = run_program(scene, start, stop, inputs)
         base = np.clip(reg(r_base), 0.0, 1.0)
@@ -615,4 +649,6 @@ def shade(scene, mat, prim, u, v, position, normal, kd, ks, exponent):
         kd[idx] = base * (1 - metal) * (1 - f0)
         ks[idx] = np.clip((1 - metal) * f0 + metal * base, 0.0, 1.0)
         exponent[idx] = phong_exponent(rough)
-    return kd, ks, exponent
+        if r_normal >= 0:
+            normal_out[idx] = reg(r_normal)
+    return kd, ks, exponent, normal_out

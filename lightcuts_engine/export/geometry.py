@@ -83,10 +83,10 @@ def read_mesh(mesh):
     return co.reshape(nv, 3).astype(np.float64), vidx.reshape(nt, 3), cn, slot
 
 
-def read_layers(mesh, uv_names, color_names, owner, warnings):
-    """Per-corner UVs (T, NU, 3, 2) and colour attributes (T, NC, 3, 4) of the names a texture
-    program reads ("" is the mesh's active render layer); a missing one is 0 (Cycles too),
-    warned."""
+def read_layers(mesh, uv_names, color_names, tangent_names, owner, warnings):
+    """Per-corner UVs (T, NU, 3, 2), colour attributes (T, NC, 3, 4) and object-space tangents
+    with the bitangent sign (T, NT, 3, 4) of the names a texture program reads ("" is the mesh's
+    active render layer); a missing one is 0 (Cycles too), warned."""
     mesh.calc_loop_triangles()
     tris = mesh.loop_triangles
     nt = len(tris)
@@ -121,7 +121,25 @@ def read_layers(mesh, uv_names, color_names, owner, warnings):
         attr.data.foreach_get("color", buf)  # scene linear for byte and float attributes
         idx = loops if attr.domain == "CORNER" else vidx
         col[:, k] = buf.reshape(-1, 4)[idx].reshape(nt, 3, 4)
-    return uv, col
+    tan = np.zeros((nt, len(tangent_names), 3, 4), np.float32)
+    for k, name in enumerate(tangent_names):
+        layer = (next((x for x in mesh.uv_layers if x.active_render), None) if name == ""
+                 else mesh.uv_layers.get(name))
+        try:
+            if layer is None:
+                raise RuntimeError("no such UV map")
+            mesh.calc_tangents(uvmap=layer.name)  # (MikkTSpace, as Cycles)
+        except RuntimeError as e:
+            warnings.append(f"object '{owner}': no tangents for normal map UV "
+                            f"'{name or '(active)'}' ({' '.join(str(e).split())[:80]}): flat")
+            continue
+        t = np.empty(len(mesh.loops) * 3, np.float32)
+        mesh.loops.foreach_get("tangent", t)
+        sign = np.empty(len(mesh.loops), np.float32)
+        mesh.loops.foreach_get("bitangent_sign", sign)
+        tan[:, k, :, :3] = t.reshape(-1, 3)[loops].reshape(nt, 3, 3)
+        tan[:, k, :, 3] = sign[loops].reshape(nt, 3)
+    return uv, col, tan
 
 
 def texture_space(co, mesh):
@@ -214,9 +232,9 @@ class GeometryCollector:
         if textured is None or not any(textured(int(i)) for i in lookup):
             return None
         pool = self.material_index.pool
-        if not pool.uv_names and not pool.color_names:
+        if not pool.uv_names and not pool.color_names and not pool.tangent_names:
             return None
-        names = (tuple(pool.uv_names), tuple(pool.color_names))
+        names = (tuple(pool.uv_names), tuple(pool.color_names), tuple(pool.tangent_names))
         cached = self._layer_cache.get(key) if key is not None else None
         if cached is not None and cached[0] == names:
             return cached[1]
@@ -238,23 +256,28 @@ class GeometryCollector:
         pool = getattr(self.material_index, "pool", None)
         if pool is None or not self.material_index.any_textured() or not self.parts:
             return {}
-        nu, nc = len(pool.uv_names), len(pool.color_names)
-        uv, col = [], []
+        nu, nc, nt = len(pool.uv_names), len(pool.color_names), len(pool.tangent_names)
+        uv, col, tan = [], [], []
         for (_, tri, *_), layers in zip(self.parts, self.layers):
             a = np.zeros((len(tri), nu, 3, 2), np.float32)
             b = np.zeros((len(tri), nc, 3, 4), np.float32)
+            c = np.zeros((len(tri), nt, 3, 4), np.float32)
             if layers is not None:
-                u, c, (un, cn) = layers
-                a[:, :len(un)] = u  # names only grow: a prefix of today's lists
-                b[:, :len(cn)] = c
+                lu, lc, lt, (un, cn, tn) = layers
+                a[:, :len(un)] = lu  # names only grow: a prefix of today's lists
+                b[:, :len(cn)] = lc
+                c[:, :len(tn)] = lt
             uv.append(a)
             col.append(b)
+            tan.append(c)
         out = dict(object_local=np.array(self.object_local, np.float64).reshape(-1, 3, 4),
                    object_texspace=np.array(self.object_texspace, np.float64).reshape(-1, 2, 3))
         if nu:
             out["tri_uv"] = np.concatenate(uv)
         if nc:
             out["tri_color"] = np.concatenate(col)
+        if nt:
+            out["tri_tangent"] = np.concatenate(tan)
         return out
 
     def arrays(self):

@@ -79,11 +79,13 @@ def _program(mat, node, kind, f0, pool, warnings):
     if pool is None or names is None:
         return None
     socks = [node.inputs.get(n) if n else None for n in names]
-    if not any(s is not None and s.is_linked for s in socks):
+    normal = node.inputs.get("Normal")
+    normal = normal if normal is not None and normal.is_linked else None
+    if not any(s is not None and s.is_linked for s in socks) and normal is None:
         return None
     prog = compile_program(mat.name, pool, warnings, socks,
                            fixed_metallic=1.0 if kind != "ShaderNodeBsdfPrincipled"
-                           and names[1] else 0.0)
+                           and names[1] else 0.0, normal=normal)
     if prog is not None:
         prog["f0"] = f0
     return prog
@@ -157,9 +159,13 @@ def export_material(mat, warnings, pool=None):
         base = np.array(tuple(mat.diffuse_color)[:3], np.float64)
         values = dict(kd=base * (1.0 - metallic), ks=0.04 * (1 - metallic) + metallic * base,
                       exponent=float(phong_exponent(mat.roughness)))
+    program = (_program(mat, node, kind, float(values.get("f0", 0.0)), pool, warnings)
+               if node is not None else None)
     if node is not None:
         linked = [name for name in ("Normal", "Coat Normal", "Tangent")
-                  if name in node.inputs and node.inputs[name].is_linked]
+                  if name in node.inputs and node.inputs[name].is_linked
+                  # (the program evaluates a Normal Map there, or has warned about the node)
+                  and not (name == "Normal" and program is not None)]
         if linked:  # a normal or bump map: shading uses the mesh's own normals
             warnings.append(f"material '{mat.name}': {', '.join(linked)} linked to nodes "
                             "(normal/bump map) not supported, ignored")
@@ -168,10 +174,8 @@ def export_material(mat, warnings, pool=None):
         # (and of the world) are not -- no specular paths yet.
         warnings.append(f"material '{mat.name}': mirror-like (roughness < {SHARP_ROUGHNESS}): "
                         "reflections of the scene are not rendered, only the lights' highlights")
-    if node is not None:
-        program = _program(mat, node, kind, float(values.get("f0", 0.0)), pool, warnings)
-        if program is not None:
-            values["program"] = program
+    if program is not None:
+        values["program"] = program
     values["name"] = mat.name
     values.setdefault("emission", np.zeros(3))
     values["emission"] = np.maximum(np.asarray(values["emission"], np.float64), 0.0)

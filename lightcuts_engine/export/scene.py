@@ -44,15 +44,16 @@ class _MaterialTable:
         for r in self.rows:
             prog = r.get("program")
             if prog is None:
-                tex_mat.append((0, 0, 0, 0, 0, 0))
+                tex_mat.append((0, 0, 0, 0, 0, 0, -1))
                 continue
             k0, start = len(const), len(code)
             const.extend(prog["const"])
             for op, out, a, b, c, d, e, k in prog["code"]:
                 code.append((op, out, a, b, c, d, e, k + k0))
             const.append(prog["f0"])
-            tex_mat.append((start, len(code), *prog["outputs"], len(const) - 1))
-        return dict(tex_mat=np.array(tex_mat, np.int32).reshape(-1, 6),
+            tex_mat.append((start, len(code), *prog["outputs"], len(const) - 1,
+                            prog.get("normal", -1)))
+        return dict(tex_mat=np.array(tex_mat, np.int32).reshape(-1, 7),
                     tex_code=np.array(code, np.int32).reshape(-1, 8),
                     tex_const=np.array(const, np.float64), **self.pool.arrays())
 

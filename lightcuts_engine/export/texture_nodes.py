@@ -27,13 +27,18 @@ class TexturePool:
     def __init__(self, warnings):
         self.warnings = warnings
         self.images, self.image_rows, self.pixels = {}, [], []
-        self.uv_names, self.color_names = [], []
+        self.uv_names, self.color_names, self.tangent_names = [], [], []
         self.size = 0
 
     def uv(self, name):
         if name not in self.uv_names:
             self.uv_names.append(name)
         return self.uv_names.index(name)
+
+    def tangent(self, name):
+        if name not in self.tangent_names:
+            self.tangent_names.append(name)
+        return self.tangent_names.index(name)
 
     def color(self, name):
         if name not in self.color_names:
@@ -334,6 +339,12 @@ class Compiler:
                             params=(T.MAP_RANGE_TYPES.index(node.interpolation_type),
                                     int(node.clamp)))
             return {"Result": out}
+        if kind == "ShaderNodeNormalMap":
+            if node.space != "TANGENT":
+                raise _Unsupported(f"{node.space} space not supported (tangent space only)")
+            out = self.emit(T.NORMAL_MAP, i("Strength"), i("Color"),
+                            params=(self.pool.tangent(node.uv_map),))
+            return {"Normal": out}
         if kind == "ShaderNodeClamp":
             out = self.emit(T.CLAMP, i("Value"), i("Min"), i("Max"),
                             params=(int(node.clamp_type == "RANGE"),))
@@ -397,11 +408,18 @@ class Compiler:
         return {"Color": col, "Alpha": alpha}
 
 
-def compile_program(mat_name, pool, warnings, sockets, fixed_metallic=None):
+def compile_program(mat_name, pool, warnings, sockets, fixed_metallic=None, normal=None):
     """Program for one material: sockets = (base colour, roughness, metallic) input sockets
-    (metallic None: fixed_metallic). Returns dict(code, const, outputs) with local indices."""
+    (metallic None: fixed_metallic); normal: the shader's Normal input, if linked. Returns
+    dict(code, const, outputs[, normal]) with local indices."""
     comp = Compiler(mat_name, pool, warnings)
     base_sock, rough_sock, metal_sock = sockets
+    normal_reg = None
+    if normal is not None:
+        links = [link for link in normal.links if link.is_valid and not link.is_muted]
+        comp.consumer = normal
+        got = comp.output(links[0].from_node, links[0].from_socket, ()) if links else None
+        normal_reg = got[0] if got is not None else None
     try:
         base = comp.input(base_sock)
         rough = comp.input(rough_sock) if rough_sock is not None else comp.constant((1.0,) * 3)
@@ -410,4 +428,7 @@ def compile_program(mat_name, pool, warnings, sockets, fixed_metallic=None):
     except _Unsupported as e:
         warnings.append(f"material '{mat_name}': {e}; using the viewport display values")
         return None
-    return dict(code=comp.code, const=comp.const, outputs=(base, rough, metal))
+    prog = dict(code=comp.code, const=comp.const, outputs=(base, rough, metal))
+    if normal_reg is not None:
+        prog["normal"] = normal_reg
+    return prog

@@ -107,7 +107,10 @@ def test_materials_map_onto_the_model_and_warn_about_what_is_approximated(addon,
     core, stats = _render(scene, tmp_path)
     warnings = stats["warnings"]
     assert "material 'Glass': Transmission not supported, ignored" in warnings
-    assert any("material 'Textured': Base Color linked to nodes" in w for w in warnings)
+    # Noise is not evaluated (yet): named, with the node and the input it feeds.
+    assert any(f"material 'Textured': node '{noise.name}' (TexNoise), output 'Color' into "
+               "'Principled BSDF' input 'Base Color': node not supported" in w
+               for w in warnings), warnings
     # The spread is modelled now (core/spread.py): kept, not warned.
     np.testing.assert_allclose(core.area_spread, [math.radians(90)], rtol=1e-6)
     assert not any("spread" in w for w in warnings)
@@ -147,16 +150,17 @@ def test_normal_maps_and_mirrors_are_warned_about(addon, tmp_path):
     scene = _base()
     bumpy = scenes.principled_material("Bumpy")
     tree = bumpy.node_tree
-    nmap = tree.nodes.new("ShaderNodeNormalMap")
+    bump = tree.nodes.new("ShaderNodeBump")  # (a Normal Map is evaluated: test_textures.py)
     bsdf = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
-    tree.links.new(nmap.outputs["Normal"], bsdf.inputs["Normal"])
+    tree.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
     chrome = scenes.principled_material("Chrome", Metallic=1.0, Roughness=0.05)
     satin = scenes.principled_material("Satin", Metallic=1.0, Roughness=0.4)
     for k, mat in enumerate((bumpy, chrome, satin)):
         scenes.add_cube(f"C{k}", material=mat, location=(2.5 * k, 0, 0))
     _, stats = _render(scene, tmp_path)
     warnings = stats["warnings"]
-    assert "material 'Bumpy': Normal linked to nodes (normal/bump map) not supported, " \
-           "ignored" in warnings, warnings
+    assert any(w.startswith(f"material 'Bumpy': node '{bump.name}' (Bump), output 'Normal' "
+                            "into 'Principled BSDF' input 'Normal': node not supported")
+               for w in warnings), warnings
     assert any(w.startswith("material 'Chrome': mirror-like") for w in warnings), warnings
     assert not any("'Satin'" in w for w in warnings), warnings

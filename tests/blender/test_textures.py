@@ -60,7 +60,7 @@ def test_unsupported_node_warns_and_falls_back(addon, tmp_path):
     from lightcuts_engine.core import textures
 
     prim = np.arange(2)
-    kd, _, _ = textures.shade(core, core.tri_material[prim], prim, np.full(2, 0.3),
+    kd, _, _, _ = textures.shade(core, core.tri_material[prim], prim, np.full(2, 0.3),
                               np.full(2, 0.3), core.vertices[core.triangles[prim, 0]],
                               np.tile([0.0, 0.0, 1.0], (2, 1)), core.mat_diffuse[
                                   core.tri_material[prim]], core.mat_specular[prim],

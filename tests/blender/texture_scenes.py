@@ -18,7 +18,7 @@ from . import scenes
 
 CASES = ("image_generated", "image_png_closest", "image_float_clip_alpha", "checker",
          "color_attribute", "mix", "color_ramp", "math", "color_ops", "group_reroute",
-         "principled")
+         "principled", "normal_map")
 
 
 def _plane(material, segments=(1, 1)):
@@ -231,6 +231,22 @@ def build(case, tmp):
         tex = nodes.new("ShaderNodeTexImage")
         tex.image = img
         _link(tree, tex.outputs["Color"], color_in)
+    elif case == "normal_map":  # tangent-space Normal Map (strength 0.8) of tilted stripes
+        img = bpy.data.images.new("Nrm", 8, 2)
+        img.colorspace_settings.name = "Non-Color"
+        theta = np.radians(np.linspace(-35, 35, 8))
+        nrm = np.stack([np.sin(theta), 0.3 * np.sin(2 * theta), np.cos(theta)], axis=1)
+        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+        px = np.ones((2, 8, 4), np.float32)
+        px[:, :, :3] = nrm * 0.5 + 0.5
+        img.pixels.foreach_set(px.ravel())
+        tex = nodes.new("ShaderNodeTexImage")
+        tex.image, tex.interpolation = img, "Closest"
+        nm = nodes.new("ShaderNodeNormalMap")
+        nm.inputs["Strength"].default_value = 0.8
+        _link(tree, tex.outputs["Color"], nm.inputs["Color"])
+        _link(tree, nm.outputs["Normal"], bsdf.inputs["Normal"])
+        color_in.default_value = (0.7, 0.6, 0.5, 1.0)
     obj = _plane(mat, segments)
     if case == "color_attribute":
         mesh = obj.data
@@ -243,7 +259,9 @@ def build(case, tmp):
         mesh.color_attributes.render_color_index = 0
     cam = scenes.add_camera(location=(0, 0, 5), rotation=(0, 0, 0), type="ORTHO")
     cam.data.ortho_scale = 4.0
-    scenes.add_light("SUN", energy=3.0, rotation=(math.radians(30), 0, math.radians(20)))
+    # (a low sun for the normal map: the stripes' tilt shows more)
+    sun = 60 if case == "normal_map" else 30
+    scenes.add_light("SUN", energy=3.0, rotation=(math.radians(sun), 0, math.radians(20)))
     return scene, mat
 
 

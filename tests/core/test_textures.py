@@ -104,7 +104,7 @@ def test_node_kernels_against_hand_values():
 def _program(code, const, outputs, f0=0.04):
     """tex arrays of one material (index 0) running `code`."""
     const = list(const) + [f0]
-    return dict(tex_mat=np.array([[0, len(code), *outputs, len(const) - 1]], np.int32),
+    return dict(tex_mat=np.array([[0, len(code), *outputs, len(const) - 1, -1]], np.int32),
                 tex_code=np.array(code, np.int32).reshape(-1, 8),
                 tex_const=np.array(const, np.float64))
 
@@ -201,7 +201,7 @@ def test_scene_without_textures_never_runs_the_evaluator(monkeypatch):
           tex_const=np.array([0, 0, 0, 7.0])), "parameter 0 = 7"),
     (dict(tex_images=np.array([[0, 4, 4, 0]]), tex_pixels=np.zeros(10, np.float32)),
      "does not fit"),
-    (dict(tex_mat=np.array([[0, 5, 0, 0, 0, 0]])), "instructions 0..5"),
+    (dict(tex_mat=np.array([[0, 5, 0, 0, 0, 0, -1]])), "instructions 0..5"),
     (dict(tex_const=np.array([np.nan, 0, 0, 0])), "not finite"),
 ])
 def test_bad_programs_are_refused_in_one_line(change, words):
@@ -222,3 +222,28 @@ def test_textured_scene_round_trips_through_npz(tmp_path):
     a = camera_points(s, raytracer.RayTracer(s.vertices, s.triangles))
     b = camera_points(t, raytracer.RayTracer(t.vertices, t.triangles))
     assert a.kd.tobytes() == b.kd.tobytes() and len(np.unique(a.kd, axis=0)) == 4
+
+
+def test_normal_map_tilts_the_shading_normal():
+    """Tangent-space Normal Map on the floor (tangent +x, bitangent sign +1, so B = N x T = +y):
+    colour (0.5 + sin/2, 0.5, 0.5 + cos/2) tilts the normal by the angle towards +x; strength
+    0.5 mixes it half-way back to the mesh normal (then normalised)."""
+    th = np.radians(30)
+    code = [(T.CONST, 0, -1, -1, -1, -1, -1, 0),  # map colour
+            (T.CONST, 1, -1, -1, -1, -1, -1, 3),  # strength
+            (T.NORMAL_MAP, 2, 1, 0, -1, -1, -1, 6),
+            (T.CONST, 3, -1, -1, -1, -1, -1, 7)]
+    colour = [0.5 + np.sin(th) / 2, 0.5 + 0.2 / 2, 0.5 + np.cos(th) / 2]
+    for strength in (1.0, 0.5):
+        prog = _program(code, colour + [strength] * 3 + [0, 0.5, 0.5, 0.5], (3, 3, 3))
+        prog["tex_mat"][0, 6] = 2
+        tang = np.zeros((2, 1, 3, 4), np.float32)  # the floor's 2 triangles
+        tang[..., 0], tang[..., 3] = 1.0, 1.0
+        s = _floor(tri_tangent=tang, **prog)
+        sp = camera_points(s, raytracer.RayTracer(s.vertices, s.triangles))
+        want = np.array([np.sin(th), 0.2, np.cos(th)])
+        want /= np.linalg.norm(want)
+        if strength != 1.0:
+            want = np.array([0, 0, 1.0]) + (want - [0, 0, 1.0]) * strength
+            want /= np.linalg.norm(want)
+        assert np.allclose(sp.normal, want), (strength, sp.normal[0], want)
