@@ -59,9 +59,13 @@ GRADIENT = 25  # out = Gradient Texture factor of vector a; k: type
 MAP_RANGE = 26  # out = Map Range of a from [b, c] to [d, e]; k: interpolation, clamp
 CLAMP = 27  # out = Clamp a to [b, c]; k: type (0 min-max, 1 range)
 NORMAL_MAP = 28  # out = world normal of tangent-space map colour b, strength a; k: tangent map
+NOISE = 29  # out = Noise Texture (3D fBm) colour at vector a: scale b, detail c, roughness d,
+# lacunarity e; k: normalize; the factor is the colour's first channel
+WAVE = 30  # out = Wave Texture factor at vector a; k: type, direction, profile, scale,
+# distortion, detail, detail scale, detail roughness, phase (constants)
 OPS = {CONST, UV, COLOR_ATTR, GENERATED, OBJECT, POSITION, NORMAL, IMAGE, MAPPING, MIX, MATH,
        VMATH, RAMP, INVERT, GAMMA, BRIGHT_CONTRAST, HSV, SEPARATE, COMBINE, LUM, AVG, CHECKER,
-       GRADIENT, MAP_RANGE, CLAMP, NORMAL_MAP}
+       GRADIENT, MAP_RANGE, CLAMP, NORMAL_MAP, NOISE, WAVE}
 # Registers per material at most (a graph needing more is refused by the exporter, warned).
 MAX_REGISTERS = 4096
 
@@ -87,11 +91,11 @@ LUMINANCE = np.array([0.2126729, 0.7151522, 0.0721750])
 
 # Parameters per op: (count, which are enum indices with their sizes). RAMP's count depends
 # on its n.
-_PARAMS = {CONST: 3, UV: 1, COLOR_ATTR: 1, NORMAL_MAP: 1, IMAGE: 3, MAPPING: 1, MIX: 4, MATH: 2, VMATH: 1,
+_PARAMS = {CONST: 3, UV: 1, COLOR_ATTR: 1, NORMAL_MAP: 1, NOISE: 1, WAVE: 9, IMAGE: 3, MAPPING: 1, MIX: 4, MATH: 2, VMATH: 1,
            SEPARATE: 1, GRADIENT: 1, MAP_RANGE: 2, CLAMP: 1}
 _ENUMS = {MAPPING: (len(MAPPING_TYPES),), MIX: (len(BLEND_MODES), 2, 2, 2),
           MATH: (len(MATH_OPS), 2), VMATH: (len(VMATH_OPS),), SEPARATE: (3,),
-          GRADIENT: (len(GRADIENT_TYPES),), MAP_RANGE: (len(MAP_RANGE_TYPES), 2), CLAMP: (2,)}
+          GRADIENT: (len(GRADIENT_TYPES),), NOISE: (2,), WAVE: (2, 4, 3), MAP_RANGE: (len(MAP_RANGE_TYPES), 2), CLAMP: (2,)}
 
 
 def has_textures(scene) -> bool:
@@ -478,6 +482,139 @@ def gradient(vec, kind):
     return np.clip(f, 0, 1)
 
 
+# ------------------------------------------------------------------ Cycles' Perlin noise
+# The same lattice hash (Jenkins' lookup3 final mix), gradients and fade as Cycles, so the
+# pattern is Cycles' own (not bit-exact: float64 here, float32 there).
+_M32 = np.uint64(0xFFFFFFFF)
+
+
+def _rot(x, k):
+    return ((x << np.uint64(k)) | (x >> np.uint64(32 - k))) & _M32
+
+
+def _final(a, b, c):
+    c = ((c ^ b) - _rot(b, 14)) & _M32
+    a = ((a ^ c) - _rot(c, 11)) & _M32
+    b = ((b ^ a) - _rot(a, 25)) & _M32
+    c = ((c ^ b) - _rot(b, 16)) & _M32
+    a = ((a ^ c) - _rot(c, 4)) & _M32
+    b = ((b ^ a) - _rot(a, 14)) & _M32
+    c = ((c ^ b) - _rot(b, 24)) & _M32
+    return c
+
+
+def hash_uint3(kx, ky, kz):
+    init = np.uint64((0xDEADBEEF + (3 << 2) + 13) & 0xFFFFFFFF)
+    a = (init + (kx.astype(np.int64) & 0xFFFFFFFF).astype(np.uint64)) & _M32
+    b = (init + (ky.astype(np.int64) & 0xFFFFFFFF).astype(np.uint64)) & _M32
+    c = (init + (kz.astype(np.int64) & 0xFFFFFFFF).astype(np.uint64)) & _M32
+    return _final(a, b, c)
+
+
+def hash_uint2(kx, ky):
+    init = (0xDEADBEEF + (2 << 2) + 13) & 0xFFFFFFFF
+    a = np.uint64((init + kx) & 0xFFFFFFFF)
+    b = np.uint64((init + ky) & 0xFFFFFFFF)
+    return int(_final(a, b, np.uint64(init)))
+
+
+def _grad3(h, x, y, z):
+    h = (h & np.uint64(15)).astype(np.int64)
+    u = np.where(h < 8, x, y)
+    v = np.where(h < 4, y, np.where((h == 12) | (h == 14), x, z))
+    return np.where(h & 1, -u, u) + np.where(h & 2, -v, v)
+
+
+def _fade(t):
+    return t * t * t * (t * (t * 6.0 - 15.0) + 10.0)
+
+
+def snoise3(p):
+    """Cycles' signed 3D Perlin noise (perlin_3d x 0.9820) at points p (n, 3)."""
+    fl = np.floor(p)
+    i = fl.astype(np.int64)
+    f = p - fl
+    X, Y, Z = i[:, 0], i[:, 1], i[:, 2]
+    fx, fy, fz = f[:, 0], f[:, 1], f[:, 2]
+    u, v, w = _fade(fx), _fade(fy), _fade(fz)
+
+    def g(dx, dy, dz):
+        return _grad3(hash_uint3(X + dx, Y + dy, Z + dz), fx - dx, fy - dy, fz - dz)
+
+    def lerp(t, a, b):
+        return (1 - t) * a + t * b
+    x00 = lerp(u, g(0, 0, 0), g(1, 0, 0))
+    x10 = lerp(u, g(0, 1, 0), g(1, 1, 0))
+    x01 = lerp(u, g(0, 0, 1), g(1, 0, 1))
+    x11 = lerp(u, g(0, 1, 1), g(1, 1, 1))
+    return 0.9820 * lerp(w, lerp(v, x00, x10), lerp(v, x01, x11))
+
+
+def noise_fbm(p, detail, roughness, lacunarity, normalize):
+    """Cycles' fBm (4.1+): octaves 0..int(detail) and the fraction of one more."""
+    detail = float(np.clip(detail, 0.0, 15.0))
+    fscale, amp, maxamp = 1.0, 1.0, 0.0
+    total = np.zeros(len(p))
+    for _ in range(int(detail) + 1):
+        total = total + snoise3(fscale * p) * amp
+        maxamp += amp
+        amp *= roughness
+        fscale *= lacunarity
+    rmd = detail - np.floor(detail)
+    if rmd != 0.0:
+        sum2 = total + snoise3(fscale * p) * amp
+        if normalize:
+            return ((1 - rmd) * (0.5 * total / maxamp + 0.5)
+                    + rmd * (0.5 * sum2 / (maxamp + amp) + 0.5))
+        return (1 - rmd) * total + rmd * sum2
+    return 0.5 * total / maxamp + 0.5 if normalize else total
+
+
+def _offset(seed):
+    """Cycles' random_float3_offset: 100 + hash of (seed, i) / 2^32-1 x 100 per channel. The
+    colour's green and blue use seeds 3 and 4 (0-2 belong to the distortion; measured: seeds 1
+    and 2 were 15% off Cycles, 3 and 4 agree to 0.005%)."""
+    bits = int(np.float32(seed).view(np.uint32))
+    return np.array([100.0 + hash_uint2(bits, int(np.float32(k).view(np.uint32)))
+                     / 0xFFFFFFFF * 100.0 for k in range(3)])
+
+
+def noise_texture(vec, scale, detail, roughness, lacunarity, normalize):
+    """Noise Texture (3D, fBm, no distortion): colour (n, 3); the factor is channel 0. The
+    parameters are one value for all points (constant inputs: the exporter's condition)."""
+    p = vec * scale
+    args = (detail, max(roughness, 0.0), lacunarity, normalize)
+    value = noise_fbm(p, *args)
+    return np.stack([value, noise_fbm(p + _offset(3.0), *args),
+                     noise_fbm(p + _offset(4.0), *args)], axis=1)
+
+
+WAVE_TYPES = ("BANDS", "RINGS")
+WAVE_DIRECTIONS = ("X", "Y", "Z", "DIAGONAL")  # rings: X, Y, Z, SPHERICAL
+WAVE_PROFILES = ("SIN", "SAW", "TRI")
+
+
+def wave(vec, kind, direction, profile, scale, distortion, detail, dscale, droughness, phase):
+    """Cycles' Wave Texture (svm_wave): bands or rings of 20 units per unit, distorted by fBm."""
+    p = (vec * scale + 0.000001) * 0.999999
+    if kind == 0:
+        n = p[:, direction] * 20.0 if direction < 3 else p.sum(axis=1) * 10.0
+    else:
+        rp = p.copy()
+        if direction < 3:
+            rp[:, direction] = 0.0
+        n = np.linalg.norm(rp, axis=1) * 20.0
+    n = n + phase
+    if distortion != 0.0:
+        n = n + distortion * (noise_fbm(p * dscale, detail, droughness, 2.0, True) * 2.0 - 1.0)
+    if profile == 0:
+        return 0.5 + 0.5 * np.sin(n - np.pi / 2)
+    n = n / (2 * np.pi)
+    if profile == 1:
+        return n - np.floor(n)
+    return np.abs(n - np.floor(n + 0.5)) * 2.0
+
+
 def map_range(v, fmin, fmax, tmin, tmax, kind, clamp):
     if kind == 0:
         f = _safe_div(v - fmin, fmax - fmin)
@@ -613,6 +750,12 @@ def run_program(scene, start, stop, inputs: _Inputs):
         elif op == MAP_RANGE:
             res = _bcast(map_range(_f(r(a)), _f(r(b)), _f(r(c)), _f(r(d)), _f(r(e)),
                                    int(const[k]), int(const[k + 1])))
+        elif op == NOISE:
+            res = noise_texture(r(a), float(r(b)[0, 0]), float(r(c)[0, 0]), float(r(d)[0, 0]),
+                                float(r(e)[0, 0]), int(const[k]))
+        elif op == WAVE:
+            kind, direction, profile = (int(x) for x in const[k:k + 3])
+            res = _bcast(wave(r(a), kind, direction, profile, *const[k + 3:k + 9]))
         elif op == NORMAL_MAP:
             col = np.broadcast_to(r(b), (len(inputs.prim), 3))
             res = inputs.normal_map(int(const[k]), col, _f(r(a))[:, None])

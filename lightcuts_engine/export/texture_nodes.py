@@ -339,6 +339,10 @@ class Compiler:
                             params=(T.MAP_RANGE_TYPES.index(node.interpolation_type),
                                     int(node.clamp)))
             return {"Result": out}
+        if kind == "ShaderNodeTexNoise":
+            return self.noise(node, i)
+        if kind == "ShaderNodeTexWave":
+            return self.wave(node, i)
         if kind == "ShaderNodeNormalMap":
             if node.space != "TANGENT":
                 raise _Unsupported(f"{node.space} space not supported (tangent space only)")
@@ -387,6 +391,45 @@ class Compiler:
                         self.input(sb, path),
                         params=(mode, int(node.clamp_factor), clamp_res, int(uniform)))
         return {suffix: out}
+
+    def noise(self, node, i):
+        """3D fBm without distortion; Scale, Detail, Roughness, Lacunarity must be constant
+        (one value for all points, as the core evaluates them)."""
+        if getattr(node, "noise_dimensions", "3D") != "3D":
+            raise _Unsupported(f"{node.noise_dimensions} noise not supported (3D only)")
+        if getattr(node, "noise_type", "FBM") != "FBM":
+            raise _Unsupported(f"{node.noise_type} noise not supported (fBm only)")
+        params = []
+        for name in ("Scale", "Detail", "Roughness", "Lacunarity", "Distortion"):
+            sock = node.inputs[name]
+            if sock.is_linked:
+                raise _Unsupported(f"a linked {name} not supported")
+            params.append(sock.default_value)
+        if params[4] != 0.0:
+            raise _Unsupported("Distortion not supported")
+        vec = i("Vector", implicit=self.generated)
+        regs = [self.constant((float(x),) * 3) for x in params[:4]]
+        out = self.emit(T.NOISE, vec, *regs, params=(int(getattr(node, "normalize", True)),))
+        fac = self.emit(T.SEPARATE, out, params=(0,))
+        return {"Fac": fac, "Color": out}
+
+    def wave(self, node, i):
+        """Wave Texture with constant Scale, Distortion, Detail, Detail Scale, Detail
+        Roughness and Phase Offset."""
+        values = []
+        for name in ("Scale", "Distortion", "Detail", "Detail Scale", "Detail Roughness",
+                     "Phase Offset"):
+            sock = node.inputs[name]
+            if sock.is_linked:
+                raise _Unsupported(f"a linked {name} not supported")
+            values.append(float(sock.default_value))
+        kind = T.WAVE_TYPES.index(node.wave_type)
+        direction = (node.bands_direction if kind == 0 else node.rings_direction)
+        direction = ("X", "Y", "Z").index(direction) if direction in ("X", "Y", "Z") else 3
+        vec = i("Vector", implicit=self.generated)
+        out = self.emit(T.WAVE, vec, params=(kind, direction,
+                                             T.WAVE_PROFILES.index(node.wave_profile), *values))
+        return {"Fac": out, "Color": out}
 
     def image(self, node, i):
         image = node.image

@@ -51,11 +51,11 @@ def test_unsupported_node_warns_and_falls_back(addon, tmp_path):
     tree = mat.node_tree
     bsdf = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeBsdfDiffuse")
     bsdf.inputs["Color"].default_value = (0.2, 0.4, 0.6, 1.0)
-    wave = tree.nodes.new("ShaderNodeTexWave")
-    wave.name = "MyWave"
+    wave = tree.nodes.new("ShaderNodeTexVoronoi")
+    wave.name = "MyVoronoi"
     tree.links.new(wave.outputs["Color"], bsdf.inputs["Color"])
     core, run = export_run(scene)
-    hits = [w for w in run.warnings if "MyWave" in w]
+    hits = [w for w in run.warnings if "MyVoronoi" in w]
     assert len(hits) == 1 and f"material '{mat.name}'" in hits[0] and "'Color'" in hits[0]
     from lightcuts_engine.core import textures
 

@@ -18,7 +18,7 @@ from . import scenes
 
 CASES = ("image_generated", "image_png_closest", "image_float_clip_alpha", "checker",
          "color_attribute", "mix", "color_ramp", "math", "color_ops", "group_reroute",
-         "principled", "normal_map")
+         "principled", "normal_map", "noise", "wave")
 
 
 def _plane(material, segments=(1, 1)):
@@ -247,6 +247,29 @@ def build(case, tmp):
         _link(tree, tex.outputs["Color"], nm.inputs["Color"])
         _link(tree, nm.outputs["Normal"], bsdf.inputs["Normal"])
         color_in.default_value = (0.7, 0.6, 0.5, 1.0)
+    elif case == "noise":  # Noise Texture (fBm, Generated) colour, through a Mapping offset
+        noise = nodes.new("ShaderNodeTexNoise")
+        noise.inputs["Scale"].default_value = 4.0
+        noise.inputs["Detail"].default_value = 2.5
+        coord = nodes.new("ShaderNodeTexCoord")
+        mp = nodes.new("ShaderNodeMapping")
+        mp.inputs["Location"].default_value = (0.3, -0.2, 0.1)
+        _link(tree, coord.outputs["Object"], mp.inputs["Vector"])
+        _link(tree, mp.outputs["Vector"], noise.inputs["Vector"])
+        _link(tree, noise.outputs["Color"], color_in)
+    elif case == "wave":  # Wave Texture, rings, saw profile, distorted by fBm, into a ramp
+        wv = nodes.new("ShaderNodeTexWave")
+        wv.wave_type, wv.rings_direction, wv.wave_profile = "RINGS", "SPHERICAL", "SAW"
+        wv.inputs["Scale"].default_value = 0.6
+        wv.inputs["Distortion"].default_value = 3.0
+        wv.inputs["Detail"].default_value = 1.5
+        coord = nodes.new("ShaderNodeTexCoord")
+        _link(tree, coord.outputs["Object"], wv.inputs["Vector"])
+        ramp = nodes.new("ShaderNodeValToRGB")
+        ramp.color_ramp.elements[0].color = (0.8, 0.3, 0.1, 1.0)
+        ramp.color_ramp.elements[1].color = (0.1, 0.3, 0.8, 1.0)
+        _link(tree, wv.outputs["Fac"], ramp.inputs["Fac"])
+        _link(tree, ramp.outputs["Color"], color_in)
     obj = _plane(mat, segments)
     if case == "color_attribute":
         mesh = obj.data
