@@ -63,9 +63,14 @@ NOISE = 29  # out = Noise Texture (3D fBm) colour at vector a: scale b, detail c
 # lacunarity e; k: normalize; the factor is the colour's first channel
 WAVE = 30  # out = Wave Texture factor at vector a; k: type, direction, profile, scale,
 # distortion, detail, detail scale, detail roughness, phase (constants)
+BRICK = 31  # out = Brick Texture colour at vector a, colours b, c, mortar d; e = factor;
+# k: offset, offset frequency, squash, squash frequency, scale, mortar size, mortar smooth,
+# bias, brick width, row height (constants)
+VORONOI = 32  # out = Voronoi F1 (3D) cell colour at vector a; e = distance; k: metric, scale,
+# randomness, exponent (constants)
 OPS = {CONST, UV, COLOR_ATTR, GENERATED, OBJECT, POSITION, NORMAL, IMAGE, MAPPING, MIX, MATH,
        VMATH, RAMP, INVERT, GAMMA, BRIGHT_CONTRAST, HSV, SEPARATE, COMBINE, LUM, AVG, CHECKER,
-       GRADIENT, MAP_RANGE, CLAMP, NORMAL_MAP, NOISE, WAVE}
+       GRADIENT, MAP_RANGE, CLAMP, NORMAL_MAP, NOISE, WAVE, BRICK, VORONOI}
 # Registers per material at most (a graph needing more is refused by the exporter, warned).
 MAX_REGISTERS = 4096
 
@@ -91,11 +96,12 @@ LUMINANCE = np.array([0.2126729, 0.7151522, 0.0721750])
 
 # Parameters per op: (count, which are enum indices with their sizes). RAMP's count depends
 # on its n.
-_PARAMS = {CONST: 3, UV: 1, COLOR_ATTR: 1, NORMAL_MAP: 1, NOISE: 1, WAVE: 9, IMAGE: 3, MAPPING: 1, MIX: 4, MATH: 2, VMATH: 1,
+_PARAMS = {CONST: 3, UV: 1, COLOR_ATTR: 1, NORMAL_MAP: 1, NOISE: 1, WAVE: 9, BRICK: 10,
+           VORONOI: 4, IMAGE: 3, MAPPING: 1, MIX: 4, MATH: 2, VMATH: 1,
            SEPARATE: 1, GRADIENT: 1, MAP_RANGE: 2, CLAMP: 1}
 _ENUMS = {MAPPING: (len(MAPPING_TYPES),), MIX: (len(BLEND_MODES), 2, 2, 2),
           MATH: (len(MATH_OPS), 2), VMATH: (len(VMATH_OPS),), SEPARATE: (3,),
-          GRADIENT: (len(GRADIENT_TYPES),), NOISE: (2,), WAVE: (2, 4, 3), MAP_RANGE: (len(MAP_RANGE_TYPES), 2), CLAMP: (2,)}
+          GRADIENT: (len(GRADIENT_TYPES),), NOISE: (2,), WAVE: (2, 4, 3), VORONOI: (4,), MAP_RANGE: (len(MAP_RANGE_TYPES), 2), CLAMP: (2,)}
 
 
 def has_textures(scene) -> bool:
@@ -615,6 +621,112 @@ def wave(vec, kind, direction, profile, scale, distortion, detail, dscale, droug
     return np.abs(n - np.floor(n + 0.5)) * 2.0
 
 
+def _mix(a, b, c):
+    """lookup3's mix (Cycles' hash_uint4)."""
+    a = ((a - c) & _M32) ^ _rot(c, 4)
+    c = (c + b) & _M32
+    b = ((b - a) & _M32) ^ _rot(a, 6)
+    a = (a + c) & _M32
+    c = ((c - b) & _M32) ^ _rot(b, 8)
+    b = (b + a) & _M32
+    a = ((a - c) & _M32) ^ _rot(c, 16)
+    c = (c + b) & _M32
+    b = ((b - a) & _M32) ^ _rot(a, 19)
+    a = (a + c) & _M32
+    c = ((c - b) & _M32) ^ _rot(b, 4)
+    b = (b + a) & _M32
+    return a, b, c
+
+
+def _bits(x):
+    return np.asarray(x, np.float32).view(np.uint32).astype(np.uint64)
+
+
+def _hash_float3(k):
+    """hash_float3_to_float: lookup3 of the float bits of (n, 3) points -> [0, 1]."""
+    init = np.uint64((0xDEADBEEF + (3 << 2) + 13) & 0xFFFFFFFF)
+    a, b, c = ((init + _bits(k[:, j])) & _M32 for j in range(3))
+    return _final(a, b, c).astype(np.float64) / 0xFFFFFFFF
+
+
+def _hash_float4(k, w):
+    init = np.uint64((0xDEADBEEF + (4 << 2) + 13) & 0xFFFFFFFF)
+    a, b, c = ((init + _bits(k[:, j])) & _M32 for j in range(3))
+    a, b, c = _mix(a, b, c)
+    a = (a + _bits(np.full(len(k), w))) & _M32
+    return _final(a, b, c).astype(np.float64) / 0xFFFFFFFF
+
+
+def _hash_float3_to_float3(k):
+    return np.stack([_hash_float3(k), _hash_float4(k, 1.0), _hash_float4(k, 2.0)], axis=1)
+
+
+def voronoi_f1(vec, metric, scale, randomness, exponent):
+    """Cycles' Voronoi F1 in 3D (detail 0): the nearest of the jittered cell points of the
+    3 x 3 x 3 neighbourhood; (cell colour, distance)."""
+    p = vec * scale
+    cell = np.floor(p)
+    local = p - cell
+    best = np.full(len(p), 8.0)
+    target = np.zeros_like(p)
+    for k in (-1, 0, 1):
+        for j in (-1, 0, 1):
+            for i in (-1, 0, 1):
+                off = np.array([i, j, k], np.float64)
+                point = off + _hash_float3_to_float3(cell + off) * randomness
+                d = point - local
+                if metric == 0:
+                    dist = np.linalg.norm(d, axis=1)
+                elif metric == 1:
+                    dist = np.abs(d).sum(axis=1)
+                elif metric == 2:
+                    dist = np.abs(d).max(axis=1)
+                else:
+                    dist = (np.abs(d) ** exponent).sum(axis=1) ** (1.0 / exponent)
+                closer = dist < best
+                best = np.where(closer, dist, best)
+                target[closer] = off
+    return _hash_float3_to_float3(cell + target), best
+
+
+def _brick_noise(n):
+    """Cycles' brick_noise: a 31-bit integer hash of the brick's number -> [0, 1)."""
+    n = (n.astype(np.int64) + 1013) & 0x7FFFFFFF
+    n = ((n >> 13) ^ n) & 0xFFFFFFFF
+    u = n.astype(np.uint64)
+    nn = (u * ((u * u * np.uint64(60493) + np.uint64(19990303)) & _M32) + np.uint64(1376312589))
+    nn = nn & np.uint64(0x7FFFFFFF)
+    return 0.5 * (nn.astype(np.float64) / 1073741824.0)
+
+
+def brick(vec, c1, c2, mortar_color, offset_amount, offset_freq, squash_amount, squash_freq,
+          scale, mortar_size, mortar_smooth, bias, brick_width, row_height):
+    """Cycles' Brick Texture (svm_brick): (colour, mortar factor)."""
+    p = vec * scale
+    rownum = np.floor(p[:, 1] / row_height).astype(np.int64)
+    width = np.full(len(p), brick_width)
+    offset = np.zeros(len(p))
+    if offset_freq and squash_freq:
+        width = np.where(np.fmod(rownum, int(squash_freq)) != 0, brick_width,
+                         brick_width * squash_amount)
+        offset = np.where(np.fmod(rownum, int(offset_freq)) != 0, 0.0, width * offset_amount)
+    bricknum = np.floor((p[:, 0] + offset) / width).astype(np.int64)
+    x = p[:, 0] + offset - width * bricknum
+    y = p[:, 1] - row_height * rownum
+    tint = np.clip(_brick_noise((rownum << 16) + (bricknum & 0xFFFF)) + bias, 0.0, 1.0)
+    dist = np.minimum(np.minimum(x, y), np.minimum(width - x, row_height - y))
+    if mortar_smooth == 0.0:
+        mortar = (dist < mortar_size).astype(np.float64)
+    else:
+        d = 1.0 - dist / mortar_size
+        f = np.clip(d / mortar_smooth, 0.0, 1.0)
+        mortar = np.where(dist >= mortar_size, 0.0,
+                          np.where(d < mortar_smooth, f * f * (3 - 2 * f), 1.0))
+    col = (1 - tint)[:, None] * c1 + tint[:, None] * c2
+    col = (1 - mortar)[:, None] * col + mortar[:, None] * mortar_color
+    return col, mortar
+
+
 def map_range(v, fmin, fmax, tmin, tmax, kind, clamp):
     if kind == 0:
         f = _safe_div(v - fmin, fmax - fmin)
@@ -756,6 +868,15 @@ def run_program(scene, start, stop, inputs: _Inputs):
         elif op == WAVE:
             kind, direction, profile = (int(x) for x in const[k:k + 3])
             res = _bcast(wave(r(a), kind, direction, profile, *const[k + 3:k + 9]))
+        elif op == BRICK:
+            col, mortar = brick(r(a), r(b), r(c), r(d), *const[k:k + 10])
+            res = col
+            if e >= 0:
+                regs[e] = _bcast(mortar)
+        elif op == VORONOI:
+            res, dist = voronoi_f1(r(a), int(const[k]), *const[k + 1:k + 4])
+            if e >= 0:
+                regs[e] = _bcast(dist)
         elif op == NORMAL_MAP:
             col = np.broadcast_to(r(b), (len(inputs.prim), 3))
             res = inputs.normal_map(int(const[k]), col, _f(r(a))[:, None])

@@ -9,6 +9,7 @@ socket, and the consuming socket's own default value (what Cycles shows with the
 """
 from __future__ import annotations
 
+import bpy
 import numpy as np
 
 from ..core import textures as T
@@ -343,6 +344,10 @@ class Compiler:
             return self.noise(node, i)
         if kind == "ShaderNodeTexWave":
             return self.wave(node, i)
+        if kind == "ShaderNodeTexBrick":
+            return self.brick(node, i)
+        if kind == "ShaderNodeTexVoronoi":
+            return self.voronoi(node, i)
         if kind == "ShaderNodeNormalMap":
             if node.space != "TANGENT":
                 raise _Unsupported(f"{node.space} space not supported (tangent space only)")
@@ -430,6 +435,49 @@ class Compiler:
         out = self.emit(T.WAVE, vec, params=(kind, direction,
                                              T.WAVE_PROFILES.index(node.wave_profile), *values))
         return {"Fac": out, "Color": out}
+
+    def brick(self, node, i):
+        """Brick Texture with constant Scale, Mortar Size / Smooth, Bias, Brick Width and Row
+        Height (colours may be textured)."""
+        values = []
+        for name in ("Scale", "Mortar Size", "Mortar Smooth", "Bias", "Brick Width",
+                     "Row Height"):
+            sock = node.inputs[name]
+            if sock.is_linked:
+                raise _Unsupported(f"a linked {name} not supported")
+            values.append(float(sock.default_value))
+        vec = i("Vector", implicit=self.generated)
+        col, fac = self.emit(T.BRICK, vec, i("Color1"), i("Color2"), i("Mortar"), params=(
+            node.offset, node.offset_frequency, node.squash, node.squash_frequency, *values),
+            second=True)
+        return {"Color": col, "Fac": fac}
+
+    def voronoi(self, node, i):
+        """Voronoi F1 in 3D with constant Scale, Randomness, Exponent and no detail. Blender 5
+        draws other cells (measured: 52% off its Cycles, as far as a flat colour): 4.x only."""
+        if bpy.app.version >= (5, 0, 0):
+            raise _Unsupported("not supported on Blender 5 (its cells differ from 4.x's)")
+        if node.voronoi_dimensions != "3D" or node.feature != "F1":
+            raise _Unsupported(f"{node.voronoi_dimensions} {node.feature} not supported "
+                               "(3D F1 only)")
+        metrics = ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV", "MINKOWSKI")
+        if node.distance not in metrics:
+            raise _Unsupported(f"metric {node.distance} not supported")
+        values = []
+        for name in ("Scale", "Randomness", "Exponent", "Detail"):
+            sock = node.inputs.get(name)
+            if sock is None:
+                values.append(0.0)
+                continue
+            if sock.is_linked:
+                raise _Unsupported(f"a linked {name} not supported")
+            values.append(float(sock.default_value))
+        if values[3] != 0.0:
+            raise _Unsupported("Detail > 0 not supported")
+        vec = i("Vector", implicit=self.generated)
+        col, dist = self.emit(T.VORONOI, vec, params=(metrics.index(node.distance),
+                                                      *values[:3]), second=True)
+        return {"Color": col, "Distance": dist}
 
     def image(self, node, i):
         image = node.image

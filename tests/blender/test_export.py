@@ -98,7 +98,7 @@ def test_materials_map_onto_the_model_and_warn_about_what_is_approximated(addon,
     metal = scenes.principled_material("Metal", **{"Base Color": (0.9, 0.5, 0.1, 1.0),
                                                    "Metallic": 1.0, "Roughness": 0.2})
     tex = scenes.principled_material("Textured")
-    noise = tex.node_tree.nodes.new("ShaderNodeTexVoronoi")
+    noise = tex.node_tree.nodes.new("ShaderNodeTexMagic")
     tex.node_tree.links.new(noise.outputs["Color"],
                             tex.node_tree.nodes["Principled BSDF"].inputs["Base Color"])
     for k, m in enumerate((glass, plain, metal, tex)):
@@ -107,8 +107,8 @@ def test_materials_map_onto_the_model_and_warn_about_what_is_approximated(addon,
     core, stats = _render(scene, tmp_path)
     warnings = stats["warnings"]
     assert "material 'Glass': Transmission not supported, ignored" in warnings
-    # Voronoi is not evaluated (yet): named, with the node and the input it feeds.
-    assert any(f"material 'Textured': node '{noise.name}' (TexVoronoi), output 'Color' into "
+    # Magic is not evaluated (yet): named, with the node and the input it feeds.
+    assert any(f"material 'Textured': node '{noise.name}' (TexMagic), output 'Color' into "
                "'Principled BSDF' input 'Base Color': node not supported" in w
                for w in warnings), warnings
     # The spread is modelled now (core/spread.py): kept, not warned.

@@ -34,6 +34,14 @@ def render_case(case, tmp_path):
 
 @pytest.mark.parametrize("case", texture_scenes.CASES)
 def test_texture_matches_cycles(addon, tmp_path, case):
+    import bpy
+
+    if case == "voronoi" and bpy.app.version >= (5, 0, 0):
+        # Not evaluated on 5.x (its cells differ from 4.x's): warned, the input's default.
+        scene, _ = texture_scenes.build(case, tmp_path)
+        _, run = export_run(scene)
+        assert any("(TexVoronoi)" in w and "Blender 5" in w for w in run.warnings), run.warnings
+        return
     ours, ref, flat, run = render_case(case, tmp_path)
     diff, ignored = difference(ours, ref), difference(flat, ref)
     print(f"texture {case}: {100 * diff:.2f}% vs Cycles (ignoring it: {100 * ignored:.2f}%)")
@@ -51,11 +59,11 @@ def test_unsupported_node_warns_and_falls_back(addon, tmp_path):
     tree = mat.node_tree
     bsdf = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeBsdfDiffuse")
     bsdf.inputs["Color"].default_value = (0.2, 0.4, 0.6, 1.0)
-    wave = tree.nodes.new("ShaderNodeTexVoronoi")
-    wave.name = "MyVoronoi"
-    tree.links.new(wave.outputs["Color"], bsdf.inputs["Color"])
+    magic = tree.nodes.new("ShaderNodeTexMagic")
+    magic.name = "MyMagic"
+    tree.links.new(magic.outputs["Color"], bsdf.inputs["Color"])
     core, run = export_run(scene)
-    hits = [w for w in run.warnings if "MyVoronoi" in w]
+    hits = [w for w in run.warnings if "MyMagic" in w]
     assert len(hits) == 1 and f"material '{mat.name}'" in hits[0] and "'Color'" in hits[0]
     from lightcuts_engine.core import textures
 

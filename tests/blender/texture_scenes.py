@@ -18,7 +18,7 @@ from . import scenes
 
 CASES = ("image_generated", "image_png_closest", "image_float_clip_alpha", "checker",
          "color_attribute", "mix", "color_ramp", "math", "color_ops", "group_reroute",
-         "principled", "normal_map", "noise", "wave")
+         "principled", "normal_map", "noise", "wave", "brick", "voronoi")
 
 
 def _plane(material, segments=(1, 1)):
@@ -270,6 +270,19 @@ def build(case, tmp):
         ramp.color_ramp.elements[1].color = (0.1, 0.3, 0.8, 1.0)
         _link(tree, wv.outputs["Fac"], ramp.inputs["Fac"])
         _link(tree, ramp.outputs["Color"], color_in)
+    elif case == "brick":  # Brick Texture (Generated), squashed rows, smooth mortar
+        br = nodes.new("ShaderNodeTexBrick")
+        br.offset, br.squash, br.squash_frequency = 0.4, 0.7, 3
+        br.inputs["Scale"].default_value = 3.0
+        br.inputs["Mortar Smooth"].default_value = 0.3
+        br.inputs["Bias"].default_value = 0.1
+        br.inputs["Color1"].default_value = (0.8, 0.3, 0.2, 1.0)
+        br.inputs["Color2"].default_value = (0.3, 0.5, 0.7, 1.0)
+        _link(tree, br.outputs["Color"], color_in)
+    elif case == "voronoi":  # Voronoi F1 cell colours (Generated), Scale 6
+        vo = nodes.new("ShaderNodeTexVoronoi")
+        vo.inputs["Scale"].default_value = 6.0
+        _link(tree, vo.outputs["Color"], color_in)
     obj = _plane(mat, segments)
     if case == "color_attribute":
         mesh = obj.data
