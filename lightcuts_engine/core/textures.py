@@ -101,7 +101,8 @@ _PARAMS = {CONST: 3, UV: 1, COLOR_ATTR: 1, NORMAL_MAP: 1, NOISE: 1, WAVE: 9, BRI
            SEPARATE: 1, GRADIENT: 1, MAP_RANGE: 2, CLAMP: 1}
 _ENUMS = {MAPPING: (len(MAPPING_TYPES),), MIX: (len(BLEND_MODES), 2, 2, 2),
           MATH: (len(MATH_OPS), 2), VMATH: (len(VMATH_OPS),), SEPARATE: (3,),
-          GRADIENT: (len(GRADIENT_TYPES),), NOISE: (2,), WAVE: (2, 4, 3), VORONOI: (4,), MAP_RANGE: (len(MAP_RANGE_TYPES), 2), CLAMP: (2,)}
+          GRADIENT: (len(GRADIENT_TYPES),), NOISE: (2,), WAVE: (2, 4, 3), VORONOI: (4,),
+          MAP_RANGE: (len(MAP_RANGE_TYPES), 2), CLAMP: (2,)}
 
 
 def has_textures(scene) -> bool:

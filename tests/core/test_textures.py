@@ -5,7 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from lightcuts_engine.core import conversion, raytracer, textures as T, vpl
+from lightcuts_engine.core import conversion, raytracer, vpl
+from lightcuts_engine.core import textures as T
 from lightcuts_engine.core.render import RenderSettings
 from lightcuts_engine.core.scene import Scene
 from lightcuts_engine.core.shading import phong_exponent
