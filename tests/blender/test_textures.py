@@ -81,3 +81,50 @@ def test_scene_without_textures_exports_no_texture_arrays(addon):
     core, _ = export_run(scene)
     for key in ("tex_code", "tex_const", "tex_pixels", "tri_uv", "tri_color", "object_local"):
         assert getattr(core, key).size == 0, key
+
+
+def test_indirect_light_carries_the_texture_colour(addon, tmp_path):
+    """A wall the sun does not reach, lit only by light bounced off a textured floor (a red /
+    orange checker): its colour is the texture's, as in Cycles (1 bounce), not the flat
+    colour's grey. The VPL deposits go through the same evaluator as camera hits."""
+    import math
+
+    import bpy
+
+    scene = scenes.empty_scene()
+    scene.render.resolution_x, scene.render.resolution_y = 48, 36
+    scene.lightcuts.vpl_count = 20000
+    scene.lightcuts.max_bounces = 1
+    scene.lightcuts.vpl_clamp = 0.0
+    floor_mat = bpy.data.materials.new("Floor")
+    if bpy.app.version < (5, 0, 0):
+        floor_mat.use_nodes = True
+    tree = floor_mat.node_tree
+    bsdf = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
+    bsdf.inputs["Specular IOR Level"].default_value = 0.0
+    bsdf.inputs["Roughness"].default_value = 1.0
+    ch = tree.nodes.new("ShaderNodeTexChecker")
+    ch.inputs["Color1"].default_value = (0.8, 0.15, 0.05, 1.0)
+    ch.inputs["Color2"].default_value = (0.7, 0.35, 0.05, 1.0)
+    tree.links.new(ch.outputs["Color"], bsdf.inputs["Base Color"])
+    scenes.add_plane(size=8.0, material=floor_mat)
+    # The wall stands at y = 1 facing -y (towards the camera); the sun comes from +y, so the
+    # wall's front is lit by the floor alone.
+    scenes.add_plane("Wall", size=4.0, material=scenes.diffuse_material("White", (0.8,) * 3),
+                     location=(0, 1, 2), rotation=(math.radians(90), 0, 0))
+    scenes.add_camera(location=(0, -5, 2), rotation=(math.radians(90), 0, 0))
+    scenes.add_light("SUN", energy=3.0, rotation=(math.radians(-40), 0, 0))
+    ours, run = render_run(scene, tmp_path / "lc.exr")
+    scenes.configure_cycles_direct(scene, samples=64)
+    scene.cycles.max_bounces = scene.cycles.diffuse_bounces = 1
+    ref = scenes.render_exr(scene, tmp_path / "cy.exr", engine="CYCLES")["Combined"]
+    wall = slice(2, 14), slice(14, 34)  # rows near the top (the wall), centre columns
+    a = ours["Combined"][wall][..., :3].mean(axis=(0, 1))
+    b = ref[wall][..., :3].mean(axis=(0, 1))
+    rg_ours, rg_ref = a[0] / a[1], b[0] / b[1]
+    print(f"wall colour R/G: ours {rg_ours:.3f}, Cycles {rg_ref:.3f}; "
+          f"level {a.mean() / b.mean():.3f}")
+    assert rg_ref > 1.5  # the scene shows colour bleeding at all (a grey floor gives 1)
+    assert rg_ours == pytest.approx(rg_ref, rel=0.05)
+    assert a.mean() == pytest.approx(b.mean(), rel=0.15)
+    assert run.stats["nonfinite_values"] == 0
