@@ -707,10 +707,13 @@ def brick(vec, c1, c2, mortar_color, offset_amount, offset_freq, squash_amount, 
     rownum = np.floor(p[:, 1] / row_height).astype(np.int64)
     width = np.full(len(p), brick_width)
     offset = np.zeros(len(p))
+    # (Blender's frequencies are 1..99; an untrusted file's 1e30 must not overflow int())
+    offset_freq, squash_freq = (int(np.clip(np.nan_to_num(f), 0, 1 << 20))
+                                for f in (offset_freq, squash_freq))
     if offset_freq and squash_freq:
-        width = np.where(np.fmod(rownum, int(squash_freq)) != 0, brick_width,
+        width = np.where(np.fmod(rownum, squash_freq) != 0, brick_width,
                          brick_width * squash_amount)
-        offset = np.where(np.fmod(rownum, int(offset_freq)) != 0, 0.0, width * offset_amount)
+        offset = np.where(np.fmod(rownum, offset_freq) != 0, 0.0, width * offset_amount)
     bricknum = np.floor((p[:, 0] + offset) / width).astype(np.int64)
     x = p[:, 0] + offset - width * bricknum
     y = p[:, 1] - row_height * rownum
@@ -782,113 +785,119 @@ def run_program(scene, start, stop, inputs: _Inputs):
     def r(i):
         return regs.get(int(i), zero) if i >= 0 else zero
 
-    for row in scene.tex_code[start:stop]:
-        op, out, a, b, c, d, e, k = (int(x) for x in row)
-        if op == CONST:  # one row: constants broadcast against per-point registers
-            res = np.array(const[k:k + 3], np.float64)[None]
-        elif op == UV:
-            res = inputs.uv(int(const[k]))
-        elif op == COLOR_ATTR:
-            rgba = inputs.corners(scene.tri_color, int(const[k]))
-            res = rgba[:, :3]
-            if e >= 0:
-                regs[e] = _bcast(rgba[:, 3])
-        elif op == GENERATED:
-            res = inputs.generated()
-        elif op == OBJECT:
-            res = inputs.local()
-        elif op == POSITION:
-            res = inputs.position.astype(np.float64)
-        elif op == NORMAL:
-            res = inputs.normal.astype(np.float64)
-        elif op == IMAGE:
-            img, interp, ext = (int(x) for x in const[k:k + 3])
-            off, w, h, srgb = (int(x) for x in scene.tex_images[img])
-            texels = scene.tex_pixels[off:off + 4 * w * h].reshape(h, w, 4)
-            rgba = sample_image(texels, srgb, r(a), interp, ext)
-            res = rgba[:, :3]
-            if e >= 0:
-                regs[e] = _bcast(rgba[:, 3])
-        elif op == MAPPING:
-            res = mapping(r(a), r(b), r(c), r(d), int(const[k]))
-        elif op == MIX:
-            mode, clamp_fac, clamp_res, uniform = (int(x) for x in const[k:k + 4])
-            t = r(a)[:, :1] if uniform else r(a)
-            if clamp_fac:
-                t = np.clip(t, 0.0, 1.0)
-            res = mix(t, r(b), r(c), mode)
-            if clamp_res:
-                res = np.clip(res, 0.0, 1.0)
-        elif op == MATH:
-            res = math_op(int(const[k]), _f(r(a)), _f(r(b)), _f(r(c)))
-            if int(const[k + 1]):
-                res = np.clip(res, 0.0, 1.0)
-            res = _bcast(res)
-        elif op == VMATH:
-            res = vector_math(int(const[k]), r(a), r(b), r(c), r(d))
-        elif op == RAMP:
-            m = int(const[k + 1])
-            block = const[k + 2:k + 2 + 5 * m]
-            rgba = color_ramp(_f(r(a)), int(const[k]), block[:m], block[m:].reshape(m, 4))
-            res = rgba[:, :3]
-            if e >= 0:
-                regs[e] = _bcast(rgba[:, 3])
-        elif op == INVERT:
-            t = _f(r(a))[:, None]
-            res = (1 - t) * r(b) + t * (1 - r(b))
-        elif op == GAMMA:
-            col, g = r(b), r(a)[:, :1]
-            with np.errstate(all="ignore"):
-                res = np.where(col > 0, np.abs(col) ** g, col)
-        elif op == BRIGHT_CONTRAST:
-            con = r(c)[:, :1]
-            res = np.maximum((1 + con) * r(b) + r(a)[:, :1] - con * 0.5, 0.0)
-        elif op == HSV:
-            res = hue_sat_val(_f(r(a)), _f(r(b)), _f(r(c)), _f(r(d)), r(e))
-        elif op == SEPARATE:
-            res = _bcast(r(a)[:, int(const[k])])
-        elif op == COMBINE:
-            res = np.stack(np.broadcast_arrays(_f(r(a)), _f(r(b)), _f(r(c))), axis=1)
-        elif op == LUM:
-            res = _bcast(r(a) @ LUMINANCE)
-        elif op == AVG:
-            res = _bcast(r(a).mean(axis=1))
-        elif op == CHECKER:
-            f = checker(r(a), r(d))
-            res = np.where(f[:, None] == 1.0, r(b), r(c))
-            if e >= 0:
-                regs[e] = _bcast(f)
-        elif op == GRADIENT:
-            res = _bcast(gradient(r(a), int(const[k])))
-        elif op == MAP_RANGE:
-            res = _bcast(map_range(_f(r(a)), _f(r(b)), _f(r(c)), _f(r(d)), _f(r(e)),
-                                   int(const[k]), int(const[k + 1])))
-        elif op == NOISE:
-            res = noise_texture(r(a), float(r(b)[0, 0]), float(r(c)[0, 0]), float(r(d)[0, 0]),
-                                float(r(e)[0, 0]), int(const[k]))
-        elif op == WAVE:
-            kind, direction, profile = (int(x) for x in const[k:k + 3])
-            res = _bcast(wave(r(a), kind, direction, profile, *const[k + 3:k + 9]))
-        elif op == BRICK:
-            col, mortar = brick(r(a), r(b), r(c), r(d), *const[k:k + 10])
-            res = col
-            if e >= 0:
-                regs[e] = _bcast(mortar)
-        elif op == VORONOI:
-            res, dist = voronoi_f1(r(a), int(const[k]), *const[k + 1:k + 4])
-            if e >= 0:
-                regs[e] = _bcast(dist)
-        elif op == NORMAL_MAP:
-            col = np.broadcast_to(r(b), (len(inputs.prim), 3))
-            res = inputs.normal_map(int(const[k]), col, _f(r(a))[:, None])
-        else:  # CLAMP
-            lo, hi = _f(r(b)), _f(r(c))
-            if int(const[k]):
-                lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
-            res = _bcast(np.minimum(np.maximum(_f(r(a)), lo), hi))
-        regs[out] = np.nan_to_num(np.asarray(res, np.float64), nan=0.0, posinf=1e30,
-                                  neginf=-1e30)
+    with np.errstate(all="ignore"):  # (degenerate parameters: each result is sanitised)
+        for row in scene.tex_code[start:stop]:
+            _step(scene, row, regs, r, inputs, const)
     return regs, r
+
+
+def _step(scene, row, regs, r, inputs, const):
+    """One instruction: writes its output register(s) into regs."""
+    op, out, a, b, c, d, e, k = (int(x) for x in row)
+    if op == CONST:  # one row: constants broadcast against per-point registers
+        res = np.array(const[k:k + 3], np.float64)[None]
+    elif op == UV:
+        res = inputs.uv(int(const[k]))
+    elif op == COLOR_ATTR:
+        rgba = inputs.corners(scene.tri_color, int(const[k]))
+        res = rgba[:, :3]
+        if e >= 0:
+            regs[e] = _bcast(rgba[:, 3])
+    elif op == GENERATED:
+        res = inputs.generated()
+    elif op == OBJECT:
+        res = inputs.local()
+    elif op == POSITION:
+        res = inputs.position.astype(np.float64)
+    elif op == NORMAL:
+        res = inputs.normal.astype(np.float64)
+    elif op == IMAGE:
+        img, interp, ext = (int(x) for x in const[k:k + 3])
+        off, w, h, srgb = (int(x) for x in scene.tex_images[img])
+        texels = scene.tex_pixels[off:off + 4 * w * h].reshape(h, w, 4)
+        rgba = sample_image(texels, srgb, r(a), interp, ext)
+        res = rgba[:, :3]
+        if e >= 0:
+            regs[e] = _bcast(rgba[:, 3])
+    elif op == MAPPING:
+        res = mapping(r(a), r(b), r(c), r(d), int(const[k]))
+    elif op == MIX:
+        mode, clamp_fac, clamp_res, uniform = (int(x) for x in const[k:k + 4])
+        t = r(a)[:, :1] if uniform else r(a)
+        if clamp_fac:
+            t = np.clip(t, 0.0, 1.0)
+        res = mix(t, r(b), r(c), mode)
+        if clamp_res:
+            res = np.clip(res, 0.0, 1.0)
+    elif op == MATH:
+        res = math_op(int(const[k]), _f(r(a)), _f(r(b)), _f(r(c)))
+        if int(const[k + 1]):
+            res = np.clip(res, 0.0, 1.0)
+        res = _bcast(res)
+    elif op == VMATH:
+        res = vector_math(int(const[k]), r(a), r(b), r(c), r(d))
+    elif op == RAMP:
+        m = int(const[k + 1])
+        block = const[k + 2:k + 2 + 5 * m]
+        rgba = color_ramp(_f(r(a)), int(const[k]), block[:m], block[m:].reshape(m, 4))
+        res = rgba[:, :3]
+        if e >= 0:
+            regs[e] = _bcast(rgba[:, 3])
+    elif op == INVERT:
+        t = _f(r(a))[:, None]
+        res = (1 - t) * r(b) + t * (1 - r(b))
+    elif op == GAMMA:
+        col, g = r(b), r(a)[:, :1]
+        with np.errstate(all="ignore"):
+            res = np.where(col > 0, np.abs(col) ** g, col)
+    elif op == BRIGHT_CONTRAST:
+        con = r(c)[:, :1]
+        res = np.maximum((1 + con) * r(b) + r(a)[:, :1] - con * 0.5, 0.0)
+    elif op == HSV:
+        res = hue_sat_val(_f(r(a)), _f(r(b)), _f(r(c)), _f(r(d)), r(e))
+    elif op == SEPARATE:
+        res = _bcast(r(a)[:, int(const[k])])
+    elif op == COMBINE:
+        res = np.stack(np.broadcast_arrays(_f(r(a)), _f(r(b)), _f(r(c))), axis=1)
+    elif op == LUM:
+        res = _bcast(r(a) @ LUMINANCE)
+    elif op == AVG:
+        res = _bcast(r(a).mean(axis=1))
+    elif op == CHECKER:
+        f = checker(r(a), r(d))
+        res = np.where(f[:, None] == 1.0, r(b), r(c))
+        if e >= 0:
+            regs[e] = _bcast(f)
+    elif op == GRADIENT:
+        res = _bcast(gradient(r(a), int(const[k])))
+    elif op == MAP_RANGE:
+        res = _bcast(map_range(_f(r(a)), _f(r(b)), _f(r(c)), _f(r(d)), _f(r(e)),
+                               int(const[k]), int(const[k + 1])))
+    elif op == NOISE:
+        res = noise_texture(r(a), float(r(b)[0, 0]), float(r(c)[0, 0]), float(r(d)[0, 0]),
+                            float(r(e)[0, 0]), int(const[k]))
+    elif op == WAVE:
+        kind, direction, profile = (int(x) for x in const[k:k + 3])
+        res = _bcast(wave(r(a), kind, direction, profile, *const[k + 3:k + 9]))
+    elif op == BRICK:
+        col, mortar = brick(r(a), r(b), r(c), r(d), *const[k:k + 10])
+        res = col
+        if e >= 0:
+            regs[e] = _bcast(mortar)
+    elif op == VORONOI:
+        res, dist = voronoi_f1(r(a), int(const[k]), *const[k + 1:k + 4])
+        if e >= 0:
+            regs[e] = _bcast(dist)
+    elif op == NORMAL_MAP:
+        col = np.broadcast_to(r(b), (len(inputs.prim), 3))
+        res = inputs.normal_map(int(const[k]), col, _f(r(a))[:, None])
+    else:  # CLAMP
+        lo, hi = _f(r(b)), _f(r(c))
+        if int(const[k]):
+            lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+        res = _bcast(np.minimum(np.maximum(_f(r(a)), lo), hi))
+    regs[out] = np.nan_to_num(np.asarray(res, np.float64), nan=0.0, posinf=1e30,
+                              neginf=-1e30)
 
 
 def shade(scene, mat, prim, u, v, position, normal, kd, ks, exponent):
@@ -910,7 +919,7 @@ def shade(scene, mat, prim, u, v, position, normal, kd, ks, exponent):
         base = np.clip(reg(r_base), 0.0, 1.0)
         rough = np.clip(_f(reg(r_rough)), 0.0, 1.0)
         metal = np.clip(_f(reg(r_metal)), 0.0, 1.0)[:, None]
-        f0 = float(scene.tex_const[k_f0])
+        f0 = float(np.clip(scene.tex_const[k_f0], 0.0, 1.0))  # (1 - F0 < 0: negative kd)
         kd[idx] = base * (1 - metal) * (1 - f0)
         ks[idx] = np.clip((1 - metal) * f0 + metal * base, 0.0, 1.0)
         exponent[idx] = phong_exponent(rough)

@@ -248,3 +248,81 @@ def test_normal_map_tilts_the_shading_normal():
             want = np.array([0, 0, 1.0]) + (want - [0, 0, 1.0]) * strength
             want /= np.linalg.norm(want)
         assert np.allclose(sp.normal, want), (strength, sp.normal[0], want)
+
+
+def _every_op_program():
+    """One program using every op, its parameters valid (the fuzz test's starting point)."""
+    code, const = [], []
+
+    def emit(op, a=-1, b=-1, c=-1, d=-1, e=-1, params=()):
+        k = len(const)
+        const.extend(params)
+        code.append((op, len(code), a, b, c, d, e, k if params else 0))
+        return len(code) - 1
+    one = emit(T.CONST, params=(0.5, 0.25, 0.75))
+    uv = emit(T.UV, params=(0,))
+    gen, obj = emit(T.GENERATED), emit(T.OBJECT)
+    pos, nrm = emit(T.POSITION), emit(T.NORMAL)
+    col = emit(T.COLOR_ATTR, params=(0,))
+    img = emit(T.IMAGE, uv, params=(0, 0, 2))
+    mp = emit(T.MAPPING, gen, one, one, one, params=(1,))
+    mx = emit(T.MIX, one, img, mp, params=(9, 1, 1, 0))
+    m = emit(T.MATH, mx, one, one, params=(6, 1))
+    vm = emit(T.VMATH, obj, pos, nrm, one, params=(7,))
+    ramp = emit(T.RAMP, m, params=(2, 2, 0.2, 0.8, 1, 0, 0, 1, 0, 0, 1, 1))
+    inv = emit(T.INVERT, one, ramp)
+    gam = emit(T.GAMMA, one, inv)
+    bc = emit(T.BRIGHT_CONTRAST, one, gam, one)
+    hsv = emit(T.HSV, one, one, one, one, bc)
+    sep = emit(T.SEPARATE, hsv, params=(1,))
+    comb = emit(T.COMBINE, sep, m, vm)
+    lum, avg = emit(T.LUM, comb), emit(T.AVG, col)
+    ch = emit(T.CHECKER, comb, one, lum, avg)
+    gr = emit(T.GRADIENT, ch, params=(6,))
+    mr = emit(T.MAP_RANGE, gr, one, one, one, one, params=(1, 1))
+    cl = emit(T.CLAMP, mr, one, one, params=(1,))
+    nz = emit(T.NOISE, pos, one, one, one, one, params=(1,))
+    wv = emit(T.WAVE, nz, params=(1, 3, 2, 2.0, 1.0, 2.0, 1.0, 0.5, 0.0))
+    br = emit(T.BRICK, wv, one, cl, one, params=(0.5, 2, 1, 2, 5, 0.02, 0.1, 0, 0.5, 0.25))
+    vo = emit(T.VORONOI, br, params=(3, 5, 1, 0.5))
+    nm = emit(T.NORMAL_MAP, one, vo, params=(0,))
+    return code, const, (vo, cl, m), nm
+
+
+def test_mutated_programs_are_refused_or_render_finite():
+    """Untrusted programs: 300 random mutations (parameters to 0, negative, huge, NaN; op codes,
+    registers, image rows) either are refused in one line when the scene is built or evaluate
+    to finite kd / ks / exponent / normals."""
+    code, const, outs, nm = _every_op_program()
+    img = np.repeat(np.repeat(TEX, 2, axis=0), 2, axis=1)
+    base = dict(**_program(code, const, outs), tex_images=np.array([[0, 4, 4, 1]]),
+                tex_pixels=img.ravel(), tri_color=np.full((2, 1, 3, 4), 0.5, np.float32),
+                tri_tangent=np.tile(np.array([1, 0, 0, 1], np.float32), (2, 1, 3, 1)))
+    base["tex_mat"][0, 6] = nm
+    rng = np.random.default_rng(12)
+    refused = rendered = 0
+    for _ in range(300):
+        case = {k: np.array(v, copy=True) for k, v in base.items()}
+        what = rng.integers(4)
+        if what == 0:
+            kc = rng.integers(len(case["tex_const"]))
+            case["tex_const"][kc] = rng.choice([0.0, -1.0, 1e30, -1e30, 7.5, np.nan, 1e-30])
+        elif what == 1:
+            i, j = rng.integers(len(case["tex_code"])), rng.integers(8)
+            case["tex_code"][i, j] = rng.choice([-2, -1, 0, 3, 40, 5000, 2**31 - 1])
+        elif what == 2:
+            case["tex_images"][0, rng.integers(4)] = rng.choice([0, 1, 3, 64, 2**40])
+        else:
+            case["tex_mat"][0, rng.integers(7)] = rng.choice([-1, 0, 5, 27, 4096])
+        try:
+            s = _floor(**case)
+        except ValueError as e:
+            assert "\n" not in str(e)
+            refused += 1
+            continue
+        sp = camera_points(s, raytracer.RayTracer(s.vertices, s.triangles))
+        for f in (sp.kd, sp.ks, sp.exponent, sp.normal):
+            assert np.isfinite(f).all()
+        assert (sp.kd >= 0).all() and (sp.ks >= 0).all()
+        rendered += 1
+    assert refused > 20 and rendered > 100, (refused, rendered)
