@@ -105,6 +105,13 @@ SCHEMA = {
     "mat_exponent": Member(shape=("M",), **dict(_F, lo=0.0, hi=1e10), **_MAT),
     "mat_emission": Member(shape=("M", 3), **_RAD, **_MAT, empty_ok=True),
     "mat_names": Member(shape=("M",), **_NAMES),
+    # Sharp specular paths (core/specular.py; all empty when no material has one): conductor
+    # reflectance at normal incidence (Schlick), the weights of a dielectric interface's
+    # Fresnel-split reflection and transmission, and its IOR.
+    "mat_mirror": Member(shape=("M", 3), **dict(_F, lo=0.0, hi=1.0), **_MAT, empty_ok=True),
+    "mat_reflect": Member(shape=("M", 3), **dict(_F, lo=0.0, hi=1.0), **_MAT, empty_ok=True),
+    "mat_transmit": Member(shape=("M", 3), **dict(_F, lo=0.0, hi=1.0), **_MAT, empty_ok=True),
+    "mat_ior": Member(shape=("M",), **dict(_F, lo=1e-3, hi=1e3), **_MAT, empty_ok=True),
     # Holdout shader (1) or not (0); older files: none.
     "mat_holdout": Member("i", ("M",), lo=0, hi=1, empty_ok=True, **_MAT),
     # Texture programs (core/textures.py: layout, and the checks beyond these ranges).
@@ -146,12 +153,23 @@ SCHEMA = {
     "camera_ortho": Member("b", ()),
     "camera_plane": Member(shape=(4,), **_POS),
     "camera_clip": Member(shape=(2,), **dict(_F, lo=0.0, hi=RAD_MAX)),
+    # Depth of field (thin lens, core/camera.py): aperture radius (m; 0: a pinhole), planar
+    # focus distance, blades (0: round), their rotation and the aperture ratio.
+    "camera_aperture": Member("f", (), lo=0.0, hi=POS_MAX, dtype="float64"),
+    "camera_focus": Member("f", (), lo=0.0, hi=POS_MAX, dtype="float64"),
+    "camera_blades": Member("i", (), lo=0, hi=100),
+    "camera_blade_rotation": Member("f", (), lo=-1e3, hi=1e3, dtype="float64"),
+    "camera_aperture_ratio": Member("f", (), lo=1e-3, hi=1e3, dtype="float64"),
     "resolution": Member("i", (2,), lo=1, hi=RESOLUTION_MAX),
     "crop": Member("i", (4,), lo=0, hi=RESOLUTION_MAX),
     "world_color": Member(shape=(3,), **_RAD),
     "world_image": Member(shape=("H", "W", 3), **dict(_RAD, dtype="float32")),
     "world_lighting": Member("b", ()),
     "film_transparent": Member("b", ()),
+    # Bounce limits of the specular paths (Cycles' Light Paths: glossy, transmission, total).
+    "glossy_bounces": Member("i", (), lo=0, hi=1024),
+    "transmission_bounces": Member("i", (), lo=0, hi=1024),
+    "max_bounces": Member("i", (), lo=0, hi=1024),
 }
 _KIND_NAMES = {"f": "floats", "i": "integers", "b": "a boolean", "U": "text"}
 
@@ -226,6 +244,10 @@ class Scene:
     mat_emission: np.ndarray = _f64(1, 3)  # emitted radiance (M, 3), W/(m² sr), both sides
     mat_names: np.ndarray = field(default_factory=lambda: np.array(["<default>"], "U64"))
     mat_holdout: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int8))  # (M,) 0/1
+    mat_mirror: np.ndarray = _f64(0, 3)  # (M, 3) or empty: conductor F0
+    mat_reflect: np.ndarray = _f64(0, 3)  # (M, 3) or empty: dielectric reflection weight
+    mat_transmit: np.ndarray = _f64(0, 3)  # (M, 3) or empty: dielectric transmission weight
+    mat_ior: np.ndarray = _f64(0)  # (M,) or empty
     # --- texture programs (core/textures.py; empty for a scene without textures) ---
     tex_mat: np.ndarray = field(default_factory=lambda: np.zeros((0, 7), np.int32))
     tex_code: np.ndarray = field(default_factory=lambda: np.zeros((0, 8), np.int32))
@@ -261,6 +283,11 @@ class Scene:
     # --- camera ---
     camera_to_world: np.ndarray = field(default_factory=lambda: np.eye(4))
     camera_ortho: bool = False
+    camera_aperture: float = 0.0  # thin-lens aperture radius, m (0: pinhole)
+    camera_focus: float = 10.0  # planar focus distance, m
+    camera_blades: int = 0
+    camera_blade_rotation: float = 0.0
+    camera_aperture_ratio: float = 1.0
     # Image plane extent (xmin, xmax, ymin, ymax), shift included: at distance 1 for a
     # perspective camera, in world units for an orthographic one.
     camera_plane: np.ndarray = field(default_factory=lambda: np.array([-0.5, 0.5, -0.5, 0.5]))
@@ -276,6 +303,9 @@ class Scene:
     world_image: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 3), np.float32))
     world_lighting: bool = False
     film_transparent: bool = False
+    glossy_bounces: int = 4  # Cycles' defaults
+    transmission_bounces: int = 12
+    max_bounces: int = 12
 
     def __post_init__(self):
         self.validate()
