@@ -128,3 +128,45 @@ def test_indirect_light_carries_the_texture_colour(addon, tmp_path):
     assert rg_ours == pytest.approx(rg_ref, rel=0.05)
     assert a.mean() == pytest.approx(b.mean(), rel=0.15)
     assert run.stats["nonfinite_values"] == 0
+
+
+def _kd_at(core, prim=0):
+    from lightcuts_engine.core import textures
+
+    p = np.array([prim])
+    mat = core.tri_material[p]
+    kd, _, _, _ = textures.shade(core, mat, p, np.full(1, 0.3), np.full(1, 0.3),
+                                 core.vertices[core.triangles[p, 0]],
+                                 np.array([[0.0, 0.0, 1.0]]), core.mat_diffuse[mat],
+                                 core.mat_specular[mat], core.mat_exponent[mat])
+    return kd[0]
+
+
+def test_missing_image_muted_node_and_sharp_material(addon, tmp_path):
+    """A missing image file renders magenta (Cycles' colour), warned; a muted Invert passes its
+    colour through; a textured sharp (traced) Principled warns that its texture is not
+    evaluated."""
+    import bpy
+
+    scene, mat = texture_scenes.build("checker", tmp_path)
+    tree = mat.node_tree
+    bsdf = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeBsdfDiffuse")
+    tex = tree.nodes.new("ShaderNodeTexImage")
+    missing = bpy.data.images.new("Gone", 4, 4)
+    missing.source = "FILE"
+    missing.filepath = str(tmp_path / "nowhere.png")  # (a file that is not there)
+    tex.image = missing
+    inv = tree.nodes.new("ShaderNodeInvert")
+    inv.mute = True
+    tree.links.new(tex.outputs["Color"], inv.inputs["Color"])
+    tree.links.new(inv.outputs["Color"], bsdf.inputs["Color"])
+    core, run = export_run(scene)
+    assert any("'Gone'" in w and "magenta" in w for w in run.warnings), run.warnings
+    assert np.allclose(_kd_at(core), (1.0, 0.0, 1.0))  # muted Invert: magenta, not green
+    chrome = scenes.principled_material("Chrome", Metallic=1.0, Roughness=0.02)
+    ch = chrome.node_tree.nodes.new("ShaderNodeTexChecker")
+    chrome.node_tree.links.new(ch.outputs["Color"],
+                               chrome.node_tree.nodes["Principled BSDF"].inputs["Base Color"])
+    scenes.add_cube(material=chrome, location=(0, 0, 0.5))
+    _, run = export_run(scene)
+    assert any("'Chrome'" in w and "sharp" in w for w in run.warnings), run.warnings
