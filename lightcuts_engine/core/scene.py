@@ -318,7 +318,7 @@ class Scene:
         the user learns which object to fix instead of getting a render of garbage. Layout,
         ranges and index bounds follow SCHEMA (the same checks Scene.load makes on a file)."""
         for key in ("object_names", "mat_names", "light_names", "area_names"):
-            setattr(self, key, _printable(getattr(self, key)))
+            setattr(self, key, _narrow(_printable(getattr(self, key))))
         dims = check_layout({f.name: (np.asarray(getattr(self, f.name)).dtype,
                                       np.shape(getattr(self, f.name)))
                              for f in dataclasses.fields(self)})
@@ -592,6 +592,17 @@ class Scene:
             return cls(**kwargs)
         except ValueError as e:
             raise ValueError(f"{path}: {e}") from None
+
+
+def _narrow(names):
+    """Names in the narrowest fixed-width text dtype that holds them: the exporter's U64 is
+    256 bytes a name, and 1M light names were 256 MB of a 0.43 GB scene (issue 11's memory
+    target); "light999999" needs 44."""
+    arr = np.asarray(names)
+    if arr.dtype.kind != "U" or arr.size == 0:
+        return names
+    width = max(1, int(np.char.str_len(arr).max()))
+    return arr.astype(f"U{width}") if width < arr.dtype.itemsize // 4 else arr
 
 
 def _printable(names):
