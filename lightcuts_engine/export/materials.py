@@ -11,6 +11,7 @@ import bpy
 import numpy as np
 
 from ..core.shading import phong_exponent
+from .texture_nodes import compile_program
 
 DEFAULT = dict(name="<default>", kd=(0.8, 0.8, 0.8), ks=(0.0, 0.0, 0.0), exponent=0.0,
                emission=(0.0, 0.0, 0.0))
@@ -42,24 +43,54 @@ def _surface_node(mat):
 
 
 class _Reader:
-    """Constant socket values; a linked socket falls back and is remembered for the warning."""
+    """Constant socket values; a linked socket falls back and is remembered for the warning,
+    unless it is one the texture program evaluates (`textured`)."""
 
-    def __init__(self, node):
-        self.node, self.linked = node, []
+    def __init__(self, node, textured=()):
+        self.node, self.linked, self.textured = node, [], textured
 
     def get(self, name, fallback):
         sock = self.node.inputs.get(name)
         if sock is None:
             return fallback
         if sock.is_linked:
-            self.linked.append(name)
+            if name not in self.textured:
+                self.linked.append(name)
             return fallback
         v = sock.default_value
         return tuple(v)[:3] if hasattr(v, "__len__") else float(v)
 
 
-def _principled(mat, node, warnings):
-    r = _Reader(node)
+# Inputs a texture program can drive, per shader: (base colour, roughness, metallic) socket
+# names; None: the model's fixed value (Diffuse: metallic 0, Glossy: metallic 1).
+TEXTURED = {
+    "ShaderNodeBsdfPrincipled": ("Base Color", "Roughness", "Metallic"),
+    "ShaderNodeBsdfDiffuse": ("Color", None, None),
+    "ShaderNodeBsdfGlossy": ("Color", "Roughness", None),
+    "ShaderNodeBsdfAnisotropic": ("Color", "Roughness", None),
+}
+
+
+def _program(mat, node, kind, f0, pool, warnings):
+    """The texture program of a shader whose colour/roughness/metallic is linked, else None."""
+    names = TEXTURED.get(kind)
+    if pool is None or names is None:
+        return None
+    socks = [node.inputs.get(n) if n else None for n in names]
+    normal = node.inputs.get("Normal")
+    normal = normal if normal is not None and normal.is_linked else None
+    if not any(s is not None and s.is_linked for s in socks) and normal is None:
+        return None
+    prog = compile_program(mat.name, pool, warnings, socks,
+                           fixed_metallic=1.0 if kind != "ShaderNodeBsdfPrincipled"
+                           and names[1] else 0.0, normal=normal)
+    if prog is not None:
+        prog["f0"] = f0
+    return prog
+
+
+def _principled(mat, node, warnings, textured=()):
+    r = _Reader(node, textured)
     base = np.array(r.get("Base Color", tuple(mat.diffuse_color)[:3]), np.float64)
     metallic = r.get("Metallic", mat.metallic)
     rough = r.get("Roughness", mat.roughness)
@@ -86,25 +117,27 @@ def _principled(mat, node, warnings):
         return dict(kd=base * (1.0 - metallic) * (1.0 - tw) * (1.0 - f0), ks=np.zeros(3),
                     exponent=0.0, emission=emission, mirror=metallic * base,
                     reflect=np.full(3, (1.0 - metallic) * min(1.0, 2.0 * level)),
-                    transmit=(1.0 - metallic) * tw * base, ior=max(ior, 1e-3))
+                    transmit=(1.0 - metallic) * tw * base, ior=max(ior, 1e-3), f0=f0)
     if transmission > 0.0:
         warnings.append(f"material '{mat.name}': Transmission not supported at roughness "
                         f">= {SHARP_ROUGHNESS}, ignored")
     ks = (1.0 - metallic) * f0 + metallic * base
     kd = base * (1.0 - metallic) * (1.0 - f0)
-    return dict(kd=kd, ks=ks, exponent=float(phong_exponent(rough)), emission=emission)
+    return dict(kd=kd, ks=ks, exponent=float(phong_exponent(rough)), emission=emission, f0=f0)
 
 
-def export_material(mat, warnings):
-    """One bpy Material (or None) -> dict(name, kd, ks, exponent)."""
+def export_material(mat, warnings, pool=None):
+    """One bpy Material (or None) -> dict(name, kd, ks, exponent[, program]). pool: the scene's
+    TexturePool (None: textures are not evaluated, the viewport values stand in, warned)."""
     if mat is None:
         return dict(DEFAULT)
     node = _surface_node(mat)
     kind = node.bl_idname if node is not None else None
+    textured = tuple(n for n in TEXTURED.get(kind, ()) if n) if pool is not None else ()
     if kind == "ShaderNodeBsdfPrincipled":
-        values = _principled(mat, node, warnings)
+        values = _principled(mat, node, warnings, textured)
     elif kind == "ShaderNodeBsdfDiffuse":
-        r = _Reader(node)
+        r = _Reader(node, textured)
         values = dict(kd=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])),
                       ks=np.zeros(3), exponent=0.0)
         if r.linked:
@@ -139,7 +172,7 @@ def export_material(mat, warnings):
             warnings.append(f"material '{mat.name}': inputs linked to nodes, "
                             "using the viewport display values")
     elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
-        r = _Reader(node)
+        r = _Reader(node, textured)
         values = dict(kd=np.zeros(3), ks=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])),
                       exponent=float(phong_exponent(r.get("Roughness", mat.roughness))))
         if r.linked:
@@ -154,12 +187,28 @@ def export_material(mat, warnings):
         base = np.array(tuple(mat.diffuse_color)[:3], np.float64)
         values = dict(kd=base * (1.0 - metallic), ks=0.04 * (1 - metallic) + metallic * base,
                       exponent=float(phong_exponent(mat.roughness)))
+    # A sharp material is a specular path (core/specular.py) with constant weights: its
+    # textures are not evaluated (warned), the program's lobe mapping would not apply.
+    sharp = any(key in values for key in ("mirror", "reflect", "transmit"))
+    program = (_program(mat, node, kind, float(values.get("f0", 0.0)), pool, warnings)
+               if node is not None and not sharp else None)
+    if sharp and node is not None and kind == "ShaderNodeBsdfPrincipled":
+        linked = [n for n in textured if node.inputs.get(n) is not None
+                  and node.inputs[n].is_linked]
+        if linked:
+            warnings.append(f"material '{mat.name}': {', '.join(linked)} linked to nodes on a "
+                            "sharp (traced) surface: its textures are not evaluated, using "
+                            "the viewport display values")
     if node is not None:
         linked = [name for name in ("Normal", "Coat Normal", "Tangent")
-                  if name in node.inputs and node.inputs[name].is_linked]
+                  if name in node.inputs and node.inputs[name].is_linked
+                  # (the program evaluates a Normal Map there, or has warned about the node)
+                  and not (name == "Normal" and program is not None)]
         if linked:  # a normal or bump map: shading uses the mesh's own normals
             warnings.append(f"material '{mat.name}': {', '.join(linked)} linked to nodes "
                             "(normal/bump map) not supported, ignored")
+    if program is not None:
+        values["program"] = program
     values["name"] = mat.name
     values.setdefault("emission", np.zeros(3))
     values["emission"] = np.maximum(np.asarray(values["emission"], np.float64), 0.0)
