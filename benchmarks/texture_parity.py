@@ -28,7 +28,8 @@ RESULTS = ROOT / "benchmarks" / "results"
 
 
 def _strip(ours, ref, scale=2):
-    lum = np.array([0.2126, 0.7152, 0.0722])
+    from lightcuts_engine.core.conversion import LUMINANCE as lum
+
     d = np.abs(ours[..., :3] @ lum - ref[..., :3] @ lum) / max(1e-6, float(ref[..., :3].mean()))
     heat = (np.clip(d / 0.25, 0, 1)[..., None] * np.array([255, 255, 255])).astype(np.uint8)
     img = np.concatenate([tonemap(ours[..., :3]), tonemap(ref[..., :3]), heat], axis=1)
@@ -40,9 +41,9 @@ def main():
 
     import lightcuts_engine
     from lightcuts_engine.core import textures
-    from tests.blender import texture_scenes
-    from tests.blender.runs import export_run
-    from tests.blender.test_textures import difference, render_case
+    from lightcuts_engine import texture_scenes
+    from lightcuts_engine.scenes import export_run
+    from lightcuts_engine.texture_scenes import difference, render_case
 
     lightcuts_engine.register()
     tmp = Path(tempfile.mkdtemp())

@@ -4,32 +4,11 @@ the same scene with the texture links removed must be far off (so ignoring it fa
 import numpy as np
 import pytest
 
-from . import scenes, texture_scenes
-from .runs import export_run, render_run
+from lightcuts_engine import scenes, texture_scenes
+from lightcuts_engine.scenes import export_run, render_run
+from lightcuts_engine.texture_scenes import difference, render_case
 
 pytestmark = pytest.mark.cycles
-
-
-def _bins(img, k=4):
-    h, w = img.shape[:2]
-    return img[:h - h % k, :w - w % k].reshape(h // k, k, w // k, k, -1).mean(axis=(1, 3))
-
-
-def difference(ours, ref):
-    """Mean |difference| of 4x4-bin RGB over the reference's mean RGB."""
-    a, b = _bins(ours[..., :3]), _bins(ref[..., :3])
-    return float(np.abs(a - b).mean() / max(1e-6, b.mean()))
-
-
-def render_case(case, tmp_path):
-    """(ours, Cycles, ours with the texture ignored, run) for one case."""
-    scene, mat = texture_scenes.build(case, tmp_path)
-    ours, run = render_run(scene, tmp_path / f"{case}-lc.exr")
-    scenes.configure_cycles_direct(scene, samples=4)
-    ref = scenes.render_exr(scene, tmp_path / f"{case}-cy.exr", engine="CYCLES")["Combined"]
-    texture_scenes.untextured(mat)
-    flat, _ = render_run(scene, tmp_path / f"{case}-flat.exr")
-    return ours["Combined"], ref, flat["Combined"], run
 
 
 @pytest.mark.parametrize("case", texture_scenes.CASES)

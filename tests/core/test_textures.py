@@ -11,8 +11,7 @@ from lightcuts_engine.core.render import RenderSettings
 from lightcuts_engine.core.scene import Scene
 from lightcuts_engine.core.shading import phong_exponent
 from lightcuts_engine.core.surface import camera_points
-
-from .builders import mesh_scene, point, quad
+from lightcuts_engine.core.scenes import mesh_scene, point, quad
 
 # A 2 x 2 RGBA image, rows bottom-up: texel (row, col).
 TEX = np.array([[[0.1, 0.2, 0.3, 1.0], [0.5, 0.6, 0.7, 0.5]],

@@ -1,5 +1,6 @@
 """Small textured scenes, one per node family, shared by the Cycles parity tests
-(test_textures.py) and the side-by-side benchmark (benchmarks/texture_parity.py).
+(tests/blender/test_textures.py) and the side-by-side benchmark (benchmarks/texture_parity.py),
+with the render of one case against Cycles and their difference.
 
 Each scene: a 4 m x 3 m UV-mapped plane seen from straight above by an orthographic camera that
 it fills, under a sun at 30 degrees (direct light, no noise), with one textured material.
@@ -10,8 +11,8 @@ from __future__ import annotations
 
 import math
 
+import bpy  # isort: skip  (before bmesh, which only imports once bpy is loaded)
 import bmesh
-import bpy
 import numpy as np
 
 from . import scenes
@@ -307,3 +308,25 @@ def untextured(mat):
     for link in list(tree.links):
         if link.to_node.bl_idname not in ("ShaderNodeOutputMaterial",):
             tree.links.remove(link)
+
+
+def _bins(img, k=4):
+    h, w = img.shape[:2]
+    return img[:h - h % k, :w - w % k].reshape(h // k, k, w // k, k, -1).mean(axis=(1, 3))
+
+
+def difference(ours, ref):
+    """Mean |difference| of 4x4-bin RGB over the reference's mean RGB."""
+    a, b = _bins(ours[..., :3]), _bins(ref[..., :3])
+    return float(np.abs(a - b).mean() / max(1e-6, b.mean()))
+
+
+def render_case(case, tmp_path):
+    """(ours, Cycles, ours with the texture ignored, run) for one case."""
+    scene, mat = build(case, tmp_path)
+    ours, run = scenes.render_run(scene, tmp_path / f"{case}-lc.exr")
+    scenes.configure_cycles_direct(scene, samples=4)
+    ref = scenes.render_exr(scene, tmp_path / f"{case}-cy.exr", engine="CYCLES")["Combined"]
+    untextured(mat)
+    flat, _ = scenes.render_run(scene, tmp_path / f"{case}-flat.exr")
+    return ours["Combined"], ref, flat["Combined"], run
