@@ -42,7 +42,7 @@ class LightcutsSceneSettings(bpy.types.PropertyGroup):
     # Anti-aliasing
     samples: IntProperty(
         name="Samples", description="Samples per pixel (1: the pixel centre, no anti-aliasing)",
-        default=1, **_hard("samples"), soft_max=64)
+        default=4, **_hard("samples"), soft_max=64)
     filter_type: EnumProperty(
         name="Pixel Filter", description="Pixel filter of the samples (importance sampled)",
         items=[("BLACKMAN_HARRIS", "Blackman-Harris", "Smooth, like Cycles' default"),

@@ -37,6 +37,9 @@ def empty_scene():
     new_world(scene, (0, 0, 0))
     if hasattr(scene, "lightcuts"):
         scene.lightcuts.vpl_count = 5000  # tests: enough VPLs to see indirect light, quickly
+        # Pixel centres, as configure_cycles_direct makes Cycles sample them (filter 0.01):
+        # comparisons pixel by pixel. Tests of anti-aliasing set samples themselves.
+        scene.lightcuts.samples = 1
     return scene
 
 

@@ -124,7 +124,9 @@ def sun(direction, irradiance):
 
 
 def direct_only(**kw):
-    """Render settings for direct light only (what most tests of these scenes check)."""
+    """Render settings for direct light only at pixel centres (1 sample unless asked): what
+    most tests of these scenes check against analytic values."""
+    kw.setdefault("samples", 1)
     return RenderSettings(indirect=False, **kw)
 
 

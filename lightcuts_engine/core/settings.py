@@ -76,7 +76,7 @@ class RenderSettings:
     vpl_count: int = 100_000
     vpl_clamp: float = 0.02  # VPL distance clamp, as a fraction of the scene diagonal
     # Anti-aliasing (sampling.py, reconstruction.py)
-    samples: int = 1  # per pixel; 1: the pixel centre
+    samples: int = 4  # per pixel (anti-aliasing; reconstruction cuts keep it cheap); 1: the pixel centre
     filter_type: str = "blackman_harris"  # or "box"
     filter_width: float = 1.5  # pixels
     reconstruction: bool = True  # reconstruction cuts for all but one sample per pixel

@@ -27,7 +27,7 @@ def test_settings_outside_their_hard_range_are_refused(name, value):
 
 
 def test_every_range_holds_its_default():
-    d = RenderSettings()
+    d = RenderSettings(samples=1)
     for name, (lo, hi) in RANGES.items():
         assert lo <= getattr(d, name) <= hi, name
 
@@ -62,14 +62,14 @@ def _refused_before_allocating(monkeypatch, scene, settings, *words, available=4
 
 def test_huge_resolution_is_refused(monkeypatch):
     s = _scene((20000, 20000))
-    msg = _refused_before_allocating(monkeypatch, s, RenderSettings(), "resolution 20000x20000",
+    msg = _refused_before_allocating(monkeypatch, s, RenderSettings(samples=1), "resolution 20000x20000",
                                      "32.8 GiB", "4.0 GiB available")
     assert msg.startswith("not enough memory: ")
 
 
 def test_vpl_count_at_its_hard_maximum_is_refused_when_it_does_not_fit(monkeypatch):
     s = _scene()
-    _refused_before_allocating(monkeypatch, s, RenderSettings(vpl_count=10_000_000),
+    _refused_before_allocating(monkeypatch, s, RenderSettings(samples=1, vpl_count=10_000_000),
                                "vpl_count=10000000 needs ~14.0 GiB", available=2 * GIB)
 
 
@@ -81,13 +81,13 @@ def test_an_area_lights_own_samples_are_capped_with_a_warning(monkeypatch):
     s.area_names = np.array(["Panel"])
     s.area_samples = np.array([2**31 - 1])
     assert conversion.area_light_counts(s, 64.0, 16).tolist() == [conversion.MAX_AREA_SAMPLES]
-    assert render_warnings(s, RenderSettings()) == [
+    assert render_warnings(s, RenderSettings(samples=1)) == [
         f"light 'Panel': Samples 2147483647 capped to {conversion.MAX_AREA_SAMPLES}"]
-    est = budget.estimate(s, RenderSettings(indirect=False))
+    est = budget.estimate(s, RenderSettings(samples=1, indirect=False))
     assert est.parts["area light 'Panel' Samples=2147483647"] == \
         conversion.MAX_AREA_SAMPLES * budget.LIGHT_BYTES
     mib = conversion.MAX_AREA_SAMPLES * budget.LIGHT_BYTES / 2**20
-    _refused_before_allocating(monkeypatch, s, RenderSettings(indirect=False),
+    _refused_before_allocating(monkeypatch, s, RenderSettings(samples=1, indirect=False),
                                f"area light 'Panel' Samples=2147483647 needs ~{mib:.1f} MiB",
                                available=512 << 20)
 
@@ -109,8 +109,8 @@ def test_large_samples_shrink_the_tiles():
 
 
 def test_render_reports_its_estimate_and_fits():
-    out = render(_scene(), RenderSettings(vpl_count=300, threads=1))
-    est = budget.estimate(_scene(), RenderSettings(vpl_count=300, threads=1))
+    out = render(_scene(), RenderSettings(samples=1, vpl_count=300, threads=1))
+    est = budget.estimate(_scene(), RenderSettings(samples=1, vpl_count=300, threads=1))
     assert out.stats["memory_estimate"] == est.total > 0
     assert budget.available_memory() is None or budget.available_memory() > 0
 
@@ -131,7 +131,7 @@ def test_light_bytes_cover_the_light_set_and_the_forest_build(monkeypatch):
     s.light_type[::2] = SPOT  # spots: the cone term and the 6-D Morton key
     tracemalloc.start()
     try:
-        sets = conversion.direct_light_sets(s, RenderSettings(indirect=False))
+        sets = conversion.direct_light_sets(s, RenderSettings(samples=1, indirect=False))
         forest = build_forest(sets, 10.0, 0)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
@@ -153,7 +153,7 @@ def test_the_compiled_kernels_forest_copy_is_counted(monkeypatch):
     rng = np.random.default_rng(0)
     lights = [point(tuple(p), 1.0) for p in rng.uniform(-2, 2, (500, 3)) + [0, 0, 3]]
     s = mesh_scene([quad((0, 0, 0), 6.0)], lights, resolution=(8, 8))
-    settings = RenderSettings(indirect=False, threads=1)
+    settings = RenderSettings(samples=1, indirect=False, threads=1)
     monkeypatch.setattr(kernels, "KERNELS", "numba")
     part = budget.estimate(s, settings).parts["compiled kernels' forest copy"]
     sets = conversion.direct_light_sets(s, settings)

@@ -47,7 +47,7 @@ def test_emissive_mesh_lights_count_power_and_two_sides():
     front, back = ls.direction[:500], ls.direction[500:]
     np.testing.assert_allclose(front, -back)
     # (soft_spacing 0: the budget alone; test_soft_lights checks the solid-angle minimum.)
-    out = render(s, RenderSettings(indirect=False, emission_lights=1000, soft_spacing=0.0))
+    out = render(s, RenderSettings(samples=1, indirect=False, emission_lights=1000, soft_spacing=0.0))
     assert out.stats["lights"] == {"oriented": 1000}
     # The emitter is seen by the camera with its radiance (it hides the floor in the middle).
     np.testing.assert_allclose(out.passes["Combined"][16, 16, :3], [3.0, 2.0, 1.0], rtol=1e-6)
@@ -60,7 +60,7 @@ def test_world_lights_sum_to_the_sky():
     assert len(ls) == 512
     np.testing.assert_allclose(ls.intensity.sum(axis=0), 4 * np.pi * 0.5)
     # An open floor under a uniform sky of radiance L receives E = pi L: radiance rho L.
-    img = render(s, RenderSettings(indirect=False, world_lights=512, integrator="exact"))
+    img = render(s, RenderSettings(samples=1, indirect=False, world_lights=512, integrator="exact"))
     np.testing.assert_allclose(img.passes["Combined"][..., 0], 0.8 * 0.5, rtol=0.02)
     s.world_image = np.random.default_rng(0).uniform(0, 2, (16, 32, 3)).astype(np.float32)
     ls = conversion.world_lights(s, count=4096)
@@ -108,7 +108,7 @@ def test_vpl_power_per_bounce_in_a_closed_room(rho):
     room = box((0, 0, 0), 2.0)
     s = mesh_scene([room], [point((0.1, 0.2, -0.3), 10.0)], albedo=rho)
     tr = raytracer.RayTracer(s.vertices, s.triangles)
-    sets = conversion.direct_light_sets(s, RenderSettings())
+    sets = conversion.direct_light_sets(s, RenderSettings(samples=1))
     phi = 4 * np.pi * 10.0
     for bounces in (1, 2, 3):
         vp, _ = vpl.trace_vpls(s, sets, tr, 100_000, bounces, 0.0, 0)
@@ -119,7 +119,7 @@ def test_vpl_power_per_bounce_in_a_closed_room(rho):
 
 def test_conversion_is_deterministic():
     s = with_area(mesh_scene([quad((0, 0, 0), 6.0)], [point((1, 1, 1), 2.0)]))
-    a = render(s, RenderSettings(seed=5, vpl_count=2000)).passes["Combined"]
-    b = render(s, RenderSettings(seed=5, vpl_count=2000)).passes["Combined"]
-    c = render(s, RenderSettings(seed=6, vpl_count=2000)).passes["Combined"]
+    a = render(s, RenderSettings(samples=1, seed=5, vpl_count=2000)).passes["Combined"]
+    b = render(s, RenderSettings(samples=1, seed=5, vpl_count=2000)).passes["Combined"]
+    c = render(s, RenderSettings(samples=1, seed=6, vpl_count=2000)).passes["Combined"]
     assert a.tobytes() == b.tobytes() and a.tobytes() != c.tobytes()

@@ -118,7 +118,7 @@ def test_cluster_render_is_the_local_render_byte_for_byte(client):
     from lightcuts_engine.core.render import RenderSettings
 
     scene = many_light_scene(300, res=(48, 32))
-    settings = RenderSettings(vpl_count=1000, threads=2)  # direct + indirect, lightcuts
+    settings = RenderSettings(samples=1, vpl_count=1000, threads=2)  # direct + indirect, lightcuts
     local = _render(scene, settings)
     with get_task_stream(client) as ts:
         remote = _render(scene, settings, run_tiles=D.dask_tiles(client))
@@ -137,7 +137,7 @@ def test_stop_cancels_the_tiles_not_yet_done(client):
     from lightcuts_engine.core.render import RenderSettings
 
     scene = many_light_scene(300, res=(48, 32))
-    settings = RenderSettings(integrator="exact", vpl_count=600)
+    settings = RenderSettings(samples=1, integrator="exact", vpl_count=600)
     # The hook itself ends once should_stop() says so (not only when its consumer stops).
     frame = prepare(scene, settings, tile_size=16)
     got = []
@@ -171,7 +171,7 @@ def test_a_worker_killed_mid_render_has_its_tiles_rerun(client):
 
     scene = many_light_scene(300, res=(48, 32))
     # Exact sums: slow enough tiles that the kill lands while tiles are running.
-    settings = RenderSettings(integrator="exact", vpl_count=600)
+    settings = RenderSettings(samples=1, integrator="exact", vpl_count=600)
     local = _render(scene, settings)
     pids = client.run(os.getpid)
     killed = {}

@@ -41,6 +41,7 @@ def _finite(out):
 
 def _render(scene, **kw):
     kw.setdefault("threads", 1)
+    kw.setdefault("samples", 1)  # pixel centres: the analytic answers are there
     return _finite(render(scene, RenderSettings(**kw)))
 
 
@@ -376,7 +377,7 @@ def test_light_inside_a_closed_box_lights_nothing_outside():
             assert out.stats["hits"] == 32 * 32
     # The particles never leave the box: every VPL is on its inner walls.
     tr = raytracer.RayTracer(s.vertices, s.triangles)
-    sets = conversion.direct_light_sets(s, RenderSettings())
+    sets = conversion.direct_light_sets(s, RenderSettings(samples=1))
     vp, _ = vpl.trace_vpls(s, sets, tr, 2000, 3, 0.02, 0)
     assert len(vp) == 2000
     inside = np.all(np.abs(vp.position - (0, 0, 1.0)) <= 0.5 + 1e-9, axis=1)
@@ -622,7 +623,7 @@ def test_pixels_past_float32_are_zeroed_with_a_warning(integrator):
     """Such pixels used to be zeroed with no warning (only the JSON counted them, and as
     "non-finite", like a bug). Now: counted as overflow, one warning per pass, and only those
     pixels touched -- every other one is 100x the same scene with a 100x dimmer light."""
-    kw = dict(indirect=False, threads=1, integrator=integrator)
+    kw = dict(indirect=False, threads=1, integrator=integrator, samples=1)
     out = render(_overflow_scene(1e30), RenderSettings(**kw))
     assert out.stats["nonfinite_values"] == 0
     assert out.stats["overflow_values"] == 6  # RGB of one pixel in Combined and in Direct
@@ -659,7 +660,7 @@ def test_an_injected_nan_is_counted_and_fails_the_suite(monkeypatch, integrator)
     per tile injected into the integrator's result: counted in Combined and Direct (Combined =
     emission + direct + indirect), warned about, zeroed -- and the suite's own check fails."""
     s = mesh_scene([quad((0, 0, 0), 6.0)], [point((0, 0, 2), 1.0)], resolution=(40, 8))
-    kw = dict(indirect=False, threads=1, integrator=integrator)
+    kw = dict(indirect=False, threads=1, integrator=integrator, samples=1)
     clean = _render(s, **kw)  # (counters 0 before the injection)
     _inject(monkeypatch, np.nan, "lightcuts_direct" if integrator == "lightcuts"
             else "exact_direct")
@@ -676,7 +677,7 @@ def test_an_injected_nan_is_counted_and_fails_the_suite(monkeypatch, integrator)
         _finite(out)
     # inf is a non-finite value too; a finite float64 past float32 is an overflow
     _inject(monkeypatch, 1e300)
-    over = render(s, RenderSettings(indirect=False, threads=1))
+    over = render(s, RenderSettings(samples=1, indirect=False, threads=1))
     assert over.stats["nonfinite_values"] == 0 and over.stats["overflow_values"] == 2
     with pytest.raises(AssertionError):
         _finite(over)

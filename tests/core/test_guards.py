@@ -165,7 +165,7 @@ def _vote_setup():
                    camera=top_camera(height=0.9, half_width=0.8), resolution=(16, 16))
     tr = RayTracer(s.vertices, s.triangles)
     pts = camera_points(s, tr)
-    sets = direct_light_sets(s, RenderSettings())
+    sets = direct_light_sets(s, RenderSettings(samples=1))
     forest = build_forest(sets, 10.0, 0)
     ex, _ = exact.exact_direct(pts, sets, tr)
     lum = ex @ LUM

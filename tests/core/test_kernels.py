@@ -130,7 +130,7 @@ def test_compiled_cut_is_the_numpy_cut(case):
 @needs_numba
 def test_final_cuts_for_reconstruction_are_identical_and_renders_agree():
     s = many_light_scene(800, res=(16, 12))
-    out, _ = _both(s, RenderSettings(threads=1, indirect=False), keep_cut=True)
+    out, _ = _both(s, RenderSettings(samples=1, threads=1, indirect=False), keep_cut=True)
     for a, b in zip(out["numpy"][3]["cut"], out["numba"][3]["cut"]):
         np.testing.assert_array_equal(b, a)
     # The whole render with reconstruction cuts (4 samples): same cut sizes and rays, and the
@@ -153,7 +153,7 @@ def test_final_cuts_for_reconstruction_are_identical_and_renders_agree():
 def test_forcing_numpy_reports_numpy(monkeypatch):
     monkeypatch.setattr(kernels, "KERNELS", "numpy")
     s = many_light_scene(100, res=(8, 6))
-    out = render(s, RenderSettings(threads=1, indirect=False))
+    out = render(s, RenderSettings(samples=1, threads=1, indirect=False))
     assert out.stats["kernels"] == "numpy"
 
 
@@ -171,7 +171,7 @@ _RENDER = (
     "from lightcuts_engine.core.scenes import many_light_scene\n"
     "from lightcuts_engine.core.render import RenderSettings, render\n"
     "from lightcuts_engine.core import kernels\n"
-    "st = render(many_light_scene(60, res=(6, 4)), RenderSettings(indirect=False)).stats\n"
+    "st = render(many_light_scene(60, res=(6, 4)), RenderSettings(samples=1, indirect=False)).stats\n"
     "print(st['kernels'], '|', kernels.reason)\n")
 
 

@@ -81,7 +81,7 @@ def test_cut_size_cap_is_respected():
 def _setup(s):
     tr = raytracer.RayTracer(s.vertices, s.triangles)
     pts = surface.camera_points(s, tr)
-    sets = direct_light_sets(s, RenderSettings())
+    sets = direct_light_sets(s, RenderSettings(samples=1))
     lo, hi = s.bounds
     return tr, pts, sets, forest_mod.build_forest(sets, float(np.linalg.norm(hi - lo)), 0)
 

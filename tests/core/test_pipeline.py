@@ -88,12 +88,12 @@ def test_local_tiles_stop_without_starting_the_rest():
 
 def test_memory_estimate_counts_a_tile_per_thread():
     s = many_light_scene(50, res=(256, 256))
-    one = budget.estimate(s, RenderSettings(threads=1))
-    two = budget.estimate(s, RenderSettings(threads=2))
+    one = budget.estimate(s, RenderSettings(samples=1, threads=1))
+    two = budget.estimate(s, RenderSettings(samples=1, threads=2))
     assert two.parts["samples=1"] == 2 * one.parts["samples=1"]
     small = many_light_scene(50, res=(16, 16))  # one tile: a second thread has nothing to do
-    assert budget.estimate(small, RenderSettings(threads=2)).parts["samples=1"] == \
-        budget.estimate(small, RenderSettings(threads=1)).parts["samples=1"]
+    assert budget.estimate(small, RenderSettings(samples=1, threads=2)).parts["samples=1"] == \
+        budget.estimate(small, RenderSettings(samples=1, threads=1)).parts["samples=1"]
 
 
 def test_anti_aliasing_without_lights_renders_black_not_an_error():

@@ -25,7 +25,7 @@ def test_sample_offsets_are_stratified_reproducible_and_inside_the_filter():
 def test_forest_intervals_nest_like_the_tree():
     s = many_light_scene(300)
     from lightcuts_engine.core.conversion import direct_light_sets
-    f = build_forest(direct_light_sets(s, RenderSettings()), 10.0)
+    f = build_forest(direct_light_sets(s, RenderSettings(samples=1)), 10.0)
     tin, tout = f.intervals()
     inner = np.nonzero(f.left >= 0)[0]
     for child in (f.left[inner], f.right[inner]):
@@ -62,7 +62,7 @@ def test_antialiasing_converges_to_the_exact_pixel_average():
     lc = _lum(render(s, RenderSettings(**common)).passes["Combined"])
     lit = ex > 1e-6 * ex.max()
     assert (np.abs(lc - ex)[lit] / ex[lit]).mean() <= 0.01
-    centre = _lum(render(s, RenderSettings(integrator="exact", indirect=False)).passes["Combined"])
+    centre = _lum(render(s, RenderSettings(samples=1, integrator="exact", indirect=False)).passes["Combined"])
     assert np.abs(centre - ex).max() > 0  # the samples really moved off the pixel centres
 
 

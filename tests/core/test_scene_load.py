@@ -67,7 +67,7 @@ def test_round_trip(tmp_path):
     for f in dataclasses.fields(Scene):
         a, b = np.asarray(getattr(s, f.name)), np.asarray(getattr(t, f.name))
         np.testing.assert_array_equal(a, b, err_msg=f.name)
-    r = RenderSettings(indirect=False, threads=1)
+    r = RenderSettings(samples=1, indirect=False, threads=1)
     np.testing.assert_array_equal(render(s, r).passes["Combined"],
                                   render(t, r).passes["Combined"])
 
@@ -299,7 +299,7 @@ def _mutate(arrays, plan):
 
 # Small light counts whatever the file asks (an area of 1e30 m², a Samples of 2^31 - 1): the
 # render must stay finite, not take a minute per example. (The caps themselves: test_budget.)
-FUZZ = RenderSettings(indirect=False, threads=1, area_min_samples=1, area_density=0.0)
+FUZZ = RenderSettings(samples=1, indirect=False, threads=1, area_min_samples=1, area_density=0.0)
 FUZZ_AREA_CAP = 64
 BASE = _arrays(_scene())
 

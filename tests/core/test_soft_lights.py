@@ -81,7 +81,7 @@ def test_radius_lights_keep_the_power_and_fill_the_ball():
     assert spot_rows.sum() >= conversion.SPOT_RADIUS_MIN_SAMPLES
     np.testing.assert_allclose(ls.direction[spot_rows], [[0, 0.6, -0.8]] * spot_rows.sum())
     assert (ls.cos_outer[spot_rows] == 0.8).all() and (ls.cos_outer[~spot_rows] == NO_CONE).all()
-    sets = conversion.direct_light_sets(s, RenderSettings())
+    sets = conversion.direct_light_sets(s, RenderSettings(samples=1))
     assert len(sets["omni"]) == len(ls) + 1
 
 
@@ -101,9 +101,9 @@ def test_radius_light_irradiance_far_away_is_the_point_lights():
     """Far from its ball (d = 20 r) a radius light lights the floor as the point light does
     (Cycles' disc: I / (d² + r²), 0.25% off at this distance)."""
     s = _radius_scene([point((0, 0, 2.0), 4.0)], [0.1])
-    lit = render(s, RenderSettings(indirect=False, integrator="exact")).passes["Combined"]
+    lit = render(s, RenderSettings(samples=1, indirect=False, integrator="exact")).passes["Combined"]
     s.light_radius = np.zeros(1)
-    hard = render(s, RenderSettings(indirect=False, integrator="exact")).passes["Combined"]
+    hard = render(s, RenderSettings(samples=1, indirect=False, integrator="exact")).passes["Combined"]
     np.testing.assert_allclose(lit[..., :3], hard[..., :3], rtol=0.01)
 
 
@@ -115,7 +115,7 @@ def test_lightcuts_at_eps_0_is_exact_over_soft_lights_and_deterministic():
     s.light_radius = np.array([0.3, 0.2, 0.0])
     s.light_angle = np.array([0.0, 0.0, np.radians(10.0)])
     s = with_area(s, size=(1.0, 1.0))
-    kw = dict(indirect=False, threads=1)
+    kw = dict(indirect=False, threads=1, samples=1)
     ex = render(s, RenderSettings(integrator="exact", **kw)).passes["Combined"]
     lc = render(s, RenderSettings(epsilon=0.0, max_cut=0, **kw)).passes["Combined"]
     np.testing.assert_allclose(lc, ex, rtol=1e-9, atol=1e-12)
@@ -147,7 +147,7 @@ def test_spot_axis_length_does_not_matter(radius):
                                                  0.8, 0.1)], resolution=(24, 24),
                    camera=top_camera(height=4.0, half_width=0.6))
     s.light_radius = np.array([radius])
-    kw = dict(indirect=False, soft_spacing=0.0, threads=1)
+    kw = dict(indirect=False, soft_spacing=0.0, threads=1, samples=1)
     long_axis = render(s, RenderSettings(**kw)).passes["Combined"]
     exact = render(s, RenderSettings(integrator="exact", **kw)).passes["Combined"]
     s.light_direction = s.light_direction / np.linalg.norm(s.light_direction)
@@ -187,7 +187,7 @@ def test_memory_estimate_counts_the_soft_lights_as_converted():
                                  spot((0, 0, 2.0), (0, 0, -1.0), 5.0, 0.8, 0.1)],
                                 [0.4, 0.0, 0.2]))
     s.light_angle = np.array([0.0, np.radians(15.0), 0.0])
-    settings = RenderSettings(indirect=False)
+    settings = RenderSettings(samples=1, indirect=False)
     converted = sum(len(v) for v in conversion.direct_light_sets(s, settings).values())
     assert converted > 177 + 512
     assert sum(budget.light_counts(s, settings).values()) == converted
@@ -238,18 +238,18 @@ def test_emissive_object_gets_its_solid_angle_count_on_top_of_the_budget():
     assert len(old) == budget and ((old.source >= 2) & (old.source < 4)).sum() // 2 <= 14
     # The estimate counts what the conversion makes; same seed -> same lights.
     from lightcuts_engine.core.budget import light_counts
-    assert light_counts(s, RenderSettings())["emission_lights=4096"] == len(ls)
+    assert light_counts(s, RenderSettings(samples=1))["emission_lights=4096"] == len(ls)
     again = conversion.emissive_lights(s, budget, seed=3, spacing=SPACING)
     np.testing.assert_array_equal(again.position, ls.position)
 
 
 def test_exact_and_lightcuts_agree_over_emissive_lights_at_eps_0():
     s = _two_emitters(1.0, far_power=40.0)
-    kw = dict(indirect=False, emission_lights=256)
+    kw = dict(indirect=False, emission_lights=256, samples=1)
     out = {"exact": render(s, RenderSettings(integrator="exact", **kw)).passes["Combined"],
            "lightcuts": render(s, RenderSettings(epsilon=0.0, max_cut=0, **kw)
                                ).passes["Combined"]}
-    assert render(s, RenderSettings(indirect=False, emission_lights=256)).stats["lights"][
+    assert render(s, RenderSettings(samples=1, indirect=False, emission_lights=256)).stats["lights"][
         "oriented"] > 256  # the solid-angle minimum applies
     np.testing.assert_allclose(out["lightcuts"], out["exact"], rtol=1e-6, atol=1e-9)
 

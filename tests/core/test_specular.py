@@ -35,7 +35,7 @@ def test_a_mirror_shows_what_the_mirrored_camera_sees():
     mirror, ceiling = quad((0, 0, 0), 20.0), quad((0, 0, 2.0), 20.0, flip=True)
     light = point((0.3, 0.2, 1.5), 5.0)
     cam = top_camera(height=1.0, half_width=0.6)
-    settings = RenderSettings(indirect=False, threads=1)
+    settings = RenderSettings(samples=1, indirect=False, threads=1)
     s = mesh_scene([mirror, ceiling], [light], camera=cam, resolution=(24, 24))
     s = _with_materials(s, [0, 0, 1, 1], mat_diffuse=[[0, 0, 0], [0.8, 0.6, 0.4]],
                         mat_specular=np.zeros((2, 3)), mat_exponent=[0, 0],
@@ -67,7 +67,7 @@ def test_a_glass_slab_transmits_the_fresnel_series_up_to_the_bounce_limit(glossy
                         mat_emission=[[0, 0, 0], E], mat_mirror=np.zeros((2, 3)),
                         mat_reflect=[[1, 1, 1], [0, 0, 0]], mat_transmit=[[1, 1, 1], [0, 0, 0]],
                         mat_ior=[1.5, 1.5], names=["Glass", "Floor"])
-    out = render(s, RenderSettings(indirect=False, threads=1))
+    out = render(s, RenderSettings(samples=1, indirect=False, threads=1))
     F = 0.04
     k = glossy_bounces // 2
     expected = E * (1 - F) ** 2 * sum(F ** (2 * i) for i in range(k + 1))
@@ -79,6 +79,6 @@ def test_a_glass_slab_transmits_the_fresnel_series_up_to_the_bounce_limit(glossy
 def test_a_scene_without_sharp_materials_traces_no_paths():
     """Model only what the scene requires: no sharp material, no path rays."""
     s = mesh_scene([quad((0, 0, 0), 4.0)], [point((0, 0, 2), 1.0)])
-    out = render(s, RenderSettings(indirect=False, threads=1))
+    out = render(s, RenderSettings(samples=1, indirect=False, threads=1))
     assert "specular" not in out.stats["seconds"]
     assert out.stats["embree_rays"] == 32 * 32 + out.stats["shadow_rays"]

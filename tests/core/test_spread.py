@@ -170,7 +170,7 @@ def spread_scene(samples=0):
 
 def test_lightcuts_at_eps_0_equals_exact_with_spread_lights():
     s = spread_scene()
-    kw = dict(indirect=False, area_density=200.0)
+    kw = dict(indirect=False, area_density=200.0, samples=1)
     exact = render(s, RenderSettings(integrator="exact", **kw)).passes["Combined"]
     lc = render(s, RenderSettings(epsilon=0.0, max_cut=0, **kw))
     np.testing.assert_allclose(lc.passes["Combined"], exact, rtol=1e-6, atol=1e-9)

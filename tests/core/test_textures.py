@@ -171,7 +171,7 @@ def test_vpl_deposits_carry_the_texture_colour():
                **_program(code, [0, 0, 0, 0, 1, 1, 1, 0, 0, 0], (1, 2, 3), f0=0.0),
                tex_images=np.array([[0, 1, 1, 0]]), tex_pixels=red.ravel())
     tr = raytracer.RayTracer(s.vertices, s.triangles)
-    sets = conversion.direct_light_sets(s, RenderSettings())
+    sets = conversion.direct_light_sets(s, RenderSettings(samples=1))
     vp, _ = vpl.trace_vpls(s, sets, tr, 2000, 1, 0.0, 0)
     assert len(vp) == 2000
     colour = vp.intensity / vp.intensity[:, :1]

@@ -16,15 +16,15 @@ def test_tiles_cover_the_crop_once():
 
 def test_tile_size_does_not_change_a_byte():
     s = many_light_scene(300, res=(50, 37))
-    a = render(s, RenderSettings(vpl_count=500), tile_size=64).passes
-    b = render(s, RenderSettings(vpl_count=500), tile_size=16).passes
+    a = render(s, RenderSettings(samples=1, vpl_count=500), tile_size=64).passes
+    b = render(s, RenderSettings(samples=1, vpl_count=500), tile_size=16).passes
     for name in a:
         assert a[name].tobytes() == b[name].tobytes(), name
 
 
 def test_progress_and_cancel_keep_the_finished_tiles():
     s = many_light_scene(300, res=(48, 32))
-    settings = RenderSettings(indirect=False)
+    settings = RenderSettings(samples=1, indirect=False)
     full = render(s, settings, tile_size=16).passes["Combined"]
     calls = []
 

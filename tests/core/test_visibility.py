@@ -28,6 +28,7 @@ def scene(parts, lights, flags, kd=0.6, ks=0.0, exponent=20.0, **kw):
 
 def image(s, integrator="exact", **kw):
     kw.setdefault("indirect", False)
+    kw.setdefault("samples", 1)  # pixel centres: eps 0 cuts equal the exact sum there
     settings = RenderSettings(integrator=integrator, epsilon=0.0, max_cut=0, **kw)
     out = render(s, settings)
     assert out.stats["nonfinite_values"] == 0
@@ -80,7 +81,7 @@ def test_mixed_classes_lightcuts_at_eps_0_equals_exact_and_trees_never_mix():
     assert len(st["lights"]) >= 5 and st["trees"].keys() == st["lights"].keys()
     from lightcuts_engine.core.conversion import direct_light_sets
     from lightcuts_engine.core.forest import build_forest
-    sets = direct_light_sets(s, RenderSettings())
+    sets = direct_light_sets(s, RenderSettings(samples=1))
     forest = build_forest(sets, 10.0)
     for name, ls in sets.items():
         code = np.asarray(s.light_flags)[ls.source]
@@ -101,7 +102,7 @@ def test_indirect_light_follows_diffuse_visibility():
     a light glossy rays do not see leaves the same ones."""
     room = [FLOOR, quad((0, 0, 3.0), 8.0, flip=True), quad((2.0, 0, 1.5), 3.0, normal_axis=0)]
     lights = [point((0.0, 0.0, 2.0), 10.0)]
-    kw = dict(indirect=True, vpl_count=2000, max_bounces=1)
+    kw = dict(indirect=True, vpl_count=2000, max_bounces=1, samples=1)
     base, st0 = image(scene(room, lights, [0]), **kw)
     no_g, st1 = image(scene(room, lights, [NO_GLOSSY]), **kw)
     no_d, st2 = image(scene(room, lights, [NO_DIFFUSE]), **kw)

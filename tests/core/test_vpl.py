@@ -22,7 +22,7 @@ def _two_rooms(albedo=0.8):
 
 def _vpls(s, count, bounces, seed=0, clamp=0.0):
     tr = raytracer.RayTracer(s.vertices, s.triangles)
-    sets = conversion.direct_light_sets(s, RenderSettings())
+    sets = conversion.direct_light_sets(s, RenderSettings(samples=1))
     return vpl.trace_vpls(s, sets, tr, count, bounces, clamp, seed)
 
 
@@ -101,7 +101,7 @@ def test_clamp_loss_is_the_two_exact_sums_with_the_near_pairs_traced_once_more()
     room, block = box((0, 0, 0), 2.0), box((0, 0.75, -0.85), 0.3)
     s = mesh_scene([room, block], [point((0.1, 0.2, 0.5), 10.0)], albedo=0.7)
     tr = raytracer.RayTracer(s.vertices, s.triangles)
-    sets = conversion.direct_light_sets(s, RenderSettings())
+    sets = conversion.direct_light_sets(s, RenderSettings(samples=1))
     vp, _ = vpl.trace_vpls(s, sets, tr, 3000, 2, 0.25, 0)  # a wide clamp: 10% of the pairs
     rng = np.random.default_rng(3)
     dirs = rng.normal(size=(400, 3))
@@ -134,7 +134,7 @@ def test_vpls_on_a_surface_seen_at_a_grazing_angle_are_not_shadowed_by_it():
     tile, ceiling = quad((2.0, 0, 0), 1.0), quad((0, 0, 0.05), 6.0)
     s = mesh_scene([tile, ceiling], [point((2.0, 0.0, 0.045), 10.0)], albedo=0.7)
     tr = raytracer.RayTracer(s.vertices, s.triangles)
-    sets = conversion.direct_light_sets(s, RenderSettings())
+    sets = conversion.direct_light_sets(s, RenderSettings(samples=1))
     vp, _ = vpl.trace_vpls(s, sets, tr, 2000, 1, 0.0, 0)
     on_tile = vp.subset(np.nonzero(vp.position[:, 2] < 0.025)[0])
     assert len(on_tile) > 500
@@ -179,7 +179,7 @@ def _vpl_frame(clamp=0.1):
     from lightcuts_engine.core.scenes import many_light_scene
 
     s = many_light_scene(100, kinds=("point",), res=(24, 18))
-    frame = prepare(s, RenderSettings(indirect=True, vpl_count=1500, vpl_clamp=clamp))
+    frame = prepare(s, RenderSettings(samples=1, indirect=True, vpl_count=1500, vpl_clamp=clamp))
     return s, frame.tracer(), frame.light_sets["vpl"], frame.forest
 
 

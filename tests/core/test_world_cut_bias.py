@@ -25,7 +25,7 @@ def test_constant_world_lightcut_is_unbiased_over_representative_draws():
                        world_color=np.ones(3), world_lighting=True)
     tracer = RayTracer(scene.vertices, scene.triangles)
     points = camera_points(scene, tracer)
-    lights = direct_light_sets(scene, RenderSettings(seed=0, indirect=False))
+    lights = direct_light_sets(scene, RenderSettings(samples=1, seed=0, indirect=False))
     exact = 0.8  # albedo x radiance: the lights' quadrature of the cosine is exact here
     err = []
     for seed in range(96):
