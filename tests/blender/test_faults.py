@@ -118,6 +118,7 @@ ENGINE_SCRIPT = textwrap.dedent("""
     scene.render.engine = "LIGHTCUTS"
     scene.render.resolution_x, scene.render.resolution_y = 300, 24  # 3 tiles of 128 px
     scene.lightcuts.indirect = False
+    scene.lightcuts.samples = 1  # (registered after empty_scene: set here) 3 tiles of 128 px
     original = engine.render
     # Headless, nothing shows the growing image: no display copies (issue 9, item 9). Every
     # pass copy into Blender goes through _rect_flat: count them.

@@ -48,6 +48,7 @@ def test_area_light_samples_stored_past_the_ui_range_reach_the_core_check(addon,
 
     from lightcuts_engine import scenes
     from lightcuts_engine.core import budget
+    from lightcuts_engine.core.conversion import MAX_AREA_SAMPLES
     from lightcuts_engine.scenes import render_run
 
     scene = scenes.empty_scene()
@@ -63,4 +64,5 @@ def test_area_light_samples_stored_past_the_ui_range_reach_the_core_check(addon,
     _, run = render_run(scene, tmp_path / "a.exr", expect_failure=True)
     assert run.error_kind == "input"
     assert run.error.startswith(
-        "not enough memory: area light 'Panel' Samples=2147483647 needs ~700.0 MiB"), run.error
+        "not enough memory: area light 'Panel' Samples=2147483647 needs "
+        f"~{MAX_AREA_SAMPLES * budget.LIGHT_BYTES / 2**20:.1f} MiB"), run.error
