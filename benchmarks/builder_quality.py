@@ -4,6 +4,7 @@ builder, on the same 10k-light scene and the same pixels. Target: fast within 10
     python -m benchmarks.builder_quality [--lights 10000] [--resolution 96x72]
 Prints a table and writes benchmarks/results/builder_quality.json.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -13,11 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-from lightcuts_engine.core import exact, forest as forest_mod, lightcuts
+from lightcuts_engine.core import exact, lightcuts, raytracer, surface
+from lightcuts_engine.core import forest as forest_mod
 from lightcuts_engine.core.conversion import LUMINANCE, direct_light_sets
 from lightcuts_engine.core.render import RenderSettings
-from lightcuts_engine.core import raytracer, surface
-
 from lightcuts_engine.core.scenes import bunny_scene
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -50,17 +50,23 @@ def main(argv=None):
         lum_ref = ref @ LUMINANCE
         lit = lum_ref > 0
         err = np.abs((rgb - ref) @ LUMINANCE)[lit] / lum_ref[lit]
-        rows[method] = dict(build_seconds=build, cut_mean=float(cut.mean()),
-                            cut_p99=float(np.percentile(cut, 99)),
-                            cost=float(sum(t.cost() for t in forest.trees.values())),
-                            error_mean=float(err.mean()), within_2pct=float((err <= 0.02).mean()))
+        rows[method] = dict(
+            build_seconds=build,
+            cut_mean=float(cut.mean()),
+            cut_p99=float(np.percentile(cut, 99)),
+            cost=float(sum(t.cost() for t in forest.trees.values())),
+            error_mean=float(err.mean()),
+            within_2pct=float((err <= 0.02).mean()),
+        )
     ratio = rows["fast"]["cut_mean"] / rows["greedy"]["cut_mean"]
     print(f"{args.lights} lights ({args.kinds}), {w}x{h}, {len(points)} shading points")
     print("| builder | build s | mean cut | p99 cut | tree cost | mean error | within 2% |")
     print("|---|---|---|---|---|---|---|")
     for m, r in rows.items():
-        print(f"| {m} | {r['build_seconds']:.2f} | {r['cut_mean']:.1f} | {r['cut_p99']:.0f} | "
-              f"{r['cost']:.4g} | {100 * r['error_mean']:.2f}% | {100 * r['within_2pct']:.1f}% |")
+        print(
+            f"| {m} | {r['build_seconds']:.2f} | {r['cut_mean']:.1f} | {r['cut_p99']:.0f} | "
+            f"{r['cost']:.4g} | {100 * r['error_mean']:.2f}% | {100 * r['within_2pct']:.1f}% |"
+        )
     verdict = "PASS" if ratio <= 1.10 else "FAIL"
     print(f"fast / greedy mean cut = {ratio:.3f} (target <= 1.10: {verdict})")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

@@ -10,6 +10,7 @@
    converged Cycles image, and the energy the clamp removes, for several clamp values.
 Prints a table and writes benchmarks/results/cornell_box.json. Needs the bpy module.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -59,8 +60,8 @@ def main(argv=None):
     import bpy
 
     import lightcuts_engine
-    from lightcuts_engine.core.conversion import LUMINANCE
     from lightcuts_engine import scenes
+    from lightcuts_engine.core.conversion import LUMINANCE
     from lightcuts_engine.scenes import CORNELL, compare
 
     if not CORNELL.exists():
@@ -74,15 +75,25 @@ def main(argv=None):
         scene = build(bpy, scenes, w, h, n_vpl, args.bounces)
         _, wall, st = lightcuts(scenes, scene, tmp / "timing.exr")
         sec = st["seconds"]
-        out["timing"] = dict(resolution=f"{w}x{h}", vpls=st.get("vpls"), wall_seconds=wall,
-                             stages=sec, cut_mean=st.get("cut_mean"),
-                             cut_p99=st.get("cut_p99"), lights=st["lights"],
-                             shadow_rays_per_pixel=st["shadow_rays_per_pixel"],
-                             clamp_energy_removed=st.get("vpl_clamp_energy_removed"))
-        print(f"Lightcuts {w}x{h}, {st.get('vpls')} VPLs, {args.bounces} bounces: "
-              f"{wall:.1f} s wall; " + ", ".join(f"{k} {v:.2f} s" for k, v in sec.items()))
-        print(f"  mean cut {st.get('cut_mean'):.0f} (p99 {st.get('cut_p99'):.0f}), "
-              f"{st['shadow_rays_per_pixel']:.0f} shadow rays/pixel, lights {st['lights']}")
+        out["timing"] = dict(
+            resolution=f"{w}x{h}",
+            vpls=st.get("vpls"),
+            wall_seconds=wall,
+            stages=sec,
+            cut_mean=st.get("cut_mean"),
+            cut_p99=st.get("cut_p99"),
+            lights=st["lights"],
+            shadow_rays_per_pixel=st["shadow_rays_per_pixel"],
+            clamp_energy_removed=st.get("vpl_clamp_energy_removed"),
+        )
+        print(
+            f"Lightcuts {w}x{h}, {st.get('vpls')} VPLs, {args.bounces} bounces: "
+            f"{wall:.1f} s wall; " + ", ".join(f"{k} {v:.2f} s" for k, v in sec.items())
+        )
+        print(
+            f"  mean cut {st.get('cut_mean'):.0f} (p99 {st.get('cut_p99'):.0f}), "
+            f"{st['shadow_rays_per_pixel']:.0f} shadow rays/pixel, lights {st['lights']}"
+        )
 
         # 2. side by side
         w, h, spp = (80, 60, 256) if args.quick else (320, 240, 1024)
@@ -100,16 +111,24 @@ def main(argv=None):
         docs.mkdir(exist_ok=True)
         png = docs / ("cornell_box_quick.png" if args.quick else "cornell_box.png")
         write_png(png, strip)
-        out["side_by_side"] = dict(resolution=f"{w}x{h}", cycles_samples=spp,
-                                   lightcuts_seconds=t_ours, cycles_seconds=t_ref,
-                                   image_mean=float(ours[..., :3].mean()),
-                                   cycles_image_mean=float(ref[..., :3].mean()),
-                                   mean_rel_diff_per_pixel=per_pixel,
-                                   mean_rel_diff_4x4=on_bins, png=str(png.relative_to(ROOT)))
-        print(f"side by side {w}x{h}: image mean {ours[..., :3].mean():.4f} vs Cycles "
-              f"{ref[..., :3].mean():.4f} ({100 * (ours[..., :3].mean() / ref[..., :3].mean() - 1):+.1f}%); "
-              f"mean relative difference {100 * per_pixel:.1f}% per pixel, {100 * on_bins:.1f}% "
-              f"on 4x4 bins; Lightcuts {t_ours:.1f} s, Cycles ({spp} spp) {t_ref:.1f} s -> {png}")
+        out["side_by_side"] = dict(
+            resolution=f"{w}x{h}",
+            cycles_samples=spp,
+            lightcuts_seconds=t_ours,
+            cycles_seconds=t_ref,
+            image_mean=float(ours[..., :3].mean()),
+            cycles_image_mean=float(ref[..., :3].mean()),
+            mean_rel_diff_per_pixel=per_pixel,
+            mean_rel_diff_4x4=on_bins,
+            png=str(png.relative_to(ROOT)),
+        )
+        print(
+            f"side by side {w}x{h}: image mean {ours[..., :3].mean():.4f} vs Cycles "
+            f"{ref[..., :3].mean():.4f} "
+            f"({100 * (ours[..., :3].mean() / ref[..., :3].mean() - 1):+.1f}%); "
+            f"mean relative difference {100 * per_pixel:.1f}% per pixel, {100 * on_bins:.1f}% "
+            f"on 4x4 bins; Lightcuts {t_ours:.1f} s, Cycles ({spp} spp) {t_ref:.1f} s -> {png}"
+        )
 
         # 3. the clamp
         w = h = 32 if args.quick else 48
@@ -125,8 +144,14 @@ def main(argv=None):
             _, on_bins = compare(ours, ref, k=4)
             d = float(ours[..., :3].mean() / ref[..., :3].mean() - 1)
             removed = st.get("vpl_clamp_energy_removed", 0.0)
-            rows.append(dict(clamp=clamp, image_mean_diff=d, mean_rel_diff_4x4=on_bins,
-                             energy_removed=removed))
+            rows.append(
+                dict(
+                    clamp=clamp,
+                    image_mean_diff=d,
+                    mean_rel_diff_4x4=on_bins,
+                    energy_removed=removed,
+                )
+            )
             print(f"| {clamp:g} | {100 * d:+.1f}% | {100 * on_bins:.1f}% | {100 * removed:.2f}% |")
         out["clamp"] = dict(resolution=f"{w}x{h}", cycles_samples=spp, rows=rows)
     finally:

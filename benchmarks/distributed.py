@@ -18,6 +18,7 @@ the stamp's Date and RenderTime values zeroed (outputs.exr_bytes_without).
 
 Prints a table and writes --out (JSON).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -87,24 +88,39 @@ def core_part(args) -> dict:
     finally:
         client.close()
         cluster.close()
-    same = all(local.passes[k].tobytes() == remote.passes[k].tobytes() ==
-               first.passes[k].tobytes() for k in local.passes)
-    return {"scene": f"bunnies, {args.lights} point+spot lights, direct", "resolution":
-            args.core_res, "tiles": local.stats["tiles"], "local_threads": settings.thread_count,
-            "workers": args.workers, "repeats": args.repeat,
-            "local_seconds": statistics.median(t_local), "local_runs": t_local,
-            "cluster_start_seconds": t_start, "dask_first_frame_seconds": t_first,
-            "dask_seconds": statistics.median(t_remote), "dask_runs": t_remote,
-            "speedup": statistics.median(t_local) / statistics.median(t_remote),
-            "byte_identical": same,
-            "kernels": remote.stats.get("kernels")}
+    same = all(
+        local.passes[k].tobytes() == remote.passes[k].tobytes() == first.passes[k].tobytes()
+        for k in local.passes
+    )
+    return {
+        "scene": f"bunnies, {args.lights} point+spot lights, direct",
+        "resolution": args.core_res,
+        "tiles": local.stats["tiles"],
+        "local_threads": settings.thread_count,
+        "workers": args.workers,
+        "repeats": args.repeat,
+        "local_seconds": statistics.median(t_local),
+        "local_runs": t_local,
+        "cluster_start_seconds": t_start,
+        "dask_first_frame_seconds": t_first,
+        "dask_seconds": statistics.median(t_remote),
+        "dask_runs": t_remote,
+        "speedup": statistics.median(t_local) / statistics.median(t_remote),
+        "byte_identical": same,
+        "kernels": remote.stats.get("kernels"),
+    }
 
 
 def _cli(out, extra):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     t = time.perf_counter()
-    proc = subprocess.run([sys.executable, "-m", "lightcuts_engine", "render", "-o", str(out),
-                           *extra], capture_output=True, text=True, cwd=ROOT, env=env)
+    proc = subprocess.run(
+        [sys.executable, "-m", "lightcuts_engine", "render", "-o", str(out), *extra],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+    )
     wall = time.perf_counter() - t
     if proc.returncode != 0:
         raise SystemExit(f"render failed ({proc.returncode}): {proc.stderr[-2000:]}")
@@ -122,13 +138,21 @@ def cli_part(args) -> dict:
         wall_local, core_local = _cli(tmp / "local.exr", res)
         wall_dask, core_dask = _cli(tmp / "dask.exr", res + ["--workers", str(args.workers)])
         same = outputs.exr_bytes_without(tmp / "local.exr") == outputs.exr_bytes_without(
-            tmp / "dask.exr")
+            tmp / "dask.exr"
+        )
         diffs = outputs.exr_differences(tmp / "local.exr", tmp / "dask.exr")
-    return {"scene": "built-in demo (default settings)", "resolution": args.cli_res,
-            "workers": args.workers, "local_wall_seconds": wall_local,
-            "local_core_seconds": core_local, "dask_wall_seconds": wall_dask,
-            "dask_core_seconds": core_dask, "speedup_wall": wall_local / wall_dask,
-            "exr_identical_but_clock_fields": same, "exr_differences": diffs}
+    return {
+        "scene": "built-in demo (default settings)",
+        "resolution": args.cli_res,
+        "workers": args.workers,
+        "local_wall_seconds": wall_local,
+        "local_core_seconds": core_local,
+        "dask_wall_seconds": wall_dask,
+        "dask_core_seconds": core_dask,
+        "speedup_wall": wall_local / wall_dask,
+        "exr_identical_but_clock_fields": same,
+        "exr_differences": diffs,
+    }
 
 
 def main(argv=None):
@@ -143,25 +167,32 @@ def main(argv=None):
     p.add_argument("--skip-cli", action="store_true")
     p.add_argument("--out", default=str(DEFAULT_OUT))
     args = p.parse_args(argv)
-    result = {"python": platform.python_version(), "cpus": os.cpu_count(),
-              "load_before": os.getloadavg()[0]}
+    result = {
+        "python": platform.python_version(),
+        "cpus": os.cpu_count(),
+        "load_before": os.getloadavg()[0],
+    }
     if not args.skip_core:
         log("core part ...")
         result["core"] = c = core_part(args)
-        print(f"core, {c['scene']}, {c['resolution']} ({c['tiles']} tiles): local "
-              f"{c['local_threads']} threads {c['local_seconds']:.2f} s | {c['workers']} Dask "
-              f"workers {c['dask_seconds']:.2f} s (medians of {c['repeats']}; first frame "
-              f"{c['dask_first_frame_seconds']:.2f} s, cluster start "
-              f"{c['cluster_start_seconds']:.2f} s) | x{c['speedup']:.2f} | "
-              f"byte-identical: {c['byte_identical']}")
+        print(
+            f"core, {c['scene']}, {c['resolution']} ({c['tiles']} tiles): local "
+            f"{c['local_threads']} threads {c['local_seconds']:.2f} s | {c['workers']} Dask "
+            f"workers {c['dask_seconds']:.2f} s (medians of {c['repeats']}; first frame "
+            f"{c['dask_first_frame_seconds']:.2f} s, cluster start "
+            f"{c['cluster_start_seconds']:.2f} s) | x{c['speedup']:.2f} | "
+            f"byte-identical: {c['byte_identical']}"
+        )
     if not args.skip_cli:
         log("CLI part ...")
         result["cli"] = c = cli_part(args)
-        print(f"CLI, {c['scene']}, {c['resolution']}: local wall {c['local_wall_seconds']:.2f} s"
-              f" (core {c['local_core_seconds']:.2f} s) | --workers {c['workers']} wall "
-              f"{c['dask_wall_seconds']:.2f} s (core {c['dask_core_seconds']:.2f} s) | "
-              f"x{c['speedup_wall']:.2f} | EXR identical but Date/RenderTime: "
-              f"{c['exr_identical_but_clock_fields']}")
+        print(
+            f"CLI, {c['scene']}, {c['resolution']}: local wall {c['local_wall_seconds']:.2f} s"
+            f" (core {c['local_core_seconds']:.2f} s) | --workers {c['workers']} wall "
+            f"{c['dask_wall_seconds']:.2f} s (core {c['dask_core_seconds']:.2f} s) | "
+            f"x{c['speedup_wall']:.2f} | EXR identical but Date/RenderTime: "
+            f"{c['exr_identical_but_clock_fields']}"
+        )
     result["load_after"] = os.getloadavg()[0]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(result, indent=2) + "\n")

@@ -23,6 +23,7 @@ stage it was reached in) next to budget.estimate() and the scene's own baseline 
 building the scene, before the render). Writes benchmarks/results/memory_lights.json. Target:
 <= 2 GB at 1M lights, 640x480.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -48,8 +49,21 @@ BLENDER_PIXEL_BYTES = budget.PASS_BYTES_PER_PIXEL
 def run(size: str, tmp: str) -> dict:
     out = os.path.join(tmp, f"m{size}.exr")
     npz = os.path.join(tmp, f"m{size}.npz")
-    cmd = ["/usr/bin/time", "-v", sys.executable, "-m", "lightcuts_engine", "render", "-o", out,
-           "--resolution", size, "--overwrite", "--save-scene", npz]
+    cmd = [
+        "/usr/bin/time",
+        "-v",
+        sys.executable,
+        "-m",
+        "lightcuts_engine",
+        "render",
+        "-o",
+        out,
+        "--resolution",
+        size,
+        "--overwrite",
+        "--save-scene",
+        npz,
+    ]
     proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
     if proc.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)} failed:\n{proc.stderr[-2000:]}")
@@ -57,13 +71,23 @@ def run(size: str, tmp: str) -> dict:
     wall = re.search(r"Elapsed \(wall clock\) time.*: (\S+)", proc.stderr)[1]
     report = json.load(open(os.path.splitext(out)[0] + ".json"))
     names = set(RenderSettings.names())
-    used = {k: (v.lower() if isinstance(v, str) else v)
-            for k, v in report.get("settings", {}).items() if k in names}
+    used = {
+        k: (v.lower() if isinstance(v, str) else v)
+        for k, v in report.get("settings", {}).items()
+        if k in names
+    }
     settings = RenderSettings(**used)
     est = budget.estimate(Scene.load(npz), settings)
     w, h = (int(v) for v in size.split("x"))
-    return dict(size=size, pixels=w * h, peak=peak, wall=wall, estimate=est.total,
-                parts=est.parts, lights=report.get("stats", report).get("lights"))
+    return dict(
+        size=size,
+        pixels=w * h,
+        peak=peak,
+        wall=wall,
+        estimate=est.total,
+        parts=est.parts,
+        lights=report.get("stats", report).get("lights"),
+    )
 
 
 def _rss():
@@ -106,31 +130,51 @@ def child(n_lights: int, resolution: str) -> dict:
     out = render_mod.render(scene, settings, on_tile=on_tile)
     stages.append(("done", *_rss()))
     est = budget.estimate(scene, settings)
-    return dict(lights=n_lights, resolution=resolution, kernels=out.stats.get("kernels"),
-                wanted=kernels.KERNELS, seconds=time.perf_counter() - t0,
-                stage_seconds=out.stats["seconds"], baseline=base, stages=stages,
-                peak=_rss()[1], estimate=est.total, parts=est.parts)
+    return dict(
+        lights=n_lights,
+        resolution=resolution,
+        kernels=out.stats.get("kernels"),
+        wanted=kernels.KERNELS,
+        seconds=time.perf_counter() - t0,
+        stage_seconds=out.stats["seconds"],
+        baseline=base,
+        stages=stages,
+        peak=_rss()[1],
+        estimate=est.total,
+        parts=est.parts,
+    )
 
 
 def many_lights(args):
     rows = []
     for path in args.paths:
         env = dict(os.environ, LIGHTCUTS_KERNELS=path)
-        cmd = [sys.executable, "-m", "benchmarks.memory", "--child", str(args.lights),
-               "--resolution", args.resolution]
+        cmd = [
+            sys.executable,
+            "-m",
+            "benchmarks.memory",
+            "--child",
+            str(args.lights),
+            "--resolution",
+            args.resolution,
+        ]
         proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env)
         if proc.returncode != 0:
             raise SystemExit(f"{' '.join(cmd)} failed:\n{proc.stderr[-2000:]}")
         r = json.loads(proc.stdout.strip().splitlines()[-1])
         rows.append(r)
         at = max(r["stages"], key=lambda st: st[2])
-        print(f"{r['lights']:,} lights, {r['resolution']}, kernels {r['kernels']}: peak RSS "
-              f"{r['peak'] / 2**30:.2f} GiB ({r['peak'] / 1e9:.2f} GB; reached by '{at[0]}'), "
-              f"scene alone {r['baseline'] / 2**30:.2f} GiB, estimate {r['estimate'] / 2**30:.2f}"
-              f" GiB on top, render {r['seconds']:.0f} s", flush=True)
+        print(
+            f"{r['lights']:,} lights, {r['resolution']}, kernels {r['kernels']}: peak RSS "
+            f"{r['peak'] / 2**30:.2f} GiB ({r['peak'] / 1e9:.2f} GB; reached by '{at[0]}'), "
+            f"scene alone {r['baseline'] / 2**30:.2f} GiB, estimate {r['estimate'] / 2**30:.2f}"
+            f" GiB on top, render {r['seconds']:.0f} s",
+            flush=True,
+        )
         for name, cur, peak in r["stages"]:
-            print(f"    {name:12s} RSS {cur / 2**20:7.0f} MiB   "
-                  f"peak so far {peak / 2**20:7.0f} MiB")
+            print(
+                f"    {name:12s} RSS {cur / 2**20:7.0f} MiB   peak so far {peak / 2**20:7.0f} MiB"
+            )
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     with open(os.path.join(HERE, "results", "memory_lights.json"), "w") as f:
         json.dump(rows, f, indent=1)
@@ -154,27 +198,41 @@ def main():
     with tempfile.TemporaryDirectory() as tmp:
         for size in args.sizes:
             rows.append(run(size, tmp))
-            print(f"{size}: peak {rows[-1]['peak'] / 2**20:.0f} MiB, wall {rows[-1]['wall']}",
-                  flush=True)
+            print(
+                f"{size}: peak {rows[-1]['peak'] / 2**20:.0f} MiB, wall {rows[-1]['wall']}",
+                flush=True,
+            )
     base = rows[0]
     print("\n| size | measured peak RSS | predicted | predicted / measured | core estimate |")
     print("|---|---:|---:|---:|---:|")
     for r in rows:
-        pred = (base["peak"] + r["estimate"] - base["estimate"]
-                + (r["pixels"] - base["pixels"]) * BLENDER_PIXEL_BYTES)
+        pred = (
+            base["peak"]
+            + r["estimate"]
+            - base["estimate"]
+            + (r["pixels"] - base["pixels"]) * BLENDER_PIXEL_BYTES
+        )
         r["predicted"] = pred
-        print(f"| {r['size']} | {r['peak'] / 2**20:.0f} MiB | {pred / 2**20:.0f} MiB | "
-              f"{pred / r['peak']:.2f} | {r['estimate'] / 2**20:.0f} MiB |")
+        print(
+            f"| {r['size']} | {r['peak'] / 2**20:.0f} MiB | {pred / 2**20:.0f} MiB | "
+            f"{pred / r['peak']:.2f} | {r['estimate'] / 2**20:.0f} MiB |"
+        )
     for size in ("1920x1080", "7680x4320"):
         w, h = (int(v) for v in size.split("x"))
         r = rows[-1]
         px = r["parts"]
         res_key = next(k for k in px if k.startswith("resolution "))
-        pred = (base["peak"] + r["estimate"] - base["estimate"]
-                + (w * h - r["pixels"]) * (budget.PASS_BYTES_PER_PIXEL + BLENDER_PIXEL_BYTES)
-                + (r["pixels"] - base["pixels"]) * BLENDER_PIXEL_BYTES)
-        print(f"model for {size} at defaults: ~{pred / 2**30:.2f} GiB "
-              f"(from {r['size']}: its {res_key} part grows with the pixels)")
+        pred = (
+            base["peak"]
+            + r["estimate"]
+            - base["estimate"]
+            + (w * h - r["pixels"]) * (budget.PASS_BYTES_PER_PIXEL + BLENDER_PIXEL_BYTES)
+            + (r["pixels"] - base["pixels"]) * BLENDER_PIXEL_BYTES
+        )
+        print(
+            f"model for {size} at defaults: ~{pred / 2**30:.2f} GiB "
+            f"(from {r['size']}: its {res_key} part grows with the pixels)"
+        )
     os.makedirs(os.path.join(HERE, "results"), exist_ok=True)
     with open(os.path.join(HERE, "results", "memory.json"), "w") as f:
         json.dump(rows, f, indent=1)

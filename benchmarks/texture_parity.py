@@ -9,6 +9,7 @@ texture links removed (what ignoring the texture renders), and docs/textures/<ca
 the exported core scenes' programs are timed at 1M random points (textures.shade). Writes
 benchmarks/results/texture_parity.json. Needs the bpy module.
 """
+
 from __future__ import annotations
 
 import json
@@ -40,8 +41,8 @@ def main():
     import bpy  # noqa: F401  (first: bmesh, which the scenes use, comes with it)
 
     import lightcuts_engine
-    from lightcuts_engine.core import textures
     from lightcuts_engine import texture_scenes
+    from lightcuts_engine.core import textures
     from lightcuts_engine.scenes import export_run
     from lightcuts_engine.texture_scenes import difference, render_case
 
@@ -74,19 +75,40 @@ def main():
             mat = core.tri_material[prim]
             nrm = np.tile([0.0, 0.0, 1.0], (n, 1))
             t0 = time.perf_counter()
-            textures.shade(core, mat, prim, u, v, pos, nrm, core.mat_diffuse[mat],
-                           core.mat_specular[mat], core.mat_exponent[mat])
+            textures.shade(
+                core,
+                mat,
+                prim,
+                u,
+                v,
+                pos,
+                nrm,
+                core.mat_diffuse[mat],
+                core.mat_specular[mat],
+                core.mat_exponent[mat],
+            )
             ns = (time.perf_counter() - t0) / n * 1e9
-            rows.append(dict(case=case, mean_rel_diff_4x4=diff, ignored_mean_rel_diff_4x4=ignored,
-                             instructions=int(len(core.tex_code)), ns_per_point=ns,
-                             png=str(png.relative_to(ROOT))))
+            rows.append(
+                dict(
+                    case=case,
+                    mean_rel_diff_4x4=diff,
+                    ignored_mean_rel_diff_4x4=ignored,
+                    instructions=int(len(core.tex_code)),
+                    ns_per_point=ns,
+                    png=str(png.relative_to(ROOT)),
+                )
+            )
             print(f"| {case} | {100 * diff:.2f}% | {100 * ignored:.1f}% | {ns:.0f} |")
     finally:
         lightcuts_engine.unregister()
     RESULTS.mkdir(parents=True, exist_ok=True)
     out = RESULTS / "texture_parity.json"
-    out.write_text(json.dumps(dict(blender=bpy.app.version_string, resolution="64x48",
-                                   cycles_samples=4, rows=rows), indent=1))
+    out.write_text(
+        json.dumps(
+            dict(blender=bpy.app.version_string, resolution="64x48", cycles_samples=4, rows=rows),
+            indent=1,
+        )
+    )
     print(f"-> {out}, {docs}/")
 
 

@@ -11,6 +11,7 @@ the same Frame-less start every time, and the passes are checked byte-identical 
 counts. Prints wall time, speed-up vs 1 thread and efficiency; writes --out (JSON). A shared
 machine's other load shows up directly in these figures: compare ratios within one run.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -53,31 +54,45 @@ def measure(name, scene, settings, threads, repeat):
         same = True if reference is None else digest == reference
         reference = reference or digest
         st = out.stats
-        row = {"scene": name, "threads": t, "seconds": best,
-               "tile_seconds": st["seconds"].get("cuts", 0.0) + st["seconds"].get(
-                   "camera_rays", 0.0) + st["seconds"].get("passes", 0.0),
-               "prepare_seconds": sum(st["seconds"].get(k, 0.0) for k in (
-                   "embree_build", "light_conversion", "vpl_tracing", "light_trees",
-                   "clamp_estimate")),
-               "tiles": st["tiles"], "kernels": st.get("kernels"),
-               "identical_to_1_thread": same}
+        row = {
+            "scene": name,
+            "threads": t,
+            "seconds": best,
+            "tile_seconds": st["seconds"].get("cuts", 0.0)
+            + st["seconds"].get("camera_rays", 0.0)
+            + st["seconds"].get("passes", 0.0),
+            "prepare_seconds": sum(
+                st["seconds"].get(k, 0.0)
+                for k in (
+                    "embree_build",
+                    "light_conversion",
+                    "vpl_tracing",
+                    "light_trees",
+                    "clamp_estimate",
+                )
+            ),
+            "tiles": st["tiles"],
+            "kernels": st.get("kernels"),
+            "identical_to_1_thread": same,
+        }
         rows.append(row)
     base = rows[0]["seconds"]
     for row in rows:
         row["speedup"] = base / row["seconds"]
         row["efficiency"] = row["speedup"] / row["threads"] * rows[0]["threads"]
-        log(f"{name:8s} threads {row['threads']:2d}: {row['seconds']:7.2f} s "
+        log(
+            f"{name:8s} threads {row['threads']:2d}: {row['seconds']:7.2f} s "
             f"(prepare {row['prepare_seconds']:.2f} s) speed-up {row['speedup']:.2f}x "
             f"efficiency {row['efficiency']:.0%} identical {row['identical_to_1_thread']} "
-            f"kernels {row['kernels']}")
+            f"kernels {row['kernels']}"
+        )
     return rows
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--scenes", nargs="+", default=["demo", "bunnies"],
-                    choices=["demo", "bunnies"])
+    ap.add_argument("--scenes", nargs="+", default=["demo", "bunnies"], choices=["demo", "bunnies"])
     ap.add_argument("--demo-res", type=_res, default=(320, 240))
     ap.add_argument("--scaling-res", type=_res, default=(320, 240))
     ap.add_argument("--lights", type=int, default=10_000)
@@ -93,9 +108,16 @@ def main(argv=None):
     if "demo" in args.scenes:
         scene, settings = demo_scene(args.demo_res)
         rows += measure("demo", scene, settings, args.threads, args.repeat)
-    result = {"machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                          "numpy": np.__version__, "load": os.getloadavg()},
-              "target_speedup_2_threads": TARGET_2, "rows": rows}
+    result = {
+        "machine": {
+            "cpus": os.cpu_count(),
+            "python": platform.python_version(),
+            "numpy": np.__version__,
+            "load": os.getloadavg(),
+        },
+        "target_speedup_2_threads": TARGET_2,
+        "rows": rows,
+    }
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as f:
         json.dump(result, f, indent=2)

@@ -33,6 +33,7 @@ Prints a Markdown table per scene and a draft "how to choose epsilon" paragraph;
 benchmarks/results/trade.json and docs/trade_error_vs_time.png, docs/trade_cut_vs_epsilon.png,
 docs/trade_crops_<scene>.png (--quick: *_quick.* files, small sizes).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -64,17 +65,33 @@ SWEEP_CAP = 1000
 CAPS = (100, 1000, 0)  # at epsilon = 2%; 0 = no cap
 CAP_EPS = 0.02
 LIT_FRACTION = 1e-4  # lit: L_exact > this x mean L_exact over camera hits
-COLORS = {"bunnies": (200, 40, 40), "cornell": (30, 120, 30), "hdri": (40, 70, 200),
-          "cycles": (230, 140, 0)}
+COLORS = {
+    "bunnies": (200, 40, 40),
+    "cornell": (30, 120, 30),
+    "hdri": (40, 70, 200),
+    "cycles": (230, 140, 0),
+}
 
-FULL = dict(bunnies=dict(res=(160, 120), lights=10_000), cornell=dict(res=(128, 96), vpls=30_000),
-            hdri=dict(res=(160, 120), world_lights=4096, sky=(256, 128)), repeats=2,
-            cycles_calibration=(4, 4096), cycles_4x_budget=150.0, strict_pixels=12,
-            strict_min_capped=0.05)
-QUICK = dict(bunnies=dict(res=(64, 48), lights=2000), cornell=dict(res=(48, 36), vpls=5000),
-             hdri=dict(res=(64, 48), world_lights=1024, sky=(128, 64)), repeats=1,
-             cycles_calibration=(1, 4096), cycles_4x_budget=30.0, strict_pixels=4,
-             strict_min_capped=0.05)
+FULL = dict(
+    bunnies=dict(res=(160, 120), lights=10_000),
+    cornell=dict(res=(128, 96), vpls=30_000),
+    hdri=dict(res=(160, 120), world_lights=4096, sky=(256, 128)),
+    repeats=2,
+    cycles_calibration=(4, 4096),
+    cycles_4x_budget=150.0,
+    strict_pixels=12,
+    strict_min_capped=0.05,
+)
+QUICK = dict(
+    bunnies=dict(res=(64, 48), lights=2000),
+    cornell=dict(res=(48, 36), vpls=5000),
+    hdri=dict(res=(64, 48), world_lights=1024, sky=(128, 64)),
+    repeats=1,
+    cycles_calibration=(1, 4096),
+    cycles_4x_budget=30.0,
+    strict_pixels=4,
+    strict_min_capped=0.05,
+)
 
 
 def log(*a):
@@ -144,12 +161,18 @@ def build_bunnies_blender(bpy, scenes, core):
             data.spot_blend = float(core.light_spot_blend_width[i]) / (1.0 - co)
         obj = bpy.data.objects.new(data.name, data)
         obj.location = core.light_position[i].tolist()
-        obj.rotation_euler = Vector(core.light_direction[i].tolist()).to_track_quat(
-            "-Z", "Y").to_euler()
+        obj.rotation_euler = (
+            Vector(core.light_direction[i].tolist()).to_track_quat("-Z", "Y").to_euler()
+        )
         scene.collection.objects.link(obj)
-    cam = scenes.add_camera(location=(0, 0, 0), lens=35.0, sensor_width=36.0,
-                            sensor_fit="HORIZONTAL", clip_start=float(core.camera_clip[0]),
-                            clip_end=float(core.camera_clip[1]))
+    cam = scenes.add_camera(
+        location=(0, 0, 0),
+        lens=35.0,
+        sensor_width=36.0,
+        sensor_fit="HORIZONTAL",
+        clip_start=float(core.camera_clip[0]),
+        clip_end=float(core.camera_clip[1]),
+    )
     cam.matrix_world = Matrix(core.camera_to_world.tolist())
     return scene
 
@@ -161,16 +184,24 @@ def check_export(core, exported):
     d = dict(
         lights=(len(core.light_type), len(exported.light_type)),
         triangles=(len(core.triangles), len(exported.triangles)),
-        light_position=float(np.abs(core.light_position[order_a]
-                                    - exported.light_position[order_b]).max()),
-        light_direction=float(np.abs(core.light_direction[order_a]
-                                     - exported.light_direction[order_b]).max()),
-        light_color_rel=float((np.abs(core.light_color[order_a] - exported.light_color[order_b])
-                               / core.light_color[order_a]).max()),
+        light_position=float(
+            np.abs(core.light_position[order_a] - exported.light_position[order_b]).max()
+        ),
+        light_direction=float(
+            np.abs(core.light_direction[order_a] - exported.light_direction[order_b]).max()
+        ),
+        light_color_rel=float(
+            (
+                np.abs(core.light_color[order_a] - exported.light_color[order_b])
+                / core.light_color[order_a]
+            ).max()
+        ),
         camera_plane=float(np.abs(core.camera_plane - exported.camera_plane).max()),
         camera_to_world=float(np.abs(core.camera_to_world - exported.camera_to_world).max()),
-        vertices=float(np.abs(np.sort(core.vertices, axis=0)
-                              - np.sort(exported.vertices, axis=0)).max()))
+        vertices=float(
+            np.abs(np.sort(core.vertices, axis=0) - np.sort(exported.vertices, axis=0)).max()
+        ),
+    )
     return d
 
 
@@ -198,11 +229,15 @@ def errors(ref, hit, l_ex, l_test, test_rgb, eps=None):
     lit = hit & (l_ex > LIT_FRACTION * base)
     rel = np.abs(l_test[lit] - l_ex[lit]) / l_ex[lit]
     signed = (l_test[lit] - l_ex[lit]) / l_ex[lit]
-    e = dict(lit_pixels=int(lit.sum()), err_mean=float(rel.mean()),
-             err_signed_mean=float(signed.mean()),
-             err_p99=float(np.percentile(rel, 99)), err_max=float(rel.max()),
-             rel_rmse=float(np.sqrt(np.mean((l_test[hit] - l_ex[hit]) ** 2)) / base),
-             flip=flip_mean(ref.passes["Combined"], test_rgb))
+    e = dict(
+        lit_pixels=int(lit.sum()),
+        err_mean=float(rel.mean()),
+        err_signed_mean=float(signed.mean()),
+        err_p99=float(np.percentile(rel, 99)),
+        err_max=float(rel.max()),
+        rel_rmse=float(np.sqrt(np.mean((l_test[hit] - l_ex[hit]) ** 2)) / base),
+        flip=flip_mean(ref.passes["Combined"], test_rgb),
+    )
     if eps is not None:
         e["share_over_eps"] = float((rel > eps).mean())
     return e
@@ -228,14 +263,23 @@ def sweep(name, scene, base, repeats, keep):
     ref = render(scene, replace(base, integrator="exact"))
     ex_wall = time.perf_counter() - t0
     st = ref.stats
-    res = dict(resolution=[w, h], settings={k: getattr(base, k) for k in RenderSettings.names()},
-               lights=st["lights"], vpls=st.get("vpls"),
-               exact=dict(seconds=ex_wall, stage_seconds=st["seconds"],
-                          shadow_rays_per_pixel=st["shadow_rays_per_pixel"],
-                          nonfinite_values=st["nonfinite_values"]),
-               points=[])
-    log(f"[{name}] Exact {ex_wall:.1f} s, {st['shadow_rays_per_pixel']:.0f} shadow rays/pixel, "
-        f"lights {st['lights']}")
+    res = dict(
+        resolution=[w, h],
+        settings={k: getattr(base, k) for k in RenderSettings.names()},
+        lights=st["lights"],
+        vpls=st.get("vpls"),
+        exact=dict(
+            seconds=ex_wall,
+            stage_seconds=st["seconds"],
+            shadow_rays_per_pixel=st["shadow_rays_per_pixel"],
+            nonfinite_values=st["nonfinite_values"],
+        ),
+        points=[],
+    )
+    log(
+        f"[{name}] Exact {ex_wall:.1f} s, {st['shadow_rays_per_pixel']:.0f} shadow rays/pixel, "
+        f"lights {st['lights']}"
+    )
     hit, l_ex = hit_mask(ref), light_lum(ref)
     kept = {"exact": ref}
     points = [(e, SWEEP_CAP) for e in EPSILONS] + [(CAP_EPS, c) for c in CAPS if c != SWEEP_CAP]
@@ -243,23 +287,35 @@ def sweep(name, scene, base, repeats, keep):
         out, wall, walls = timed_render(scene, replace(base, epsilon=eps, max_cut=cap), repeats)
         st = out.stats
         cut = out.passes["Cut Size"][..., 0][hit]
-        p = dict(epsilon=eps, max_cut=cap, seconds=wall, seconds_all=walls,
-                 cut_seconds=st["seconds"].get("cuts"), stage_seconds=st["seconds"],
-                 shadow_rays=st["shadow_rays"], shadow_rays_per_pixel=st["shadow_rays_per_pixel"],
-                 cut_mean=st.get("cut_mean"), cut_p99=st.get("cut_p99"), cut_max=st.get("cut_max"),
-                 capped_share=float((cut >= cap).mean()) if cap > 0 else 0.0,
-                 speedup=ex_wall / wall, nonfinite_values=st["nonfinite_values"],
-                 same_lights=st["lights"] == ref.stats["lights"]
-                 and st.get("vpls") == ref.stats.get("vpls"))
+        p = dict(
+            epsilon=eps,
+            max_cut=cap,
+            seconds=wall,
+            seconds_all=walls,
+            cut_seconds=st["seconds"].get("cuts"),
+            stage_seconds=st["seconds"],
+            shadow_rays=st["shadow_rays"],
+            shadow_rays_per_pixel=st["shadow_rays_per_pixel"],
+            cut_mean=st.get("cut_mean"),
+            cut_p99=st.get("cut_p99"),
+            cut_max=st.get("cut_max"),
+            capped_share=float((cut >= cap).mean()) if cap > 0 else 0.0,
+            speedup=ex_wall / wall,
+            nonfinite_values=st["nonfinite_values"],
+            same_lights=st["lights"] == ref.stats["lights"]
+            and st.get("vpls") == ref.stats.get("vpls"),
+        )
         p.update(errors(ref, hit, l_ex, light_lum(out), out.passes["Combined"], eps))
         res["points"].append(p)
         if (eps, cap) in keep:
             kept[(eps, cap)] = out
-        log(f"[{name}] eps {100 * eps:g}% cap {cap or 'none'}: {wall:.2f} s "
+        log(
+            f"[{name}] eps {100 * eps:g}% cap {cap or 'none'}: {wall:.2f} s "
             f"({', '.join(f'{x:.2f}' for x in walls)}), cut {p['cut_mean']:.0f}/{p['cut_p99']:.0f}"
             f", capped {100 * p['capped_share']:.1f}%, err mean {100 * p['err_mean']:.3f}% "
             f"p99 {100 * p['err_p99']:.2f}% >eps {100 * p['share_over_eps']:.2f}%, "
-            f"FLIP {p['flip']:.4f}")
+            f"FLIP {p['flip']:.4f}"
+        )
     return res, kept
 
 
@@ -270,18 +326,19 @@ def strict_order_check(scene, base, ref, eps, cap, k, seed=7):
     epsilon and cap, on the k worst and k random capped lit pixels. Exact from `ref`."""
     from lightcuts_engine.core.camera import generate_rays
     from lightcuts_engine.core.conversion import direct_light_sets
+    from lightcuts_engine.core.forest import build_forest
     from lightcuts_engine.core.lightcuts import lightcuts_direct, reference_cut
     from lightcuts_engine.core.raytracer import RayTracer
     from lightcuts_engine.core.surface import shading_points
     from lightcuts_engine.core.vpl import trace_vpls
-    from lightcuts_engine.core.forest import build_forest
 
     t0 = time.perf_counter()
     tracer = RayTracer(scene.vertices, scene.triangles)
     sets = direct_light_sets(scene, base)
     if base.indirect and base.max_bounces > 0 and base.vpl_count > 0:
-        vpls, _ = trace_vpls(scene, sets, tracer, base.vpl_count, base.max_bounces,
-                             base.vpl_clamp, base.seed)
+        vpls, _ = trace_vpls(
+            scene, sets, tracer, base.vpl_count, base.max_bounces, base.vpl_clamp, base.seed
+        )
         if vpls is not None:
             sets["vpl"] = vpls
     lo, hi = scene.bounds
@@ -301,42 +358,72 @@ def strict_order_check(scene, base, ref, eps, cap, k, seed=7):
     rand = np.random.default_rng(seed).choice(pool, size=min(k, len(pool)), replace=False)
     out = dict(epsilon=eps, max_cut=cap, capped_lit_pixels=int(len(pool)))
     for label, sel in (("worst", worst), ("random", rand)):
-        strict = np.array([lum(reference_cut(forest, pts, int(i), tracer, eps, cap)[0])
-                           for i in sel])
-        out[label] = dict(pixels=int(len(sel)), wavefront_err_mean=float(rel[sel].mean()),
-                          strict_err_mean=float(np.mean(np.abs(strict - l_ex[sel]) / l_ex[sel])))
+        strict = np.array(
+            [lum(reference_cut(forest, pts, int(i), tracer, eps, cap)[0]) for i in sel]
+        )
+        out[label] = dict(
+            pixels=int(len(sel)),
+            wavefront_err_mean=float(rel[sel].mean()),
+            strict_err_mean=float(np.mean(np.abs(strict - l_ex[sel]) / l_ex[sel])),
+        )
     out["seconds"] = time.perf_counter() - t0
     return out
 
 
 def monotonicity(res):
     """Findings over the epsilon sweep (max_cut = SWEEP_CAP), in epsilon order."""
-    pts = sorted([p for p in res["points"] if p["max_cut"] == SWEEP_CAP],
-                 key=lambda p: p["epsilon"])
+    pts = sorted(
+        [p for p in res["points"] if p["max_cut"] == SWEEP_CAP], key=lambda p: p["epsilon"]
+    )
     findings = []
     rays_mono = all(b["shadow_rays"] <= a["shadow_rays"] for a, b in zip(pts, pts[1:]))
-    for key, up in (("err_mean", True), ("err_p99", True), ("rel_rmse", True), ("flip", True),
-                    ("seconds", False), ("shadow_rays", False), ("cut_mean", False)):
+    for key, up in (
+        ("err_mean", True),
+        ("err_p99", True),
+        ("rel_rmse", True),
+        ("flip", True),
+        ("seconds", False),
+        ("shadow_rays", False),
+        ("cut_mean", False),
+    ):
         for a, b in zip(pts, pts[1:]):
             bad = b[key] < a[key] if up else b[key] > a[key]
             if not bad:
                 continue
             why = []
             if key == "seconds":
-                why.append("shadow rays are monotone: timing noise" if rays_mono
-                           else "shadow rays also grow")
+                why.append(
+                    "shadow rays are monotone: timing noise"
+                    if rays_mono
+                    else "shadow rays also grow"
+                )
             if a["capped_share"] > 0.01 or b["capped_share"] > 0.01:
-                why.append(f"the {SWEEP_CAP}-node cap binds in {100 * a['capped_share']:.1f}% / "
-                           f"{100 * b['capped_share']:.1f}% of the points")
-            if up and abs(a["err_signed_mean"]) > 0.5 * a["err_mean"] or (
-                    up and abs(b["err_signed_mean"]) > 0.5 * b["err_mean"]):
-                why.append(f"the error is largely a shared bias (signed mean "
-                           f"{100 * a['err_signed_mean']:+.2f}% / "
-                           f"{100 * b['err_signed_mean']:+.2f}%"
-                           f"): every pixel uses the same representative lights, so image "
-                           f"averages of the error need not shrink with epsilon")
-            findings.append(dict(metric=key, eps_from=a["epsilon"], eps_to=b["epsilon"],
-                                 value_from=a[key], value_to=b[key], note="; ".join(why)))
+                why.append(
+                    f"the {SWEEP_CAP}-node cap binds in {100 * a['capped_share']:.1f}% / "
+                    f"{100 * b['capped_share']:.1f}% of the points"
+                )
+            if (
+                up
+                and abs(a["err_signed_mean"]) > 0.5 * a["err_mean"]
+                or (up and abs(b["err_signed_mean"]) > 0.5 * b["err_mean"])
+            ):
+                why.append(
+                    f"the error is largely a shared bias (signed mean "
+                    f"{100 * a['err_signed_mean']:+.2f}% / "
+                    f"{100 * b['err_signed_mean']:+.2f}%"
+                    f"): every pixel uses the same representative lights, so image "
+                    f"averages of the error need not shrink with epsilon"
+                )
+            findings.append(
+                dict(
+                    metric=key,
+                    eps_from=a["epsilon"],
+                    eps_to=b["epsilon"],
+                    value_from=a[key],
+                    value_to=b[key],
+                    note="; ".join(why),
+                )
+            )
     return findings
 
 
@@ -388,13 +475,22 @@ def cycles_equal_time(bpy, scenes, scene, lightcuts_seconds, ref, calibration, b
         t_cy = float(np.median([ta, tb]))
         if abs(t_cy / target - 1) <= 0.15 or attempt == 1:
             break
-        spp = int(np.clip(round(spp + (target - t_cy) / slope), max(1, spp // 2),
-                          min(2 * spp, calibration[1])))
+        spp = int(
+            np.clip(
+                round(spp + (target - t_cy) / slope), max(1, spp // 2), min(2 * spp, calibration[1])
+            )
+        )
     target = lc()
-    eq = dict(samples=spp, seconds=t_cy, fixed_seconds=fixed, seconds_per_sample=slope,
-              **errors(ref, hit, l_ex, lum(img), img))
-    out = dict(target_seconds=target, lightcuts_paired_seconds=lc_times, equal_time=eq,
-               runs=runs, crop=img)
+    eq = dict(
+        samples=spp,
+        seconds=t_cy,
+        fixed_seconds=fixed,
+        seconds_per_sample=slope,
+        **errors(ref, hit, l_ex, lum(img), img),
+    )
+    out = dict(
+        target_seconds=target, lightcuts_paired_seconds=lc_times, equal_time=eq, runs=runs, crop=img
+    )
     if 4 * t_cy <= budget4x:
         img4, t4 = run(4 * spp)
         e4 = errors(ref, hit, l_ex, lum(img4), img4)
@@ -408,13 +504,15 @@ def cycles_equal_time(bpy, scenes, scene, lightcuts_seconds, ref, calibration, b
 # ------------------------------------------------------------------------------------ output
 def md_table(name, res):
     ex = res["exact"]
-    rows = [f"**{name}** ({res['resolution'][0]}x{res['resolution'][1]}, lights "
-            + ", ".join(f"{k} {v:,}" for k, v in res["lights"].items())
-            + f"; Exact {ex['seconds']:.1f} s, {ex['shadow_rays_per_pixel']:,.0f} shadow rays/px)",
-            "",
-            "| ε | max cut | time (s) | vs Exact | rays/px | cut mean | cut p99 | capped | "
-            "err mean | err signed | err p99 | > ε | rel. RMSE | FLIP |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    rows = [
+        f"**{name}** ({res['resolution'][0]}x{res['resolution'][1]}, lights "
+        + ", ".join(f"{k} {v:,}" for k, v in res["lights"].items())
+        + f"; Exact {ex['seconds']:.1f} s, {ex['shadow_rays_per_pixel']:,.0f} shadow rays/px)",
+        "",
+        "| ε | max cut | time (s) | vs Exact | rays/px | cut mean | cut p99 | capped | "
+        "err mean | err signed | err p99 | > ε | rel. RMSE | FLIP |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for p in res["points"]:
         rows.append(
             f"| {100 * p['epsilon']:g}% | {p['max_cut'] or '∞'} | {p['seconds']:.2f} | "
@@ -423,7 +521,8 @@ def md_table(name, res):
             f"{p['cut_p99']:.0f} | {100 * p['capped_share']:.1f}% | {100 * p['err_mean']:.3f}% | "
             f"{100 * p['err_signed_mean']:+.3f}% | "
             f"{100 * p['err_p99']:.2f}% | {100 * p['share_over_eps']:.2f}% | "
-            f"{100 * p['rel_rmse']:.3f}% | {p['flip']:.4f} |")
+            f"{100 * p['rel_rmse']:.3f}% | {p['flip']:.4f} |"
+        )
     return "\n".join(rows)
 
 
@@ -466,13 +565,18 @@ def advice(results):
         f"{span('speedup', 0.2, 1, '{:.0f}')}× over Exact): "
         f"5–10% suits previews, 20% only a rough look. Going below 1% is rarely worth it: 0.1% "
         f"costs {rr(t01, '{:.1f}')}× the time of 2%, and the {SWEEP_CAP}-node cap "
-        f"then binds in up to {100 * cap01:.0f}% of the points")
+        f"then binds in up to {100 * cap01:.0f}% of the points"
+    )
     if worse_low:
-        txt += (f" — where it binds the result can get *worse* than at 0.5% "
-                f"({', '.join(worse_low)}), because the cut spends its budget breadth-first")
-    txt += (f". Removing the cap at 2% changed the time by {rr(nocap)}× "
-            f"and the mean error by {rr(nocap_err)}×: the cap matters "
-            f"only at small ε.")
+        txt += (
+            f" — where it binds the result can get *worse* than at 0.5% "
+            f"({', '.join(worse_low)}), because the cut spends its budget breadth-first"
+        )
+    txt += (
+        f". Removing the cap at 2% changed the time by {rr(nocap)}× "
+        f"and the mean error by {rr(nocap_err)}×: the cap matters "
+        f"only at small ε."
+    )
     return txt
 
 
@@ -485,14 +589,20 @@ def heat_display(heat):
 
 
 def crop_strip(path, kept, scale, extra=None):
-    tiles = [("EXACT", tonemap(kept["exact"].passes["Combined"][..., :3])),
-             ("EPS 2%", tonemap(kept[(0.02, SWEEP_CAP)].passes["Combined"][..., :3])),
-             ("EPS 20%", tonemap(kept[(0.2, SWEEP_CAP)].passes["Combined"][..., :3])),
-             ("CUT SIZE 2%", heat_display(kept[(0.02, SWEEP_CAP)].passes["Cut Heatmap"]))]
+    tiles = [
+        ("EXACT", tonemap(kept["exact"].passes["Combined"][..., :3])),
+        ("EPS 2%", tonemap(kept[(0.02, SWEEP_CAP)].passes["Combined"][..., :3])),
+        ("EPS 20%", tonemap(kept[(0.2, SWEEP_CAP)].passes["Combined"][..., :3])),
+        ("CUT SIZE 2%", heat_display(kept[(0.02, SWEEP_CAP)].passes["Cut Heatmap"])),
+    ]
     ref = light_lum(kept["exact"])
     rel = np.abs(light_lum(kept[(0.2, SWEEP_CAP)]) - ref) / np.maximum(ref, 1e-3 * ref.max())
-    tiles.append(("ERR 20% 0-20%", (np.clip(rel / 0.2, 0, 1)[..., None]
-                                    * np.array([255, 255, 255])).astype(np.uint8)))
+    tiles.append(
+        (
+            "ERR 20% 0-20%",
+            (np.clip(rel / 0.2, 0, 1)[..., None] * np.array([255, 255, 255])).astype(np.uint8),
+        )
+    )
     if extra is not None:
         tiles.insert(3, extra)
     big = [np.repeat(np.repeat(t, scale, 0), scale, 1) for _, t in tiles]
@@ -509,18 +619,35 @@ def plots(results, cycles, suffix, kept_all):
     DOCS.mkdir(exist_ok=True)
     # (a) error vs time
     img = np.full((460, 1280, 3), 255, np.uint8)
-    for k, (key, ylabel) in enumerate((("err_mean", "MEAN REL. ERROR VS EXACT"),
-                                       ("flip", "MEAN HDR-FLIP VS EXACT"))):
+    for k, (key, ylabel) in enumerate(
+        (("err_mean", "MEAN REL. ERROR VS EXACT"), ("flip", "MEAN HDR-FLIP VS EXACT"))
+    ):
         series, vlines = [], []
         for name, res in results.items():
             pts = [p for p in res["points"] if p["max_cut"] == SWEEP_CAP]
-            series.append(([p["seconds"] for p in pts], [p[key] for p in pts], COLORS[name],
-                           False, name.upper(), [f"{100 * p['epsilon']:g}%" for p in pts]))
+            series.append(
+                (
+                    [p["seconds"] for p in pts],
+                    [p[key] for p in pts],
+                    COLORS[name],
+                    False,
+                    name.upper(),
+                    [f"{100 * p['epsilon']:g}%" for p in pts],
+                )
+            )
             vlines.append((res["exact"]["seconds"], COLORS[name], f"EXACT {name.upper()}"))
         if cycles is not None:
             eq = cycles["equal_time"]
-            series.append(([eq["seconds"]], [eq[key]], COLORS["cycles"], False,
-                           f"CYCLES {eq['samples']} SPP (BUNNIES)", [f"{eq['samples']}SPP"]))
+            series.append(
+                (
+                    [eq["seconds"]],
+                    [eq[key]],
+                    COLORS["cycles"],
+                    False,
+                    f"CYCLES {eq['samples']} SPP (BUNNIES)",
+                    [f"{eq['samples']}SPP"],
+                )
+            )
         xy_panel(img, k * 640, 0, 640, 460, series, "WALL TIME (S)", ylabel, vlines=vlines)
     write_png(DOCS / f"trade_error_vs_time{suffix}.png", img)
     # (b) cut size vs epsilon
@@ -528,25 +655,52 @@ def plots(results, cycles, suffix, kept_all):
     eps = [100 * e for e in EPSILONS]
     s_cut, s_rays = [], []
     for name, res in results.items():
-        pts = sorted([p for p in res["points"] if p["max_cut"] == SWEEP_CAP],
-                     key=lambda p: p["epsilon"])
-        s_cut += [([p["cut_mean"] for p in pts], COLORS[name], False, f"{name.upper()} MEAN"),
-                  ([p["cut_p99"] for p in pts], COLORS[name], True, f"{name.upper()} P99")]
-        s_rays.append(([p["share_over_eps"] if p["share_over_eps"] > 0 else float("nan")
-                        for p in pts], COLORS[name], False, name.upper()))
-    xy_panel(img, 0, 0, 640, 420, [(eps, s[0], s[1], s[2], s[3], None) for s in s_cut],
-             "EPSILON %", "CUT SIZE (CAP 1000)", legend="bl")
-    xy_panel(img, 640, 0, 640, 420,
-             [(eps, s[0], s[1], False, s[3], None) for s in s_rays],
-             "EPSILON %", "SHARE OF LIT PIXELS WITH ERROR > EPSILON")
+        pts = sorted(
+            [p for p in res["points"] if p["max_cut"] == SWEEP_CAP], key=lambda p: p["epsilon"]
+        )
+        s_cut += [
+            ([p["cut_mean"] for p in pts], COLORS[name], False, f"{name.upper()} MEAN"),
+            ([p["cut_p99"] for p in pts], COLORS[name], True, f"{name.upper()} P99"),
+        ]
+        s_rays.append(
+            (
+                [p["share_over_eps"] if p["share_over_eps"] > 0 else float("nan") for p in pts],
+                COLORS[name],
+                False,
+                name.upper(),
+            )
+        )
+    xy_panel(
+        img,
+        0,
+        0,
+        640,
+        420,
+        [(eps, s[0], s[1], s[2], s[3], None) for s in s_cut],
+        "EPSILON %",
+        "CUT SIZE (CAP 1000)",
+        legend="bl",
+    )
+    xy_panel(
+        img,
+        640,
+        0,
+        640,
+        420,
+        [(eps, s[0], s[1], False, s[3], None) for s in s_rays],
+        "EPSILON %",
+        "SHARE OF LIT PIXELS WITH ERROR > EPSILON",
+    )
     write_png(DOCS / f"trade_cut_vs_epsilon{suffix}.png", img)
     # (c) crops
     for name, kept in kept_all.items():
         w = kept["exact"].passes["Combined"].shape[1]
         extra = None
         if name == "bunnies" and cycles is not None:
-            extra = (f"CYCLES {cycles['equal_time']['samples']}SPP",
-                     tonemap(cycles["crop"][..., :3]))
+            extra = (
+                f"CYCLES {cycles['equal_time']['samples']}SPP",
+                tonemap(cycles["crop"][..., :3]),
+            )
         crop_strip(DOCS / f"trade_crops_{name}{suffix}.png", kept, max(1, 320 // w), extra)
 
 
@@ -554,8 +708,11 @@ def plots(results, cycles, suffix, kept_all):
 def main(argv=None):
     ap = argparse.ArgumentParser(description="Lightcuts speed/accuracy trade vs Exact and Cycles")
     ap.add_argument("--quick", action="store_true", help="small sizes, for a smoke run")
-    ap.add_argument("--no-blender", action="store_true",
-                    help="core only: bunnies from core/scenes.py, no Cornell box, no Cycles")
+    ap.add_argument(
+        "--no-blender",
+        action="store_true",
+        help="core only: bunnies from core/scenes.py, no Cornell box, no Cycles",
+    )
     args = ap.parse_args(argv)
     cfg = QUICK if args.quick else FULL
     suffix = "_quick" if args.quick else ""
@@ -567,15 +724,20 @@ def main(argv=None):
         except ImportError:
             log("trade: no bpy module: core scenes only (no Cornell box, no Cycles)")
     direct = RenderSettings(indirect=False, max_cut=SWEEP_CAP, seed=0)
-    bunny_core = bunny_scene(cfg["bunnies"]["lights"], cfg["bunnies"]["res"],
-                             kinds=("point", "spot"), seed=0)
+    bunny_core = bunny_scene(
+        cfg["bunnies"]["lights"], cfg["bunnies"]["res"], kinds=("point", "spot"), seed=0
+    )
     scenes_todo = {}  # name -> (core Scene, base settings, description)
     import hashlib
 
     core_src = sorted((ROOT / "lightcuts_engine" / "core").glob("*.py"))
     digest = hashlib.sha256(b"".join(f.read_bytes() for f in core_src)).hexdigest()[:16]
-    out = dict(quick=args.quick, config={k: v for k, v in cfg.items()}, scenes={},
-               core_sources_sha256=digest)
+    out = dict(
+        quick=args.quick,
+        config={k: v for k, v in cfg.items()},
+        scenes={},
+        core_sources_sha256=digest,
+    )
     tmp = Path(tempfile.mkdtemp(prefix="trade_"))
     blender_bunnies = None
     if bpy is not None:
@@ -597,23 +759,31 @@ def main(argv=None):
         bunnies = export_core(bpy, blender_bunnies)
         t_export = time.perf_counter() - t0
         chk = check_export(bunny_core, bunnies)
-        out["bunnies_blender"] = dict(build_seconds=t_build, export_seconds=t_export,
-                                      roundtrip_max_diff=chk)
-        log(f"[bunnies] built in Blender in {t_build:.1f} s, exported in {t_export:.1f} s; "
-            f"round trip vs core.scenes: {chk}")
+        out["bunnies_blender"] = dict(
+            build_seconds=t_build, export_seconds=t_export, roundtrip_max_diff=chk
+        )
+        log(
+            f"[bunnies] built in Blender in {t_build:.1f} s, exported in {t_export:.1f} s; "
+            f"round trip vs core.scenes: {chk}"
+        )
     else:
         bunnies, cornell = bunny_core, None
-    scenes_todo["bunnies"] = (bunnies, direct, f"{cfg['bunnies']['lights']:,} point + spot "
-                              "lights, direct light")
+    scenes_todo["bunnies"] = (
+        bunnies,
+        direct,
+        f"{cfg['bunnies']['lights']:,} point + spot lights, direct light",
+    )
     if cornell is not None:
-        scenes_todo["cornell"] = (cornell, replace(direct, indirect=True, max_bounces=2,
-                                                   vpl_count=cfg["cornell"]["vpls"]),
-                                  f"emissive ceiling light + {cfg['cornell']['vpls']:,} VPLs, "
-                                  "2 bounces")
-    scenes_todo["hdri"] = (hdri_scene(cfg["hdri"]),
-                           replace(direct, world_lights=cfg["hdri"]["world_lights"]),
-                           f"glossy bunnies, HDR sky as {cfg['hdri']['world_lights']:,} "
-                           "world lights, direct light")
+        scenes_todo["cornell"] = (
+            cornell,
+            replace(direct, indirect=True, max_bounces=2, vpl_count=cfg["cornell"]["vpls"]),
+            f"emissive ceiling light + {cfg['cornell']['vpls']:,} VPLs, 2 bounces",
+        )
+    scenes_todo["hdri"] = (
+        hdri_scene(cfg["hdri"]),
+        replace(direct, world_lights=cfg["hdri"]["world_lights"]),
+        f"glossy bunnies, HDR sky as {cfg['hdri']['world_lights']:,} world lights, direct light",
+    )
     results, kept_all = {}, {}
     keep = {(0.02, SWEEP_CAP), (0.2, SWEEP_CAP)}
     for name, (scene, base, desc) in scenes_todo.items():
@@ -623,24 +793,32 @@ def main(argv=None):
         res["monotonicity"] = monotonicity(res)
         low = min(res["points"], key=lambda p: (p["epsilon"], -p["max_cut"]))
         if low["capped_share"] > cfg["strict_min_capped"]:
-            chk = strict_order_check(scene, base, kept["exact"], low["epsilon"], SWEEP_CAP,
-                                     cfg["strict_pixels"])
+            chk = strict_order_check(
+                scene, base, kept["exact"], low["epsilon"], SWEEP_CAP, cfg["strict_pixels"]
+            )
             res["strict_order_check"] = chk
             if chk is not None:
-                log(f"[{name}] strict-order check at eps {100 * low['epsilon']:g}% (cap binds in "
+                log(
+                    f"[{name}] strict-order check at eps {100 * low['epsilon']:g}% (cap binds in "
                     f"{100 * low['capped_share']:.0f}%): worst {chk['worst']['pixels']} capped "
                     f"pixels: wavefront {100 * chk['worst']['wavefront_err_mean']:.2f}% vs strict "
                     f"{100 * chk['worst']['strict_err_mean']:.2f}%; random "
                     f"{chk['random']['pixels']}: {100 * chk['random']['wavefront_err_mean']:.2f}% "
-                    f"vs {100 * chk['random']['strict_err_mean']:.2f}% ({chk['seconds']:.0f} s)")
+                    f"vs {100 * chk['random']['strict_err_mean']:.2f}% ({chk['seconds']:.0f} s)"
+                )
         res["benchmark_seconds"] = time.perf_counter() - t0
         results[name], kept_all[name] = res, kept
     cycles = None
     if blender_bunnies is not None:
-        sweep_2 = next(p["seconds"] for p in results["bunnies"]["points"]
-                       if p["epsilon"] == 0.02 and p["max_cut"] == SWEEP_CAP)
-        log(f"[cycles] equal time with Lightcuts eps 2% (sweep: {sweep_2:.2f} s; re-timed "
-            "between the Cycles renders)")
+        sweep_2 = next(
+            p["seconds"]
+            for p in results["bunnies"]["points"]
+            if p["epsilon"] == 0.02 and p["max_cut"] == SWEEP_CAP
+        )
+        log(
+            f"[cycles] equal time with Lightcuts eps 2% (sweep: {sweep_2:.2f} s; re-timed "
+            "between the Cycles renders)"
+        )
         lc_settings = replace(scenes_todo["bunnies"][1], epsilon=0.02, max_cut=SWEEP_CAP)
 
         def lightcuts_seconds():
@@ -654,19 +832,30 @@ def main(argv=None):
         t0 = time.perf_counter()
         scenes.render_exr(blender_bunnies, tmp / "lightcuts.exr")
         lc_blender = time.perf_counter() - t0
-        cycles = cycles_equal_time(bpy, scenes, blender_bunnies, lightcuts_seconds,
-                                   kept_all["bunnies"]["exact"], cfg["cycles_calibration"],
-                                   cfg["cycles_4x_budget"], tmp)
+        cycles = cycles_equal_time(
+            bpy,
+            scenes,
+            blender_bunnies,
+            lightcuts_seconds,
+            kept_all["bunnies"]["exact"],
+            cfg["cycles_calibration"],
+            cfg["cycles_4x_budget"],
+            tmp,
+        )
         cycles["lightcuts_blender_render_seconds"] = lc_blender
         lightcuts_engine.unregister()
     plots(results, cycles, suffix, kept_all)
     out["scenes"] = results
     if cycles is not None:
-        lc = next(p for p in results["bunnies"]["points"]
-                  if p["epsilon"] == 0.02 and p["max_cut"] == SWEEP_CAP)
+        lc = next(
+            p
+            for p in results["bunnies"]["points"]
+            if p["epsilon"] == 0.02 and p["max_cut"] == SWEEP_CAP
+        )
         out["cycles"] = {k: v for k, v in cycles.items() if k != "crop"}
-        out["cycles"]["lightcuts_2pct"] = {k: lc[k] for k in
-                                           ("seconds", "err_mean", "err_p99", "rel_rmse", "flip")}
+        out["cycles"]["lightcuts_2pct"] = {
+            k: lc[k] for k in ("seconds", "err_mean", "err_p99", "rel_rmse", "flip")
+        }
         out["cycles"]["lightcuts_2pct"]["sweep_seconds"] = lc["seconds"]
         out["cycles"]["lightcuts_2pct"]["seconds"] = cycles["target_seconds"]
     out["total_seconds"] = time.perf_counter() - t_start
@@ -682,47 +871,65 @@ def main(argv=None):
         print("### Equal time vs Cycles (bunnies, direct light, light tree)\n")
         print("| renderer | samples | time (s) | rel. RMSE | err mean | err p99 | FLIP |")
         print("|---|---|---|---|---|---|---|")
-        print(f"| Lightcuts ε = 2% | – | {lc['seconds']:.2f} | {100 * lc['rel_rmse']:.2f}% | "
-              f"{100 * lc['err_mean']:.2f}% | {100 * lc['err_p99']:.1f}% | {lc['flip']:.4f} |")
-        print(f"| Cycles | {eq['samples']} | {eq['seconds']:.2f} | {100 * eq['rel_rmse']:.2f}% | "
-              f"{100 * eq['err_mean']:.2f}% | {100 * eq['err_p99']:.1f}% | {eq['flip']:.4f} |")
+        print(
+            f"| Lightcuts ε = 2% | – | {lc['seconds']:.2f} | {100 * lc['rel_rmse']:.2f}% | "
+            f"{100 * lc['err_mean']:.2f}% | {100 * lc['err_p99']:.1f}% | {lc['flip']:.4f} |"
+        )
+        print(
+            f"| Cycles | {eq['samples']} | {eq['seconds']:.2f} | {100 * eq['rel_rmse']:.2f}% | "
+            f"{100 * eq['err_mean']:.2f}% | {100 * eq['err_p99']:.1f}% | {eq['flip']:.4f} |"
+        )
         if "four_x" in cycles:
             f4 = cycles["four_x"]
-            print(f"| Cycles (4× time) | {f4['samples']} | {f4['seconds']:.2f} | "
-                  f"{100 * f4['rel_rmse']:.2f}% | {100 * f4['err_mean']:.2f}% | "
-                  f"{100 * f4['err_p99']:.1f}% | {f4['flip']:.4f} |")
-            print(f"\nCycles vs Exact systematic part (rel. RMSE, from the 1×/4× pair): "
-                  f"{100 * cycles['bias_rel_rmse']:.2f}%")
-        print(f"Lightcuts time: median of {len(cycles['lightcuts_paired_seconds'])} renders "
-              f"interleaved with the Cycles ones ("
-              + ", ".join(f"{t:.2f}" for t in cycles["lightcuts_paired_seconds"])
-              + f" s; the sweep measured {lc['sweep_seconds']:.2f} s); Cycles time: median of "
-              f"two renders at {eq['samples']} spp.")
-        print(f"Cycles time model: {eq['fixed_seconds']:.2f} s fixed + "
-              f"{1000 * eq['seconds_per_sample']:.1f} ms/sample; the same Lightcuts render "
-              f"through Blender (export + EXR): {cycles['lightcuts_blender_render_seconds']:.2f} s")
+            print(
+                f"| Cycles (4× time) | {f4['samples']} | {f4['seconds']:.2f} | "
+                f"{100 * f4['rel_rmse']:.2f}% | {100 * f4['err_mean']:.2f}% | "
+                f"{100 * f4['err_p99']:.1f}% | {f4['flip']:.4f} |"
+            )
+            print(
+                f"\nCycles vs Exact systematic part (rel. RMSE, from the 1×/4× pair): "
+                f"{100 * cycles['bias_rel_rmse']:.2f}%"
+            )
+        print(
+            f"Lightcuts time: median of {len(cycles['lightcuts_paired_seconds'])} renders "
+            f"interleaved with the Cycles ones ("
+            + ", ".join(f"{t:.2f}" for t in cycles["lightcuts_paired_seconds"])
+            + f" s; the sweep measured {lc['sweep_seconds']:.2f} s); Cycles time: median of "
+            f"two renders at {eq['samples']} spp."
+        )
+        print(
+            f"Cycles time model: {eq['fixed_seconds']:.2f} s fixed + "
+            f"{1000 * eq['seconds_per_sample']:.1f} ms/sample; the same Lightcuts render "
+            f"through Blender (export + EXR): {cycles['lightcuts_blender_render_seconds']:.2f} s"
+        )
         winner = "Lightcuts" if lc["rel_rmse"] < eq["rel_rmse"] else "Cycles"
-        print(f"At equal time the lower rel. RMSE is {winner}'s; FLIP: "
-              f"{'Lightcuts' if lc['flip'] < eq['flip'] else 'Cycles'}.")
+        print(
+            f"At equal time the lower rel. RMSE is {winner}'s; FLIP: "
+            f"{'Lightcuts' if lc['flip'] < eq['flip'] else 'Cycles'}."
+        )
         print()
     print("### Monotonicity over ε (max cut 1000)\n")
     for name, res in results.items():
         if not res["monotonicity"]:
             print(f"- {name}: monotone in every metric (error up, time/rays/cut down)")
         for f in res["monotonicity"]:
-            print(f"- {name}: {f['metric']} goes {f['value_from']:.4g} -> {f['value_to']:.4g} "
-                  f"from ε {100 * f['eps_from']:g}% to {100 * f['eps_to']:g}%"
-                  + (f" ({f['note']})" if f["note"] else ""))
+            print(
+                f"- {name}: {f['metric']} goes {f['value_from']:.4g} -> {f['value_to']:.4g} "
+                f"from ε {100 * f['eps_from']:g}% to {100 * f['eps_to']:g}%"
+                + (f" ({f['note']})" if f["note"] else "")
+            )
         chk = res.get("strict_order_check")
         if chk:
-            print(f"- {name}: at ε {100 * chk['epsilon']:g}% with the {chk['max_cut']}-node cap "
-                  f"binding, the wavefront cut vs the paper's strict largest-first order "
-                  f"(reference_cut, same ε and cap): worst {chk['worst']['pixels']} capped pixels "
-                  f"{100 * chk['worst']['wavefront_err_mean']:.2f}% vs "
-                  f"{100 * chk['worst']['strict_err_mean']:.2f}% mean error; "
-                  f"{chk['random']['pixels']} random capped pixels "
-                  f"{100 * chk['random']['wavefront_err_mean']:.2f}% vs "
-                  f"{100 * chk['random']['strict_err_mean']:.2f}%")
+            print(
+                f"- {name}: at ε {100 * chk['epsilon']:g}% with the {chk['max_cut']}-node cap "
+                f"binding, the wavefront cut vs the paper's strict largest-first order "
+                f"(reference_cut, same ε and cap): worst {chk['worst']['pixels']} capped pixels "
+                f"{100 * chk['worst']['wavefront_err_mean']:.2f}% vs "
+                f"{100 * chk['worst']['strict_err_mean']:.2f}% mean error; "
+                f"{chk['random']['pixels']} random capped pixels "
+                f"{100 * chk['random']['wavefront_err_mean']:.2f}% vs "
+                f"{100 * chk['random']['strict_err_mean']:.2f}%"
+            )
     print()
     out["advice"] = advice(results)
     print(out["advice"])

@@ -30,9 +30,9 @@ def register():
     if _modules:  # already registered: a second call is a no-op, not an error
         return
     _numba_cache_dir()
-    from . import engine, operators, properties, ui
-
     import bpy
+
+    from . import engine, operators, properties, ui
 
     properties.register()
     bpy.utils.register_class(engine.LightcutsRenderEngine)

@@ -12,6 +12,7 @@ removed on every exit but SIGKILL (a later render removes those of dead processe
 `--workers` send the tiles to a Dask cluster (distributed.py): a local one of --workers processes
 lives in this process, the Blender child connects to it or to the given scheduler.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,34 +47,68 @@ class Terminated(KeyboardInterrupt):
 
 
 def _parser():
-    p = argparse.ArgumentParser(prog="python -m lightcuts_engine",
-                                description="Lightcuts for Blender, from the command line.")
+    p = argparse.ArgumentParser(
+        prog="python -m lightcuts_engine",
+        description="Lightcuts for Blender, from the command line.",
+    )
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("render", help="render a .blend file (or the built-in demo) to EXR + PNG")
     r.add_argument("blend", nargs="?", help=".blend file; omitted: the built-in demo scene")
-    r.add_argument("-o", "--output", required=True, help="multilayer EXR to write (*.exr); a PNG "
-                   "preview of Combined is written next to it")
+    r.add_argument(
+        "-o",
+        "--output",
+        required=True,
+        help="multilayer EXR to write (*.exr); a PNG preview of Combined is written next to it",
+    )
     r.add_argument("--frame", type=int, help="frame to render")
     r.add_argument("--resolution", help="WxH, overrides the scene's resolution (and 100%%)")
-    r.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="set a Lightcuts setting (scene.lightcuts.NAME), repeatable")
+    r.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="set a Lightcuts setting (scene.lightcuts.NAME), repeatable",
+    )
     r.add_argument("--overwrite", action="store_true", help="replace existing output files")
-    r.add_argument("--save-scene", metavar="NPZ", help="also save the exported core scene "
-                   "(*.npz; the same no-overwrite rule as -o)")
-    r.add_argument("--frames", metavar="A-B", help="render an animation: frames A to B (or a "
-                   "list: 1-10,20); -o names the files with '#' for the frame number, e.g. "
-                   "out_####.exr -> out_0001.exr")
-    r.add_argument("--cluster", metavar="tcp://HOST:PORT", help="render the tiles on the Dask "
-                   "cluster of this scheduler (needs the dask and distributed packages)")
-    r.add_argument("--workers", metavar="N", help="render the tiles on a local Dask cluster of "
-                   "N processes, started and stopped by this command")
-    t = sub.add_parser("tree", help="build the light trees of a .blend file (or the demo) and "
-                       "print them (Figure 2 format) with statistics")
+    r.add_argument(
+        "--save-scene",
+        metavar="NPZ",
+        help="also save the exported core scene (*.npz; the same no-overwrite rule as -o)",
+    )
+    r.add_argument(
+        "--frames",
+        metavar="A-B",
+        help="render an animation: frames A to B (or a "
+        "list: 1-10,20); -o names the files with '#' for the frame number, e.g. "
+        "out_####.exr -> out_0001.exr",
+    )
+    r.add_argument(
+        "--cluster",
+        metavar="tcp://HOST:PORT",
+        help="render the tiles on the Dask "
+        "cluster of this scheduler (needs the dask and distributed packages)",
+    )
+    r.add_argument(
+        "--workers",
+        metavar="N",
+        help="render the tiles on a local Dask cluster of "
+        "N processes, started and stopped by this command",
+    )
+    t = sub.add_parser(
+        "tree",
+        help="build the light trees of a .blend file (or the demo) and "
+        "print them (Figure 2 format) with statistics",
+    )
     t.add_argument("blend", nargs="?", help=".blend file; omitted: the built-in demo scene")
     t.add_argument("--depth", type=int, default=3, help="levels to print (default 3; -1: all)")
     t.add_argument("--frame", type=int, help="frame to export")
-    t.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="set a Lightcuts setting (seed matters: it picks representatives)")
+    t.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="set a Lightcuts setting (seed matters: it picks representatives)",
+    )
     return p
 
 
@@ -146,13 +181,17 @@ def apply_settings(settings, assignments) -> None:
             if prop.type in ("INT", "FLOAT") and not (prop.hard_min <= value <= prop.hard_max):
                 raise ValueError(f"between {prop.hard_min} and {prop.hard_max}")
         except ValueError as e:
-            raise CliError(f"--set {item}: expected {e}" if str(e) and not str(e).startswith(
-                "invalid") else f"--set {item}: not a valid {prop.type.lower()}") from None
+            raise CliError(
+                f"--set {item}: expected {e}"
+                if str(e) and not str(e).startswith("invalid")
+                else f"--set {item}: not a valid {prop.type.lower()}"
+            ) from None
         setattr(settings, name, value)
 
 
 # ---------------------------------------------------------------------------------------------
 # This process: checks before any work, the supervised child, the move into place.
+
 
 def _render_outputs(args):
     out = Path(args.output)
@@ -183,8 +222,12 @@ def _supervised(args, argv, finals=None) -> int:
         outputs.remove_stale_temps(folder)
     temps = {k: outputs.temp_name(p) for k, p in finals.items()}
     log = supervisor.new_log_path()
-    job = {"command": args.command, "args": vars(args), "log": str(log),
-           "temps": {k: str(p) for k, p in temps.items()}}
+    job = {
+        "command": args.command,
+        "args": vars(args),
+        "log": str(log),
+        "temps": {k: str(p) for k, p in temps.items()},
+    }
     try:
         return _after_child(supervisor.run_child(job), args, argv, log, temps, finals)
     finally:
@@ -196,15 +239,19 @@ def _after_child(child, args, argv, log, temps, finals) -> int:
     if child.signals:  # interrupted here: nothing is moved into place, whatever the child did
         sig = child.signals[0]
         if child.exit_code is None:
-            print(f"lightcuts: {'interrupted' if sig == signal.SIGINT else 'terminated'}",
-                  file=sys.stderr)
+            print(
+                f"lightcuts: {'interrupted' if sig == signal.SIGINT else 'terminated'}",
+                file=sys.stderr,
+            )
         _drop_empty_log(log)
         return supervisor.EXIT_FOR_SIGNAL.get(sig, 128 + int(sig))
     code = child.exit_code
     if code is None:  # died without saying how it meant to end
         code, line = supervisor.describe_death(child, blend, log, argv)
-        print(f"lightcuts: error: {line}" if code == EXIT_USAGE else f"lightcuts: {line}",
-              file=sys.stderr)
+        print(
+            f"lightcuts: error: {line}" if code == EXIT_USAGE else f"lightcuts: {line}",
+            file=sys.stderr,
+        )
         return code
     _drop_empty_log(log)
     # An exit-time crash (bpy 4.2, GUIDE section 7) after the child said it exits with `code`
@@ -232,8 +279,9 @@ def _check_and_place(ready, temps, finals, overwrite) -> int:
         # here only that they are still the files it checked.
         for key, size in ready["sizes"].items():
             if not temps[key].is_file() or temps[key].stat().st_size != size:
-                raise outputs.OutputError(f"the {key.upper()} written changed before it was "
-                                          "moved into place")
+                raise outputs.OutputError(
+                    f"the {key.upper()} written changed before it was moved into place"
+                )
         # The move: a signal now would leave some files placed and others not; hold them.
         mask = getattr(signal, "pthread_sigmask", None)  # POSIX only
         blocked = mask(signal.SIG_BLOCK, supervisor.FORWARDED) if mask else None
@@ -246,16 +294,24 @@ def _check_and_place(ready, temps, finals, overwrite) -> int:
         print(f"lightcuts: error: {e}; nothing was replaced", file=sys.stderr)
         return EXIT_FAILED
     except outputs.Exists as e:
-        print(f"lightcuts: error: {e.args[0]} appeared while rendering (another render?); "
-              "nothing was replaced (use --overwrite to replace it)", file=sys.stderr)
+        print(
+            f"lightcuts: error: {e.args[0]} appeared while rendering (another render?); "
+            "nothing was replaced (use --overwrite to replace it)",
+            file=sys.stderr,
+        )
         return EXIT_FAILED
     except OSError as e:
-        print(f"lightcuts: error: cannot move the output into place: {e.strerror} "
-              f"({e.filename}); nothing was replaced", file=sys.stderr)
+        print(
+            f"lightcuts: error: cannot move the output into place: {e.strerror} "
+            f"({e.filename}); nothing was replaced",
+            file=sys.stderr,
+        )
         return EXIT_FAILED
-    print(f"lightcuts: wrote {finals['exr']}, {finals['png']} and {finals['json'].name}"
-          + (f", saved the scene to {finals['npz']}" if "npz" in finals else "")
-          + f" ({ready['summary']})")
+    print(
+        f"lightcuts: wrote {finals['exr']}, {finals['png']} and {finals['json'].name}"
+        + (f", saved the scene to {finals['npz']}" if "npz" in finals else "")
+        + f" ({ready['summary']})"
+    )
     return 0
 
 
@@ -323,6 +379,7 @@ def _internal_error(exc, log: Path) -> int:
 
 # ---------------------------------------------------------------------------------------------
 # The supervised child: Blender's work.
+
 
 def _worker(job) -> int:
     fd = job["message_fd"]
@@ -430,8 +487,10 @@ def _open_scene(args, send):
     try:
         import bpy
     except ImportError:
-        raise CliError("the bpy module is not installed (see README: tools/run_tests.sh "
-                       "and tools/render_demo.sh create an environment with it)") from None
+        raise CliError(
+            "the bpy module is not installed (see README: tools/run_tests.sh "
+            "and tools/render_demo.sh create an environment with it)"
+        ) from None
     send(blender_tempdir=bpy.app.tempdir.rstrip("/\\"))
 
     from . import demo, register, unregister
@@ -449,8 +508,9 @@ def _open_scene(args, send):
         try:
             bpy.ops.wm.open_mainfile(filepath=str(blend), load_ui=False)
         except RuntimeError as e:
-            raise CliError(f"{args.blend}: cannot open ({str(e).strip().splitlines()[-1]})") \
-                from None
+            raise CliError(
+                f"{args.blend}: cannot open ({str(e).strip().splitlines()[-1]})"
+            ) from None
         finally:
             faulthandler.cancel_dump_traceback_later()
         scene = bpy.context.scene
@@ -468,7 +528,8 @@ def _open_scene(args, send):
             raise CliError(f"scene '{scene.name}' has no active camera")
         if getattr(args, "resolution", None):
             scene.render.resolution_x, scene.render.resolution_y = _parse_resolution(
-                args.resolution)
+                args.resolution
+            )
             scene.render.resolution_percentage = 100
         _check_blender_buffers(scene.render)
     except BaseException:
@@ -490,8 +551,10 @@ def _check_blender_buffers(render) -> None:
     need = 2 * w * h * budget.PASS_BYTES_PER_PIXEL
     available = budget.available_memory()
     if available is not None and need > available:
-        raise CliError(f"not enough memory: a {w}x{h} frame needs ~{budget._gib(need)} for "
-                       f"Blender's render buffers alone, {budget._gib(available)} available")
+        raise CliError(
+            f"not enough memory: a {w}x{h} frame needs ~{budget._gib(need)} for "
+            f"Blender's render buffers alone, {budget._gib(available)} available"
+        )
 
 
 def _run_engine(bpy, scene, send, operator_args=None, **asked):
@@ -540,8 +603,7 @@ def _render_files(bpy, scene, args, temps, send, **asked) -> int:
     settings.exr_codec = "ZIP"
     scene.render.use_file_extension = False
     scene.render.filepath = str(temps["exr"])
-    run = _run_engine(bpy, scene, send, {"write_still": True}, progress=ProgressBar(),
-                      **asked)
+    run = _run_engine(bpy, scene, send, {"write_still": True}, progress=ProgressBar(), **asked)
     stats = run.stats
     send(stage="write")
     core = run.scene
@@ -566,36 +628,48 @@ def _render_files(bpy, scene, args, temps, send, **asked) -> int:
             check()
         except (OSError, RuntimeError) as e:  # RuntimeError: save_render's own failure
             why = e.strerror if isinstance(e, OSError) and e.strerror else message_line(e)
-            raise outputs.OutputError(f"cannot write {what} {final}: {why}; nothing was "
-                                      "replaced") from None
+            raise outputs.OutputError(
+                f"cannot write {what} {final}: {why}; nothing was replaced"
+            ) from None
         except outputs.OutputError as e:
-            raise outputs.OutputError(f"{e}{_space_hint(out)}; nothing was replaced") \
-                from None
+            raise outputs.OutputError(f"{e}{_space_hint(out)}; nothing was replaced") from None
 
     if "npz" in temps:
-        writing("the scene", args.save_scene, lambda: core.save(str(temps["npz"])),
-                lambda: outputs.check_npz(temps["npz"]))
+        writing(
+            "the scene",
+            args.save_scene,
+            lambda: core.save(str(temps["npz"])),
+            lambda: outputs.check_npz(temps["npz"]),
+        )
     # The PNG preview goes through the scene's view transform (save_render applies it).
     if bpy.app.version >= (5, 0, 0):
         settings.media_type = "IMAGE"
     settings.file_format = "PNG"
     settings.color_depth = "8"
-    writing("the PNG", out.with_suffix(".png"), lambda: bpy.data.images[
-        "Render Result"].save_render(str(temps["png"]), scene=scene),
-        lambda: outputs.check_png(temps["png"], width, height))
+    writing(
+        "the PNG",
+        out.with_suffix(".png"),
+        lambda: bpy.data.images["Render Result"].save_render(str(temps["png"]), scene=scene),
+        lambda: outputs.check_png(temps["png"], width, height),
+    )
 
     def report():
         with open(temps["json"], "w") as f:
             json.dump(run.report, f, indent=2)
 
-    writing("the report", out.with_suffix(".json"), report,
-            lambda: outputs.check_json(temps["json"]))
+    writing(
+        "the report", out.with_suffix(".json"), report, lambda: outputs.check_json(temps["json"])
+    )
     for w in stats.get("warnings", []):
         print(f"lightcuts: warning: {w}", file=sys.stderr)
     secs = stats["seconds"]["total"]
-    send(ready={"sizes": {k: os.path.getsize(p) for k, p in temps.items()},
-                "summary": f"{stats['pixels']} pixels, {secs:.2f} s, Embree "
-                           f"{stats['embree_seconds']:.2f} s"})
+    send(
+        ready={
+            "sizes": {k: os.path.getsize(p) for k, p in temps.items()},
+            "summary": f"{stats['pixels']} pixels, {secs:.2f} s, Embree "
+            f"{stats['embree_seconds']:.2f} s",
+        }
+    )
     return 0
 
 
@@ -627,8 +701,10 @@ def _tree(bpy, scene, args, send) -> int:
     depth = None if args.depth < 0 else args.depth
     for kind, tree in forest.trees.items():
         st = tree_stats(tree)
-        print(f"{kind} tree: {st['leaves']} lights, {st['nodes']} nodes, depth {st['depth_max']} "
-              f"(mean leaf depth {st['depth_mean']:.1f}), built in {st['build_seconds']:.3f} s")
+        print(
+            f"{kind} tree: {st['leaves']} lights, {st['nodes']} nodes, depth {st['depth_max']} "
+            f"(mean leaf depth {st['depth_mean']:.1f}), built in {st['build_seconds']:.3f} s"
+        )
         print(dump_tree(tree, depth))
     return 0
 
@@ -644,8 +720,7 @@ class ProgressBar:
         eta = seconds / done * (total - done) if done else 0.0
         filled = int(self.width * done / total)
         bar = "#" * filled + "." * (self.width - filled)
-        line = (f"lightcuts: [{bar}] {done}/{total} tiles, {seconds:.1f} s, "
-                f"ETA {eta:.1f} s")
+        line = f"lightcuts: [{bar}] {done}/{total} tiles, {seconds:.1f} s, ETA {eta:.1f} s"
         # A terminal gets one line rewritten in place; a log gets every 10% as its own line.
         if self.interactive:
             self.stream.write("\r" + line + ("\n" if done == total else ""))
@@ -654,19 +729,19 @@ class ProgressBar:
         self.stream.flush()
 
 
-
-
 # ---------------------------------------------------------------------------------------------
 # Animations (--frames) and Dask clusters (--cluster / --workers). Dask is imported only when a
 # cluster is asked for (distributed.py); without it those options fail in one line.
+
 
 def _check_cluster_args(args) -> None:
     """Every check that needs no connection, before anything starts."""
     from . import distributed
 
     if args.cluster is not None and args.workers is not None:
-        raise CliError("--cluster and --workers: choose one (a scheduler to use, or a local "
-                       "cluster to start)")
+        raise CliError(
+            "--cluster and --workers: choose one (a scheduler to use, or a local cluster to start)"
+        )
     try:
         if args.cluster is not None:
             args.cluster = distributed.check_address(args.cluster)
@@ -694,8 +769,7 @@ def _frame_outputs(args, pattern: Path) -> dict:
             exr = distributed.frame_path(pattern, f)
         except distributed.ClusterError as e:
             raise CliError(str(e)) from None
-        finals[f] = {"exr": exr, "png": exr.with_suffix(".png"),
-                     "json": exr.with_suffix(".json")}
+        finals[f] = {"exr": exr, "png": exr.with_suffix(".png"), "json": exr.with_suffix(".json")}
         for path in finals[f].values():
             _check_output(path, args.overwrite)
     return finals
@@ -809,13 +883,18 @@ def _supervised_frames(args, argv, finals) -> int:
     pid, token = os.getpid(), secrets.token_hex(6)
     args.frame_temps = {"pid": pid, "token": token}
     temps = {f: _frame_temps(fin, pid, token, f) for f, fin in finals.items()}
-    for folder in {p.parent if str(p.parent) else Path(".") for fin in finals.values()
-                   for p in fin.values()}:
+    for folder in {
+        p.parent if str(p.parent) else Path(".") for fin in finals.values() for p in fin.values()
+    }:
         outputs.remove_stale_temps(folder)
     log = supervisor.new_log_path()
     # (The frame list stays here: 100000 frames would not fit in one command-line argument.)
-    job = {"command": args.command, "log": str(log), "temps": {},
-           "args": {k: v for k, v in vars(args).items() if k != "frame_list"}}
+    job = {
+        "command": args.command,
+        "log": str(log),
+        "temps": {},
+        "args": {k: v for k, v in vars(args).items() if k != "frame_list"},
+    }
     placed, failed = [], []
 
     def on_message(msg):
@@ -833,14 +912,19 @@ def _supervised_frames(args, argv, finals) -> int:
         outputs.unlink_quietly(*(p for t in temps.values() for p in t.values()))
     if code != 0:
         if placed:
-            print(f"lightcuts: {len(placed)} of {len(finals)} frames were written before "
-                  "that", file=sys.stderr)
+            print(
+                f"lightcuts: {len(placed)} of {len(finals)} frames were written before that",
+                file=sys.stderr,
+            )
         return code
     if failed:
         return EXIT_FAILED
     if len(placed) != len(finals):
-        print(f"lightcuts: internal error: the render process wrote {len(placed)} of "
-              f"{len(finals)} frames", file=sys.stderr)
+        print(
+            f"lightcuts: internal error: the render process wrote {len(placed)} of "
+            f"{len(finals)} frames",
+            file=sys.stderr,
+        )
         return EXIT_FAILED
     return 0
 
@@ -868,8 +952,7 @@ def _render_job(bpy, scene, args, temps, send) -> int:
         token, pid = args.frame_temps["token"], args.frame_temps["pid"]
         for f in distributed.parse_frames(args.frames):
             exr = distributed.frame_path(pattern, f)
-            finals = {"exr": exr, "png": exr.with_suffix(".png"),
-                      "json": exr.with_suffix(".json")}
+            finals = {"exr": exr, "png": exr.with_suffix(".png"), "json": exr.with_suffix(".json")}
             # The frame's temporaries are the ones to remove if it fails (the ones of frames
             # already reported ready belong to the command line, which moves them).
             temps.clear()

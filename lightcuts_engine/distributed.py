@@ -19,6 +19,7 @@ cluster was asked for, and it is never part of the extension.
 
 bpy-free.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -53,14 +54,17 @@ class ClusterError(ValueError):
 
 # --- arguments -------------------------------------------------------------------------------
 
+
 def require_dask():
     """The distributed module, or a one-line ClusterError naming the missing package."""
     try:
         import distributed
     except ImportError as e:
         name = getattr(e, "name", None) or "distributed"
-        raise ClusterError(f"--cluster/--workers need the Python package '{name.split('.')[0]}'"
-                           " (pip install dask distributed); it is not installed") from None
+        raise ClusterError(
+            f"--cluster/--workers need the Python package '{name.split('.')[0]}'"
+            " (pip install dask distributed); it is not installed"
+        ) from None
     # The command line speaks for itself in one line; Dask's own log lines (a worker restarted,
     # a connection retried) would interleave with its progress bar.
     # (Dask's logging config gives several of its loggers their own level: quiet them all.)
@@ -78,8 +82,10 @@ def check_address(text: str) -> str:
         scheme, rest = "tcp", raw
     m = re.fullmatch(r"(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):([0-9]{1,5})", rest)
     if scheme.lower() not in SCHEMES or m is None or not (0 < int(m.group(2)) < 65536):
-        raise ClusterError(f"--cluster {text}: expected a scheduler address tcp://HOST:PORT "
-                           "(e.g. tcp://farm-head:8786)")
+        raise ClusterError(
+            f"--cluster {text}: expected a scheduler address tcp://HOST:PORT "
+            "(e.g. tcp://farm-head:8786)"
+        )
     return f"{scheme.lower()}://{m.group(1)}:{int(m.group(2))}"
 
 
@@ -89,8 +95,9 @@ def check_workers(text: str) -> int:
     except ValueError:
         n = 0
     if not (1 <= n <= MAX_WORKERS):
-        raise ClusterError(f"--workers {text}: expected a number of processes from 1 to "
-                           f"{MAX_WORKERS}")
+        raise ClusterError(
+            f"--workers {text}: expected a number of processes from 1 to {MAX_WORKERS}"
+        )
     return n
 
 
@@ -106,8 +113,10 @@ def parse_frames(text: str) -> list[int]:
         b = a if m.group(2) is None else int(m.group(2))
         for v in (a, b):
             if not (MIN_FRAME <= v <= MAX_FRAME):
-                raise ClusterError(f"--frames {text}: frame {v} is outside Blender's range "
-                                   f"{MIN_FRAME}..{MAX_FRAME}")
+                raise ClusterError(
+                    f"--frames {text}: frame {v} is outside Blender's range "
+                    f"{MIN_FRAME}..{MAX_FRAME}"
+                )
         if b < a:
             raise ClusterError(f"--frames {text}: range {a}-{b} ends before it starts")
         if len(frames) + (b - a + 1) > MAX_FRAMES:
@@ -126,20 +135,24 @@ def frame_path(pattern: Path, frame: int) -> Path:
     number is not cut, a negative one keeps its sign: out_-007.exr)."""
     runs = list(re.finditer(r"#+", pattern.name))
     if not runs:
-        raise ClusterError(f"--frames: the output {pattern} needs '#' where the frame number "
-                           "goes (e.g. out_####.exr)")
+        raise ClusterError(
+            f"--frames: the output {pattern} needs '#' where the frame number "
+            "goes (e.g. out_####.exr)"
+        )
     r = runs[-1]
-    name = pattern.name[:r.start()] + f"{frame:0{len(r.group())}d}" + pattern.name[r.end():]
+    name = pattern.name[: r.start()] + f"{frame:0{len(r.group())}d}" + pattern.name[r.end() :]
     return pattern.with_name(name)
 
 
 # --- what a worker runs ------------------------------------------------------------------------
 
+
 def source_digest(root: Path = PACKAGE_ROOT) -> str:
     """SHA-256 over the core's sources (and the package's __init__): what makes the pixels."""
     h = hashlib.sha256()
-    for path in sorted([root / "__init__.py", root / "distributed.py",
-                        *(root / "core").glob("*.py")]):
+    for path in sorted(
+        [root / "__init__.py", root / "distributed.py", *(root / "core").glob("*.py")]
+    ):
         h.update(path.relative_to(root).as_posix().encode() + b"\0")
         h.update(path.read_bytes())
     return h.hexdigest()
@@ -158,8 +171,12 @@ def worker_facts() -> dict:
     """What decides a tile's bytes in this process (run on every worker; also here)."""
     import numpy
 
-    facts = {"python": "{}.{}".format(*sys.version_info[:2]), "numpy": numpy.__version__,
-             "lightcuts_engine": source_digest(), "bpy": "bpy" in sys.modules}
+    facts = {
+        "python": "{}.{}".format(*sys.version_info[:2]),
+        "numpy": numpy.__version__,
+        "lightcuts_engine": source_digest(),
+        "bpy": "bpy" in sys.modules,
+    }
     for name in ("embreex", "numba", "llvmlite"):
         facts[name] = _version(name)
     return facts
@@ -172,24 +189,31 @@ def check_workers_match(client) -> int:
     except Exception as e:  # typically: the workers cannot import lightcuts_engine
         from .core.report import message_line
 
-        raise ClusterError(f"the Dask workers cannot run the renderer ({type(e).__name__}: "
-                           f"{message_line(e)}); they need numpy, embreex, numba and "
-                           "lightcuts_engine on their PYTHONPATH (README: Render farms)") from None
+        raise ClusterError(
+            f"the Dask workers cannot run the renderer ({type(e).__name__}: "
+            f"{message_line(e)}); they need numpy, embreex, numba and "
+            "lightcuts_engine on their PYTHONPATH (README: Render farms)"
+        ) from None
     mine = worker_facts()
     for address, facts in sorted(remote.items()):
         for key in ("python", "numpy", "embreex", "numba", "llvmlite"):
             if facts.get(key) != mine[key]:
-                raise ClusterError(f"Dask worker {address} has {key} {facts.get(key)}, this "
-                                   f"process {mine[key]}: its tiles would not match a local "
-                                   "render")
+                raise ClusterError(
+                    f"Dask worker {address} has {key} {facts.get(key)}, this "
+                    f"process {mine[key]}: its tiles would not match a local "
+                    "render"
+                )
         if facts["lightcuts_engine"] != mine["lightcuts_engine"]:
-            raise ClusterError(f"Dask worker {address} imports other lightcuts_engine core "
-                               "sources than this process (another checkout or version on its "
-                               "PYTHONPATH)")
+            raise ClusterError(
+                f"Dask worker {address} imports other lightcuts_engine core "
+                "sources than this process (another checkout or version on its "
+                "PYTHONPATH)"
+            )
     return len(remote)
 
 
 # --- clusters ------------------------------------------------------------------------------------
+
 
 def start_local_cluster(n: int):
     """A LocalCluster of n worker processes (one thread each: a tile is single-threaded, the
@@ -200,15 +224,23 @@ def start_local_cluster(n: int):
         # default it takes 8787 and warns when another cluster has it); this machine only. No
         # memory limit: one machine, the memory a local render would use anyway (the nanny
         # would otherwise kill a big frame's worker).
-        return distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                        host="127.0.0.1", dashboard_address=None,
-                                        scheduler_kwargs={"dashboard_address": ":0"},
-                                        memory_limit=0, silence_logs=logging.CRITICAL)
+        return distributed.LocalCluster(
+            n_workers=n,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            scheduler_kwargs={"dashboard_address": ":0"},
+            memory_limit=0,
+            silence_logs=logging.CRITICAL,
+        )
     except Exception as e:
         from .core.report import message_line
 
-        raise ClusterError(f"--workers {n}: could not start a local Dask cluster "
-                           f"({type(e).__name__}: {message_line(e)})") from None
+        raise ClusterError(
+            f"--workers {n}: could not start a local Dask cluster "
+            f"({type(e).__name__}: {message_line(e)})"
+        ) from None
 
 
 def connect(address: str, timeout: float = CONNECT_TIMEOUT, need_workers: bool = True):
@@ -224,15 +256,18 @@ def connect(address: str, timeout: float = CONNECT_TIMEOUT, need_workers: bool =
         from .core.report import message_line
 
         why = message_line(e) or type(e).__name__
-        raise ClusterError(f"--cluster {address}: cannot reach a Dask scheduler there "
-                           f"({why[:200]})") from None
+        raise ClusterError(
+            f"--cluster {address}: cannot reach a Dask scheduler there ({why[:200]})"
+        ) from None
     if need_workers:
         try:
             client.wait_for_workers(1, timeout=timeout)
         except Exception:
             client.close()
-            raise ClusterError(f"--cluster {address}: the scheduler has no workers (none "
-                               f"joined within {timeout:g} s)") from None
+            raise ClusterError(
+                f"--cluster {address}: the scheduler has no workers (none "
+                f"joined within {timeout:g} s)"
+            ) from None
     return client
 
 
@@ -247,6 +282,7 @@ def check_cluster(address: str) -> int:
 
 
 # --- the run_tiles hook ----------------------------------------------------------------------
+
 
 class FrameJob:
     """One prepared frame's tiles on the cluster: submitted at once (so the workers can be busy
@@ -268,8 +304,14 @@ class FrameJob:
         token = uuid.uuid4().hex[:12]
         try:
             for i, tile in enumerate(tiles):
-                fut = client.submit(render_tile, self.remote, tile, retries=retries,
-                                    key=f"lightcuts-tile-{token}-{i}", pure=False)
+                fut = client.submit(
+                    render_tile,
+                    self.remote,
+                    tile,
+                    retries=retries,
+                    key=f"lightcuts-tile-{token}-{i}",
+                    pure=False,
+                )
                 fut.add_done_callback(self.finished.put)
                 self.futures.append(fut)
         except BaseException:
@@ -323,8 +365,10 @@ def _result(fut):
     except Exception as e:
         name = type(e).__name__
         if name == "KilledWorker":
-            raise RuntimeError(f"a tile's Dask workers died {_allowed_failures()} times while "
-                               "rendering it (out of memory? a crash?); giving up") from None
+            raise RuntimeError(
+                f"a tile's Dask workers died {_allowed_failures()} times while "
+                "rendering it (out of memory? a crash?); giving up"
+            ) from None
         if name in ("CancelledError", "FutureCancelledError", "CommClosedError"):
             raise RuntimeError(f"the Dask cluster stopped answering ({name}: {e})") from None
         raise

@@ -12,10 +12,10 @@ import traceback
 import bpy
 import numpy as np
 
+from . import session
 from .core import kernels
 from .core.heatmap import heatmap
 from .core.render import PASSES, render
-from . import session
 from .core.report import message_line, render_report
 from .export import export_scene
 from .properties import render_settings
@@ -120,13 +120,15 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
             return
 
         width, height = (int(v) for v in core_scene.resolution)
-        self._result = result = self.begin_result(0, 0, width, height,
-                                                  layer=depsgraph.view_layer.name)
+        self._result = result = self.begin_result(
+            0, 0, width, height, layer=depsgraph.view_layer.name
+        )
         rw, rh = result.resolution_x, result.resolution_y
         passes = {p.name: p for p in result.layers[0].passes}
         if (rh, rw) != tuple(int(v) for v in core_scene.crop_size[::-1]):
-            raise RuntimeError(f"render region {rw}x{rh} is not the exported crop "
-                               f"{core_scene.crop_size}")
+            raise RuntimeError(
+                f"render region {rw}x{rh} is not the exported crop {core_scene.crop_size}"
+            )
         # Headless (command line, farms) nothing shows the growing image: copying it into
         # Blender after tiles cost 124 s of a 456 s 1920x1080 render, measured.
         display = not bpy.app.background
@@ -161,8 +163,13 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
                 # line replaces this one, so it also covers the compile inside the first cut.
                 self.update_stats("", "Lightcuts | compiling kernels")
                 kernels.load()
-            output = render(core_scene, settings, on_tile=on_tile, should_stop=self.test_break,
-                            run_tiles=req.run_tiles)
+            output = render(
+                core_scene,
+                settings,
+                on_tile=on_tile,
+                should_stop=self.test_break,
+                run_tiles=req.run_tiles,
+            )
         # The core's own notes (values it clamped or zeroed), reported like export warnings.
         core_warnings = list(getattr(output, "warnings", None) or [])
         for w in core_warnings:
@@ -177,17 +184,27 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
         self._tiles = None
         self._end_result()
         req.stats, req.warnings = output.stats, warnings
-        req.report = render_report(output.stats, settings, warnings, {
-            "blender": bpy.app.version_string, "scene": scene.name,
-            "frame": scene.frame_current, "resolution": [width, height],
-            "crop": [int(v) for v in core_scene.crop]})
+        req.report = render_report(
+            output.stats,
+            settings,
+            warnings,
+            {
+                "blender": bpy.app.version_string,
+                "scene": scene.name,
+                "frame": scene.frame_current,
+                "resolution": [width, height],
+                "crop": [int(v) for v in core_scene.crop],
+            },
+        )
         session.remember_report(req.report)
         st = output.stats
         line = f"Lightcuts | {st['seconds']['total']:.2f} s"
         if "cut_mean" in st:
             hr = st["heatmap_range"]
-            line += (f" | mean cut {st['cut_mean']:.0f} (p99 {st['cut_p99']:.0f})"
-                     f" | heatmap {hr['scale']} {hr['min']:.0f}..{hr['max']:.0f}")
+            line += (
+                f" | mean cut {st['cut_mean']:.0f} (p99 {st['cut_p99']:.0f})"
+                f" | heatmap {hr['scale']} {hr['min']:.0f}..{hr['max']:.0f}"
+            )
         if "kernels" in st:
             line += f" | kernels {st['kernels']}"
         self.update_stats("", line)

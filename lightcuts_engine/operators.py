@@ -1,4 +1,5 @@
 """Operators: the render report of the last render, as a Text block and on the console."""
+
 import json
 
 import bpy

@@ -4,6 +4,7 @@ into place that never replaces a file without --overwrite — not even under a c
 bpy-free: the supervising process (cli.py / supervisor.py) checks and moves what the Blender
 process wrote, so a crash or a kill of that process can never half-replace a user's file.
 """
+
 from __future__ import annotations
 
 import errno
@@ -24,6 +25,7 @@ class OutputError(Exception):
 
 
 # --- temporary names ---------------------------------------------------------------------------
+
 
 def _host() -> str:
     # Temporary names carry host and pid: a stale file on a shared folder is only ever removed by
@@ -64,7 +66,7 @@ def remove_stale_temps(folder: Path) -> list[Path]:
     for entry in entries:
         if not entry.name.startswith(prefix):
             continue
-        pid_text = entry.name[len(prefix):].split("-", 1)[0]
+        pid_text = entry.name[len(prefix) :].split("-", 1)[0]
         if not pid_text.isdigit() or _pid_alive(int(pid_text)):
             continue
         try:
@@ -87,6 +89,7 @@ def unlink_quietly(*paths) -> None:
 
 
 # --- what was written: checks --------------------------------------------------------------------
+
 
 def check_exr(path: Path, width: int, height: int, channels) -> None:
     """The EXR Blender wrote holds a width x height image with every expected channel and all
@@ -123,15 +126,16 @@ def check_exr(path: Path, width: int, height: int, channels) -> None:
         raise OutputError(f"the EXR Blender wrote is damaged ({e}, {size} bytes)") from None
     except Exception as e:  # OpenEXR's own errors (truncated, bad header) are RuntimeErrors
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise OutputError(f"the EXR Blender wrote is damaged ({first[:160]}; {size} bytes)") \
-            from None
+        raise OutputError(
+            f"the EXR Blender wrote is damaged ({first[:160]}; {size} bytes)"
+        ) from None
     if shape != (width, height):
-        raise OutputError(f"the EXR Blender wrote is {shape[0]}x{shape[1]}, not "
-                          f"{width}x{height}")
+        raise OutputError(f"the EXR Blender wrote is {shape[0]}x{shape[1]}, not {width}x{height}")
     missing = sorted(set(channels) - found)
     if missing:
-        raise OutputError(f"the EXR Blender wrote lacks {len(missing)} channel(s) "
-                          f"({', '.join(missing[:4])}...)")
+        raise OutputError(
+            f"the EXR Blender wrote lacks {len(missing)} channel(s) ({', '.join(missing[:4])}...)"
+        )
 
 
 class _quiet_stderr:
@@ -175,8 +179,8 @@ def check_png(path: Path, width: int, height: int) -> None:
     pos, ihdr, idat, ended = 8, None, [], False
     while pos + 12 <= len(data):
         (n,) = struct.unpack_from(">I", data, pos)
-        kind = data[pos + 4:pos + 8]
-        body = data[pos + 8:pos + 8 + n]
+        kind = data[pos + 4 : pos + 8]
+        body = data[pos + 8 : pos + 8 + n]
         if len(body) != n or pos + 12 + n > len(data):
             break
         (crc,) = struct.unpack_from(">I", data, pos + 8 + n)
@@ -224,6 +228,7 @@ def check_npz(path: Path) -> None:
 
 # --- the move into place -------------------------------------------------------------------------
 
+
 class Exists(Exception):
     """The final name was taken while we rendered (another render, another program)."""
 
@@ -239,8 +244,14 @@ def _place(tmp: Path, final: Path, overwrite: bool) -> None:
     except FileExistsError:
         raise Exists(final) from None
     except OSError as e:
-        if e.errno not in (errno.EPERM, errno.ENOTSUP, errno.EOPNOTSUPP, errno.EXDEV,
-                           errno.EMLINK, errno.ENOSYS):
+        if e.errno not in (
+            errno.EPERM,
+            errno.ENOTSUP,
+            errno.EOPNOTSUPP,
+            errno.EXDEV,
+            errno.EMLINK,
+            errno.ENOSYS,
+        ):
             raise
         _copy_exclusive(tmp, final)  # a file system without hard links (FAT, some shares)
 
@@ -339,6 +350,6 @@ def exr_bytes_without(path: Path, ignore=TIME_ATTRIBUTES) -> bytes:
         (size,) = struct.unpack_from("<i", data, tend + 1)
         start = tend + 5
         if name in names:
-            data[start:start + size] = bytes(size)
+            data[start : start + size] = bytes(size)
         pos = start + size
     return bytes(data)

@@ -4,6 +4,7 @@ EXR render with Lightcuts or Cycles, reading it back, a render or an export whos
 session request) a caller reads, and the parity measure against Cycles.
 
 Core-array scenes (no Blender) are in core/scenes.py, which also finds the shared data folder."""
+
 from __future__ import annotations
 
 import math
@@ -65,8 +66,9 @@ def diffuse_material(name="Diffuse", color=(0.8, 0.8, 0.8)):
 
 
 def emission_material(name="Emission", color=(1.0, 1.0, 1.0), strength=1.0):
-    return single_node_material(name, "ShaderNodeEmission", "Emission", Color=(*color, 1.0),
-                                Strength=strength)
+    return single_node_material(
+        name, "ShaderNodeEmission", "Emission", Color=(*color, 1.0), Strength=strength
+    )
 
 
 def principled_material(name, **inputs):
@@ -79,8 +81,16 @@ def principled_material(name, **inputs):
     return mat
 
 
-def add_mesh(name, build, material=None, location=(0, 0, 0), rotation=(0, 0, 0),
-             scale=(1, 1, 1), collection=None, smooth=False):
+def add_mesh(
+    name,
+    build,
+    material=None,
+    location=(0, 0, 0),
+    rotation=(0, 0, 0),
+    scale=(1, 1, 1),
+    collection=None,
+    smooth=False,
+):
     mesh = bpy.data.meshes.new(name)
     bm = bmesh.new()
     build(bm)
@@ -97,16 +107,21 @@ def add_mesh(name, build, material=None, location=(0, 0, 0), rotation=(0, 0, 0),
 
 
 def add_plane(name="Floor", size=10.0, material=None, **kw):
-    return add_mesh(name, lambda bm: bmesh.ops.create_grid(bm, x_segments=1, y_segments=1,
-                                                           size=size / 2), material, **kw)
+    return add_mesh(
+        name,
+        lambda bm: bmesh.ops.create_grid(bm, x_segments=1, y_segments=1, size=size / 2),
+        material,
+        **kw,
+    )
 
 
 def add_cube(name="Cube", size=1.0, material=None, **kw):
     return add_mesh(name, lambda bm: bmesh.ops.create_cube(bm, size=size), material, **kw)
 
 
-def add_light(kind, name=None, energy=100.0, location=(0, 0, 3), rotation=(0, 0, 0),
-              color=(1, 1, 1), **extra):
+def add_light(
+    kind, name=None, energy=100.0, location=(0, 0, 3), rotation=(0, 0, 0), color=(1, 1, 1), **extra
+):
     data = bpy.data.lights.new(name or kind.title(), kind)
     data.energy, data.color = energy, color
     if hasattr(data, "shadow_soft_size"):
@@ -121,7 +136,8 @@ def add_light(kind, name=None, energy=100.0, location=(0, 0, 3), rotation=(0, 0,
     return obj
 
 
-def add_camera(location=(0, -6, 4), rotation=(math.radians(55), 0, 0), lens=35.0, **extra):
+def add_camera(location=(0, -6, 4), rotation=(0.9599310885968813, 0, 0), lens=35.0, **extra):
+    """A camera (default: 55 degrees down from the vertical, looking along +Y)."""
     data = bpy.data.cameras.new("Camera")
     data.lens = lens
     for k, v in extra.items():
@@ -153,9 +169,18 @@ def uv_sphere(bm, u_segments, v_segments, radius):
     for i in range(1, v_segments):
         theta = math.pi * i / v_segments
         z, r = radius * math.cos(theta), radius * math.sin(theta)
-        rings.append([bm.verts.new((r * math.cos(2 * math.pi * k / u_segments),
-                                    r * math.sin(2 * math.pi * k / u_segments), z))
-                      for k in range(u_segments)])
+        rings.append(
+            [
+                bm.verts.new(
+                    (
+                        r * math.cos(2 * math.pi * k / u_segments),
+                        r * math.sin(2 * math.pi * k / u_segments),
+                        z,
+                    )
+                )
+                for k in range(u_segments)
+            ]
+        )
     bottom = bm.verts.new((0.0, 0.0, -radius))
     for k in range(u_segments):
         k1 = (k + 1) % u_segments
@@ -169,16 +194,21 @@ def cornell_scene(resolution=32, vpls=30000):
     """The Cornell box (its OBJ: core/scenes.py, CORNELL) seen through its open side, square
     `resolution`, `vpls` VPLs. Needs the add-on registered (scene.lightcuts)."""
     if not CORNELL.exists():
-        raise FileNotFoundError(f"cornell_scene: {CORNELL} not found (the shared data folder; "
-                                "LIGHTCUTS_DATA names another)")
+        raise FileNotFoundError(
+            f"cornell_scene: {CORNELL} not found (the shared data folder; "
+            "LIGHTCUTS_DATA names another)"
+        )
     scene = empty_scene()
     bpy.ops.wm.obj_import(filepath=str(CORNELL), up_axis="Y", forward_axis="NEGATIVE_Z")
     # Blender 4.2's OBJ importer puts MTL Ke into Emission Color but leaves Emission Strength 0
     # (5.x normalises the colour and sets the strength): give the light its Ke as radiance.
     for mat in bpy.data.materials:
         node = mat.node_tree.nodes.get("Principled BSDF") if mat.node_tree else None
-        if node is not None and node.inputs["Emission Strength"].default_value == 0.0 \
-                and max(node.inputs["Emission Color"].default_value[:3]) > 0.0:
+        if (
+            node is not None
+            and node.inputs["Emission Strength"].default_value == 0.0
+            and max(node.inputs["Emission Color"].default_value[:3]) > 0.0
+        ):
             node.inputs["Emission Strength"].default_value = 1.0
     scene.render.resolution_x = scene.render.resolution_y = resolution
     add_camera(location=(0, -3.9, 1.0), rotation=(math.radians(90), 0, 0), lens=38.0)
@@ -216,8 +246,10 @@ def read_exr(path):
             pass_name, _, chan = rest.rpartition(".")
             out.setdefault(pass_name, {})[chan] = np.asarray(ch.pixels, np.float32)
     order = "RGBAXYZ"
-    return {p: np.stack([c[k] for k in sorted(c, key=lambda k: order.find(k))], axis=-1)
-            for p, c in out.items()}
+    return {
+        p: np.stack([c[k] for k in sorted(c, key=lambda k: order.find(k))], axis=-1)
+        for p, c in out.items()
+    }
 
 
 def configure_cycles_direct(scene, samples=16):

@@ -13,6 +13,7 @@ request around that operator call:
 A render nobody asked for (F12 in the UI) gets a fresh request that nobody reads. Requests nest
 (innermost wins) and are always removed on exit, so nothing outlives the call that asked.
 """
+
 from __future__ import annotations
 
 from contextlib import contextmanager

@@ -15,6 +15,7 @@ second one kills it); the child runs in its own session so a terminal's Ctrl-C r
 through here, exactly once. If this process is killed outright, the child gets SIGTERM from the
 kernel (PR_SET_PDEATHSIG) and removes its temporary files itself.
 """
+
 from __future__ import annotations
 
 import json
@@ -28,11 +29,13 @@ import time
 from pathlib import Path
 
 # Signals that mean "the process crashed" (as opposed to being stopped by someone).
-CRASH_SIGNALS = {getattr(signal, n) for n in ("SIGSEGV", "SIGBUS", "SIGABRT", "SIGFPE", "SIGILL")
-                 if hasattr(signal, n)}
+CRASH_SIGNALS = {
+    getattr(signal, n)
+    for n in ("SIGSEGV", "SIGBUS", "SIGABRT", "SIGFPE", "SIGILL")
+    if hasattr(signal, n)
+}
 # (Windows has no SIGHUP.)
-FORWARDED = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP")
-                  if hasattr(signal, n))
+FORWARDED = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
 EXIT_FOR_SIGNAL = {s: 128 + int(s) for s in FORWARDED}  # 130, 143, 129
 
 
@@ -72,8 +75,9 @@ def run_child(job: dict, on_message=None) -> ChildResult:
     env = dict(os.environ, LIGHTCUTS_WORKER="1")  # stdout/stderr are shared with this process
     # Python path: the child must import this very package.
     pkg_root = str(Path(__file__).resolve().parents[1])
-    env["PYTHONPATH"] = os.pathsep.join([pkg_root] + [p for p in env.get(
-        "PYTHONPATH", "").split(os.pathsep) if p])
+    env["PYTHONPATH"] = os.pathsep.join(
+        [pkg_root] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    )
     old = {}
     proc = None
 
@@ -163,20 +167,35 @@ def describe_death(result: ChildResult, blend: str | None, log: Path, argv) -> t
     sig = -rc if rc is not None and rc < 0 else None
     what = signal_name(sig) if sig else f"exit code {rc}"
     reading = result.stage in ("open", "export")
-    if reading and blend is not None and (sig in CRASH_SIGNALS or (
-            result.stage == "open" and rc == 1)):
+    if (
+        reading
+        and blend is not None
+        and (sig in CRASH_SIGNALS or (result.stage == "open" and rc == 1))
+    ):
         # The file's fault, not ours: no log (its only content would be Blender's C stack).
         _unlink(log)
         if sig is None:  # exit 1 at "open": the read watchdog (cli.read_timeout) fired
             timeout = result.messages.get("read_timeout") or 0
-            return 2, (f"cannot read {blend}: damaged or not a .blend file (reading it did "
-                       f"not end within {timeout:g} s; LIGHTCUTS_READ_TIMEOUT sets the limit)")
+            return 2, (
+                f"cannot read {blend}: damaged or not a .blend file (reading it did "
+                f"not end within {timeout:g} s; LIGHTCUTS_READ_TIMEOUT sets the limit)"
+            )
         return 2, f"cannot read {blend}: damaged or not a .blend file"
-    hint = "; out of memory? (the kernel's OOM killer sends SIGKILL)" if sig == signal.SIGKILL \
-        else ""
-    kept = write_log(log, [f"lightcuts: the Blender process ended with {what} while at stage "
-                           f"'{result.stage}'{hint}", f"command: {' '.join(argv)}",
-                           f"python: {sys.executable} {sys.version.split()[0]}"])
+    hint = (
+        "; out of memory? (the kernel's OOM killer sends SIGKILL)" if sig == signal.SIGKILL else ""
+    )
+    kept = write_log(
+        log,
+        [
+            f"lightcuts: the Blender process ended with {what} while at stage "
+            f"'{result.stage}'{hint}",
+            f"command: {' '.join(argv)}",
+            f"python: {sys.executable} {sys.version.split()[0]}",
+        ],
+    )
     where = f"; details in {kept}" if kept else ""
-    return 1, f"internal error: the Blender process ended with {what} (stage: " \
-              f"{result.stage or 'start'}){hint}{where}"
+    return (
+        1,
+        f"internal error: the Blender process ended with {what} (stage: "
+        f"{result.stage or 'start'}){hint}{where}",
+    )

@@ -7,6 +7,7 @@ it fills, under a sun at 30 degrees (direct light, no noise), with one textured 
 `build(case, tmp)` returns (scene, material); `untextured(material)` removes the links into the
 shader so the scene renders what ignoring the texture renders.
 """
+
 from __future__ import annotations
 
 import math
@@ -17,9 +18,24 @@ import numpy as np
 
 from . import scenes
 
-CASES = ("image_generated", "image_png_closest", "image_float_clip_alpha", "checker",
-         "color_attribute", "mix", "color_ramp", "math", "color_ops", "group_reroute",
-         "principled", "normal_map", "noise", "wave", "brick", "voronoi")
+CASES = (
+    "image_generated",
+    "image_png_closest",
+    "image_float_clip_alpha",
+    "checker",
+    "color_attribute",
+    "mix",
+    "color_ramp",
+    "math",
+    "color_ops",
+    "group_reroute",
+    "principled",
+    "normal_map",
+    "noise",
+    "wave",
+    "brick",
+    "voronoi",
+)
 
 
 def _plane(material, segments=(1, 1)):
@@ -74,8 +90,9 @@ def build(case, tmp):
     scene = scenes.empty_scene()
     scene.render.resolution_x, scene.render.resolution_y = 64, 48
     scene.lightcuts.indirect = False
-    mat, tree, bsdf = _material(case, "ShaderNodeBsdfPrincipled" if case == "principled"
-                                else "ShaderNodeBsdfDiffuse")
+    mat, tree, bsdf = _material(
+        case, "ShaderNodeBsdfPrincipled" if case == "principled" else "ShaderNodeBsdfDiffuse"
+    )
     color_in = bsdf.inputs["Base Color" if case == "principled" else "Color"]
     nodes = tree.nodes
     segments = (1, 1)
@@ -312,7 +329,7 @@ def untextured(mat):
 
 def _bins(img, k=4):
     h, w = img.shape[:2]
-    return img[:h - h % k, :w - w % k].reshape(h // k, k, w // k, k, -1).mean(axis=(1, 3))
+    return img[: h - h % k, : w - w % k].reshape(h // k, k, w // k, k, -1).mean(axis=(1, 3))
 
 
 def difference(ours, ref):

@@ -9,13 +9,28 @@ ENGINE = LightcutsRenderEngine.bl_idname
 # Stock panels whose settings this engine honours (output, colour management, camera, light,
 # material, world). Matched by class-name prefix; only panels with COMPAT_ENGINES are touched.
 STOCK_PANEL_PREFIXES = (
-    "RENDER_PT_format", "RENDER_PT_frame_range", "RENDER_PT_output", "RENDER_PT_encoding",
-    "RENDER_PT_post_processing", "RENDER_PT_stamp", "RENDER_PT_color_management",
+    "RENDER_PT_format",
+    "RENDER_PT_frame_range",
+    "RENDER_PT_output",
+    "RENDER_PT_encoding",
+    "RENDER_PT_post_processing",
+    "RENDER_PT_stamp",
+    "RENDER_PT_color_management",
     "RENDER_PT_dimensions",
-    "DATA_PT_context_camera", "DATA_PT_lens", "DATA_PT_camera", "DATA_PT_camera_display",
-    "DATA_PT_context_light", "DATA_PT_light", "DATA_PT_EEVEE_light", "DATA_PT_spot",
-    "EEVEE_MATERIAL_PT_context_material", "EEVEE_MATERIAL_PT_surface", "MATERIAL_PT_viewport",
-    "WORLD_PT_context_world", "EEVEE_WORLD_PT_surface", "WORLD_PT_viewport_display",
+    "DATA_PT_context_camera",
+    "DATA_PT_lens",
+    "DATA_PT_camera",
+    "DATA_PT_camera_display",
+    "DATA_PT_context_light",
+    "DATA_PT_light",
+    "DATA_PT_EEVEE_light",
+    "DATA_PT_spot",
+    "EEVEE_MATERIAL_PT_context_material",
+    "EEVEE_MATERIAL_PT_surface",
+    "MATERIAL_PT_viewport",
+    "WORLD_PT_context_world",
+    "EEVEE_WORLD_PT_surface",
+    "WORLD_PT_viewport_display",
 )
 
 _added = []
@@ -31,6 +46,7 @@ def stock_panels():
 
 class _LightcutsPanel:
     """What every panel of this engine shares: where it lives and when it shows."""
+
     bl_space_type = "PROPERTIES"
     bl_region_type = "WINDOW"
     bl_context = "render"
@@ -69,8 +85,9 @@ class LIGHTCUTS_PT_sampling(_LightcutsPanel, bpy.types.Panel):
     bl_parent_id = "LIGHTCUTS_PT_integrator"
 
     def draw(self, context):
-        self.draw_props(context.scene.lightcuts,
-                        ("samples", "filter_type", "filter_width", "reconstruction"))
+        self.draw_props(
+            context.scene.lightcuts, ("samples", "filter_type", "filter_width", "reconstruction")
+        )
 
 
 class LIGHTCUTS_PT_lights(_LightcutsPanel, bpy.types.Panel):
@@ -78,9 +95,17 @@ class LIGHTCUTS_PT_lights(_LightcutsPanel, bpy.types.Panel):
     bl_parent_id = "LIGHTCUTS_PT_integrator"
 
     def draw(self, context):
-        self.draw_props(context.scene.lightcuts, ("area_density", "area_min_samples",
-                                                  "emission_lights", "world_lights",
-                                                  "sun_samples", "soft_spacing"))
+        self.draw_props(
+            context.scene.lightcuts,
+            (
+                "area_density",
+                "area_min_samples",
+                "emission_lights",
+                "world_lights",
+                "sun_samples",
+                "soft_spacing",
+            ),
+        )
 
 
 class LIGHTCUTS_PT_indirect(_LightcutsPanel, bpy.types.Panel):
@@ -97,20 +122,29 @@ class LIGHTCUTS_PT_indirect(_LightcutsPanel, bpy.types.Panel):
 
 class LIGHTCUTS_PT_light(_LightcutsPanel, bpy.types.Panel):
     """Per-light settings, under the Light properties."""
+
     bl_label = "Lightcuts"
     bl_context = "data"
 
     @classmethod
     def poll(cls, context):
-        return (context.engine in cls.COMPAT_ENGINES and context.light is not None
-                and context.light.type == "AREA")
+        return (
+            context.engine in cls.COMPAT_ENGINES
+            and context.light is not None
+            and context.light.type == "AREA"
+        )
 
     def draw(self, context):
         self.draw_props(context.light.lightcuts, ("samples",))
 
 
-classes = (LIGHTCUTS_PT_integrator, LIGHTCUTS_PT_sampling, LIGHTCUTS_PT_lights,
-           LIGHTCUTS_PT_indirect, LIGHTCUTS_PT_light)
+classes = (
+    LIGHTCUTS_PT_integrator,
+    LIGHTCUTS_PT_sampling,
+    LIGHTCUTS_PT_lights,
+    LIGHTCUTS_PT_indirect,
+    LIGHTCUTS_PT_light,
+)
 
 
 def register():

@@ -24,6 +24,7 @@ no finite bound exists there, the caller must refine the cluster (never clamp it
 that multiply a geometric bound by a material bound must treat inf * 0 (a black material, or a
 zero intensity) themselves; the functions here never return NaN.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -104,12 +105,22 @@ def cos_bound(axis, bmin, bmax):
     norm = np.sqrt(ax * ax + ay * ay + az * az)
     ok = norm > 0.0
     inv = 1.0 / np.where(ok, norm, 1.0)
-    ax, ay, az = np.where(ok, ax * inv, 0.0), np.where(ok, ay * inv, 0.0), np.where(ok, az * inv, 1.0)
+    ax, ay, az = (
+        np.where(ok, ax * inv, 0.0),
+        np.where(ok, ay * inv, 0.0),
+        np.where(ok, az * inv, 1.0),
+    )
     t1, t2 = frame_components(ax, ay, az)
     lo = [bmin[..., k] for k in range(3)]
     hi = [bmax[..., k] for k in range(3)]
-    contains = ((lo[0] <= 0.0) & (lo[1] <= 0.0) & (lo[2] <= 0.0)
-                & (hi[0] >= 0.0) & (hi[1] >= 0.0) & (hi[2] >= 0.0))
+    contains = (
+        (lo[0] <= 0.0)
+        & (lo[1] <= 0.0)
+        & (lo[2] <= 0.0)
+        & (hi[0] >= 0.0)
+        & (hi[1] >= 0.0)
+        & (hi[2] >= 0.0)
+    )
     mag = [np.maximum(np.abs(lo[k]), np.abs(hi[k])) for k in range(3)]
     # The cosine does not depend on the box's scale: rescale it by a power of two (exact) so its
     # largest coordinate is in [0.5, 1), and no square below can overflow or underflow.
@@ -124,8 +135,10 @@ def cos_bound(axis, bmin, bmax):
         # [min, max] of row . x over the box (see _interval), per component
         u = [row[k] * lo[k] for k in range(3)]
         v = [row[k] * hi[k] for k in range(3)]
-        return (np.minimum(u[0], v[0]) + np.minimum(u[1], v[1]) + np.minimum(u[2], v[2]),
-                np.maximum(u[0], v[0]) + np.maximum(u[1], v[1]) + np.maximum(u[2], v[2]))
+        return (
+            np.minimum(u[0], v[0]) + np.minimum(u[1], v[1]) + np.minimum(u[2], v[2]),
+            np.maximum(u[0], v[0]) + np.maximum(u[1], v[1]) + np.maximum(u[2], v[2]),
+        )
 
     x_lo, x_hi = interval(t1)
     y_lo, y_hi = interval(t2)
@@ -194,8 +207,9 @@ def _box_to_point(p, bmin, bmax):
     return p - bmax, p - bmin
 
 
-def omni_bound(p, bmin, bmax, spot_axis=None, spot_cos_beta=None, spot_cos_outer_min=None,
-               has_spot=None):
+def omni_bound(
+    p, bmin, bmax, spot_axis=None, spot_cos_beta=None, spot_cos_outer_min=None, has_spot=None
+):
     """Bound of the omni falloff (1/d^2 times the spot factor) over a cluster of point/spot lights.
 
     p (k, 3) shading points; bmin, bmax (k, 3) the cluster's box of light positions.
@@ -276,7 +290,8 @@ def material_bound(kd, ks, exponent, n, refl, rel_bmin, rel_bmax):
     glossy = np.nonzero(np.broadcast_to(ks, out.shape).max(axis=-1) > 0.0)[0]
     if len(glossy):
         ks, exponent, refl, rel_bmin, rel_bmax = np.broadcast_arrays(
-            ks, exponent[..., None], _f64(refl), _f64(rel_bmin), _f64(rel_bmax))
+            ks, exponent[..., None], _f64(refl), _f64(rel_bmin), _f64(rel_bmax)
+        )
         e = exponent[glossy, 0]
         cb_r = cos_bound(refl[glossy], rel_bmin[glossy], rel_bmax[glossy])
         lobe = (e + 2.0) / (2.0 * np.pi) * cb_r**e

@@ -11,6 +11,7 @@ per sample dominate when samples > 1), Embree per triangle, and the float32 pass
 Work that is already chunked (the Exact integrator's light x point blocks, the heatmap) costs a
 fixed working set.
 """
+
 from __future__ import annotations
 
 import os
@@ -85,8 +86,7 @@ def available_memory() -> int | None:
         soft, _ = resource.getrlimit(resource.RLIMIT_AS)
         if soft != resource.RLIM_INFINITY:
             with open("/proc/self/status") as f:
-                vm = next(int(line.split()[1]) * 1024 for line in f
-                          if line.startswith("VmSize:"))
+                vm = next(int(line.split()[1]) * 1024 for line in f if line.startswith("VmSize:"))
             limits.append(soft - vm)
     except (ImportError, OSError, ValueError, StopIteration):
         pass
@@ -102,8 +102,13 @@ def tile_side(samples: int, tile_size: int) -> int:
 
 def light_counts(scene: Scene, settings) -> dict:
     """Lights a render converts, by label, without converting any (counts only)."""
-    from .conversion import (area_light_counts, emission_point_count, radius_counts,
-                             radius_light_indices, sun_disc_counts)
+    from .conversion import (
+        area_light_counts,
+        emission_point_count,
+        radius_counts,
+        radius_light_indices,
+        sun_disc_counts,
+    )
 
     counts = {}
     spacing = np.radians(settings.soft_spacing)
@@ -113,24 +118,29 @@ def light_counts(scene: Scene, settings) -> dict:
         soft = radius_light_indices(scene)
         if len(soft):  # each becomes many (conversion.radius_lights)
             counts[f"{not_sun} point/spot lights"] += int(
-                radius_counts(scene, soft, spacing).sum()) - len(soft)
+                radius_counts(scene, soft, spacing).sum()
+            ) - len(soft)
     suns = (scene.light_type == SUN) & (scene.light_color.max(axis=1, initial=0) > 0)
     if suns.any():
-        counts[f"sun_samples={settings.sun_samples}"] = int(sun_disc_counts(
-            scene, np.nonzero(suns)[0], settings.sun_samples, spacing).sum())
+        counts[f"sun_samples={settings.sun_samples}"] = int(
+            sun_disc_counts(scene, np.nonzero(suns)[0], settings.sun_samples, spacing).sum()
+        )
     if len(scene.area_position):
-        per_light = area_light_counts(scene, settings.area_density, settings.area_min_samples,
-                                      spacing)
+        per_light = area_light_counts(
+            scene, settings.area_density, settings.area_min_samples, spacing
+        )
         live = scene.area_radiance.max(axis=1) > 0
         per_light = np.where(live, per_light, 0)
         if per_light.sum():
             big = int(np.argmax(per_light))
             name = scene.area_names[big] if big < len(scene.area_names) else str(big)
             own = int(scene.area_samples[big])
-            label = (f"area light '{name}' Samples={own}" if own > 0 and
-                     per_light[big] * 2 >= per_light.sum() else
-                     f"area lights (area_density={settings.area_density:g}, "
-                     f"area_min_samples={settings.area_min_samples})")
+            label = (
+                f"area light '{name}' Samples={own}"
+                if own > 0 and per_light[big] * 2 >= per_light.sum()
+                else f"area lights (area_density={settings.area_density:g}, "
+                f"area_min_samples={settings.area_min_samples})"
+            )
             counts[label] = int(per_light.sum())
     if settings.emission_lights and len(scene.triangles):
         if (scene.mat_emission.max(axis=1, initial=0) > 0).any():
@@ -152,8 +162,13 @@ def estimate(scene: Scene, settings, tile_size: int = 128) -> Estimate:
         parts[label] = n * LIGHT_BYTES
     n_lights = sum(lights.values())
     vpls = 0
-    if settings.indirect and settings.max_bounces > 0 and settings.vpl_count > 0 \
-            and len(scene.triangles) and n_lights:
+    if (
+        settings.indirect
+        and settings.max_bounces > 0
+        and settings.vpl_count > 0
+        and len(scene.triangles)
+        and n_lights
+    ):
         vpls = settings.vpl_count
         parts[f"vpl_count={vpls}"] = vpls * VPL_BYTES
     if len(scene.triangles):
@@ -164,8 +179,12 @@ def estimate(scene: Scene, settings, tile_size: int = 128) -> Estimate:
     if scene.tex_pixels.size or scene.tri_uv.size or scene.tri_color.size:
         # Texture data stays in the scene (its own bytes), and the evaluator's registers for
         # a tile: ~a dozen (n, 3) float64 arrays per material at once.
-        parts["textures"] = (scene.tex_pixels.nbytes + scene.tri_uv.nbytes
-                             + scene.tri_color.nbytes + 12 * 24 * 128 * 128)
+        parts["textures"] = (
+            scene.tex_pixels.nbytes
+            + scene.tri_uv.nbytes
+            + scene.tri_color.nbytes
+            + 12 * 24 * 128 * 128
+        )
     if settings.integrator == "lightcuts" and kernels.KERNELS == "numba" and n_lights + vpls:
         parts["compiled kernels' forest copy"] = (n_lights + vpls) * KERNEL_LIGHT_BYTES
     s = settings.samples
@@ -195,8 +214,7 @@ def _gib(n: float) -> str:
     return f"{n / 2**20:.2f} MiB"
 
 
-def check(scene: Scene, settings, tile_size: int = 128, available: int | None = None
-          ) -> Estimate:
+def check(scene: Scene, settings, tile_size: int = 128, available: int | None = None) -> Estimate:
     """The estimate, or ResourceLimitError when it exceeds the memory available (default:
     available_memory(); no check where that is unknown)."""
     est = estimate(scene, settings, tile_size)
@@ -206,5 +224,6 @@ def check(scene: Scene, settings, tile_size: int = 128, available: int | None = 
         label, part = max(est.parts.items(), key=lambda kv: kv[1])
         raise ResourceLimitError(
             f"not enough memory: {label} needs ~{_gib(part)} (the render ~{_gib(est.total)}), "
-            f"{_gib(available)} available")
+            f"{_gib(available)} available"
+        )
     return est

@@ -4,6 +4,7 @@ The image plane (`Scene.camera_plane`, computed by export/camera.py from sensor 
 scale, shift and pixel aspect) spans the full frame; pixels are sampled at their centres. Camera
 space is Blender's: the camera looks down -Z with +Y up.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -15,7 +16,7 @@ from .scene import Scene
 def pixel_grid(scene: Scene):
     """Pixel coordinates (i, j) of the crop region, as image rows top-down (row 0 = top row)."""
     x0, y0, x1, y1 = (int(v) for v in scene.crop)
-    j, i = np.mgrid[y1 - 1:y0 - 1:-1, x0:x1]
+    j, i = np.mgrid[y1 - 1 : y0 - 1 : -1, x0:x1]
     return i.ravel(), j.ravel()
 
 

@@ -12,7 +12,8 @@
 - point/spot radius > 0 -> isotropic point (or spot) lights spread through the light's ball, so that
                    from every direction they look like a uniform disc of that radius facing the
                    shading point, which is what Cycles renders (see ball_points).
-Soft lights (sun discs, area lights, lights with a radius, emissive objects) get their sample count from their solid
+Soft lights (sun discs, area lights, lights with a radius, emissive objects) get their sample count
+from their solid
 angle as seen from the scene (soft_counts): one sample per `spacing`² of solid angle, so a large
 emitter becomes many samples and a small one few. With fixed counts a 15° sun made 16 copies of
 every shadow edge; with enough samples the lightcut itself decides how many clusters a pixel pays
@@ -22,6 +23,7 @@ Units: an oriented light's intensity is W/sr along its normal (I(w) = I max(0, n
 patch of area a and radiance L is such a light with I = L a. A directional light's intensity is
 irradiance at normal incidence; a patch of sky of solid angle W and radiance L gives E = L W.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -59,7 +61,7 @@ def soft_counts(solid_angle, spacing, minimum=1, maximum=MAX_SOFT_SAMPLES):
     solid_angle = np.asarray(solid_angle, np.float64)
     if not spacing > 0:
         return np.full(solid_angle.shape, int(minimum), np.int64)
-    auto = np.ceil(np.minimum(solid_angle, 4 * np.pi) / spacing ** 2)
+    auto = np.ceil(np.minimum(solid_angle, 4 * np.pi) / spacing**2)
     return np.clip(auto, minimum, max(minimum, maximum)).astype(np.int64)
 
 
@@ -149,8 +151,9 @@ def _geometry_distance(scene: Scene, centre, normal=None, groups=GEOMETRY_BOXES,
         for a in range(0, n, step):
             sl = slice(a, a + step)
             am = None if nrm is None else ahead_of(v, nrm[sl])
-            out[sl] = _box_distance(centre[sl, None], None if nrm is None else nrm[sl], lo, hi,
-                                    am, size[sl]).min(axis=1)
+            out[sl] = _box_distance(
+                centre[sl, None], None if nrm is None else nrm[sl], lo, hi, am, size[sl]
+            ).min(axis=1)
         return out
     order, starts = _morton_groups(lo, hi, groups)
     glo = np.minimum.reduceat(lo[order], starts[:-1], axis=0)
@@ -168,7 +171,7 @@ def _geometry_distance(scene: Scene, centre, normal=None, groups=GEOMETRY_BOXES,
         gam = None if nn is None else np.maximum(glo * nn, ghi * nn).sum(axis=-1)
         dg = _box_distance(c, nn, glo, ghi, gam, size[sl])  # (l, G)
         part = np.argpartition(dg, k, axis=1)
-        nearest, nxt = part[:, :k], np.take_along_axis(dg, part[:, k:k + 1], axis=1)[:, 0]
+        nearest, nxt = part[:, :k], np.take_along_axis(dg, part[:, k : k + 1], axis=1)[:, 0]
         tri = members[nearest].reshape(len(c), -1)  # (l, k m)
         am = None if nn is None else np.einsum("ltkj,lj->ltk", v[tri], nn[:, 0]).max(axis=-1)
         dt = _box_distance(c, nn, lo[tri], hi[tri], am, size[sl]).min(axis=1)
@@ -203,28 +206,43 @@ def _concentric_disc(xy):
     first = np.abs(a) > np.abs(b)
     r = np.where(first, a, b)
     safe = np.where(first, a, np.where(b == 0, 1.0, b))
-    phi = np.where(first, np.pi / 4 * b / np.where(a == 0, 1.0, safe),
-                   np.pi / 2 - np.pi / 4 * a / safe)
+    phi = np.where(
+        first, np.pi / 4 * b / np.where(a == 0, 1.0, safe), np.pi / 2 - np.pi / 4 * a / safe
+    )
     return np.stack([r * np.cos(phi), r * np.sin(phi)], axis=1)
 
 
 def oriented_set(position, normal, intensity, source):
     n = len(position)
-    return LightSet("oriented", np.asarray(position, np.float64), np.asarray(normal, np.float64),
-                    np.asarray(intensity, np.float64), np.full(n, NO_CONE), np.zeros(n),
-                    np.asarray(source, np.int64))
+    return LightSet(
+        "oriented",
+        np.asarray(position, np.float64),
+        np.asarray(normal, np.float64),
+        np.asarray(intensity, np.float64),
+        np.full(n, NO_CONE),
+        np.zeros(n),
+        np.asarray(source, np.int64),
+    )
 
 
 def directional_set(travel, irradiance, source):
     n = len(travel)
     d = np.asarray(travel, np.float64)
     d = d / np.linalg.norm(d, axis=1, keepdims=True)
-    return LightSet("directional", np.zeros((n, 3)), d, np.asarray(irradiance, np.float64),
-                    np.full(n, NO_CONE), np.zeros(n), np.asarray(source, np.int64))
+    return LightSet(
+        "directional",
+        np.zeros((n, 3)),
+        d,
+        np.asarray(irradiance, np.float64),
+        np.full(n, NO_CONE),
+        np.zeros(n),
+        np.asarray(source, np.int64),
+    )
 
 
-def area_light_counts(scene: Scene, per_m2: float, minimum: int, spacing: float = 0.0
-                      ) -> np.ndarray:
+def area_light_counts(
+    scene: Scene, per_m2: float, minimum: int, spacing: float = 0.0
+) -> np.ndarray:
     """Samples per area light: its override, else the larger of max(minimum, per_m2 x area)
     (at most MAX_AUTO_AREA_SAMPLES) and the solid-angle count (soft_counts) of the light seen
     from the nearest geometry in front of it."""
@@ -235,8 +253,9 @@ def area_light_counts(scene: Scene, per_m2: float, minimum: int, spacing: float 
     # The density is per m², an absolute unit: without a cap, the same scene modelled at 1e5
     # scale asked for 3.2e11 samples for a 0.5 m² light (a 2.3 TiB allocation, measured).
     # Capped in float, before the int cast (which would wrap for areas past ~1e17).
-    auto = np.minimum(np.maximum(minimum, np.ceil(per_m2 * area)),
-                      MAX_AUTO_AREA_SAMPLES).astype(np.int64)
+    auto = np.minimum(np.maximum(minimum, np.ceil(per_m2 * area)), MAX_AUTO_AREA_SAMPLES).astype(
+        np.int64
+    )
     if spacing > 0 and len(area):
         normal = scene.area_normal / np.linalg.norm(scene.area_normal, axis=1, keepdims=True)
         d = geometry_distance(scene, scene.area_position, normal)
@@ -267,8 +286,7 @@ def area_lights(scene: Scene, per_m2=64.0, minimum=16, seed=0, spacing=0.0) -> L
     xy = np.concatenate([r2_points(c, rng) for c in counts[live]])
     ell = scene.area_shape[idx] == ELLIPSE
     st = np.where(ell[:, None], _concentric_disc(xy), 2.0 * xy - 1.0)
-    pos = (scene.area_position[idx] + st[:, :1] * scene.area_u[idx]
-           + st[:, 1:] * scene.area_v[idx])
+    pos = scene.area_position[idx] + st[:, :1] * scene.area_u[idx] + st[:, 1:] * scene.area_v[idx]
     power_share = (area_light_areas(scene) / np.maximum(counts, 1))[idx]
     # Unit normals: an oriented light's falloff is n . w as given, so a normal of length 2 gave
     # twice the light and broke the bounds, which assume unit axes (the scene documents a unit
@@ -328,8 +346,9 @@ def emission_weights(scene: Scene, budget=4096, spacing=0.0):
         return tri, area, rad, w, samples
     c = w * (samples / w.sum())
     n_obj = len(scene.tri_object) == len(scene.triangles)
-    obj = np.unique(scene.tri_object[tri] if n_obj else np.zeros(len(tri), np.int64),
-                    return_inverse=True)[1].ravel()
+    obj = np.unique(
+        scene.tri_object[tri] if n_obj else np.zeros(len(tri), np.int64), return_inverse=True
+    )[1].ravel()
     groups = obj.max() + 1
     have = np.bincount(obj, c, groups)
     if have.min() >= MAX_SOFT_SAMPLES:  # every object has its most already: no distances
@@ -339,12 +358,14 @@ def emission_weights(scene: Scene, budget=4096, spacing=0.0):
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
     probe = np.arange(len(tri))
     if len(tri) > EMISSIVE_DISTANCE_TRIANGLES:
-        probe = np.sort(np.argpartition(-area, EMISSIVE_DISTANCE_TRIANGLES)
-                        [:EMISSIVE_DISTANCE_TRIANGLES])
+        probe = np.sort(
+            np.argpartition(-area, EMISSIVE_DISTANCE_TRIANGLES)[:EMISSIVE_DISTANCE_TRIANGLES]
+        )
     centre = v[probe].mean(axis=1)
     # Faces emit on both sides: the nearer geometry of the two decides.
-    d = np.minimum(geometry_distance(scene, centre, nrm[probe]),
-                   geometry_distance(scene, centre, -nrm[probe]))
+    d = np.minimum(
+        geometry_distance(scene, centre, nrm[probe]), geometry_distance(scene, centre, -nrm[probe])
+    )
     dist = np.full(groups, np.inf)
     np.minimum.at(dist, obj[probe], d)
     radius = np.sqrt(np.bincount(obj, area, groups) / np.pi)
@@ -393,8 +414,12 @@ def emissive_lights(scene: Scene, budget=4096, seed=0, spacing=0.0) -> LightSet 
     # reports the emitter's own face as the occluder (measured: grazing-lit floor rendered black).
     # (The offset's floor is the emitting triangle's magnitude: see shadow_ray_offset.)
     lift = (shadow_ray_offset(pos, np.abs(v).max(axis=(1, 2))) * 4.0)[:, None] * n
-    return oriented_set(np.concatenate([pos + lift, pos - lift]), np.concatenate([n, -n]),
-                        np.concatenate([inten, inten]), np.concatenate([src, src]))
+    return oriented_set(
+        np.concatenate([pos + lift, pos - lift]),
+        np.concatenate([n, -n]),
+        np.concatenate([inten, inten]),
+        np.concatenate([src, src]),
+    )
 
 
 # ---------------------------------------------------------------------------------- world
@@ -480,8 +505,9 @@ def sun_disc_lights(scene: Scene, samples=16, seed=0, spacing=0.0) -> LightSet |
     rng = np.random.default_rng([seed, 404])
     k = sun_disc_counts(scene, sun, samples, spacing)
     idx = np.repeat(sun, k)
-    d = scene.light_direction[idx] / np.linalg.norm(scene.light_direction[idx], axis=1,
-                                                    keepdims=True)
+    d = scene.light_direction[idx] / np.linalg.norm(
+        scene.light_direction[idx], axis=1, keepdims=True
+    )
     half = scene.light_angle[idx] / 2.0
     xy = np.concatenate([r2_points(int(c), rng) for c in k])
     # Concentric disc, then radius² -> 1 - cos: uniform in solid angle over the cap and as evenly
@@ -493,8 +519,11 @@ def sun_disc_lights(scene: Scene, samples=16, seed=0, spacing=0.0) -> LightSet |
     sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t**2))
     phi = np.arctan2(disc[:, 1], disc[:, 0])
     t1, t2 = tangent_frame(d)
-    travel = (cos_t[:, None] * d + (sin_t * np.cos(phi))[:, None] * t1
-              + (sin_t * np.sin(phi))[:, None] * t2)
+    travel = (
+        cos_t[:, None] * d
+        + (sin_t * np.cos(phi))[:, None] * t1
+        + (sin_t * np.sin(phi))[:, None] * t2
+    )
     # Cycles' sun strength is the irradiance on a surface facing the sun, the whole disc
     # included: spread uniformly over the cap that surface gets E <cos> = E (1 + cos(half)) / 2,
     # so each sample carries 1/<cos> more (measured: 0.43% too dark at 15° without it).
@@ -545,8 +574,7 @@ def radius_counts(scene: Scene, idx, spacing, fixed=16):
 def radius_light_indices(scene: Scene):
     """The live point and spot lights with a radius > 0."""
     live = scene.light_color.max(axis=1) > 0.0 if len(scene.light_color) else np.zeros(0, bool)
-    return np.nonzero(live & np.isin(scene.light_type, (POINT, SPOT))
-                      & (scene.light_radius > 0))[0]
+    return np.nonzero(live & np.isin(scene.light_type, (POINT, SPOT)) & (scene.light_radius > 0))[0]
 
 
 def radius_lights(scene: Scene, spacing=0.0, seed=0, fixed=16) -> LightSet | None:
@@ -563,15 +591,22 @@ def radius_lights(scene: Scene, spacing=0.0, seed=0, fixed=16) -> LightSet | Non
     # Each light's R3 points with its own random rotation, all lights in one pass.
     first = np.repeat(np.cumsum(k) - k, k)
     i = (np.arange(len(rep)) - first).astype(np.float64)[:, None]
-    pts = ball_points((rng.random((len(idx), 3))[np.repeat(np.arange(len(idx)), k)]
-                       + i * np.array(_R3)) % 1.0)
+    pts = ball_points(
+        (rng.random((len(idx), 3))[np.repeat(np.arange(len(idx)), k)] + i * np.array(_R3)) % 1.0
+    )
     spot = scene.light_type[rep] == SPOT
-    return with_light_flags(LightSet(
-        "omni", scene.light_position[rep] + pts * scene.light_radius[rep, None],
-        np.where(spot[:, None], _unit_axes(scene.light_direction[rep]), 0.0),
-        scene.light_color[rep] / np.repeat(k, k)[:, None],
-        np.where(spot, scene.light_spot_cos_outer[rep], NO_CONE),
-        np.where(spot, scene.light_spot_blend_width[rep], 0.0), rep.astype(np.int64)), scene)
+    return with_light_flags(
+        LightSet(
+            "omni",
+            scene.light_position[rep] + pts * scene.light_radius[rep, None],
+            np.where(spot[:, None], _unit_axes(scene.light_direction[rep]), 0.0),
+            scene.light_color[rep] / np.repeat(k, k)[:, None],
+            np.where(spot, scene.light_spot_cos_outer[rep], NO_CONE),
+            np.where(spot, scene.light_spot_blend_width[rep], 0.0),
+            rep.astype(np.int64),
+        ),
+        scene,
+    )
 
 
 def _unit_axes(direction):
@@ -601,13 +636,19 @@ def concat_sets(sets):
         return None
     if len(sets) == 1:
         return sets[0]
-    cat = {f: np.concatenate([getattr(x, f) for x in sets])
-           for f in ("position", "direction", "intensity", "cos_outer", "blend_width", "source")}
+    cat = {
+        f: np.concatenate([getattr(x, f) for x in sets])
+        for f in ("position", "direction", "intensity", "cos_outer", "blend_width", "source")
+    }
     # Optional per-light arrays: a set without them has their neutral value.
     for f, neutral in (("spread_tan", np.inf), ("spread_norm", 0.0), ("flags", 0)):
         if any(getattr(x, f) is not None for x in sets):
-            cat[f] = np.concatenate([getattr(x, f) if getattr(x, f) is not None
-                                     else np.full(len(x), neutral) for x in sets])
+            cat[f] = np.concatenate(
+                [
+                    getattr(x, f) if getattr(x, f) is not None else np.full(len(x), neutral)
+                    for x in sets
+                ]
+            )
     if "flags" in cat:
         cat["flags"] = cat["flags"].astype(np.int8)
     return LightSet(sets[0].kind, clamp2=sets[0].clamp2, **cat)
@@ -617,14 +658,18 @@ def direct_light_sets(scene: Scene, settings) -> dict:
     """Every emitter of the scene as light sets by kind; kinds with nothing are left out."""
     seed = settings.seed
     spacing = np.radians(settings.soft_spacing)
-    sets = {"omni": concat_sets([
-        hard_omni_lights(scene),
-        radius_lights(scene, spacing, seed)])}
-    sets["oriented"] = concat_sets([
-        area_lights(scene, settings.area_density, settings.area_min_samples, seed, spacing),
-        emissive_lights(scene, settings.emission_lights, seed, spacing)])
-    sets["directional"] = concat_sets([
-        sun_disc_lights(scene, settings.sun_samples, seed, spacing),
-        world_lights(scene, settings.world_lights, seed)])
+    sets = {"omni": concat_sets([hard_omni_lights(scene), radius_lights(scene, spacing, seed)])}
+    sets["oriented"] = concat_sets(
+        [
+            area_lights(scene, settings.area_density, settings.area_min_samples, seed, spacing),
+            emissive_lights(scene, settings.emission_lights, seed, spacing),
+        ]
+    )
+    sets["directional"] = concat_sets(
+        [
+            sun_disc_lights(scene, settings.sun_samples, seed, spacing),
+            world_lights(scene, settings.world_lights, seed),
+        ]
+    )
     # One set per kind and visibility class (visibility.py): "omni", "omni/noshadow", ...
     return {name: ls for kind, v in sets.items() for name, ls in split_by_class(kind, v).items()}

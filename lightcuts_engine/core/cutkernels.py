@@ -19,6 +19,7 @@ last bit. The bounds stay conservative either way (their margins are many ulps).
 Inner-loop helpers take scalars only: a numba helper taking arrays pays ~110 ns of reference
 counting per call (GUIDE section 7). error_model="numpy": IEEE division (x / 0 = inf) as NumPy.
 """
+
 from __future__ import annotations
 
 import math
@@ -76,8 +77,24 @@ def _cos_bound(ok, ax, ay, az, l0, l1, l2, h0, h1, h2):
     sign = math.copysign(1.0, az)
     fa = -1.0 / (sign + az)
     fb = ax * ay * fa
-    return _cos_bound_f(ok, ax, ay, az, 1.0 + sign * ax * ax * fa, sign * fb, -sign * ax,
-                        fb, sign + ay * ay * fa, -ay, l0, l1, l2, h0, h1, h2)
+    return _cos_bound_f(
+        ok,
+        ax,
+        ay,
+        az,
+        1.0 + sign * ax * ax * fa,
+        sign * fb,
+        -sign * ax,
+        fb,
+        sign + ay * ay * fa,
+        -ay,
+        l0,
+        l1,
+        l2,
+        h0,
+        h1,
+        h2,
+    )
 
 
 @njit(**_JIT)
@@ -194,23 +211,49 @@ def _bounds(nodes, pts, out, node_f, node_i, set_f, pt_f):
             if kind == 0.0:
                 g = inv
                 if node_i[nd, 1] != 0:
-                    c = _widen(_cos_bound(node_f[nd, 19] != 0.0, node_f[nd, 16],
-                                          node_f[nd, 17], node_f[nd, 18],
-                                          p0 - hi0, p1 - hi1, p2 - hi2,
-                                          p0 - lo0, p1 - lo1, p2 - lo2), node_f[nd, 9])
+                    c = _widen(
+                        _cos_bound(
+                            node_f[nd, 19] != 0.0,
+                            node_f[nd, 16],
+                            node_f[nd, 17],
+                            node_f[nd, 18],
+                            p0 - hi0,
+                            p1 - hi1,
+                            p2 - hi2,
+                            p0 - lo0,
+                            p1 - lo1,
+                            p2 - lo2,
+                        ),
+                        node_f[nd, 9],
+                    )
                     co = node_f[nd, 10]
                     if co >= -1.0 and c <= co:
                         g = 0.0
             else:
-                c = _clip(_widen(_cos_bound(node_f[nd, 19] != 0.0, node_f[nd, 16],
-                                            node_f[nd, 17], node_f[nd, 18],
-                                            p0 - hi0, p1 - hi1, p2 - hi2,
-                                            p0 - lo0, p1 - lo1, p2 - lo2), node_f[nd, 9]),
-                          0.0, 1.0)
+                c = _clip(
+                    _widen(
+                        _cos_bound(
+                            node_f[nd, 19] != 0.0,
+                            node_f[nd, 16],
+                            node_f[nd, 17],
+                            node_f[nd, 18],
+                            p0 - hi0,
+                            p1 - hi1,
+                            p2 - hi2,
+                            p0 - lo0,
+                            p1 - lo1,
+                            p2 - lo2,
+                        ),
+                        node_f[nd, 9],
+                    ),
+                    0.0,
+                    1.0,
+                )
                 factor = c
                 if set_f[s, 5] != 0.0:
-                    factor = c * _spread_bound(c, node_i[nd, 2] != 0, node_f[nd, 14],
-                                               node_f[nd, 15])
+                    factor = c * _spread_bound(
+                        c, node_i[nd, 2] != 0, node_f[nd, 14], node_f[nd, 15]
+                    )
                 g = factor * inv if factor > 0.0 else 0.0
                 if set_f[s, 1] > 0.0:
                     g = _mn(g, 1.0 / set_f[s, 1])
@@ -220,18 +263,48 @@ def _bounds(nodes, pts, out, node_f, node_i, set_f, pt_f):
             out[k] = 0.0
             continue
         dif = set_f[s, 3] != 0.0
-        cb_n = _cos_bound_f(pt_f[pi, 23] != 0.0, pt_f[pi, 20], pt_f[pi, 21], pt_f[pi, 22],
-                            pt_f[pi, 32], pt_f[pi, 33], pt_f[pi, 34], pt_f[pi, 35],
-                            pt_f[pi, 36], pt_f[pi, 37], rl0, rl1, rl2, rh0, rh1, rh2)
+        cb_n = _cos_bound_f(
+            pt_f[pi, 23] != 0.0,
+            pt_f[pi, 20],
+            pt_f[pi, 21],
+            pt_f[pi, 22],
+            pt_f[pi, 32],
+            pt_f[pi, 33],
+            pt_f[pi, 34],
+            pt_f[pi, 35],
+            pt_f[pi, 36],
+            pt_f[pi, 37],
+            rl0,
+            rl1,
+            rl2,
+            rh0,
+            rh1,
+            rh2,
+        )
         # kd / pi per point (pack_points): the same division, done once.
         m0 = (pt_f[pi, 28] if dif else 0.0) * cb_n
         m1 = (pt_f[pi, 29] if dif else 0.0) * cb_n
         m2 = (pt_f[pi, 30] if dif else 0.0) * cb_n
         if set_f[s, 4] != 0.0 and pt_f[pi, 44] > 0.0:  # glossy set, ks > 0 at the point
             ks0, ks1, ks2 = pt_f[pi, 15], pt_f[pi, 16], pt_f[pi, 17]
-            cb_r = _cos_bound_f(pt_f[pi, 27] != 0.0, pt_f[pi, 24], pt_f[pi, 25], pt_f[pi, 26],
-                                pt_f[pi, 38], pt_f[pi, 39], pt_f[pi, 40], pt_f[pi, 41],
-                                pt_f[pi, 42], pt_f[pi, 43], rl0, rl1, rl2, rh0, rh1, rh2)
+            cb_r = _cos_bound_f(
+                pt_f[pi, 27] != 0.0,
+                pt_f[pi, 24],
+                pt_f[pi, 25],
+                pt_f[pi, 26],
+                pt_f[pi, 38],
+                pt_f[pi, 39],
+                pt_f[pi, 40],
+                pt_f[pi, 41],
+                pt_f[pi, 42],
+                pt_f[pi, 43],
+                rl0,
+                rl1,
+                rl2,
+                rh0,
+                rh1,
+                rh2,
+            )
             lc = pt_f[pi, 31] * cb_r ** pt_f[pi, 18] * cb_n  # (e + 2) / 2 pi per point
             m0 += ks0 * lc
             m1 += ks1 * lc
@@ -241,8 +314,9 @@ def _bounds(nodes, pts, out, node_f, node_i, set_f, pt_f):
 
 
 @njit(**_JIT)
-def _contrib(lights, pts, rows, u, vis, ray_o, ray_d, ray_t, ray_row, n_rays,
-             light_f, light_set, set_f, pt_f):
+def _contrib(
+    lights, pts, rows, u, vis, ray_o, ray_d, ray_t, ray_row, n_rays, light_f, light_set, set_f, pt_f
+):
     """lightcuts.rep_contributions before Embree: for pair j (light lights[j], point pts[j]) write
     the unshadowed unit contribution to u[rows[j]], vis[rows[j]] (-1 dark, 1 visible without a
     shadow ray, else left for the ray) and append a shadow ray (float32, as RayTracer wants).
@@ -283,12 +357,15 @@ def _contrib(lights, pts, rows, u, vis, ray_o, ray_d, ray_t, ray_row, n_rays,
         if glo and pt_f[pi, 44] > 0.0:
             cos_r = _mx(pt_f[pi, 9] * w0 + pt_f[pi, 10] * w1 + pt_f[pi, 11] * w2, 0.0)
             lobe = pt_f[pi, 31] * cos_r ** pt_f[pi, 18]
-        v0 = fall * (((pt_f[pi, 28] if dif else 0.0)
-                      + (pt_f[pi, 15] if glo else 0.0) * lobe) * cos_n)
-        v1 = fall * (((pt_f[pi, 29] if dif else 0.0)
-                      + (pt_f[pi, 16] if glo else 0.0) * lobe) * cos_n)
-        v2 = fall * (((pt_f[pi, 30] if dif else 0.0)
-                      + (pt_f[pi, 17] if glo else 0.0) * lobe) * cos_n)
+        v0 = fall * (
+            ((pt_f[pi, 28] if dif else 0.0) + (pt_f[pi, 15] if glo else 0.0) * lobe) * cos_n
+        )
+        v1 = fall * (
+            ((pt_f[pi, 29] if dif else 0.0) + (pt_f[pi, 16] if glo else 0.0) * lobe) * cos_n
+        )
+        v2 = fall * (
+            ((pt_f[pi, 30] if dif else 0.0) + (pt_f[pi, 17] if glo else 0.0) * lobe) * cos_n
+        )
         if not _mx(_mx(v0, v1), v2) > 0.0:
             u[r, 0] = 0.0
             u[r, 1] = 0.0
@@ -327,8 +404,26 @@ def _set_vis(blocked, ray_row, n_rays, u, vis):
 
 
 @njit(**_JIT)
-def _init(roots, n, pidx, ent_p, ent_node, ent_u, ent_b, ent_v, ray_o, ray_d, ray_t, ray_row,
-          node_f, node_i, light_f, light_set, set_f, pt_f):
+def _init(
+    roots,
+    n,
+    pidx,
+    ent_p,
+    ent_node,
+    ent_u,
+    ent_b,
+    ent_v,
+    ray_o,
+    ray_d,
+    ray_t,
+    ray_row,
+    node_f,
+    node_i,
+    light_f,
+    light_set,
+    set_f,
+    pt_f,
+):
     """The initial cut (every root at every point): entries, bounds, rays. Returns the rays."""
     nr = len(roots)
     k = n * nr
@@ -343,8 +438,22 @@ def _init(roots, n, pidx, ent_p, ent_node, ent_u, ent_b, ent_v, ray_o, ray_d, ra
             lights[e] = node_i[roots[j], 3]
             pts[e] = pidx[i]
     _bounds(ent_node[:k], pts, ent_b, node_f, node_i, set_f, pt_f)
-    return _contrib(lights, pts, rows, ent_u, ent_v, ray_o, ray_d, ray_t, ray_row, 0,
-                    light_f, light_set, set_f, pt_f)
+    return _contrib(
+        lights,
+        pts,
+        rows,
+        ent_u,
+        ent_v,
+        ray_o,
+        ray_d,
+        ray_t,
+        ray_row,
+        0,
+        light_f,
+        light_set,
+        set_f,
+        pt_f,
+    )
 
 
 @njit(**_JIT)
@@ -367,8 +476,11 @@ def _select(n_live, live, ent_p, ent_b, total, active, size, epsilon, max_cut, c
     n = len(size)
     thr = np.empty(n)
     for i in range(n):
-        thr[i] = epsilon * (total[i, 0] * L0 + total[i, 1] * L1 + total[i, 2] * L2) \
-            if active[i] else np.inf
+        thr[i] = (
+            epsilon * (total[i, 0] * L0 + total[i, 1] * L1 + total[i, 2] * L2)
+            if active[i]
+            else np.inf
+        )
     n_cand = np.zeros(n, np.int64)
     k = 0
     for t in range(n_live):
@@ -403,7 +515,7 @@ def _select(n_live, live, ent_p, ent_b, total, active, size, epsilon, max_cut, c
             if n_cand[i] == 0 or room >= n_cand[i]:
                 continue
             quota = min(room, max(1, room // 8))
-            g = grouped[start[i]:start[i + 1]]
+            g = grouped[start[i] : start[i + 1]]
             key = np.empty(len(g))
             for j in range(len(g)):
                 key[j] = -ent_b[cand[g[j]]]
@@ -430,9 +542,34 @@ def _select(n_live, live, ent_p, ent_b, total, active, size, epsilon, max_cut, c
 
 
 @njit(**_JIT)
-def _expand(cand, pidx, ent_p, ent_node, ent_u, ent_v, child, child_p, child_u, child_v,
-            child_b, child_i, ray_o, ray_d, ray_t, ray_row, pts, fresh_l, fresh_p, fresh_r,
-            node_f, node_i, light_f, light_set, set_f, pt_f):
+def _expand(
+    cand,
+    pidx,
+    ent_p,
+    ent_node,
+    ent_u,
+    ent_v,
+    child,
+    child_p,
+    child_u,
+    child_v,
+    child_b,
+    child_i,
+    ray_o,
+    ray_d,
+    ray_t,
+    ray_row,
+    pts,
+    fresh_l,
+    fresh_p,
+    fresh_r,
+    node_f,
+    node_i,
+    light_f,
+    light_set,
+    set_f,
+    pt_f,
+):
     """Children of the candidates, their bounds, and for children with a new representative the
     unshadowed contribution and shadow ray. Returns the rays.
 
@@ -473,17 +610,56 @@ def _expand(cand, pidx, ent_p, ent_node, ent_u, ent_v, child, child_p, child_u, 
                     child_u[jj, 1] = ent_u[e, 1]
                     child_u[jj, 2] = ent_u[e, 2]
                     child_v[jj] = ent_v[e]
-        _bounds(child[2 * c0:2 * c1], pts[2 * c0:2 * c1], child_b[2 * c0:2 * c1], node_f,
-                node_i, set_f, pt_f)
-        n_rays = _contrib(fresh_l[f0:nf], fresh_p[f0:nf], fresh_r[f0:nf], child_u, child_v,
-                          ray_o, ray_d, ray_t, ray_row, n_rays, light_f, light_set, set_f,
-                          pt_f)
+        _bounds(
+            child[2 * c0 : 2 * c1],
+            pts[2 * c0 : 2 * c1],
+            child_b[2 * c0 : 2 * c1],
+            node_f,
+            node_i,
+            set_f,
+            pt_f,
+        )
+        n_rays = _contrib(
+            fresh_l[f0:nf],
+            fresh_p[f0:nf],
+            fresh_r[f0:nf],
+            child_u,
+            child_v,
+            ray_o,
+            ray_d,
+            ray_t,
+            ray_row,
+            n_rays,
+            light_f,
+            light_set,
+            set_f,
+            pt_f,
+        )
     return n_rays
 
 
 @njit(**_JIT)
-def _apply(cand, n_ent, n_live, live, child, child_p, child_u, child_v, child_b, child_i,
-           ent_p, ent_node, ent_u, ent_b, ent_v, node_f, total, size, acc):
+def _apply(
+    cand,
+    n_ent,
+    n_live,
+    live,
+    child,
+    child_p,
+    child_u,
+    child_v,
+    child_b,
+    child_i,
+    ent_p,
+    ent_node,
+    ent_u,
+    ent_b,
+    ent_v,
+    node_f,
+    total,
+    size,
+    acc,
+):
     """Running totals (per-point sum of this round's deltas, then added, as np.bincount: the
     left children's deltas in candidate order, then the right ones'), cut sizes, and the
     entries: left child over its parent, right child appended (and appended to `live`).
@@ -524,8 +700,7 @@ def _apply(cand, n_ent, n_live, live, child, child_p, child_u, child_v, child_b,
 
 
 @njit(**_JIT)
-def _finish(n_ent, ent_p, ent_node, ent_u, ent_b, node_f, node_i, set_f, total, indirect,
-            ratio):
+def _finish(n_ent, ent_p, ent_node, ent_u, ent_b, node_f, node_i, set_f, total, indirect, ratio):
     """Final sums from the final cut (no accumulated rounding), indirect part, worst ratio."""
     n = len(ratio)
     worst = np.zeros(n)
@@ -573,8 +748,15 @@ def pack_forest(forest):
         if ls.spread_tan is not None:
             light_f[sl, 8], light_f[sl, 9] = ls.spread_tan, ls.spread_norm
         light_set[sl] = sid
-        set_f[sid] = (KIND_CODE[ls.kind], ls.clamp2, ls.shadow, ls.diffuse, ls.glossy,
-                      ls.spread_tan is not None, sid in indirect)
+        set_f[sid] = (
+            KIND_CODE[ls.kind],
+            ls.clamp2,
+            ls.shadow,
+            ls.diffuse,
+            ls.glossy,
+            ls.spread_tan is not None,
+            sid in indirect,
+        )
     pack = (node_f, node_i, light_f, light_set, set_f)
     forest._kernel_pack = pack
     return pack
@@ -620,8 +802,9 @@ def frames(unit):
     sign = np.copysign(1.0, az)
     fa = -1.0 / (sign + az)
     fb = ax * ay * fa
-    return np.stack([1.0 + sign * ax * ax * fa, sign * fb, -sign * ax,
-                     fb, sign + ay * ay * fa, -ay], axis=1)
+    return np.stack(
+        [1.0 + sign * ax * ax * fa, sign * fb, -sign * ax, fb, sign + ay * ay * fa, -ay], axis=1
+    )
 
 
 # ------------------------------------------------------------------------------ the tile
@@ -640,8 +823,26 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
     ent_v = np.empty(cap, np.int8)
     ray_o, ray_d = np.empty((k0, 3), np.float32), np.empty((k0, 3), np.float32)
     ray_t, ray_row = np.empty(k0, np.float32), np.empty(k0, np.int64)
-    nr = _init(roots, n, pidx_all, ent_p, ent_node, ent_u, ent_b, ent_v, ray_o, ray_d, ray_t,
-               ray_row, node_f, node_i, light_f, light_set, set_f, pt_f)
+    nr = _init(
+        roots,
+        n,
+        pidx_all,
+        ent_p,
+        ent_node,
+        ent_u,
+        ent_b,
+        ent_v,
+        ray_o,
+        ray_d,
+        ray_t,
+        ray_row,
+        node_f,
+        node_i,
+        light_f,
+        light_set,
+        set_f,
+        pt_f,
+    )
     rays = nr
     if nr:
         _set_vis(tracer.occluded(ray_o[:nr], ray_d[:nr], ray_t[:nr]), ray_row, nr, ent_u, ent_v)
@@ -658,16 +859,34 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
     live = np.arange(cap)  # entries of the points still active (see _select)
     n_live = k0
     while True:
-        cand, n_live = _select(n_live, live, ent_p, ent_b, total, active, size, float(epsilon),
-                               max_cut, work.get("cand", n_live, (), np.int64))
+        cand, n_live = _select(
+            n_live,
+            live,
+            ent_p,
+            ent_b,
+            total,
+            active,
+            size,
+            float(epsilon),
+            max_cut,
+            work.get("cand", n_live, (), np.int64),
+        )
         k = len(cand)
         if k == 0:
             break
         if n_ent + k > cap:  # grow the entry arrays (amortised, as _Entries)
             cap = max(2 * cap, n_ent + k)
             ent_p, ent_node, ent_u, ent_b, ent_v, live = (
-                _grown(a, cap, n) for a, n in ((ent_p, n_ent), (ent_node, n_ent), (ent_u, n_ent),
-                                               (ent_b, n_ent), (ent_v, n_ent), (live, n_live)))
+                _grown(a, cap, n)
+                for a, n in (
+                    (ent_p, n_ent),
+                    (ent_node, n_ent),
+                    (ent_u, n_ent),
+                    (ent_b, n_ent),
+                    (ent_v, n_ent),
+                    (live, n_live),
+                )
+            )
         m = 2 * k
         child, child_p = work.get("child", m, (), np.int64), work.get("child_p", m, (), np.int64)
         child_u = work.get("child_u", m, (3,), np.float64)
@@ -677,21 +896,63 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
         ray_o = work.get("ray_o", m, (3,), np.float32)
         ray_d = work.get("ray_d", m, (3,), np.float32)
         ray_t, ray_row = work.get("ray_t", m, (), np.float32), work.get("ray_row", m, (), np.int64)
-        nr = _expand(cand, pidx_all, ent_p, ent_node, ent_u, ent_v, child, child_p, child_u,
-                     child_v, child_b, child_i, ray_o, ray_d, ray_t, ray_row,
-                     *(work.get(f, m, (), np.int64) for f in ("pts", "fl", "fp", "fr")),
-                     node_f, node_i, light_f, light_set, set_f, pt_f)
+        nr = _expand(
+            cand,
+            pidx_all,
+            ent_p,
+            ent_node,
+            ent_u,
+            ent_v,
+            child,
+            child_p,
+            child_u,
+            child_v,
+            child_b,
+            child_i,
+            ray_o,
+            ray_d,
+            ray_t,
+            ray_row,
+            *(work.get(f, m, (), np.int64) for f in ("pts", "fl", "fp", "fr")),
+            node_f,
+            node_i,
+            light_f,
+            light_set,
+            set_f,
+            pt_f,
+        )
         rays += nr
         if nr:  # one Embree call per round, from Python (embreex releases the GIL)
-            _set_vis(tracer.occluded(ray_o[:nr], ray_d[:nr], ray_t[:nr]), ray_row, nr,
-                     child_u, child_v)
-        n_ent = _apply(cand, n_ent, n_live, live, child, child_p, child_u, child_v, child_b,
-                       child_i, ent_p, ent_node, ent_u, ent_b, ent_v, node_f, total, size, acc)
+            _set_vis(
+                tracer.occluded(ray_o[:nr], ray_d[:nr], ray_t[:nr]), ray_row, nr, child_u, child_v
+            )
+        n_ent = _apply(
+            cand,
+            n_ent,
+            n_live,
+            live,
+            child,
+            child_p,
+            child_u,
+            child_v,
+            child_b,
+            child_i,
+            ent_p,
+            ent_node,
+            ent_u,
+            ent_b,
+            ent_v,
+            node_f,
+            total,
+            size,
+            acc,
+        )
         n_live += k
     indirect, ratio = np.zeros((n, 3)), np.zeros(n)
     _finish(n_ent, ent_p, ent_node, ent_u, ent_b, node_f, node_i, set_f, total, indirect, ratio)
-    final = ((ent_p[:n_ent].copy(), ent_node[:n_ent].copy(), ent_v[:n_ent].copy())
-             if keep_cut else None)
+    final = (
+        (ent_p[:n_ent].copy(), ent_node[:n_ent].copy(), ent_v[:n_ent].copy()) if keep_cut else None
+    )
     return total, indirect, size, ratio, rays, final
 
 

@@ -4,6 +4,7 @@ It is the reference every lightcuts error is measured against, so it takes no sh
 skipping pairs whose unshadowed contribution is exactly 0 (they cannot change the sum).
 Work is batched as (lights x points) blocks so each Embree call carries ~1M shadow rays.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -40,8 +41,13 @@ def exact_direct(points, light_sets, tracer):
                 continue
             wi_live = np.broadcast_to(wi, value.shape)[live_l, live_p]
             dist_live = np.broadcast_to(dist, value.shape[:2])[live_l, live_p]
-            origins, dists = shadow_rays(points.position[live_p], points.geo_normal[live_p],
-                                         wi_live, dist_live, offset[live_p])
+            origins, dists = shadow_rays(
+                points.position[live_p],
+                points.geo_normal[live_p],
+                wi_live,
+                dist_live,
+                offset[live_p],
+            )
             free = ~tracer.occluded(origins, wi_live, dists)
             stats["shadow_rays"] += len(live_p)
             v = value[live_l[free], live_p[free]]

@@ -12,6 +12,7 @@ are views into them. So a node is stored once, not three times (tree, concatenat
 kernel pack: ~1.1 GB at 1M lights before, ~0.45 GB now). The first tree's node and light offsets
 are 0, so even its rep/left/right are views; later trees keep their own local-index copies.
 """
+
 from __future__ import annotations
 
 import time
@@ -26,8 +27,16 @@ from .visibility import base_kind, class_code
 # Columns of node_f / node_i: cutkernels.py's layout (its "Column layout" comment). Columns 16-19
 # of node_f (the cone axis divided by its norm, and norm > 0) are cutkernels.pack_forest's.
 NODE_F_COLUMNS = 20
-NODE_F = {"bmin": slice(0, 3), "bmax": slice(3, 6), "cone_axis": slice(6, 9), "cone_cos": 9,
-          "cos_outer_min": 10, "intensity": slice(11, 14), "spread_tan": 14, "spread_norm": 15}
+NODE_F = {
+    "bmin": slice(0, 3),
+    "bmax": slice(3, 6),
+    "cone_axis": slice(6, 9),
+    "cone_cos": 9,
+    "cos_outer_min": 10,
+    "intensity": slice(11, 14),
+    "spread_tan": 14,
+    "spread_norm": 15,
+}
 NODE_I = {"node_set": 0, "has_spot": 1, "spread_lambert": 2, "rep": 3, "left": 4, "right": 5}
 # build_tree's output names for the node_f fields
 _TREE_NAME = {"cone_axis": "axis"}
@@ -109,8 +118,11 @@ class Forest:
             tree = self.trees[name]
             rows = slice(off, off + len(tree))
             d = dict(tree.__dict__)
-            shared = [f for f in _VIEWS + ("has_spot", "spread_lambert")
-                      if np.shares_memory(d[f], getattr(self, f)[rows])]
+            shared = [
+                f
+                for f in _VIEWS + ("has_spot", "spread_lambert")
+                if np.shares_memory(d[f], getattr(self, f)[rows])
+            ]
             for f in shared:
                 d[f] = None
             trees[name] = (d, shared, off)
@@ -137,36 +149,45 @@ class Forest:
         return [k for k, n in enumerate(self.names) if n in INDIRECT_SETS]
 
 
-def build_forest(light_sets: dict, scene_diagonal: float, seed: int = 0,
-                 method: str = "fast") -> Forest | None:
+def build_forest(
+    light_sets: dict, scene_diagonal: float, seed: int = 0, method: str = "fast"
+) -> Forest | None:
     """One tree per light set present (None when the scene has no light)."""
     t0 = time.perf_counter()
     # Forest order: by kind (SET_NAMES), then visibility class (visibility.py).
-    ordered = [n for n in sorted((n for n in light_sets if base_kind(n) in SET_NAMES),
-                                 key=lambda n: (SET_NAMES.index(base_kind(n)), class_code(n)))
-               if light_sets.get(n) is not None and len(light_sets[n])]
+    ordered = [
+        n
+        for n in sorted(
+            (n for n in light_sets if base_kind(n) in SET_NAMES),
+            key=lambda n: (SET_NAMES.index(base_kind(n)), class_code(n)),
+        )
+        if light_sets.get(n) is not None and len(light_sets[n])
+    ]
     if not ordered:
         return None
     m = sum(2 * len(light_sets[n]) - 1 for n in ordered)
     node_f = np.empty((m, NODE_F_COLUMNS))
     node_i = np.empty((m, len(NODE_I)), np.int64)
     fields = _views(node_f, node_i)
-    fields.update(node_set=np.empty(m, np.int8), has_spot=np.empty(m, bool),
-                  spread_lambert=np.empty(m, bool))
+    fields.update(
+        node_set=np.empty(m, np.int8), has_spot=np.empty(m, bool), spread_lambert=np.empty(m, bool)
+    )
     trees, roots, light_offset = {}, [], {}
     node_off = light_off = 0
     for k, name in enumerate(ordered):
         lights: LightSet = light_sets[name]
         size = 2 * len(lights) - 1
         rows = slice(node_off, node_off + size)
-        out = {_TREE_NAME.get(f, f): fields[f][rows] for f in (*NODE_F, "has_spot",
-                                                                 "spread_lambert", "rep", "left",
-                                                                 "right")}
+        out = {
+            _TREE_NAME.get(f, f): fields[f][rows]
+            for f in (*NODE_F, "has_spot", "spread_lambert", "rep", "left", "right")
+        }
         # Seed per set, so adding a sun does not reshuffle the point lights' representatives
         # (the ordinary class keeps the seed it always had).
         set_seed = seed * 7919 + SET_NAMES.index(base_kind(name)) + 4 * class_code(name)
-        tree: LightTree = build_tree(lights, scene_diagonal=scene_diagonal, seed=set_seed,
-                                     method=method, out=out)
+        tree: LightTree = build_tree(
+            lights, scene_diagonal=scene_diagonal, seed=set_seed, method=method, out=out
+        )
         if node_off or light_off:  # the tree keeps local indices, the forest global ones
             tree.rep, tree.left, tree.right = tree.rep.copy(), tree.left.copy(), tree.right.copy()
             out["rep"] += light_off
@@ -180,7 +201,14 @@ def build_forest(light_sets: dict, scene_diagonal: float, seed: int = 0,
         light_off += len(lights)
     for f in ("node_set", "has_spot", "spread_lambert"):
         node_i[:, NODE_I[f]] = fields[f]
-    return Forest(trees=trees, light_sets=light_sets, names=tuple(ordered),
-                  roots=np.array(roots), light_offset=light_offset,
-                  build_seconds=time.perf_counter() - t0, node_f=node_f, node_i=node_i,
-                  **fields)
+    return Forest(
+        trees=trees,
+        light_sets=light_sets,
+        names=tuple(ordered),
+        roots=np.array(roots),
+        light_offset=light_offset,
+        build_seconds=time.perf_counter() - t0,
+        node_f=node_f,
+        node_i=node_i,
+        **fields,
+    )

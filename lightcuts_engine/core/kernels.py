@@ -15,6 +15,7 @@ LIGHTCUTS_KERNELS=numpy (environment) forces the NumPy path; `KERNELS` is the pr
 `reason` says why NumPy was chosen when it was. Renders report the path that ran
 (stats["kernels"]).
 """
+
 from __future__ import annotations
 
 import importlib
@@ -27,8 +28,10 @@ import threading
 def _cache_dir():
     """A writable folder for numba's compiled-kernel cache (user cache dir, else the tempdir)."""
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    for root in (os.path.join(base, "lightcuts", "numba"),
-                 os.path.join(tempfile.gettempdir(), "lightcuts-numba")):
+    for root in (
+        os.path.join(base, "lightcuts", "numba"),
+        os.path.join(tempfile.gettempdir(), "lightcuts-numba"),
+    ):
         try:
             os.makedirs(root, exist_ok=True)
             probe = os.path.join(root, ".probe")
@@ -65,8 +68,7 @@ def _load(module="cutkernels"):
 
 # The path lightcut renders take by default; tests and benchmarks may set it (or pass
 # kernels= to lightcuts_direct).
-KERNELS = ("numpy" if os.environ.get("LIGHTCUTS_KERNELS", "").strip().lower() == "numpy"
-           else "numba")
+KERNELS = "numpy" if os.environ.get("LIGHTCUTS_KERNELS", "").strip().lower() == "numpy" else "numba"
 reason = "forced by LIGHTCUTS_KERNELS=numpy" if KERNELS == "numpy" else ""
 _loaded = None
 _lock = threading.Lock()

@@ -16,6 +16,7 @@ version, used by tests and benchmarks to measure what the relaxation costs.
 Error is compared in luminance (Rec. 709 weights): Weber's law, which the 2% default comes from,
 is about perceived brightness.
 """
+
 from __future__ import annotations
 
 import heapq
@@ -61,17 +62,21 @@ def node_bounds(forest, node, points, pidx):
             spot = np.nonzero(forest.has_spot[nd])[0]  # the cone test only where it can apply
             if len(spot):
                 ns = nd[spot]
-                g[spot] = bounds.omni_bound(p[spot], lo[spot], hi[spot], forest.cone_axis[ns],
-                                            forest.cone_cos[ns], forest.cos_outer_min[ns],
-                                            forest.has_spot[ns])
+                g[spot] = bounds.omni_bound(
+                    p[spot],
+                    lo[spot],
+                    hi[spot],
+                    forest.cone_axis[ns],
+                    forest.cone_cos[ns],
+                    forest.cos_outer_min[ns],
+                    forest.has_spot[ns],
+                )
             rel_lo, rel_hi = lo - p, hi - p
         elif kind == "oriented":
             spread = None
             if lights.spread_tan is not None:
-                spread = (forest.spread_lambert[nd], forest.spread_tan[nd],
-                          forest.spread_norm[nd])
-            g = bounds.oriented_bound(p, lo, hi, forest.cone_axis[nd], forest.cone_cos[nd],
-                                      spread)
+                spread = (forest.spread_lambert[nd], forest.spread_tan[nd], forest.spread_norm[nd])
+            g = bounds.oriented_bound(p, lo, hi, forest.cone_axis[nd], forest.cone_cos[nd], spread)
             if lights.clamp2 > 0.0:
                 # Clamped falloff cos / max(d^2, r^2) <= min(cos / d_min^2, 1 / r^2).
                 g = np.minimum(g, 1.0 / lights.clamp2)
@@ -80,8 +85,9 @@ def node_bounds(forest, node, points, pidx):
             g = bounds.directional_bound(p)
             rel_lo, rel_hi = bounds.to_light_box(lo, hi)
         kd, ks = lights.material(points.kd[pi], points.ks[pi])  # the set's visibility class
-        m = bounds.material_bound(kd, ks, points.exponent[pi], points.normal[pi],
-                                  points.refl[pi], rel_lo, rel_hi)
+        m = bounds.material_bound(
+            kd, ks, points.exponent[pi], points.normal[pi], points.refl[pi], rel_lo, rel_hi
+        )
         mi = _lum(m * forest.intensity[nd])
         pos = mi > 0.0  # inf * 0 must give 0 (see docstring): multiply only where mi > 0
         out[sel[pos]] = g[pos] * mi[pos]
@@ -109,8 +115,9 @@ def rep_contributions(forest, light, points, pidx, offset, tracer, known=None):
         pi = pidx[sel]
         fall, wi, dist = lights.falloff(light[sel] - off, points.position[pi])
         kd, ks = lights.material(points.kd[pi], points.ks[pi])
-        val = fall[:, None] * bsdf_cos(kd, ks, points.exponent[pi], points.normal[pi],
-                                       points.refl[pi], wi)
+        val = fall[:, None] * bsdf_cos(
+            kd, ks, points.exponent[pi], points.normal[pi], points.refl[pi], wi
+        )
         live = val.max(axis=1) > 0.0
         sel, pi, wi, dist, val = sel[live], pi[live], wi[live], dist[live], val[live]
         u[sel] = val
@@ -128,8 +135,9 @@ def rep_contributions(forest, light, points, pidx, offset, tracer, known=None):
     if rows:
         rows = np.concatenate(rows)
         n_rays = len(rows)
-        blocked = tracer.occluded(np.concatenate(rays_o), np.concatenate(rays_d),
-                                  np.concatenate(rays_t))
+        blocked = tracer.occluded(
+            np.concatenate(rays_o), np.concatenate(rays_d), np.concatenate(rays_t)
+        )
         vis[rows] = np.where(blocked, 0, 1)
     u[vis == 0] = 0.0
     return u, n_rays, vis
@@ -159,7 +167,7 @@ class _Entries:
         cap = max(16, 2 * self.n)
         for name, val in zip(self.FIELDS, (p, node, u, b, v)):
             arr = np.empty((cap,) + np.shape(val)[1:], np.asarray(val).dtype)
-            arr[:self.n] = val
+            arr[: self.n] = val
             setattr(self, name, arr)
 
     def view(self):
@@ -173,7 +181,7 @@ class _Entries:
             for name in self.FIELDS:
                 old = getattr(self, name)
                 new = np.empty((cap,) + old.shape[1:], old.dtype)
-                new[:self.n] = old[:self.n]
+                new[: self.n] = old[: self.n]
                 setattr(self, name, new)
         sl = slice(self.n, self.n + k)
         for name, val in zip(self.FIELDS, values):
@@ -189,8 +197,9 @@ def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset, keep_c
     # Initial cut: all roots at every point.
     p0 = np.repeat(np.arange(n), len(forest.roots))
     node0 = np.tile(forest.roots, n)
-    u0, rays, v0 = rep_contributions(forest, forest.rep[node0], points, pidx_all[p0], offset,
-                                     tracer)
+    u0, rays, v0 = rep_contributions(
+        forest, forest.rep[node0], points, pidx_all[p0], offset, tracer
+    )
     cut = _Entries(p0, node0, u0, node_bounds(forest, node0, points, pidx_all[p0]), v0)
     total = _per_point(p0, u0 * forest.intensity[node0], n)
     size = np.bincount(p0, minlength=n)
@@ -225,11 +234,12 @@ def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset, keep_c
         child_v = np.concatenate([parent_v, parent_v])
         fresh = np.nonzero(forest.rep[child] != np.concatenate([forest.rep[parent]] * 2))[0]
         child_u[fresh], r, child_v[fresh] = rep_contributions(
-            forest, forest.rep[child[fresh]], points, pidx_all[child_p[fresh]], offset, tracer)
+            forest, forest.rep[child[fresh]], points, pidx_all[child_p[fresh]], offset, tracer
+        )
         rays += r
         child_b = node_bounds(forest, child, points, pidx_all[child_p])
         delta = child_u * forest.intensity[child]
-        delta[:len(cand)] -= parent_u * forest.intensity[parent]
+        delta[: len(cand)] -= parent_u * forest.intensity[parent]
         total += _per_point(child_p, delta, n)
         size += np.bincount(cp, minlength=n)
         k = len(cand)
@@ -255,8 +265,17 @@ def _per_point(p, rgb, n):
     return np.stack([np.bincount(p, rgb[:, c], n) for c in range(3)], axis=1)
 
 
-def lightcuts_direct(points, forest, tracer, epsilon=0.02, max_cut=1000, threads=1,
-                     indirect_out=None, keep_cut=False, kernels=None):
+def lightcuts_direct(
+    points,
+    forest,
+    tracer,
+    epsilon=0.02,
+    max_cut=1000,
+    threads=1,
+    indirect_out=None,
+    keep_cut=False,
+    kernels=None,
+):
     """Lighting (n, 3) by lightcuts from every tree of the forest, plus per-point cut size and
     error-bound ratio. One cut covers all trees (the paper's single cut); the part from the
     indirect (VPL) tree is also written to indirect_out (n, 3) when given.
@@ -290,8 +309,9 @@ def lightcuts_direct(points, forest, tracer, epsilon=0.02, max_cut=1000, threads
     def work(start):
         pidx = np.arange(start, min(n, start + per_tile))
         if compiled is not None:
-            return pidx, compiled.cut_tile(forest, pack, pt_f, pidx, tracer, epsilon, max_cut,
-                                           keep_cut)
+            return pidx, compiled.cut_tile(
+                forest, pack, pt_f, pidx, tracer, epsilon, max_cut, keep_cut
+            )
         return pidx, _cut_tile(forest, points, pidx, tracer, epsilon, max_cut, offset, keep_cut)
 
     if threads > 1 and len(starts) > 1:
@@ -322,8 +342,9 @@ def reference_cut(forest, points, i, tracer, epsilon=0.02, max_cut=1000):
     def evaluate(nodes, u=None):
         nodes = np.asarray(nodes)
         if u is None:
-            u, _, _ = rep_contributions(forest, forest.rep[nodes], points,
-                                        np.repeat(one, len(nodes)), offset, tracer)
+            u, _, _ = rep_contributions(
+                forest, forest.rep[nodes], points, np.repeat(one, len(nodes)), offset, tracer
+            )
         b = node_bounds(forest, nodes, points, np.repeat(one, len(nodes)))
         return u, b
 

@@ -3,10 +3,12 @@
 Three kinds, because each has its own geometric bound (Walter et al. 2005, sec. 4):
 - omni:        point lights, and spot lights (a point light with a cone falloff);
 - oriented:    cosine emitters (area-light samples, emissive triangles, VPLs), I(w) = I max(0, n.w);
-- directional: sun (and environment) lights, I = irradiance at normal incidence, no distance falloff.
+- directional: sun (and environment) lights, I = irradiance at normal incidence, no distance
+falloff.
 Only kinds the scene has are built. Oriented lights may carry a spread (Cycles' area-light
 `spread`, spread.py); a set may exclude shadows or BSDF closures (visibility.py).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -56,15 +58,27 @@ class LightSet:
     def subset(self, idx) -> "LightSet":
         def pick(a):
             return None if a is None else a[idx]
-        return LightSet(self.kind, self.position[idx], self.direction[idx], self.intensity[idx],
-                        self.cos_outer[idx], self.blend_width[idx], self.source[idx], self.clamp2,
-                        pick(self.spread_tan), pick(self.spread_norm), pick(self.flags),
-                        self.shadow, self.diffuse, self.glossy)
+
+        return LightSet(
+            self.kind,
+            self.position[idx],
+            self.direction[idx],
+            self.intensity[idx],
+            self.cos_outer[idx],
+            self.blend_width[idx],
+            self.source[idx],
+            self.clamp2,
+            pick(self.spread_tan),
+            pick(self.spread_norm),
+            pick(self.flags),
+            self.shadow,
+            self.diffuse,
+            self.glossy,
+        )
 
     def material(self, kd, ks):
         """The (kd, ks) this set's lights see: a closure its lights are invisible to is 0."""
-        return (kd if self.diffuse else np.zeros_like(kd),
-                ks if self.glossy else np.zeros_like(ks))
+        return (kd if self.diffuse else np.zeros_like(kd), ks if self.glossy else np.zeros_like(ks))
 
     # ------------------------------------------------------------------ evaluation
     def incident(self, idx, points):
@@ -83,8 +97,9 @@ class LightSet:
         """The geometric factor G of incident() without the intensity: 1/d^2 times the spot or
         emitter-cosine factor (omni, oriented), 1 for directional lights. Same shapes."""
         if self.kind == "directional":
-            wi = np.broadcast_to(-self.direction[idx], np.broadcast_shapes(
-                np.shape(idx) + (3,), np.shape(points)))
+            wi = np.broadcast_to(
+                -self.direction[idx], np.broadcast_shapes(np.shape(idx) + (3,), np.shape(points))
+            )
             return np.ones(wi.shape[:-1]), wi, np.full(wi.shape[:-1], np.inf)
         d = self.position[idx] - points
         dist2 = _dot(d, d)
@@ -102,8 +117,9 @@ class LightSet:
         else:  # oriented: cosine emitter, one-sided along its normal
             fall = fall * np.maximum(cos_e, 0.0)
             if self.spread_tan is not None:
-                fall = fall * _spread.attenuation(cos_e, self.spread_tan[idx],
-                                                  self.spread_norm[idx])
+                fall = fall * _spread.attenuation(
+                    cos_e, self.spread_tan[idx], self.spread_norm[idx]
+                )
         return fall, wi, dist
 
 
@@ -134,6 +150,10 @@ def omni_lights(scene: Scene) -> LightSet | None:
         scene.light_color[omni].astype(np.float64),
         np.where(spot, scene.light_spot_cos_outer[omni], NO_CONE),
         np.where(spot, scene.light_spot_blend_width[omni], 0.0),
-        omni.astype(np.int64), flags=(scene.light_flags[omni].copy()
-                                      if len(scene.light_flags) == len(scene.light_type)
-                                      else None))
+        omni.astype(np.int64),
+        flags=(
+            scene.light_flags[omni].copy()
+            if len(scene.light_flags) == len(scene.light_type)
+            else None
+        ),
+    )

@@ -50,6 +50,7 @@ for the other kinds. Two builders:
 
 N = 0 raises ValueError: callers build only kinds that have lights (conversion.direct_light_sets).
 """
+
 from __future__ import annotations
 
 import time
@@ -136,10 +137,16 @@ class LightTree:
 def tree_stats(tree: LightTree) -> dict:
     depth = tree.depth()
     leaf = tree.left < 0
-    return {"kind": tree.kind, "method": tree.method, "nodes": int(len(tree)),
-            "leaves": int(leaf.sum()), "depth_max": int(depth.max()),
-            "depth_mean": float(depth[leaf].mean()), "build_seconds": float(tree.build_seconds),
-            "cost": tree.cost()}
+    return {
+        "kind": tree.kind,
+        "method": tree.method,
+        "nodes": int(len(tree)),
+        "leaves": int(leaf.sum()),
+        "depth_max": int(depth.max()),
+        "depth_mean": float(depth[leaf].mean()),
+        "build_seconds": float(tree.build_seconds),
+        "cost": tree.cost(),
+    }
 
 
 def dump_tree(tree: LightTree, max_depth: int | None = None) -> str:
@@ -173,8 +180,7 @@ def _merged_cos(cone_a, cone_b):
     operations every IEEE machine and the compiled builder (treekernels.py) round alike, where
     NumPy's arccos does not (SIMD vs libm differ in the last bit) -- so both builders pick the
     same pairs: cos(d / 2) = sqrt((1 + dot) / 2), then the angle-sum formulas."""
-    dot = np.clip(cone_a[0] * cone_b[0] + cone_a[1] * cone_b[1] + cone_a[2] * cone_b[2],
-                  -1.0, 1.0)
+    dot = np.clip(cone_a[0] * cone_b[0] + cone_a[1] * cone_b[1] + cone_a[2] * cone_b[2], -1.0, 1.0)
     cd = np.sqrt((1.0 + dot) * 0.5)
     sd = np.sqrt((1.0 - dot) * 0.5)
     ch = cone_a[3] * cone_b[3] - cone_a[4] * cone_b[4]  # cos h (h in [0, pi])
@@ -256,8 +262,8 @@ def _quantise(p, bits):
     """(N, D) points -> (N, D) uint64 grid coordinates on 2^bits cells, one scale for all axes."""
     lo = p.min(axis=0)
     ext = float((p.max(axis=0) - lo).max())
-    scale = (2 ** bits - 1) / ext if ext > 0.0 else 0.0
-    return np.clip((p - lo) * scale, 0, 2 ** bits - 1).astype(np.uint64)
+    scale = (2**bits - 1) / ext if ext > 0.0 else 0.0
+    return np.clip((p - lo) * scale, 0, 2**bits - 1).astype(np.uint64)
 
 
 def _morton_order(points, normals=None):
@@ -272,8 +278,11 @@ def _morton_order(points, normals=None):
         src, bits = np.concatenate([points / (ext if ext > 0 else 1.0), normals], axis=1), 10
     q = _quantise(src, bits)
     if normals is None:
-        code = (_spread3(q[:, 0]) | (_spread3(q[:, 1]) << np.uint64(1))
-                | (_spread3(q[:, 2]) << np.uint64(2)))
+        code = (
+            _spread3(q[:, 0])
+            | (_spread3(q[:, 1]) << np.uint64(1))
+            | (_spread3(q[:, 2]) << np.uint64(2))
+        )
     else:
         code = np.zeros(len(points), np.uint64)
         for bit in range(10):
@@ -284,8 +293,21 @@ def _morton_order(points, normals=None):
 
 # ---------------------------------------------------------------------------------- builders
 # The output fields build_tree can write into caller-owned arrays (forest.py's packed layout).
-OUT_FIELDS = ("bmin", "bmax", "axis", "intensity", "cone_cos", "cos_outer_min", "spread_tan",
-              "spread_norm", "rep", "left", "right", "has_spot", "spread_lambert")
+OUT_FIELDS = (
+    "bmin",
+    "bmax",
+    "axis",
+    "intensity",
+    "cone_cos",
+    "cos_outer_min",
+    "spread_tan",
+    "spread_norm",
+    "rep",
+    "left",
+    "right",
+    "has_spot",
+    "spread_lambert",
+)
 
 
 class _Nodes:
@@ -322,8 +344,9 @@ class _Nodes:
         self.spread_tan = array("spread_tan", (m,))
         self.spread_norm = array("spread_norm", (m,))
         if lights.spread_tan is not None:
-            (self.spread_lambert[:n], self.spread_tan[:n],
-             self.spread_norm[:n]) = leaf_terms(lights.spread_tan, lights.spread_norm)
+            (self.spread_lambert[:n], self.spread_tan[:n], self.spread_norm[:n]) = leaf_terms(
+                lights.spread_tan, lights.spread_norm
+            )
         else:
             self.spread_lambert[:n], self.spread_tan[:n], self.spread_norm[:n] = True, 0.0, 0.0
         inten = self.intensity[:n]
@@ -451,8 +474,8 @@ def _pairs(best_p):
     if forced:
         rest = np.nonzero(~mutual)[0]
         pairs = len(rest) // 2
-        first = np.concatenate([first, rest[0:2 * pairs:2]])
-        second = np.concatenate([second, rest[1:2 * pairs:2]])
+        first = np.concatenate([first, rest[0 : 2 * pairs : 2]])
+        second = np.concatenate([second, rest[1 : 2 * pairs : 2]])
         o = np.argsort(first)
         first, second = first[o], second[o]
     return first, second, forced
@@ -477,8 +500,16 @@ def _build_fast(nodes: _Nodes, points, c2, window, normals_in_key):
         best_p = np.full(k, -1, np.int64)
         for j in range(1, min(window, k - 1) + 1):
             a, b = slice(0, k - j), slice(j, k)
-            m = _pair_metric(lo[:, a], hi[:, a], w[a], lo[:, b], hi[:, b], w[b], c2,
-                             *((cone[:, a], cone[:, b]) if c2 > 0.0 else ()))
+            m = _pair_metric(
+                lo[:, a],
+                hi[:, a],
+                w[a],
+                lo[:, b],
+                hi[:, b],
+                w[b],
+                c2,
+                *((cone[:, a], cone[:, b]) if c2 > 0.0 else ()),
+            )
             # element e + j, partner e: nearer candidates (already seen) win ties.
             bm, bp = best_m[b], best_p[b]
             upd = m < bm
@@ -524,8 +555,20 @@ def _build_fast_compiled(nodes: _Nodes, points, c2, window, normals_in_key, tk):
     node = tk.argsort_codes(tk.morton_key(points, normals, 10 if normals_in_key else 21))
     lo, hi, w = np.empty((3, n)), np.empty((3, n)), np.empty(n)
     cone = np.empty((CONE_ROWS, n if c2 > 0.0 else 0))
-    tk.leaf_clusters(node, points, nodes.weight, nodes.axis, nodes.theta, nodes.any_spot,
-                     nodes.kind == "omni", _HALF_PI_COS, lo, hi, w, cone)
+    tk.leaf_clusters(
+        node,
+        points,
+        nodes.weight,
+        nodes.axis,
+        nodes.theta,
+        nodes.any_spot,
+        nodes.kind == "omni",
+        _HALF_PI_COS,
+        lo,
+        hi,
+        w,
+        cone,
+    )
     best_p = np.empty(n, np.int64)
     rounds = forced = 0
     k = n
@@ -536,11 +579,31 @@ def _build_fast_compiled(nodes: _Nodes, points, c2, window, normals_in_key, tk):
         forced += was_forced
         u = nodes.rng.random(len(first))
         new0 = nodes.next
-        bounded = tk.merge(first, second, u, node, lo, hi, w, new0, nodes.bmin, nodes.bmax,
-                           nodes.intensity, nodes.weight, nodes.rep, nodes.left, nodes.right,
-                           nodes.has_spot, nodes.any_spot, nodes.cos_outer_min,
-                           nodes.spread_lambert, nodes.spread_tan, nodes.spread_norm,
-                           nodes.theta, nodes.axis)
+        bounded = tk.merge(
+            first,
+            second,
+            u,
+            node,
+            lo,
+            hi,
+            w,
+            new0,
+            nodes.bmin,
+            nodes.bmax,
+            nodes.intensity,
+            nodes.weight,
+            nodes.rep,
+            nodes.left,
+            nodes.right,
+            nodes.has_spot,
+            nodes.any_spot,
+            nodes.cos_outer_min,
+            nodes.spread_lambert,
+            nodes.spread_tan,
+            nodes.spread_norm,
+            nodes.theta,
+            nodes.axis,
+        )
         nodes.next += len(first)
         new = np.arange(new0, nodes.next)
         if len(bounded):
@@ -562,10 +625,36 @@ def _cone_union_compiled(nodes: _Nodes, new, tk):
     tk.union_stage2(new, nodes.left, nodes.right, nodes.axis, nodes.theta, x, th_d, u, th_r)
     w, full = np.empty((3, k)), np.empty(k, np.bool_)
     y2, x2, y3, x3 = np.empty(k), np.empty(k), np.empty(k), np.empty(k)
-    tk.union_stage3(new, nodes.left, nodes.right, nodes.axis, nodes.theta, th_d, u,
-                    np.cos(th_r), np.sin(th_r), w, full, y2, x2, y3, x3)
-    tk.union_stage4(new, nodes.left, nodes.right, nodes.axis, nodes.theta, th_d, w, full,
-                    np.arctan2(y2, x2), np.arctan2(y3, x3), CONE_PAD)
+    tk.union_stage3(
+        new,
+        nodes.left,
+        nodes.right,
+        nodes.axis,
+        nodes.theta,
+        th_d,
+        u,
+        np.cos(th_r),
+        np.sin(th_r),
+        w,
+        full,
+        y2,
+        x2,
+        y3,
+        x3,
+    )
+    tk.union_stage4(
+        new,
+        nodes.left,
+        nodes.right,
+        nodes.axis,
+        nodes.theta,
+        th_d,
+        w,
+        full,
+        np.arctan2(y2, x2),
+        np.arctan2(y3, x3),
+        CONE_PAD,
+    )
 
 
 def _build_greedy(nodes: _Nodes, points, c2):
@@ -586,13 +675,22 @@ def _build_greedy(nodes: _Nodes, points, c2):
         bp = np.empty(len(idx), np.int64)
         step = max(1, (1 << 20) // n)
         for s in range(0, len(idx), step):
-            r = idx[s:s + step]
-            m = _pair_metric(lo[:, r, None], hi[:, r, None], w[r, None], lo[:, None, :],
-                             hi[:, None, :], w[None, :], c2, cone[:, r, None], cone[:, None, :])
+            r = idx[s : s + step]
+            m = _pair_metric(
+                lo[:, r, None],
+                hi[:, r, None],
+                w[r, None],
+                lo[:, None, :],
+                hi[:, None, :],
+                w[None, :],
+                c2,
+                cone[:, r, None],
+                cone[:, None, :],
+            )
             m[:, ~live] = np.inf
             m[np.arange(len(r)), r] = np.inf
-            bp[s:s + step] = np.argmin(m, axis=1)
-            bm[s:s + step] = m[np.arange(len(r)), bp[s:s + step]]
+            bp[s : s + step] = np.argmin(m, axis=1)
+            bm[s : s + step] = m[np.arange(len(r)), bp[s : s + step]]
         return bm, bp
 
     best_m, best_p = rows(np.arange(n))
@@ -619,8 +717,9 @@ def _build_greedy(nodes: _Nodes, points, c2):
         cone[:, a] = _cone_terms(nodes, np.array([new]))[:, 0]
         if count == 2:
             break
-        row = _pair_metric(lo[:, a, None], hi[:, a, None], w[a], lo, hi, w, c2,
-                           cone[:, a, None], cone)
+        row = _pair_metric(
+            lo[:, a, None], hi[:, a, None], w[a], lo, hi, w, c2, cone[:, a, None], cone
+        )
         row[~live] = np.inf
         row[a] = np.inf
         stale = live & ((best_p == a) | (best_p == b))
@@ -649,9 +748,15 @@ def _compiled_builder(n, choice):
     return _kernels.tree_builder() if choice == "numba" else None
 
 
-def build_tree(lights: LightSet, scene_diagonal: float = 1.0, seed: int = 0, method: str = "fast",
-               window: int = DEFAULT_WINDOW, kernels: str | None = None,
-               out: dict | None = None) -> LightTree:
+def build_tree(
+    lights: LightSet,
+    scene_diagonal: float = 1.0,
+    seed: int = 0,
+    method: str = "fast",
+    window: int = DEFAULT_WINDOW,
+    kernels: str | None = None,
+    out: dict | None = None,
+) -> LightTree:
     """Build the light tree of one LightSet (see the module doc for the metric and methods).
 
     scene_diagonal is the metric's c for oriented lights (ignored for the other kinds); window is
@@ -699,10 +804,25 @@ def build_tree(lights: LightSet, scene_diagonal: float = 1.0, seed: int = 0, met
         nodes.out_cone_cos[:] = cone_cos
         cone_cos = nodes.out_cone_cos
     return LightTree(
-        kind=lights.kind, bmin=nodes.bmin, bmax=nodes.bmax, cone_axis=nodes.axis,
-        cone_cos=cone_cos, has_spot=nodes.has_spot, cos_outer_min=nodes.cos_outer_min,
-        intensity=nodes.intensity, spread_lambert=nodes.spread_lambert,
-        spread_tan=nodes.spread_tan, spread_norm=nodes.spread_norm, rep=nodes.rep,
-        left=nodes.left, right=nodes.right,
-        light=nodes.light, root=2 * n - 2, build_seconds=time.perf_counter() - t0, method=method,
-        scene_diagonal=float(scene_diagonal), seed=seed, build_info=info)
+        kind=lights.kind,
+        bmin=nodes.bmin,
+        bmax=nodes.bmax,
+        cone_axis=nodes.axis,
+        cone_cos=cone_cos,
+        has_spot=nodes.has_spot,
+        cos_outer_min=nodes.cos_outer_min,
+        intensity=nodes.intensity,
+        spread_lambert=nodes.spread_lambert,
+        spread_tan=nodes.spread_tan,
+        spread_norm=nodes.spread_norm,
+        rep=nodes.rep,
+        left=nodes.left,
+        right=nodes.right,
+        light=nodes.light,
+        root=2 * n - 2,
+        build_seconds=time.perf_counter() - t0,
+        method=method,
+        scene_diagonal=float(scene_diagonal),
+        seed=seed,
+        build_info=info,
+    )

@@ -11,6 +11,7 @@ they arrive and finishes the frame-wide parts (the heatmap's range, warnings, st
 A Frame pickles without its Embree scene (embreex objects do not pickle); each process builds
 its own on first use.
 """
+
 from __future__ import annotations
 
 import threading
@@ -28,10 +29,10 @@ from .heatmap import heatmap
 from .lightcuts import lightcuts_direct
 from .raytracer import RayTracer
 from .reconstruction import reconstruct_tile
-from .specular import sharp_materials, trace_paths
-from .settings import BACKGROUND_DEPTH, F32_MAX, PASSES, RenderOutput, RenderSettings
 from .sampling import lens_samples, sample_offsets
 from .scene import Scene
+from .settings import BACKGROUND_DEPTH, F32_MAX, PASSES, RenderOutput, RenderSettings
+from .specular import sharp_materials, trace_paths
 from .surface import shading_points
 from .vpl import frame_clamp_loss, trace_vpls
 
@@ -43,6 +44,7 @@ PIXEL_PASSES = tuple(name for name, *_ in PASSES if name != "Cut Heatmap")
 @dataclass
 class FrameStats:
     """What preparing the frame did: light counts by kind, tree sizes, VPL tracing, memory."""
+
     lights: dict = field(default_factory=dict)
     trees: dict = field(default_factory=dict)
     vpl: dict = field(default_factory=dict)
@@ -77,17 +79,22 @@ class Frame:
         committed Embree scene are thread-safe)."""
         key = rays
         if rays != "all":
-            seen = None if self.visibility is None else self.visibility[
-                0 if rays == "camera" else 1]
+            seen = (
+                None if self.visibility is None else self.visibility[0 if rays == "camera" else 1]
+            )
             if seen is None or seen.all():
                 key = "all"
         if key not in self._tracers:
             with self._lock:
                 if key not in self._tracers:
-                    subset = None if key == "all" else np.nonzero(self.visibility[
-                        0 if key == "camera" else 1])[0]
-                    self._tracers[key] = RayTracer(self.scene.vertices, self.scene.triangles,
-                                                   subset)
+                    subset = (
+                        None
+                        if key == "all"
+                        else np.nonzero(self.visibility[0 if key == "camera" else 1])[0]
+                    )
+                    self._tracers[key] = RayTracer(
+                        self.scene.vertices, self.scene.triangles, subset
+                    )
         return self._tracers[key]
 
     def __getstate__(self):
@@ -108,6 +115,7 @@ class Frame:
 class TileResult:
     """A tile's pixels (float32, rows top-down, (h * w, channels) per pass; no Cut Heatmap:
     its colours need the whole frame's range) and what computing them cost."""
+
     tile: tuple
     passes: dict
     shadow_rays: int = 0
@@ -127,8 +135,9 @@ def render_warnings(scene: Scene, settings: RenderSettings) -> list:
     over = np.nonzero(scene.area_samples > MAX_AREA_SAMPLES)[0]
     for i in over[:3]:
         name = scene.area_names[i] if i < len(scene.area_names) else str(i)
-        out.append(f"light '{name}': Samples {int(scene.area_samples[i])} capped to "
-                   f"{MAX_AREA_SAMPLES}")
+        out.append(
+            f"light '{name}': Samples {int(scene.area_samples[i])} capped to {MAX_AREA_SAMPLES}"
+        )
     if len(over) > 3:
         out.append(f"{len(over) - 3} more area lights: Samples capped to {MAX_AREA_SAMPLES}")
     return out
@@ -137,8 +146,11 @@ def render_warnings(scene: Scene, settings: RenderSettings) -> list:
 def tiles_of(scene: Scene, size: int):
     """Tiles (x0, y0, w, h) of the crop in image coordinates (row 0 = top), top row first."""
     w, h = scene.crop_size
-    return [(x, y, min(size, w - x), min(size, h - y))
-            for y in range(0, h, size) for x in range(0, w, size)]
+    return [
+        (x, y, min(size, w - x), min(size, h - y))
+        for y in range(0, h, size)
+        for x in range(0, w, size)
+    ]
 
 
 class _Timer:
@@ -151,29 +163,42 @@ class _Timer:
         self.clock = now
 
 
-def all_light_sets(scene: Scene, settings: RenderSettings, tracer, stats: FrameStats, lap,
-                   warnings: list):
+def all_light_sets(
+    scene: Scene, settings: RenderSettings, tracer, stats: FrameStats, lap, warnings: list
+):
     """Every light set a render uses: the converted emitters by kind, plus the VPLs when
     indirect light is on."""
     light_sets = direct_light_sets(scene, settings)
     lap("light_conversion")
     if settings.indirect and settings.max_bounces > 0 and settings.vpl_count > 0:
-        vpls, vstats = trace_vpls(scene, light_sets, tracer, settings.vpl_count,
-                                  settings.max_bounces, settings.vpl_clamp, settings.seed)
+        vpls, vstats = trace_vpls(
+            scene,
+            light_sets,
+            tracer,
+            settings.vpl_count,
+            settings.max_bounces,
+            settings.vpl_clamp,
+            settings.seed,
+        )
         stats.vpl = dict(vstats)
         if vpls is not None:
             light_sets["vpl"] = vpls
         if vstats["vpls"] < settings.vpl_count and vstats.get("particles", 0) > 0:
             warnings.append(
                 f"vpl_count={settings.vpl_count}: only {vstats['vpls']} VPLs landed (light "
-                "that hits no surface makes none)")
+                "that hits no surface makes none)"
+            )
         lap("vpl_tracing")
     stats.lights = {kind: len(s) for kind, s in light_sets.items()}
     return light_sets
 
 
-def prepare(scene: Scene, settings: RenderSettings | None = None, tile_size: int = 128,
-            tracer: RayTracer | None = None) -> Frame:
+def prepare(
+    scene: Scene,
+    settings: RenderSettings | None = None,
+    tile_size: int = 128,
+    tracer: RayTracer | None = None,
+) -> Frame:
     """Everything per frame, before any pixel: refuse what cannot fit in memory (one line,
     ResourceLimitError), convert the lights, trace the VPLs, build the forest, tile the crop."""
     settings = settings or RenderSettings()
@@ -191,30 +216,45 @@ def prepare(scene: Scene, settings: RenderSettings | None = None, tile_size: int
         lo, hi = scene.bounds
         forest = build_forest(light_sets, float(np.linalg.norm(hi - lo)), settings.seed)
         if forest is not None:
-            stats.trees = {k: {"nodes": len(t), "build_seconds": t.build_seconds}
-                           for k, t in forest.trees.items()}
+            stats.trees = {
+                k: {"nodes": len(t), "build_seconds": t.build_seconds}
+                for k, t in forest.trees.items()
+            }
             _warm_kernel_pack(forest)
         lap("light_trees")
-    frame = Frame(scene, settings, light_sets, forest, tile_size, tiles_of(scene, tile_size),
-                  stats, warnings)
+    frame = Frame(
+        scene, settings, light_sets, forest, tile_size, tiles_of(scene, tile_size), stats, warnings
+    )
     frame._tracers["all"] = tracer
     if frame.sharp is not None:  # what the sharp paths leave out, named once per render
         names = [str(n) for n in scene.mat_names[np.nonzero(frame.sharp)[0][:3]]]
         what = ", ".join(f"'{n}'" for n in names) + (" ..." if frame.sharp.sum() > 3 else "")
         if len(scene.light_type) or len(scene.area_position):
-            warnings.append(f"mirror/glass materials ({what}): lamps (point, spot, area, sun) "
-                            "do not appear in their reflections and refractions")
+            warnings.append(
+                f"mirror/glass materials ({what}): lamps (point, spot, area, sun) "
+                "do not appear in their reflections and refractions"
+            )
         if "vpl" in light_sets:
-            warnings.append(f"mirror/glass materials ({what}): indirect light stops at them "
-                            "(no caustics)")
+            warnings.append(
+                f"mirror/glass materials ({what}): indirect light stops at them (no caustics)"
+            )
     if frame.visibility is not None and "vpl" in light_sets and not frame.visibility[1].all():
-        warnings.append("objects with Shadow visibility off still block indirect light (VPL "
-                        "particles see every object)")
+        warnings.append(
+            "objects with Shadow visibility off still block indirect light (VPL "
+            "particles see every object)"
+        )
     if "vpl" in light_sets:
         # A statistic of the frame, not of a tile: stratified points over the whole crop.
         stats.vpl_clamp_energy_removed = frame_clamp_loss(
-            scene, light_sets["vpl"], forest, frame.tracer("shadow"), settings.seed,
-            settings.epsilon, settings.max_cut, camera_tracer=frame.tracer("camera"))
+            scene,
+            light_sets["vpl"],
+            forest,
+            frame.tracer("shadow"),
+            settings.seed,
+            settings.epsilon,
+            settings.max_cut,
+            camera_tracer=frame.tracer("camera"),
+        )
         lap("clamp_estimate")
     frame._tracers["all"] = tracer
     return frame
@@ -259,23 +299,29 @@ def render_tile(frame: Frame, tile) -> TileResult:
     tracer = frame.tracer("shadow").view()
     result = TileResult((tx, ty, tw, th), {})
     lap = _Timer(result.seconds)
-    w = int(scene.crop_size[0])
     x0c, _, _, y1c = (int(v) for v in scene.crop)
-    jj, ii = np.mgrid[ty:ty + th, tx:tx + tw]
+    jj, ii = np.mgrid[ty : ty + th, tx : tx + tw]
     i_px = x0c + ii.ravel()  # Blender pixel coordinates (y from the bottom)
     j_px = y1c - 1 - jj.ravel()
     npx = tw * th
     S = settings.samples
-    off = sample_offsets(j_px * int(scene.resolution[0]) + i_px, S, settings.seed,
-                         settings.filter_type, settings.filter_width)
+    off = sample_offsets(
+        j_px * int(scene.resolution[0]) + i_px,
+        S,
+        settings.seed,
+        settings.filter_type,
+        settings.filter_width,
+    )
     ns = npx * S  # samples of the tile, pixel-major: sample q = pixel * S + s
     lens = None
     if float(scene.camera_aperture) > 0:  # depth of field: a lens point per sample
-        lens = lens_samples(j_px * int(scene.resolution[0]) + i_px, S,
-                            settings.seed).reshape(-1, 2)
+        lens = lens_samples(j_px * int(scene.resolution[0]) + i_px, S, settings.seed).reshape(-1, 2)
     origins, dirs, tmax, depth_per_t = generate_rays(
-        scene, np.repeat(i_px, S) + off[..., 0].ravel() - 0.5,
-        np.repeat(j_px, S) + off[..., 1].ravel() - 0.5, lens=lens)
+        scene,
+        np.repeat(i_px, S) + off[..., 0].ravel() - 0.5,
+        np.repeat(j_px, S) + off[..., 1].ravel() - 0.5,
+        lens=lens,
+    )
     prim, t, u, v = camera_tracer.intersect(origins, dirs, tmax)
     hit = np.nonzero(prim >= 0)[0]
     held = None  # samples on a holdout: alpha 0, no light computed
@@ -307,24 +353,49 @@ def render_tile(frame: Frame, tile) -> TileResult:
         ind = np.zeros((len(fp), 3))
         # One thread per tile: the tiles themselves run on the threads (render.py).
         total, cs, br, istats = lightcuts_direct(
-            fp, frame.forest, tracer, settings.epsilon, frame.max_cut, 1,
-            indirect_out=ind, keep_cut=not full.all())
+            fp,
+            frame.forest,
+            tracer,
+            settings.epsilon,
+            frame.max_cut,
+            1,
+            indirect_out=ind,
+            keep_cut=not full.all(),
+        )
         direct[full], indirect[full] = total - ind, ind
         cut_size[full], bound_ratio[full] = cs, br
         result.cut_sizes = np.asarray(cs, np.int32)
         if not full.all() and frame.forest is not None:  # (no lights: nothing to reuse)
             istats["shadow_rays"] += reconstruct_tile(
-                frame.forest, points, hit, full, S, th, tw, istats.pop("cut"), tracer, direct,
-                indirect, cut_size, bound_ratio, fp, settings, frame.max_cut,
+                frame.forest,
+                points,
+                hit,
+                full,
+                S,
+                th,
+                tw,
+                istats.pop("cut"),
+                tracer,
+                direct,
+                indirect,
+                cut_size,
+                bound_ratio,
+                fp,
+                settings,
+                frame.max_cut,
                 np.asarray(scene.camera_to_world)[:3, 3],
-                float(scene.camera_plane[1] - scene.camera_plane[0]) / float(
-                    scene.resolution[0]), bool(scene.camera_ortho))
+                float(scene.camera_plane[1] - scene.camera_plane[0]) / float(scene.resolution[0]),
+                bool(scene.camera_ortho),
+            )
     result.shadow_rays = int(istats["shadow_rays"])
     result.kernels = istats.get("kernels")  # which cut path ran: "numba" or "numpy"
     result.hits = n_hit
     lap("cuts" if settings.integrator == "lightcuts" else "exact")
-    spec = _specular(frame, hit, prim, u, v, origins, dirs, tracer, result) \
-        if frame.sharp is not None and n_hit else None
+    spec = (
+        _specular(frame, hit, prim, u, v, origins, dirs, tracer, result)
+        if frame.sharp is not None and n_hit
+        else None
+    )
     if spec is not None:
         lap("specular")
 
@@ -348,8 +419,12 @@ def render_tile(frame: Frame, tile) -> TileResult:
     if spec is not None:  # what the sharp paths bring: lit ends, emitters, the sky
         comb[:, :3] += spec[0] + spec[1] + spec[2]
     per_sample = {"Combined": comb}
-    for name, value in (("Normal", points.normal), ("Albedo", points.kd),
-                        ("Direct", direct), ("Indirect", indirect)):
+    for name, value in (
+        ("Normal", points.normal),
+        ("Albedo", points.kd),
+        ("Direct", direct),
+        ("Indirect", indirect),
+    ):
         arr = np.zeros((ns, value.shape[1]))
         arr[hit] = value
         per_sample[name] = arr
@@ -392,8 +467,9 @@ def _specular(frame: Frame, hit, prim, u, v, origins, dirs, tracer, result):
     ns = len(prim)
     idx = hit[on]
     paths = frame.tracer("all").view()
-    ends, owner, (e_idx, e_rgb) = trace_paths(scene, frame.sharp, idx, prim[idx], u[idx],
-                                              v[idx], origins[idx], dirs[idx], paths)
+    ends, owner, (e_idx, e_rgb) = trace_paths(
+        scene, frame.sharp, idx, prim[idx], u[idx], v[idx], origins[idx], dirs[idx], paths
+    )
     direct, indirect = np.zeros((ns, 3)), np.zeros((ns, 3))
     emitted, cuts = np.zeros((ns, 3)), np.zeros(ns)
     for c in range(3):
@@ -408,8 +484,9 @@ def _specular(frame: Frame, hit, prim, u, v, origins, dirs, tracer, result):
                 st["shadow_rays"] += vs["shadow_rays"]
                 total = total + ind
         else:
-            total, cs, _, st = lightcuts_direct(ends, frame.forest, tracer, settings.epsilon,
-                                                frame.max_cut, 1, indirect_out=ind)
+            total, cs, _, st = lightcuts_direct(
+                ends, frame.forest, tracer, settings.epsilon, frame.max_cut, 1, indirect_out=ind
+            )
             cuts = np.bincount(owner, cs, ns)
         for c in range(3):
             direct[:, c] = np.bincount(owner, total[:, c] - ind[:, c], ns)
@@ -445,10 +522,9 @@ class Assembly:
 
     def add(self, result: TileResult):
         tx, ty, tw, th = result.tile
-        view = {name: img.reshape(self.height, self.width, -1) for name, img in
-                self.images.items()}
+        view = {name: img.reshape(self.height, self.width, -1) for name, img in self.images.items()}
         for name, values in result.passes.items():
-            view[name][ty:ty + th, tx:tx + tw] = values.reshape(th, tw, -1)
+            view[name][ty : ty + th, tx : tx + tw] = values.reshape(th, tw, -1)
         self.done.append(result.tile)
         for stage, s in result.seconds.items():
             self.seconds[stage] = self.seconds.get(stage, 0.0) + s
@@ -471,9 +547,14 @@ class Assembly:
         frame, fs = self.frame, self.frame.stats
         n = self.width * self.height
         settings = frame.settings
-        stats = {"seconds": {**fs.seconds, **self.seconds}, "memory_estimate":
-                 fs.memory_estimate, "lights": dict(fs.lights), "tiles": len(frame.tiles),
-                 "shadow_rays": self.shadow_rays, "samples": settings.samples}
+        stats = {
+            "seconds": {**fs.seconds, **self.seconds},
+            "memory_estimate": fs.memory_estimate,
+            "lights": dict(fs.lights),
+            "tiles": len(frame.tiles),
+            "shadow_rays": self.shadow_rays,
+            "samples": settings.samples,
+        }
         stats.update(fs.vpl)
         if fs.trees:
             stats["trees"] = fs.trees
@@ -510,11 +591,13 @@ class Assembly:
         heat_range = heatmap(np.zeros(0), settings.heatmap_scale, lo, hi)[1]
         for start in range(0, n, 1 << 20):
             part = slice(start, min(n, start + (1 << 20)))
-            images["Cut Heatmap"][part] = heatmap(sizes[part], settings.heatmap_scale, lo,
-                                                  hi)[0]
+            images["Cut Heatmap"][part] = heatmap(sizes[part], settings.heatmap_scale, lo, hi)[0]
         stats = self.stats()
-        stats["heatmap_range"] = {"scale": settings.heatmap_scale, "min": heat_range[0],
-                                  "max": heat_range[1]}
+        stats["heatmap_range"] = {
+            "scale": settings.heatmap_scale,
+            "min": heat_range[0],
+            "max": heat_range[1],
+        }
         stats["cancelled"] = cancelled
         if cancelled:
             stats["tiles_done"] = len(self.done)
@@ -526,17 +609,20 @@ class Assembly:
         warnings = list(frame.warnings)
         for name in images:
             if self.overflow[name]:
-                warnings.append(f"{self.overflow[name]} pixel values exceeded float32 and were "
-                                f"set to 0 in pass {name}")
+                warnings.append(
+                    f"{self.overflow[name]} pixel values exceeded float32 and were "
+                    f"set to 0 in pass {name}"
+                )
             if self.nonfinite[name]:
-                warnings.append(f"{self.nonfinite[name]} NaN/inf pixel values were set to 0 "
-                                f"in pass {name} (a bug: please report the scene)")
-        passes = {name: img.reshape(self.height, self.width, -1) for name, img in
-                  images.items()}
+                warnings.append(
+                    f"{self.nonfinite[name]} NaN/inf pixel values were set to 0 "
+                    f"in pass {name} (a bug: please report the scene)"
+                )
+        passes = {name: img.reshape(self.height, self.width, -1) for name, img in images.items()}
         stats["seconds"]["passes"] = stats["seconds"].get("passes", 0.0) + (
-            time.perf_counter() - t0)
-        stats["seconds"]["total"] = sum(v for k, v in stats["seconds"].items()
-                                        if k != "total")
+            time.perf_counter() - t0
+        )
+        stats["seconds"]["total"] = sum(v for k, v in stats["seconds"].items() if k != "total")
         stats["warnings"] = list(warnings)
         return RenderOutput(passes, stats, warnings)
 

@@ -8,6 +8,7 @@ embreex is fast but has silent traps, all handled here so no caller meets them:
 - geometry added after the first query is ignored: all geometry goes in at construction.
 Every call is timed into `self.seconds` so reports can say how much of a render was Embree.
 """
+
 from __future__ import annotations
 
 import copy
@@ -80,8 +81,9 @@ class RayTracer:
         if self.empty or n == 0:
             return np.zeros(n, bool)
         t0 = time.perf_counter()
-        res = self._scene.run(_f32(origins), _f32(directions),
-                              dists=_f32(np.minimum(dists, _FAR)), query="OCCLUDED")
+        res = self._scene.run(
+            _f32(origins), _f32(directions), dists=_f32(np.minimum(dists, _FAR)), query="OCCLUDED"
+        )
         self._count(t0, n)
         return res == 0
 

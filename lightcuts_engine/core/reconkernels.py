@@ -20,6 +20,7 @@ Pixels differ from the NumPy path only by the order of summation (visible-by-vot
 first, traced ones after): all terms are >= 0, so ~1e-16 relative. The voter similarity filter
 (`select_voters`) is reconstruct_tile's, term by term in the same order of operations.
 """
+
 from __future__ import annotations
 
 import math
@@ -42,8 +43,9 @@ _NEIGHBOURS = np.array([[-1, 0], [1, 0], [0, -1], [0, 1]], np.int64)
 
 
 @njit(**_JIT)
-def _select(rows, pix, tw, th, anchor_of_pixel, anchor_rows, pt_f, e0, e1, e2, pixel_size,
-            ortho, nbr, out):
+def _select(
+    rows, pix, tw, th, anchor_of_pixel, anchor_rows, pt_f, e0, e1, e2, pixel_size, ortho, nbr, out
+):
     """reconstruct_tile's voters: the pixel's two anchors and the first anchor of each
     4-neighbour, kept only on a similar surface (same material, normals' dot > 0.9, no farther
     apart than three pixel footprints at the sample's distance); -1 elsewhere."""
@@ -69,8 +71,11 @@ def _select(rows, pix, tw, th, anchor_of_pixel, anchor_rows, pt_f, e0, e1, e2, p
                 for k in range(12, 18):  # kd, ks
                     if pt_f[ar, k] != pt_f[sr, k]:
                         same = False
-                dot = (pt_f[ar, 3] * pt_f[sr, 3] + pt_f[ar, 4] * pt_f[sr, 4]
-                       + pt_f[ar, 5] * pt_f[sr, 5])
+                dot = (
+                    pt_f[ar, 3] * pt_f[sr, 3]
+                    + pt_f[ar, 4] * pt_f[sr, 4]
+                    + pt_f[ar, 5] * pt_f[sr, 5]
+                )
                 g0, g1, g2 = pt_f[ar, 0] - s0, pt_f[ar, 1] - s1, pt_f[ar, 2] - s2
                 gap = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
                 if not (same and dot > 0.9 and gap <= 3.0 * footprint):
@@ -112,8 +117,22 @@ def _anchor_cuts(a_p, a_node, a_vis, tin, n_anchor):
 
 
 @njit(**_JIT)
-def _merge(voters, q, start, c_node, c_tin, c_vis, tout, node_i, min_votes, ptr, end, cover,
-           m_node, m_known):
+def _merge(
+    voters,
+    q,
+    start,
+    c_node,
+    c_tin,
+    c_vis,
+    tout,
+    node_i,
+    min_votes,
+    ptr,
+    end,
+    cover,
+    m_node,
+    m_known,
+):
     """Common refinement of sample q's voters' cuts (every node of their union with no other
     union node inside it, in DFS order) into m_node, and each node's visibility from the votes
     into m_known (1 / 0 when at least min_votes voters know and all agree, else -1: trace).
@@ -178,8 +197,27 @@ def _grow1(a, n, need):
 
 
 @njit(**_JIT)
-def _reconstruct(q0, q1, voters, rows, start, c_node, c_tin, c_vis, tout, min_votes,
-                 node_f, node_i, light_f, light_set, set_f, set_f_lit, pt_f, rgb, ind):
+def _reconstruct(
+    q0,
+    q1,
+    voters,
+    rows,
+    start,
+    c_node,
+    c_tin,
+    c_vis,
+    tout,
+    min_votes,
+    node_f,
+    node_i,
+    light_f,
+    light_set,
+    set_f,
+    set_f_lit,
+    pt_f,
+    rgb,
+    ind,
+):
     """Samples q0..q1-1 (point rows rows[q]): their reconstruction cuts, the votes' part of
     their lighting added to rgb / ind, and one queued shadow ray per lit cluster whose
     visibility the votes left open: returns (ray origins, directions, lengths, sample of each
@@ -217,8 +255,22 @@ def _reconstruct(q0, q1, voters, rows, start, c_node, c_tin, c_vis, tout, min_vo
         if need > len(m_node):
             m_node, m_known = _grow1(m_node, 0, need), _grow1(m_known, 0, need)
             lit, open_ = _grow1(lit, 0, need), _grow1(open_, 0, need)
-        nm = _merge(voters, q, start, c_node, c_tin, c_vis, tout, node_i, min_votes, ptr, end,
-                    cover, m_node, m_known)
+        nm = _merge(
+            voters,
+            q,
+            start,
+            c_node,
+            c_tin,
+            c_vis,
+            tout,
+            node_i,
+            min_votes,
+            ptr,
+            end,
+            cover,
+            m_node,
+            m_known,
+        )
         # Split by what the votes say: visible (or a light without shadows) -> evaluated, no
         # ray; occluded -> contributes exactly 0, skipped; open -> evaluated with a ray.
         n_lit, n_open = 0, 0
@@ -236,8 +288,11 @@ def _reconstruct(q0, q1, voters, rows, start, c_node, c_tin, c_vis, tout, min_vo
             b1 = min(g1, b0 + per)
             n_pairs = (b1 - b0) * max(n_lit, n_open)
             if n_pairs > len(lights):
-                lights, pts, rws = (_grow1(lights, 0, n_pairs), _grow1(pts, 0, n_pairs),
-                                    _grow1(rws, 0, n_pairs))
+                lights, pts, rws = (
+                    _grow1(lights, 0, n_pairs),
+                    _grow1(pts, 0, n_pairs),
+                    _grow1(rws, 0, n_pairs),
+                )
                 u, vis = _grow2(u, 0, n_pairs), _grow1(vis, 0, n_pairs)
             if n_rays + n_pairs > len(ray_t):
                 need = n_rays + n_pairs
@@ -247,8 +302,22 @@ def _reconstruct(q0, q1, voters, rows, start, c_node, c_tin, c_vis, tout, min_vo
                 pend_i = _grow1(pend_i, n_rays, need)
             if n_lit:
                 k = _pairs(b0, b1, rows, lit, n_lit, node_i, lights, pts, rws)
-                _contrib(lights[:k], pts[:k], rws[:k], u, vis, ray_o, ray_d, ray_t, ray_row,
-                         n_rays, light_f, light_set, set_f_lit, pt_f)
+                _contrib(
+                    lights[:k],
+                    pts[:k],
+                    rws[:k],
+                    u,
+                    vis,
+                    ray_o,
+                    ray_d,
+                    ray_t,
+                    ray_row,
+                    n_rays,
+                    light_f,
+                    light_set,
+                    set_f_lit,
+                    pt_f,
+                )
                 k = 0
                 for s in range(b0, b1):
                     for i in range(n_lit):
@@ -262,8 +331,22 @@ def _reconstruct(q0, q1, voters, rows, start, c_node, c_tin, c_vis, tout, min_vo
                         k += 1
             if n_open:
                 k = _pairs(b0, b1, rows, open_, n_open, node_i, lights, pts, rws)
-                n_new = _contrib(lights[:k], pts[:k], rws[:k], u, vis, ray_o, ray_d, ray_t,
-                                 ray_row, n_rays, light_f, light_set, set_f, pt_f)
+                n_new = _contrib(
+                    lights[:k],
+                    pts[:k],
+                    rws[:k],
+                    u,
+                    vis,
+                    ray_o,
+                    ray_d,
+                    ray_t,
+                    ray_row,
+                    n_rays,
+                    light_f,
+                    light_set,
+                    set_f,
+                    pt_f,
+                )
                 for j in range(n_rays, n_new):  # the lit pairs among them, each with its ray
                     r = ray_row[j]
                     s = b0 + r // n_open
@@ -275,8 +358,14 @@ def _reconstruct(q0, q1, voters, rows, start, c_node, c_tin, c_vis, tout, min_vo
                 n_rays = n_new
             b0 = b1
         q = g1
-    return (ray_o[:n_rays], ray_d[:n_rays], ray_t[:n_rays], pend_q[:n_rays], pend_e[:n_rays],
-            pend_i[:n_rays])
+    return (
+        ray_o[:n_rays],
+        ray_d[:n_rays],
+        ray_t[:n_rays],
+        pend_q[:n_rays],
+        pend_e[:n_rays],
+        pend_i[:n_rays],
+    )
 
 
 @njit(**_JIT)
@@ -304,15 +393,26 @@ def _add_visible(blocked, pend_q, pend_e, pend_i, rgb, ind):
 
 
 # ------------------------------------------------------------------------------ drivers
-def select_voters(pt_f, rows, pix, th, tw, anchor_of_pixel, anchor_rows, eye, pixel_size,
-                  ortho):
+def select_voters(pt_f, rows, pix, th, tw, anchor_of_pixel, anchor_rows, eye, pixel_size, ortho):
     """Voters (k, 6) of the samples at point rows `rows` in tile pixels `pix`."""
     out = np.empty((len(rows), 6), np.int64)
     eye = np.asarray(eye, np.float64)
-    _select(np.ascontiguousarray(rows, np.int64), np.ascontiguousarray(pix, np.int64), int(tw),
-            int(th), np.ascontiguousarray(anchor_of_pixel, np.int64),
-            np.ascontiguousarray(anchor_rows, np.int64), pt_f, float(eye[0]), float(eye[1]),
-            float(eye[2]), float(pixel_size), bool(ortho), _NEIGHBOURS, out)
+    _select(
+        np.ascontiguousarray(rows, np.int64),
+        np.ascontiguousarray(pix, np.int64),
+        int(tw),
+        int(th),
+        np.ascontiguousarray(anchor_of_pixel, np.int64),
+        np.ascontiguousarray(anchor_rows, np.int64),
+        pt_f,
+        float(eye[0]),
+        float(eye[1]),
+        float(eye[2]),
+        float(pixel_size),
+        bool(ortho),
+        _NEIGHBOURS,
+        out,
+    )
     return out
 
 
@@ -331,8 +431,9 @@ def reconstruct(forest, pack, pt_f, rows, voters, anchor_cut, tracer, min_votes=
     tin, tout = forest.intervals()
     set_f_lit = set_f.copy()
     set_f_lit[:, 2] = 0.0
-    start, c_node, c_tin, c_vis = _anchor_cuts(a_p.astype(np.int64), a_node.astype(np.int64),
-                                               a_vis.astype(np.int8), tin, n_anchor)
+    start, c_node, c_tin, c_vis = _anchor_cuts(
+        a_p.astype(np.int64), a_node.astype(np.int64), a_vis.astype(np.int8), tin, n_anchor
+    )
     # Chunks of samples: each is one kernel call and one Embree call, on a thread. A sample's
     # result does not depend on the chunking (its clusters are summed within its chunk).
     n_chunks = max(1, min(2 * max(1, threads), k // MIN_CHUNK))
@@ -340,9 +441,27 @@ def reconstruct(forest, pack, pt_f, rows, voters, anchor_cut, tracer, min_votes=
 
     def work(c):
         q0, q1 = int(bounds[c]), int(bounds[c + 1])
-        o, d, t, pq, pe, pi = _reconstruct(q0, q1, voters, rows, start, c_node, c_tin, c_vis,
-                                           tout, int(min_votes), node_f, node_i, light_f,
-                                           light_set, set_f, set_f_lit, pt_f, rgb, ind)
+        o, d, t, pq, pe, pi = _reconstruct(
+            q0,
+            q1,
+            voters,
+            rows,
+            start,
+            c_node,
+            c_tin,
+            c_vis,
+            tout,
+            int(min_votes),
+            node_f,
+            node_i,
+            light_f,
+            light_set,
+            set_f,
+            set_f_lit,
+            pt_f,
+            rgb,
+            ind,
+        )
         if len(t):
             _add_visible(tracer.occluded(o, d, t), pq, pe, pi, rgb, ind)
         return len(t)

@@ -2,7 +2,8 @@
 
 Full lightcuts are computed at a sparse set of *anchor* samples (two per pixel, in different
 strata). Every other sample gets a cut at least as fine as each of its voters' (the anchors of
-its pixel and the first anchors of the 4 neighbouring pixels, those on a similar surface): for every light, the deepest cluster that covers it in any voter's cut --
+its pixel and the first anchors of the 4 neighbouring pixels, those on a similar surface): for
+every light, the deepest cluster that covers it in any voter's cut --
 the common refinement of their cuts, itself a cut. Each cluster is evaluated at the sample's own
 point with its representative (material and geometric terms are exact for the sample).
 Visibility is where the saving is: the voters report what their shadow rays found for the same
@@ -14,6 +15,7 @@ Two paths give the same cuts, rays and pixels (to summation order): the compiled
 (reconkernels.py, the default where numba loads, as for full cuts: kernels.py) and the NumPy code
 below, the reference and the fallback (`LIGHTCUTS_KERNELS=numpy` forces it).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -41,8 +43,18 @@ def compiled(forest, kernels=None):
     return mod if mod is not None and mod.supports(forest) else None
 
 
-def reconstruct(forest, points, base_anchor, voters, anchor_cut, tracer, offset,
-                min_votes=MIN_VOTES, kernels=None, threads=1):
+def reconstruct(
+    forest,
+    points,
+    base_anchor,
+    voters,
+    anchor_cut,
+    tracer,
+    offset,
+    min_votes=MIN_VOTES,
+    kernels=None,
+    threads=1,
+):
     """Lighting of sample shading points from their anchors' cuts.
 
     points: ShadingPoints of the samples (k); base_anchor (k,): index of the anchor whose cut is
@@ -56,8 +68,17 @@ def reconstruct(forest, points, base_anchor, voters, anchor_cut, tracer, offset,
     if mod is not None:
         pt_f = mod.pack_points(points)
         pt_f[:, 19] = offset
-        return mod.reconstruct(forest, mod.pack_forest(forest), pt_f, np.arange(k), voters,
-                               anchor_cut, tracer, min_votes, threads)
+        return mod.reconstruct(
+            forest,
+            mod.pack_forest(forest),
+            pt_f,
+            np.arange(k),
+            voters,
+            anchor_cut,
+            tracer,
+            min_votes,
+            threads,
+        )
     rgb, ind = np.zeros((k, 3)), np.zeros((k, 3))
     if k == 0:
         return rgb, ind, 0
@@ -121,14 +142,34 @@ def reconstruct(forest, points, base_anchor, voters, anchor_cut, tracer, offset,
             ind[:, c] = np.bincount(samp[indirect], est[indirect, c], k)
     return rgb, ind, rays
 
+
 # Measured (benchmarks/reconstruction.py, 16 spp, 48x36): one anchor per pixel and a single
 # vote sufficing gave 10x fewer shadow rays but 10% p99 error at shadow edges on the bunny scene;
 # two anchors and two agreeing votes give 3-4x fewer rays at the error of full cuts.
 
 
-def reconstruct_tile(forest, points, hit, full, S, th, tw, anchor_cut, tracer, direct,
-                     indirect, cut_size, bound_ratio, fp, settings, max_cut, eye, pixel_size,
-                     ortho, kernels=None):
+def reconstruct_tile(
+    forest,
+    points,
+    hit,
+    full,
+    S,
+    th,
+    tw,
+    anchor_cut,
+    tracer,
+    direct,
+    indirect,
+    cut_size,
+    bound_ratio,
+    fp,
+    settings,
+    max_cut,
+    eye,
+    pixel_size,
+    ortho,
+    kernels=None,
+):
     """Samples other than the anchors get reconstruction cuts from the anchors of their pixel
     and its 4 neighbours within the tile; a sample with no anchor around gets a full cut.
     Fills direct/indirect in place; returns the shadow rays traced."""
@@ -142,11 +183,13 @@ def reconstruct_tile(forest, points, hit, full, S, th, tw, anchor_cut, tracer, d
     mod = compiled(forest, kernels)
     if mod is not None:
         pt_f = mod.pack_points(points)
-        voters = mod.select_voters(pt_f, rest, pix, th, tw, anchor_of_pixel, np.nonzero(full)[0],
-                                   eye, pixel_size, ortho)
+        voters = mod.select_voters(
+            pt_f, rest, pix, th, tw, anchor_of_pixel, np.nonzero(full)[0], eye, pixel_size, ortho
+        )
     else:
-        voters = _select_voters(points, fp, rest, pix, th, tw, anchor_of_pixel, eye, pixel_size,
-                                ortho)
+        voters = _select_voters(
+            points, fp, rest, pix, th, tw, anchor_of_pixel, eye, pixel_size, ortho
+        )
     # Base cut: the pixel's own anchor, else the first neighbour that has one.
     has = voters >= 0
     base = np.where(has.any(axis=1), voters[np.arange(len(rest)), np.argmax(has, axis=1)], -1)
@@ -156,19 +199,30 @@ def reconstruct_tile(forest, points, hit, full, S, th, tw, anchor_cut, tracer, d
         sub = points.take(lone)
         ind = np.zeros((len(lone), 3))
         # One thread per tile: the tiles themselves run on the threads (render.py).
-        total, _, _, st = lightcuts_direct(sub, forest, tracer, settings.epsilon, max_cut, 1,
-                                            indirect_out=ind, kernels=kernels)
+        total, _, _, st = lightcuts_direct(
+            sub, forest, tracer, settings.epsilon, max_cut, 1, indirect_out=ind, kernels=kernels
+        )
         direct[lone], indirect[lone] = total - ind, ind
         rays += st["shadow_rays"]
     ok = base >= 0
     rec = rest[ok]
     if mod is not None:
-        rgb, ind, r2 = mod.reconstruct(forest, mod.pack_forest(forest), pt_f, rec, voters[ok],
-                                       anchor_cut, tracer, MIN_VOTES, 1)
+        rgb, ind, r2 = mod.reconstruct(
+            forest, mod.pack_forest(forest), pt_f, rec, voters[ok], anchor_cut, tracer, MIN_VOTES, 1
+        )
     else:
         sub = points.take(rec)
-        rgb, ind, r2 = reconstruct(forest, sub, base[ok], voters[ok], anchor_cut, tracer,
-                                   sub.ray_offset, MIN_VOTES, kernels="numpy")
+        rgb, ind, r2 = reconstruct(
+            forest,
+            sub,
+            base[ok],
+            voters[ok],
+            anchor_cut,
+            tracer,
+            sub.ray_offset,
+            MIN_VOTES,
+            kernels="numpy",
+        )
     direct[rec], indirect[rec] = rgb - ind, ind
     return rays + r2
 
@@ -182,8 +236,11 @@ def _select_voters(points, fp, rest, pix, th, tw, anchor_of_pixel, eye, pixel_si
     for dr, dc in ((-1, 0), (1, 0), (0, -1), (0, 1)):
         rr, cc = r + dr, c + dc
         ok = (rr >= 0) & (rr < th) & (cc >= 0) & (cc < tw)
-        votes.append(np.where(ok, anchor_of_pixel[np.clip(rr, 0, th - 1) * tw
-                                                  + np.clip(cc, 0, tw - 1), 0], -1))
+        votes.append(
+            np.where(
+                ok, anchor_of_pixel[np.clip(rr, 0, th - 1) * tw + np.clip(cc, 0, tw - 1), 0], -1
+            )
+        )
     voters = np.stack(votes, axis=1)
     # Only similar anchors vote (Walter et al. reuse cuts between samples on the same surface):
     # a sample on the floor next to a silhouette must not borrow the visibility of the object

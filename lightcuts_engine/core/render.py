@@ -5,6 +5,7 @@ call: pipeline.prepare, then pipeline.render_tile for every tile -- on local thr
 whatever `run_tiles` the caller gives (a Dask cluster: distributed.py) -- then the Assembly.
 Passes come back as float32 images, rows top-down, shaped (h, w, channels).
 """
+
 from __future__ import annotations
 
 import time
@@ -13,10 +14,10 @@ from concurrent.futures import ThreadPoolExecutor
 
 from .pipeline import Assembly, Frame, prepare, render_tile
 from .scene import Scene
+
 # The settings and the output are render()'s own types (defined apart so the pipeline and the
 # Blender properties can import them without the driver).
-from .settings import (BACKGROUND_DEPTH, PASSES, RANGES, RenderOutput,  # noqa: F401
-                       RenderSettings)
+from .settings import BACKGROUND_DEPTH, PASSES, RANGES, RenderOutput, RenderSettings  # noqa: F401
 
 
 def local_tiles(threads: int):
@@ -55,8 +56,14 @@ def local_tiles(threads: int):
     return run
 
 
-def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
-           should_stop=None, tile_size: int = 128, run_tiles=None) -> RenderOutput:
+def render(
+    scene: Scene,
+    settings: RenderSettings | None = None,
+    on_tile=None,
+    should_stop=None,
+    tile_size: int = 128,
+    run_tiles=None,
+) -> RenderOutput:
     """Render the scene's crop. After each tile on_tile(done, total, (x0, y0, w, h), images,
     stats) is called with the images filled so far, and should_stop() is polled: when it
     returns True the finished tiles are kept, the rest stay empty (background), and
@@ -76,8 +83,7 @@ def render(scene: Scene, settings: RenderSettings | None = None, on_tile=None,
             if on_tile is not None:
                 t1 = time.perf_counter()
                 on_tile(len(asm.done), total, result.tile, asm.images, asm.stats(cuts=False))
-                asm.seconds["display"] = (asm.seconds.get("display", 0.0)
-                                          + time.perf_counter() - t1)
+                asm.seconds["display"] = asm.seconds.get("display", 0.0) + time.perf_counter() - t1
             if len(asm.done) < total and should_stop():
                 break
     finally:  # closing run_tiles drops the tiles not started (running ones finish)

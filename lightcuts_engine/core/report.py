@@ -1,5 +1,6 @@
 """The render report: what a render did, in one JSON-ready dict (CLI writes it next to the EXR;
 in Blender the Render Report operator puts it in a Text block)."""
+
 from __future__ import annotations
 
 import dataclasses

@@ -5,6 +5,7 @@ depend on tiles or threads (same scene + seed -> same bytes). The pixel filter i
 sampled, as Cycles does it: each sample lands in its own pixel with weight 1, at an offset drawn
 from the filter's profile (box, or Blackman-Harris of the given width in pixels).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -31,8 +32,12 @@ def hash_uniform(*keys):
 def _blackman_harris_inverse(width, n=1024):
     x = np.linspace(-width / 2, width / 2, n)
     t = x / width + 0.5
-    f = (0.35875 - 0.48829 * np.cos(2 * np.pi * t) + 0.14128 * np.cos(4 * np.pi * t)
-         - 0.01168 * np.cos(6 * np.pi * t))
+    f = (
+        0.35875
+        - 0.48829 * np.cos(2 * np.pi * t)
+        + 0.14128 * np.cos(4 * np.pi * t)
+        - 0.01168 * np.cos(6 * np.pi * t)
+    )
     cdf = np.concatenate([[0.0], np.cumsum((f[1:] + f[:-1]) / 2)])
     return cdf / cdf[-1], x
 

@@ -4,11 +4,11 @@ Everything the renderer needs and nothing else. Units follow Cycles (see README,
 point/spot `light_color` is radiant intensity in W/sr, sun `light_color` is irradiance in W/m².
 Pixel coordinates follow Blender: column i from the left, row j from the *bottom*.
 """
+
 from __future__ import annotations
 
 import dataclasses
 import zipfile
-import zlib
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -58,6 +58,7 @@ class Member(NamedTuple):
     bounds the values (0 <= value < size). empty_ok: a zero-length first axis is accepted
     instead of the declared size (names, and fields older files lack). what/names/label: how a
     bad row is named in the error ("light 'Key': color ...")."""
+
     kind: str
     shape: tuple
     lo: float | None = None
@@ -90,14 +91,16 @@ SCHEMA = {
     # OBJ_* bits; older files: none (every object ordinary).
     "object_visibility": Member("i", ("O",), lo=0, hi=7, empty_ok=True),
     # Texture inputs (core/textures.py); empty unless a material has a texture program.
-    "tri_uv": Member(shape=("T", "NU", 3, 2), **dict(_F, lo=-1e9, hi=1e9, dtype="float32"),
-                     empty_ok=True),
-    "tri_color": Member(shape=("T", "NC", 3, 4), **dict(_F, lo=-1e9, hi=1e9, dtype="float32"),
-                        empty_ok=True),
-    "tri_tangent": Member(shape=("T", "NT", 3, 4), **dict(_F, lo=-1e9, hi=1e9,
-                                                          dtype="float32"), empty_ok=True),
-    "object_local": Member(shape=("O", 3, 4), **dict(_F, lo=-RAD_MAX, hi=RAD_MAX),
-                           empty_ok=True),
+    "tri_uv": Member(
+        shape=("T", "NU", 3, 2), **dict(_F, lo=-1e9, hi=1e9, dtype="float32"), empty_ok=True
+    ),
+    "tri_color": Member(
+        shape=("T", "NC", 3, 4), **dict(_F, lo=-1e9, hi=1e9, dtype="float32"), empty_ok=True
+    ),
+    "tri_tangent": Member(
+        shape=("T", "NT", 3, 4), **dict(_F, lo=-1e9, hi=1e9, dtype="float32"), empty_ok=True
+    ),
+    "object_local": Member(shape=("O", 3, 4), **dict(_F, lo=-RAD_MAX, hi=RAD_MAX), empty_ok=True),
     "object_texspace": Member(shape=("O", 2, 3), **_POS, empty_ok=True),
     "mat_diffuse": Member(shape=("M", 3), **dict(_F, lo=0.0, hi=100.0), **_MAT),
     "mat_specular": Member(shape=("M", 3), **dict(_F, lo=0.0, hi=100.0), **_MAT),
@@ -119,19 +122,18 @@ SCHEMA = {
     "tex_code": Member("i", ("NI", 8), lo=-1, hi=2**31 - 1, empty_ok=True),
     "tex_const": Member(shape=("NK",), **dict(_F, lo=-RAD_MAX, hi=RAD_MAX), empty_ok=True),
     "tex_images": Member("i", ("NX", 4), lo=0, hi=2**40, empty_ok=True),
-    "tex_pixels": Member(shape=("NP",), **dict(_F, lo=-RAD_MAX, hi=RAD_MAX, dtype="float32"),
-                         empty_ok=True),
+    "tex_pixels": Member(
+        shape=("NP",), **dict(_F, lo=-RAD_MAX, hi=RAD_MAX, dtype="float32"), empty_ok=True
+    ),
     "light_type": Member("i", ("L",), lo=POINT, hi=SUN, **_LIGHT),
     "light_position": Member(shape=("L", 3), **_POS, **_LIGHT),
     "light_direction": Member(shape=("L", 3), **_POS, **_LIGHT),
     "light_color": Member(shape=("L", 3), **_RAD, **_LIGHT),
     "light_spot_cos_outer": Member(shape=("L",), **dict(_F, lo=-1.0, hi=1.0), **_LIGHT),
     "light_spot_blend_width": Member(shape=("L",), **dict(_F, lo=0.0, hi=2.0), **_LIGHT),
-    "light_angle": Member(shape=("L",), **dict(_F, lo=0.0, hi=4 * np.pi), **_LIGHT,
-                          empty_ok=True),
+    "light_angle": Member(shape=("L",), **dict(_F, lo=0.0, hi=4 * np.pi), **_LIGHT, empty_ok=True),
     # Point/spot radius (shadow_soft_size), m; older files: none (radius 0).
-    "light_radius": Member(shape=("L",), **dict(_F, lo=0.0, hi=POS_MAX), **_LIGHT,
-                           empty_ok=True),
+    "light_radius": Member(shape=("L",), **dict(_F, lo=0.0, hi=POS_MAX), **_LIGHT, empty_ok=True),
     # Cast Shadow / ray visibility bits (NO_SHADOW | NO_DIFFUSE | NO_GLOSSY); older files: none.
     "light_flags": Member("i", ("L",), lo=0, hi=7, **_LIGHT, empty_ok=True),
     "light_names": Member(shape=("L",), **_NAMES),
@@ -145,8 +147,9 @@ SCHEMA = {
     "area_samples": Member("i", ("A",), lo=0, hi=2**31 - 1, **_AREA),
     "area_radiance": Member(shape=("A", 3), **_RAD, **_AREA),
     # Full spread angle (core/spread.py renders < 1 degree as 1 degree); older files: 180.
-    "area_spread": Member(shape=("A",), **dict(_F, lo=0.0, hi=np.pi + 1e-6), **_AREA,
-                          empty_ok=True),
+    "area_spread": Member(
+        shape=("A",), **dict(_F, lo=0.0, hi=np.pi + 1e-6), **_AREA, empty_ok=True
+    ),
     "area_flags": Member("i", ("A",), lo=0, hi=7, **_AREA, empty_ok=True),
     "area_names": Member(shape=("A",), **_NAMES),
     "camera_to_world": Member(shape=(4, 4), **_POS),
@@ -193,8 +196,7 @@ def check_layout(layout: dict, where: str | None = None) -> dict:
             continue
         dtype, shape = layout[name]
         if not _accepts(member, dtype):
-            raise ValueError(f"{pre}'{name}' must be {_KIND_NAMES[member.kind]}, not "
-                             f"{dtype.str}")
+            raise ValueError(f"{pre}'{name}' must be {_KIND_NAMES[member.kind]}, not {dtype.str}")
         want = member.shape
         if member.empty_ok and len(shape) >= 1 and shape[0] == 0 and len(want) >= 1:
             want = (0,) + want[1:]
@@ -208,10 +210,16 @@ def check_layout(layout: dict, where: str | None = None) -> dict:
                 ok = got == w
         if not ok:
             bound = ", ".join(f"{d} = {dims[d]}" for d in want if isinstance(d, str) and d in dims)
-            pattern = "(" + ", ".join(str(d) for d in member.shape) + ("," if len(member.shape)
-                                                                       == 1 else "") + ")"
-            raise ValueError(f"{pre}'{name}' has shape {tuple(shape)}, expected {pattern}"
-                             + (f" with {bound}" if bound else ""))
+            pattern = (
+                "("
+                + ", ".join(str(d) for d in member.shape)
+                + ("," if len(member.shape) == 1 else "")
+                + ")"
+            )
+            raise ValueError(
+                f"{pre}'{name}' has shape {tuple(shape)}, expected {pattern}"
+                + (f" with {bound}" if bound else "")
+            )
     return dims
 
 
@@ -319,17 +327,24 @@ class Scene:
         ranges and index bounds follow SCHEMA (the same checks Scene.load makes on a file)."""
         for key in ("object_names", "mat_names", "light_names", "area_names"):
             setattr(self, key, _narrow(_printable(getattr(self, key))))
-        dims = check_layout({f.name: (np.asarray(getattr(self, f.name)).dtype,
-                                      np.shape(getattr(self, f.name)))
-                             for f in dataclasses.fields(self)})
+        dims = check_layout(
+            {
+                f.name: (np.asarray(getattr(self, f.name)).dtype, np.shape(getattr(self, f.name)))
+                for f in dataclasses.fields(self)
+            }
+        )
         t = self.triangles
         bad = ~np.isfinite(self.vertices).all(axis=1)
         if bad.any():
             vi = int(np.argmax(bad))
             tri = np.nonzero((t == vi).any(axis=1))[0]
-            name = (self.object_names[self.tri_object[tri[0]]]
-                    if len(tri) and len(self.object_names)
-                    and 0 <= self.tri_object[tri[0]] < len(self.object_names) else "<unknown>")
+            name = (
+                self.object_names[self.tri_object[tri[0]]]
+                if len(tri)
+                and len(self.object_names)
+                and 0 <= self.tri_object[tri[0]] < len(self.object_names)
+                else "<unknown>"
+            )
             raise ValueError(f"object '{name}': vertex position is not finite (NaN or inf)")
         # Corner normals too (they were not checked): an inf normal normalises to inf/inf = NaN,
         # which passes surface.py's degenerate-normal fallback (NaN < 0.5 is False) and became
@@ -338,9 +353,13 @@ class Scene:
         bad = ~np.isfinite(cn).all(axis=tuple(range(1, cn.ndim)))
         if bad.any():
             ti = int(np.argmax(bad))
-            name = (self.object_names[self.tri_object[ti]]
-                    if ti < len(self.tri_object) and len(self.object_names)
-                    and 0 <= self.tri_object[ti] < len(self.object_names) else "<unknown>")
+            name = (
+                self.object_names[self.tri_object[ti]]
+                if ti < len(self.tri_object)
+                and len(self.object_names)
+                and 0 <= self.tri_object[ti] < len(self.object_names)
+                else "<unknown>"
+            )
             raise ValueError(f"object '{name}': normal is not finite (NaN or inf)")
         if len(self.light_angle) != len(self.light_type):
             self.light_angle = np.zeros(len(self.light_type))
@@ -353,17 +372,32 @@ class Scene:
             self.area_flags = np.zeros(len(self.area_position), np.int8)
         if len(self.area_spread) != len(self.area_position):
             self.area_spread = np.full(len(self.area_position), np.pi)
-        self._check_rows("light", self.light_names, "light_", (
-            "light_position", "light_direction", "light_color", "light_spot_cos_outer",
-            "light_spot_blend_width", "light_angle", "light_radius"))
+        self._check_rows(
+            "light",
+            self.light_names,
+            "light_",
+            (
+                "light_position",
+                "light_direction",
+                "light_color",
+                "light_spot_cos_outer",
+                "light_spot_blend_width",
+                "light_angle",
+                "light_radius",
+            ),
+        )
         if (self.light_radius < 0).any():
             i = int(np.argmax(self.light_radius < 0))
             raise ValueError(f"light '{self.light_names[i]}': negative radius")
         if (self.light_color < 0).any():
             i = int(np.argmax((self.light_color < 0).any(axis=1)))
             raise ValueError(f"light '{self._name(self.light_names, i)}': negative power")
-        self._check_rows("light", self.area_names, "area_", (
-            "area_position", "area_u", "area_v", "area_normal", "area_radiance", "area_spread"))
+        self._check_rows(
+            "light",
+            self.area_names,
+            "area_",
+            ("area_position", "area_u", "area_v", "area_normal", "area_radiance", "area_spread"),
+        )
         # Axes that must exist (found by the extremes suite): a zero sun direction was normalised
         # to 0/0 = NaN and the light tree refused it mid-render; a zero spot axis or area normal
         # carries no direction at all (a zero normal made NaN particle directions).
@@ -372,17 +406,24 @@ class Scene:
         self._check_nonzero("light", self.area_names, "normal", self.area_normal)
         if len(self.mat_emission) != len(self.mat_diffuse):
             self.mat_emission = np.zeros_like(self.mat_diffuse)
-        self._check_rows("material", self.mat_names, "mat_", (
-            "mat_diffuse", "mat_specular", "mat_exponent", "mat_emission"))
+        self._check_rows(
+            "material",
+            self.mat_names,
+            "mat_",
+            ("mat_diffuse", "mat_specular", "mat_exponent", "mat_emission"),
+        )
         # Negative values, like a light's negative power: a negative Phong exponent made
         # max(0, cos)^e = 0^-1 = inf (NaN pixels, measured); negative radiance, emission or
         # albedo break the bounds (every term is assumed >= 0) or the light tree refused them
         # mid-render.
         self._check_negative("light", self.area_names, "area_", ("area_radiance",))
-        self._check_negative("material", self.mat_names, "mat_", (
-            "mat_diffuse", "mat_specular", "mat_exponent", "mat_emission"))
-        for key in ("world_color", "world_image", "camera_to_world", "camera_plane",
-                    "camera_clip"):
+        self._check_negative(
+            "material",
+            self.mat_names,
+            "mat_",
+            ("mat_diffuse", "mat_specular", "mat_exponent", "mat_emission"),
+        )
+        for key in ("world_color", "world_image", "camera_to_world", "camera_plane", "camera_clip"):
             if not np.isfinite(getattr(self, key)).all():
                 raise ValueError(f"{key} is not finite (NaN or inf)")
         self._check_ranges(dims)
@@ -422,11 +463,16 @@ class Scene:
             pos = np.unravel_index(flat, arr.shape)
             shown = f"{value:.6g}" if m.kind == "f" else str(int(value))
             if m.index is not None:
-                raise ValueError(f"{key}[{', '.join(map(str, pos))}] = {shown} is out of range: "
-                                 f"{m.index} = {dims[m.index]}")
+                raise ValueError(
+                    f"{key}[{', '.join(map(str, pos))}] = {shown} is out of range: "
+                    f"{m.index} = {dims[m.index]}"
+                )
             label = key.split("_", 1)[1] if m.what else key
-            what = (f"{m.what} '{self._name(getattr(self, m.names), pos[0])}': {label}"
-                    if m.what else f"{key}[{', '.join(map(str, pos))}]")
+            what = (
+                f"{m.what} '{self._name(getattr(self, m.names), pos[0])}': {label}"
+                if m.what
+                else f"{key}[{', '.join(map(str, pos))}]"
+            )
             if key == "light_type":
                 raise ValueError(f"{what} {shown} is unknown (0 point, 1 spot, 2 sun)")
             raise ValueError(f"{what} = {shown} is outside [{lo:g}, {hi:g}]")
@@ -440,18 +486,18 @@ class Scene:
             raise ValueError("camera_to_world: last row must be (0, 0, 0, 1)")
         rot = m[:3, :3]
         norms = np.linalg.norm(rot, axis=0)
-        if not (norms.min() > 1e-100
-                and abs(np.linalg.det(rot / norms)) > 1e-9):
+        if not (norms.min() > 1e-100 and abs(np.linalg.det(rot / norms)) > 1e-9):
             raise ValueError("camera_to_world is singular (a camera scaled to 0?): no image")
         xmin, xmax, ymin, ymax = (float(v) for v in self.camera_plane)
         for a, b, axis in ((xmin, xmax, "width"), (ymin, ymax, "height")):
             if not b - a > 1e-12 * max(abs(a), abs(b)):
-                raise ValueError(f"camera image plane has zero {axis} ({a:g} .. {b:g}; "
-                                 "ortho scale or sensor 0?): no image")
+                raise ValueError(
+                    f"camera image plane has zero {axis} ({a:g} .. {b:g}; "
+                    "ortho scale or sensor 0?): no image"
+                )
         near, far = (float(v) for v in self.camera_clip)
         if not far > near:
-            raise ValueError(f"camera clip end {far:g} is not beyond clip start {near:g}: "
-                             "no image")
+            raise ValueError(f"camera clip end {far:g} is not beyond clip start {near:g}: no image")
 
     def _check_rows(self, what, names, prefix, keys):
         """ValueError naming the first row (light, material) with a non-finite value."""
@@ -461,8 +507,9 @@ class Scene:
             if bad.any():
                 i = int(np.argmax(bad))
                 name = names[i] if i < len(names) else str(i)
-                raise ValueError(f"{what} '{name}': {key[len(prefix):]} is not finite "
-                                 "(NaN or inf)")
+                raise ValueError(
+                    f"{what} '{name}': {key[len(prefix) :]} is not finite (NaN or inf)"
+                )
 
     def _check_negative(self, what, names, prefix, keys):
         """ValueError naming the first row (light, material) with a negative value."""
@@ -472,14 +519,13 @@ class Scene:
             if bad.any():
                 i = int(np.argmax(bad))
                 name = names[i] if i < len(names) else str(i)
-                raise ValueError(f"{what} '{name}': {key[len(prefix):]} is negative")
+                raise ValueError(f"{what} '{name}': {key[len(prefix) :]} is negative")
 
     @staticmethod
     def _check_nonzero(what, names, label, vectors, rows=None):
         """ValueError naming the first row (of `rows`, default all) whose vector is zero."""
         # "Zero" includes vectors too short to normalise in float64 (1e-200 squared is 0).
-        bad = (~(np.abs(vectors).max(axis=1) > 1e-100) if len(vectors)
-               else np.zeros(0, bool))
+        bad = ~(np.abs(vectors).max(axis=1) > 1e-100) if len(vectors) else np.zeros(0, bool)
         if rows is not None:
             bad &= rows
         if bad.any():
@@ -510,13 +556,22 @@ class Scene:
         if not vis.any() and not holdout_mat.any():
             return None
         obj = np.asarray(self.tri_object, np.int64)
-        flags = np.where(obj < len(vis), vis[np.minimum(obj, max(0, len(vis) - 1))], 0) \
-            if len(vis) else np.zeros(len(obj), np.int64)
+        flags = (
+            np.where(obj < len(vis), vis[np.minimum(obj, max(0, len(vis) - 1))], 0)
+            if len(vis)
+            else np.zeros(len(obj), np.int64)
+        )
         mat = np.asarray(self.tri_material, np.int64)
-        by_mat = holdout_mat[np.minimum(mat, len(holdout_mat) - 1)] if len(holdout_mat) \
+        by_mat = (
+            holdout_mat[np.minimum(mat, len(holdout_mat) - 1)]
+            if len(holdout_mat)
             else np.zeros(len(mat), np.int64)
-        return ((flags & OBJ_NO_CAMERA) == 0, (flags & OBJ_NO_SHADOW) == 0,
-                ((flags & OBJ_HOLDOUT) != 0) | (by_mat != 0))
+        )
+        return (
+            (flags & OBJ_NO_CAMERA) == 0,
+            (flags & OBJ_NO_SHADOW) == 0,
+            ((flags & OBJ_HOLDOUT) != 0) | (by_mat != 0),
+        )
 
     def save(self, path) -> None:
         arrays = {f.name: np.asarray(getattr(self, f.name)) for f in dataclasses.fields(self)}
@@ -542,8 +597,9 @@ class Scene:
             # Whatever a damaged zip makes the readers raise (BadZipFile, zlib.error, EOFError,
             # struct.error, NotImplementedError for an unknown compression, RuntimeError for
             # encryption, ...): the file is unreadable, and that is the user's one line.
-            raise ValueError(f"{path}: not a readable scene file "
-                             f"({type(e).__name__}: {_one_line(e)})") from None
+            raise ValueError(
+                f"{path}: not a readable scene file ({type(e).__name__}: {_one_line(e)})"
+            ) from None
 
     @classmethod
     def _load_zip(cls, zf, path, limit):
@@ -558,8 +614,10 @@ class Scene:
             infos[key] = info
             total += info.file_size
         if total > limit:
-            raise ValueError(f"{path}: decompresses to {total / 2**20:.0f} MiB, more than the "
-                             f"{limit / 2**20:.0f} MiB a scene may hold")
+            raise ValueError(
+                f"{path}: decompresses to {total / 2**20:.0f} MiB, more than the "
+                f"{limit / 2**20:.0f} MiB a scene may hold"
+            )
         # Headers only: dtype, shape and the size they imply against the zip's declared size
         # (zipfile never returns more than the declared size, so the data cannot exceed it).
         layout = {}
@@ -643,8 +701,10 @@ def _read_npy_header(f, key, declared, path):
     for d in shape:
         count *= int(d)  # Python ints: a declared 2^40 x 2^40 shape does not wrap
     if count * dtype.itemsize != declared - header:
-        raise ValueError(f"{path}: member '{key}' declares {tuple(shape)} of {dtype.str} "
-                         f"({count * dtype.itemsize} bytes) but holds {declared - header}")
+        raise ValueError(
+            f"{path}: member '{key}' declares {tuple(shape)} of {dtype.str} "
+            f"({count * dtype.itemsize} bytes) but holds {declared - header}"
+        )
     return dtype, tuple(int(d) for d in shape)
 
 
@@ -653,5 +713,6 @@ def _read_member(zf, info):
         try:
             return np.lib.format.read_array(f, allow_pickle=False)
         except ValueError as e:  # (numpy's: short data, bad header)
-            raise ValueError(f"{zf.filename}: member '{info.filename}' cannot be read "
-                             f"({_one_line(e)})") from None
+            raise ValueError(
+                f"{zf.filename}: member '{info.filename}' cannot be read ({_one_line(e)})"
+            ) from None

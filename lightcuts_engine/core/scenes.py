@@ -7,6 +7,7 @@ beside the checkout, or one folder further up when the checkout is a git worktre
 worktrees; LIGHTCUTS_DATA names another one. Installed as an extension there is no such folder:
 `bunny_scene` then says where it looked.
 """
+
 from __future__ import annotations
 
 import os
@@ -14,8 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .settings import RenderSettings
 from .scene import POINT, RECTANGLE, SPOT, SUN, Scene
+from .settings import RenderSettings
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -56,8 +57,22 @@ def box(center, size):
     """Closed axis-aligned cube as 12 triangles."""
     c, h = np.asarray(center, float), size / 2
     v = np.array([[x, y, z] for x in (-h, h) for y in (-h, h) for z in (-h, h)]) + c
-    f = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    f = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ]
+    )
     return v, f
 
 
@@ -85,22 +100,30 @@ def mesh_scene(parts, lights=(), camera=None, resolution=(32, 32), albedo=0.8, *
 
     w, h = resolution
     return Scene(
-        vertices=V, triangles=F, corner_normals=cn,
+        vertices=V,
+        triangles=F,
+        corner_normals=cn,
         tri_material=np.zeros(len(F), np.int32),
         tri_object=(np.concatenate(obj) if obj else np.zeros(0)).astype(np.int32),
         object_names=np.array([f"part{k}" for k in range(len(parts))], "U64"),
-        mat_diffuse=np.full((1, 3), albedo), mat_specular=np.zeros((1, 3)),
+        mat_diffuse=np.full((1, 3), albedo),
+        mat_specular=np.zeros((1, 3)),
         mat_exponent=np.zeros(1),
         light_type=np.array([l.get("type", POINT) for l in lights], np.int8),
         light_position=col("position", (0, 0, 0), (3,)),
         light_direction=col("direction", (0, 0, -1), (3,)),
         light_color=col("color", (1, 1, 1), (3,)),
-        light_spot_cos_outer=col("cos_outer", 0.0), light_spot_blend_width=col("blend_width", 0.0),
+        light_spot_cos_outer=col("cos_outer", 0.0),
+        light_spot_blend_width=col("blend_width", 0.0),
         light_names=np.array([f"light{k}" for k in range(n)], "U64"),
-        camera_to_world=cam["to_world"], camera_ortho=cam.get("ortho", False),
+        camera_to_world=cam["to_world"],
+        camera_ortho=cam.get("ortho", False),
         camera_plane=np.asarray(cam["plane"], np.float64),
         camera_clip=np.array(cam.get("clip", (0.01, 1e6))),
-        resolution=np.array(resolution, np.int64), crop=np.array([0, 0, w, h], np.int64), **kw)
+        resolution=np.array(resolution, np.int64),
+        crop=np.array([0, 0, w, h], np.int64),
+        **kw,
+    )
 
 
 def top_camera(height=5.0, half_width=0.5, center=(0.0, 0.0)):
@@ -115,8 +138,14 @@ def point(position, watts_per_sr, **kw):
 
 
 def spot(position, direction, watts_per_sr, cos_outer, blend_width):
-    return dict(type=SPOT, position=position, direction=direction, color=(watts_per_sr,) * 3,
-                cos_outer=cos_outer, blend_width=blend_width)
+    return dict(
+        type=SPOT,
+        position=position,
+        direction=direction,
+        color=(watts_per_sr,) * 3,
+        cos_outer=cos_outer,
+        blend_width=blend_width,
+    )
 
 
 def sun(direction, irradiance):
@@ -147,8 +176,10 @@ def many_light_scene(n=1500, kinds=("point", "spot", "sun"), seed=0, res=(40, 30
     `suns` extra sun lights): many lights of very different importance at each point, like a real
     lighting setup."""
     rng = np.random.default_rng(seed)
-    lights = [sun((0.3 * k - 0.5, 0.2, -1.0) / np.linalg.norm((0.3 * k - 0.5, 0.2, -1.0)), 0.3)
-              for k in range(suns)]
+    lights = [
+        sun((0.3 * k - 0.5, 0.2, -1.0) / np.linalg.norm((0.3 * k - 0.5, 0.2, -1.0)), 0.3)
+        for k in range(suns)
+    ]
     for k in range(n):
         kind = kinds[k % len(kinds)]
         a = 2 * np.pi * k / n
@@ -181,11 +212,18 @@ def sky_image(w, h):
     u = (np.arange(w) + 0.5) / w
     theta = v[:, None] * np.pi
     phi = (0.5 - u[None, :]) * 2 * np.pi
-    d = np.stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi),
-                  np.cos(theta) * np.ones_like(phi)], axis=-1)
+    d = np.stack(
+        [
+            np.sin(theta) * np.cos(phi),
+            np.sin(theta) * np.sin(phi),
+            np.cos(theta) * np.ones_like(phi),
+        ],
+        axis=-1,
+    )
     sky = np.clip(d[..., 2:3], 0, 1) * np.array([0.2, 0.35, 0.8]) + 0.05
-    sun = np.array([-np.cos(np.radians(40)) * 0.6, np.cos(np.radians(40)) * 0.8,
-                    np.sin(np.radians(40))])
+    sun = np.array(
+        [-np.cos(np.radians(40)) * 0.6, np.cos(np.radians(40)) * 0.8, np.sin(np.radians(40))]
+    )
     blob = np.exp((d @ sun - 1.0) / 0.01)[..., None] * np.array([40.0, 30.0, 20.0])
     return np.ascontiguousarray((sky + blob).astype(np.float32))
 
@@ -216,16 +254,18 @@ def _vertex_normals(v, f):
     return vn
 
 
-def bunny_scene(n_lights=1000, resolution=(640, 480), kinds=("point",), seed=0, copies=4,
-                glossy=False):
+def bunny_scene(
+    n_lights=1000, resolution=(640, 480), kinds=("point",), seed=0, copies=4, glossy=False
+):
     """`copies` bunnies (27,864 triangles each; 4 copies: 111k triangles) on a 6 m floor, lit by
     n_lights lights of the given kinds scattered over a dome above them.
 
     The Y-up bunny (about 0.15 units tall) is scaled to 1 m and stood on z = 0."""
     path = data_path("bunny", "bunny.obj")
     if not path.exists():
-        raise FileNotFoundError(f"bunny_scene: {path} not found (the shared data folder; "
-                                "LIGHTCUTS_DATA names another)")
+        raise FileNotFoundError(
+            f"bunny_scene: {path} not found (the shared data folder; LIGHTCUTS_DATA names another)"
+        )
     bv, bf = read_obj(path)
     bv = bv[:, [0, 2, 1]] * np.array([1, -1, 1])  # Y-up -> Z-up (keeps handedness)
     bv -= [bv[:, 0].mean(), bv[:, 1].mean(), bv[:, 2].min()]
@@ -236,8 +276,7 @@ def bunny_scene(n_lights=1000, resolution=(640, 480), kinds=("point",), seed=0, 
     spots = [(-0.8, -0.6), (0.8, -0.6), (-0.8, 0.7), (0.8, 0.7)][:copies]
     for k, (x, y) in enumerate(spots):
         ang = 0.7 * k
-        rot = np.array([[np.cos(ang), -np.sin(ang), 0], [np.sin(ang), np.cos(ang), 0],
-                        [0, 0, 1]])
+        rot = np.array([[np.cos(ang), -np.sin(ang), 0], [np.sin(ang), np.cos(ang), 0], [0, 0, 1]])
         verts.append(bv @ rot.T + [x, y, 0])
         faces.append(bf + off)
         norms.append((bn @ rot.T)[bf])
@@ -270,17 +309,27 @@ def bunny_scene(n_lights=1000, resolution=(640, 480), kinds=("point",), seed=0, 
     w, h = resolution
     half = 0.5 * 36 / 35  # 35 mm lens, 36 mm sensor across the width
     return Scene(
-        vertices=V, triangles=F, corner_normals=np.concatenate(norms).astype(np.float32),
+        vertices=V,
+        triangles=F,
+        corner_normals=np.concatenate(norms).astype(np.float32),
         tri_material=np.concatenate(mats).astype(np.int32),
-        tri_object=np.zeros(len(F), np.int32), object_names=np.array(["bunnies"], "U64"),
+        tri_object=np.zeros(len(F), np.int32),
+        object_names=np.array(["bunnies"], "U64"),
         mat_diffuse=np.array([[0.7, 0.7, 0.7], [0.75, 0.55, 0.4], [0.45, 0.6, 0.75]]),
         mat_specular=np.array([[0, 0, 0], [spec] * 3, [spec] * 3]),
         mat_exponent=np.array([0.0, 60.0, 200.0]),
         mat_emission=np.zeros((3, 3)),  # Scene checks one emission row per material
         mat_names=np.array(["floor", "bunny_a", "bunny_b"], "U64"),
-        light_type=ltype, light_position=pos, light_direction=direction, light_color=color,
-        light_spot_cos_outer=cos_outer, light_spot_blend_width=0.2 * (1 - cos_outer),
+        light_type=ltype,
+        light_position=pos,
+        light_direction=direction,
+        light_color=color,
+        light_spot_cos_outer=cos_outer,
+        light_spot_blend_width=0.2 * (1 - cos_outer),
         light_names=np.array([f"L{i}" for i in range(n_lights)], "U64"),
-        camera_to_world=cam, camera_plane=np.array([-half, half, -half * h / w, half * h / w]),
-        camera_clip=np.array([0.1, 100.0]), resolution=np.array([w, h], np.int64),
-        crop=np.array([0, 0, w, h], np.int64))
+        camera_to_world=cam,
+        camera_plane=np.array([-half, half, -half * h / w, half * h / w]),
+        camera_clip=np.array([0.1, 100.0]),
+        resolution=np.array([w, h], np.int64),
+        crop=np.array([0, 0, w, h], np.int64),
+    )

@@ -3,6 +3,7 @@
 Shared by the core pipeline (pipeline.py), the Blender properties (properties.py: the same
 ranges) and the command line's --set.
 """
+
 from __future__ import annotations
 
 import os
@@ -67,7 +68,8 @@ class RenderSettings:
     emission_lights: int = 4096  # oriented lights on emissive meshes (two per sample point)
     world_lights: int = 2048  # directional lights for a world that emits
     sun_samples: int = 16  # directional lights over the disc of a sun with angle > 0, at least
-    # Soft lights (sun discs, area lights, point/spot radius): one sample per soft_spacing² (degrees)
+    # Soft lights (sun discs, area lights, point/spot radius): one sample per soft_spacing²
+    # (degrees)
     # of the light's solid angle seen from the nearest geometry (0: fixed counts).
     soft_spacing: float = 1.0
     # Indirect light (vpl.py)
@@ -76,7 +78,9 @@ class RenderSettings:
     vpl_count: int = 100_000
     vpl_clamp: float = 0.02  # VPL distance clamp, as a fraction of the scene diagonal
     # Anti-aliasing (sampling.py, reconstruction.py)
-    samples: int = 4  # per pixel (anti-aliasing; reconstruction cuts keep it cheap); 1: the pixel centre
+    samples: int = (
+        4  # per pixel (anti-aliasing; reconstruction cuts keep it cheap); 1: the pixel centre
+    )
     filter_type: str = "blackman_harris"  # or "box"
     filter_width: float = 1.5  # pixels
     reconstruction: bool = True  # reconstruction cuts for all but one sample per pixel
@@ -87,8 +91,9 @@ class RenderSettings:
 
     def __post_init__(self):
         if self.integrator not in INTEGRATORS:
-            raise ValueError(f"integrator must be one of {', '.join(INTEGRATORS)}, "
-                             f"not '{self.integrator}'")
+            raise ValueError(
+                f"integrator must be one of {', '.join(INTEGRATORS)}, not '{self.integrator}'"
+            )
         if self.heatmap_scale not in HEATMAP_SCALES:
             raise ValueError(f"heatmap_scale must be log or linear, not '{self.heatmap_scale}'")
         if not (np.isfinite(self.epsilon) and self.epsilon >= 0):
@@ -100,8 +105,9 @@ class RenderSettings:
             if not (lo <= v <= hi):  # (NaN and inf fail too: no separate finiteness checks)
                 raise ValueError(f"{name} must be in [{lo:g}, {hi:g}], not {v:g}")
         if self.filter_type not in ("blackman_harris", "box"):
-            raise ValueError(f"filter_type must be blackman_harris or box, not "
-                             f"'{self.filter_type}'")
+            raise ValueError(
+                f"filter_type must be blackman_harris or box, not '{self.filter_type}'"
+            )
 
     @classmethod
     def names(cls):

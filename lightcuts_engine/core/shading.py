@@ -14,6 +14,7 @@ Principled BSDF maps onto it in export/materials.py:
     ks = mix(F0_dielectric, base_color, metallic)
     e  = phong_exponent(roughness)
 """
+
 from __future__ import annotations
 
 import numpy as np

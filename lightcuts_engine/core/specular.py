@@ -18,6 +18,7 @@ Reflection and refraction rays see every object (Glossy / Transmission visibilit
 modelled); lamps (point, spot, area, sun) are not geometry and do not appear in mirrors.
 VPL particles end at sharp surfaces (no caustics).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -34,8 +35,11 @@ def sharp_materials(scene: Scene):
     """(M,) bool: materials with a sharp specular part, or None when there are none."""
     if not len(scene.mat_mirror):
         return None
-    sharp = (scene.mat_mirror.max(axis=1) > 0) | (scene.mat_reflect.max(axis=1) > 0) | (
-        scene.mat_transmit.max(axis=1) > 0)
+    sharp = (
+        (scene.mat_mirror.max(axis=1) > 0)
+        | (scene.mat_reflect.max(axis=1) > 0)
+        | (scene.mat_transmit.max(axis=1) > 0)
+    )
     return sharp if sharp.any() else None
 
 
@@ -126,21 +130,30 @@ def trace_paths(scene: Scene, sharp, owner, prim, u, v, origins, dirs, tracer):
         if below.any():
             cg = -np.sum(d[below] * ng[below], axis=1)
             refl[below] = d[below] + 2.0 * cg[:, None] * ng[below]
-        w_refl = w * (schlick(scene.mat_mirror[m], cos_i) * (scene.mat_mirror[m].max(
-            axis=1, keepdims=True) > 0) + scene.mat_reflect[m] * fr[:, None])
-        sin_t2 = (1.0 - cos_i ** 2) / (eta * eta)
+        w_refl = w * (
+            schlick(scene.mat_mirror[m], cos_i)
+            * (scene.mat_mirror[m].max(axis=1, keepdims=True) > 0)
+            + scene.mat_reflect[m] * fr[:, None]
+        )
+        sin_t2 = (1.0 - cos_i**2) / (eta * eta)
         cos_t = np.sqrt(np.maximum(0.0, 1.0 - sin_t2))
         refr = _unit(d / eta[:, None] + (cos_i / eta - cos_t)[:, None] * n)
         w_refr = w * scene.mat_transmit[m] * (1.0 - fr)[:, None]
         off = pts.ray_offset[sel][:, None]
         pos = pts.position[sel]
         new = []
-        for wdir, wt, side, kind in ((refl, w_refl, 1.0, "glossy"),
-                                     (refr, w_refr, -1.0, "transmission")):
+        for wdir, wt, side, kind in (
+            (refl, w_refl, 1.0, "glossy"),
+            (refr, w_refr, -1.0, "transmission"),
+        ):
             g = glossy[sel] + (kind == "glossy")
             tr = trans[sel] + (kind == "transmission")
-            keep = (wt.max(axis=1) > MIN_THROUGHPUT) & (g <= scene.glossy_bounces) & (
-                tr <= scene.transmission_bounces) & (g + tr <= scene.max_bounces)
+            keep = (
+                (wt.max(axis=1) > MIN_THROUGHPUT)
+                & (g <= scene.glossy_bounces)
+                & (tr <= scene.transmission_bounces)
+                & (g + tr <= scene.max_bounces)
+            )
             if kind == "transmission":
                 keep &= sin_t2 < 1.0
             k = np.nonzero(keep)[0]
@@ -149,8 +162,16 @@ def trace_paths(scene: Scene, sharp, owner, prim, u, v, origins, dirs, tracer):
                 # the ray itself (not the normal), so the path's line -- and where it lands --
                 # stays exact.
                 clear = np.maximum(side * np.sum(wdir[k] * ng[k], axis=1), 0.05)
-                new.append((owner[sel][k], pos[k] + wdir[k] * (off[k] / clear[:, None]),
-                            wdir[k], wt[k], g[k], tr[k]))
+                new.append(
+                    (
+                        owner[sel][k],
+                        pos[k] + wdir[k] * (off[k] / clear[:, None]),
+                        wdir[k],
+                        wt[k],
+                        g[k],
+                        tr[k],
+                    )
+                )
         if not new:
             break
         owner, origins, dirs, weight, glossy, trans = (np.concatenate(c) for c in zip(*new))
@@ -160,11 +181,15 @@ def trace_paths(scene: Scene, sharp, owner, prim, u, v, origins, dirs, tracer):
             emit_idx.append(owner[miss])
             emit_rgb.append(background(scene, dirs[miss]) * weight[miss])
         hit = ~miss
-        owner, origins, dirs, weight, glossy, trans = (a[hit] for a in (
-            owner, origins, dirs, weight, glossy, trans))
+        owner, origins, dirs, weight, glossy, trans = (
+            a[hit] for a in (owner, origins, dirs, weight, glossy, trans)
+        )
         prim, u, v = prim[hit], u[hit], v[hit]
     points = _concat(ends) if ends else None
     owners = np.concatenate(end_owner) if end_owner else np.zeros(0, np.int64)
-    emitted = ((np.concatenate(emit_idx), np.concatenate(emit_rgb)) if emit_idx else
-               (np.zeros(0, np.int64), np.zeros((0, 3))))
+    emitted = (
+        (np.concatenate(emit_idx), np.concatenate(emit_rgb))
+        if emit_idx
+        else (np.zeros(0, np.int64), np.zeros((0, 3)))
+    )
     return points, owners, emitted

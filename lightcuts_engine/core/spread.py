@@ -16,6 +16,7 @@ decreases with tan theta, so max_i att_i <= max(N_max (t_max - tan theta_min), 1
 no spread), with t_max, N_max the largest tan a and N of the cluster's spread lights: the node
 terms of `leaf_terms`, merged by max / any in the tree.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,5 @@
 """Shading points: what the integrators need to know about each camera-ray hit."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -46,8 +47,9 @@ def shading_points(scene, pixel, prim, u, v, ray_origins, ray_dirs) -> ShadingPo
     denom = np.sum(ray_dirs * ng, axis=-1)
     ok = np.abs(denom) > 1e-12
     t = np.sum((p0 - ray_origins) * ng, axis=-1) / np.where(ok, denom, 1.0)
-    position = np.where(ok[:, None], ray_origins + t[:, None] * ray_dirs,
-                        w * p0 + u[:, None] * p1 + v[:, None] * p2)
+    position = np.where(
+        ok[:, None], ray_origins + t[:, None] * ray_dirs, w * p0 + u[:, None] * p1 + v[:, None] * p2
+    )
     cn = scene.corner_normals[prim].astype(np.float64)
     ns = _unit(w * cn[:, 0] + u[:, None] * cn[:, 1] + v[:, None] * cn[:, 2])
     # Degenerate corner normals fall back to the geometric normal.
@@ -61,17 +63,29 @@ def shading_points(scene, pixel, prim, u, v, ray_origins, ray_dirs) -> ShadingPo
     if textures.has_textures(scene):  # (a scene without textures pays this one test)
         # Programs see the surface's own side (Cycles' N before any flip to the viewer); a
         # normal map's result is flipped below like the mesh normal.
-        kd, ks, exponent, ns = textures.shade(scene, mat, prim, u, v, position, ns, kd, ks,
-                                              exponent)
+        kd, ks, exponent, ns = textures.shade(
+            scene, mat, prim, u, v, position, ns, kd, ks, exponent
+        )
     flip = np.sum(ng * wo, axis=-1) < 0
     ng[flip] *= -1
     ns[flip] *= -1
     # The offset's floor is the magnitude of the point's own triangle (what float32 rounds it
     # at), not an absolute length: see shadow_ray_offset.
-    tri_mag = np.maximum(np.maximum(np.abs(p0).max(axis=-1), np.abs(p1).max(axis=-1)),
-                         np.abs(p2).max(axis=-1))
-    return ShadingPoints(pixel, position, ns, ng, wo, reflect(wo, ns), kd, ks, exponent,
-                         shadow_ray_offset(position, tri_mag))
+    tri_mag = np.maximum(
+        np.maximum(np.abs(p0).max(axis=-1), np.abs(p1).max(axis=-1)), np.abs(p2).max(axis=-1)
+    )
+    return ShadingPoints(
+        pixel,
+        position,
+        ns,
+        ng,
+        wo,
+        reflect(wo, ns),
+        kd,
+        ks,
+        exponent,
+        shadow_ray_offset(position, tri_mag),
+    )
 
 
 def camera_points(scene, tracer) -> ShadingPoints:

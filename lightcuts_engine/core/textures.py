@@ -25,6 +25,7 @@ Scene arrays (all empty for a scene without textures, which then pays nothing):
   object_texspace (O, 2, 3) float: texture space location and size (Generated output)
 The program is data only (no code, nothing unpickled) and is checked by `validate` on load.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -68,9 +69,38 @@ BRICK = 31  # out = Brick Texture colour at vector a, colours b, c, mortar d; e 
 # bias, brick width, row height (constants)
 VORONOI = 32  # out = Voronoi F1 (3D) cell colour at vector a; e = distance; k: metric, scale,
 # randomness, exponent (constants)
-OPS = {CONST, UV, COLOR_ATTR, GENERATED, OBJECT, POSITION, NORMAL, IMAGE, MAPPING, MIX, MATH,
-       VMATH, RAMP, INVERT, GAMMA, BRIGHT_CONTRAST, HSV, SEPARATE, COMBINE, LUM, AVG, CHECKER,
-       GRADIENT, MAP_RANGE, CLAMP, NORMAL_MAP, NOISE, WAVE, BRICK, VORONOI}
+OPS = {
+    CONST,
+    UV,
+    COLOR_ATTR,
+    GENERATED,
+    OBJECT,
+    POSITION,
+    NORMAL,
+    IMAGE,
+    MAPPING,
+    MIX,
+    MATH,
+    VMATH,
+    RAMP,
+    INVERT,
+    GAMMA,
+    BRIGHT_CONTRAST,
+    HSV,
+    SEPARATE,
+    COMBINE,
+    LUM,
+    AVG,
+    CHECKER,
+    GRADIENT,
+    MAP_RANGE,
+    CLAMP,
+    NORMAL_MAP,
+    NOISE,
+    WAVE,
+    BRICK,
+    VORONOI,
+}
 # Registers per material at most (a graph needing more is refused by the exporter, warned).
 MAX_REGISTERS = 4096
 
@@ -78,31 +108,114 @@ MAX_REGISTERS = 4096
 INTERPOLATION = ("Linear", "Closest")  # Cubic / Smart: rendered Linear (warned)
 EXTENSION = ("REPEAT", "EXTEND", "CLIP", "MIRROR")
 MAPPING_TYPES = ("POINT", "TEXTURE", "VECTOR", "NORMAL")
-BLEND_MODES = ("MIX", "ADD", "MULTIPLY", "SUBTRACT", "SCREEN", "DIVIDE", "DIFFERENCE",
-               "DARKEN", "LIGHTEN", "OVERLAY")
-MATH_OPS = ("ADD", "SUBTRACT", "MULTIPLY", "DIVIDE", "MULTIPLY_ADD", "POWER", "LOGARITHM",
-            "SQRT", "INVERSE_SQRT", "ABSOLUTE", "EXPONENT", "MINIMUM", "MAXIMUM", "LESS_THAN",
-            "GREATER_THAN", "SIGN", "ROUND", "FLOOR", "CEIL", "TRUNC", "FRACT", "MODULO", "SNAP",
-            "SINE", "COSINE", "TANGENT", "RADIANS", "DEGREES")
-VMATH_OPS = ("ADD", "SUBTRACT", "MULTIPLY", "DIVIDE", "CROSS_PRODUCT", "DOT_PRODUCT",
-             "NORMALIZE", "LENGTH", "DISTANCE", "SCALE", "ABSOLUTE", "MINIMUM", "MAXIMUM",
-             "FLOOR", "CEIL", "FRACTION")
+BLEND_MODES = (
+    "MIX",
+    "ADD",
+    "MULTIPLY",
+    "SUBTRACT",
+    "SCREEN",
+    "DIVIDE",
+    "DIFFERENCE",
+    "DARKEN",
+    "LIGHTEN",
+    "OVERLAY",
+)
+MATH_OPS = (
+    "ADD",
+    "SUBTRACT",
+    "MULTIPLY",
+    "DIVIDE",
+    "MULTIPLY_ADD",
+    "POWER",
+    "LOGARITHM",
+    "SQRT",
+    "INVERSE_SQRT",
+    "ABSOLUTE",
+    "EXPONENT",
+    "MINIMUM",
+    "MAXIMUM",
+    "LESS_THAN",
+    "GREATER_THAN",
+    "SIGN",
+    "ROUND",
+    "FLOOR",
+    "CEIL",
+    "TRUNC",
+    "FRACT",
+    "MODULO",
+    "SNAP",
+    "SINE",
+    "COSINE",
+    "TANGENT",
+    "RADIANS",
+    "DEGREES",
+)
+VMATH_OPS = (
+    "ADD",
+    "SUBTRACT",
+    "MULTIPLY",
+    "DIVIDE",
+    "CROSS_PRODUCT",
+    "DOT_PRODUCT",
+    "NORMALIZE",
+    "LENGTH",
+    "DISTANCE",
+    "SCALE",
+    "ABSOLUTE",
+    "MINIMUM",
+    "MAXIMUM",
+    "FLOOR",
+    "CEIL",
+    "FRACTION",
+)
 RAMP_INTERPOLATION = ("LINEAR", "CONSTANT", "EASE")
-GRADIENT_TYPES = ("LINEAR", "QUADRATIC", "EASING", "DIAGONAL", "SPHERICAL", "QUADRATIC_SPHERE",
-                  "RADIAL")
+GRADIENT_TYPES = (
+    "LINEAR",
+    "QUADRATIC",
+    "EASING",
+    "DIAGONAL",
+    "SPHERICAL",
+    "QUADRATIC_SPHERE",
+    "RADIAL",
+)
 MAP_RANGE_TYPES = ("LINEAR", "SMOOTHSTEP", "SMOOTHERSTEP")
 # Cycles' colour -> float weights (scene linear Rec. 709 luminance).
 LUMINANCE = np.array([0.2126729, 0.7151522, 0.0721750])
 
 # Parameters per op: (count, which are enum indices with their sizes). RAMP's count depends
 # on its n.
-_PARAMS = {CONST: 3, UV: 1, COLOR_ATTR: 1, NORMAL_MAP: 1, NOISE: 1, WAVE: 9, BRICK: 10,
-           VORONOI: 4, IMAGE: 3, MAPPING: 1, MIX: 4, MATH: 2, VMATH: 1,
-           SEPARATE: 1, GRADIENT: 1, MAP_RANGE: 2, CLAMP: 1}
-_ENUMS = {MAPPING: (len(MAPPING_TYPES),), MIX: (len(BLEND_MODES), 2, 2, 2),
-          MATH: (len(MATH_OPS), 2), VMATH: (len(VMATH_OPS),), SEPARATE: (3,),
-          GRADIENT: (len(GRADIENT_TYPES),), NOISE: (2,), WAVE: (2, 4, 3), VORONOI: (4,),
-          MAP_RANGE: (len(MAP_RANGE_TYPES), 2), CLAMP: (2,)}
+_PARAMS = {
+    CONST: 3,
+    UV: 1,
+    COLOR_ATTR: 1,
+    NORMAL_MAP: 1,
+    NOISE: 1,
+    WAVE: 9,
+    BRICK: 10,
+    VORONOI: 4,
+    IMAGE: 3,
+    MAPPING: 1,
+    MIX: 4,
+    MATH: 2,
+    VMATH: 1,
+    SEPARATE: 1,
+    GRADIENT: 1,
+    MAP_RANGE: 2,
+    CLAMP: 1,
+}
+_ENUMS = {
+    MAPPING: (len(MAPPING_TYPES),),
+    MIX: (len(BLEND_MODES), 2, 2, 2),
+    MATH: (len(MATH_OPS), 2),
+    VMATH: (len(VMATH_OPS),),
+    SEPARATE: (3,),
+    GRADIENT: (len(GRADIENT_TYPES),),
+    NOISE: (2,),
+    WAVE: (2, 4, 3),
+    VORONOI: (4,),
+    MAP_RANGE: (len(MAP_RANGE_TYPES), 2),
+    CLAMP: (2,),
+}
 
 
 def has_textures(scene) -> bool:
@@ -128,15 +241,20 @@ def validate(scene) -> None:
     n_pix = len(scene.tex_pixels)
     for i, (off, w, h, srgb) in enumerate(images):
         if w < 1 or h < 1 or off < 0 or off + 4 * w * h > n_pix or srgb not in (0, 1):
-            raise ValueError(f"tex_images[{i}] = {(off, w, h, srgb)} does not fit tex_pixels "
-                             f"({n_pix} values)")
+            raise ValueError(
+                f"tex_images[{i}] = {(off, w, h, srgb)} does not fit tex_pixels ({n_pix} values)"
+            )
     if not np.isfinite(scene.tex_pixels).all():
         raise ValueError("tex_pixels is not finite (NaN or inf)")
     for m, (start, stop, *regs, f0, nreg) in enumerate(tm):
         if not 0 <= start <= stop <= len(code):
             raise ValueError(f"tex_mat[{m}]: instructions {start}..{stop} outside 0..{len(code)}")
-        if start < stop and (min(regs) < 0 or max(regs) >= MAX_REGISTERS
-                             or not 0 <= f0 < len(const) or not -1 <= nreg < MAX_REGISTERS):
+        if start < stop and (
+            min(regs) < 0
+            or max(regs) >= MAX_REGISTERS
+            or not 0 <= f0 < len(const)
+            or not -1 <= nreg < MAX_REGISTERS
+        ):
             raise ValueError(f"tex_mat[{m}]: output register or F0 out of range")
     nu = scene.tri_uv.shape[1] if scene.tri_uv.ndim == 4 else 0
     nc = scene.tri_color.shape[1] if scene.tri_color.ndim == 4 else 0
@@ -155,7 +273,7 @@ def validate(scene) -> None:
             count = 2 + 5 * n
         if count and not (0 <= k and k + count <= len(const)):
             raise ValueError(f"{where}: parameters {k}..{k + count} outside tex_const")
-        params = const[k:k + count] if count else const[:0]
+        params = const[k : k + count] if count else const[:0]
         sizes = _ENUMS.get(op, ())
         if op == RAMP:
             sizes = (len(RAMP_INTERPOLATION),)
@@ -169,9 +287,12 @@ def validate(scene) -> None:
         data = {UV: scene.tri_uv, COLOR_ATTR: scene.tri_color, NORMAL_MAP: scene.tri_tangent}
         if op in data and len(data[op]) != len(scene.triangles):
             raise ValueError(f"{where}: needs per-corner data for every triangle")
-        if op in (GENERATED, OBJECT, NORMAL_MAP) \
-                and len(scene.object_local) != len(scene.object_names) \
-                or op == GENERATED and len(scene.object_texspace) != len(scene.object_names):
+        if (
+            op in (GENERATED, OBJECT, NORMAL_MAP)
+            and len(scene.object_local) != len(scene.object_names)
+            or op == GENERATED
+            and len(scene.object_texspace) != len(scene.object_names)
+        ):
             raise ValueError(f"{where}: needs per-object transforms")
 
 
@@ -267,6 +388,7 @@ def sample_image(texels, srgb, uvw, interpolation, extension):
     def t(iy, ix, ok):  # texels of rows iy, columns ix (flat gathers: the fast kind)
         v = flat.take(iy * w + ix, axis=0)
         return v * ok[:, None] if extension == 2 else v
+
     if interpolation == 1:
         ix, okx = _wrap(np.floor(x).astype(np.int64), w, extension)
         iy, oky = _wrap(np.floor(y).astype(np.int64), h, extension)
@@ -278,8 +400,9 @@ def sample_image(texels, srgb, uvw, interpolation, extension):
         x0, y0 = x0.astype(np.int64), y0.astype(np.int64)
         (ax, aok), (bx, bok) = _wrap(x0, w, extension), _wrap(x0 + 1, w, extension)
         (ay, cok), (by, dok) = _wrap(y0, h, extension), _wrap(y0 + 1, h, extension)
-        out = ((1 - fy) * ((1 - fx) * t(ay, ax, aok & cok) + fx * t(ay, bx, bok & cok))
-               + fy * ((1 - fx) * t(by, ax, aok & dok) + fx * t(by, bx, bok & dok)))
+        out = (1 - fy) * ((1 - fx) * t(ay, ax, aok & cok) + fx * t(ay, bx, bok & cok)) + fy * (
+            (1 - fx) * t(by, ax, aok & dok) + fx * t(by, bx, bok & dok)
+        )
     # CLIP: texels outside the image are 0, so Linear fades to 0 over the half texel beyond the
     # edge (as Cycles renders it; a hard cut at the edge was 4.6% off it on the test scene).
     if srgb:
@@ -291,10 +414,14 @@ def _euler(rot):
     """Rotation matrices (n, 3, 3) of XYZ Euler angles (Blender: R = Rz Ry Rx)."""
     cx, cy, cz = np.cos(rot).T
     sx, sy, sz = np.sin(rot).T
-    return np.stack([
-        np.stack([cy * cz, sy * sx * cz - cx * sz, sy * cx * cz + sx * sz], axis=1),
-        np.stack([cy * sz, sy * sx * sz + cx * cz, sy * cx * sz - sx * cz], axis=1),
-        np.stack([-sy, cy * sx, cy * cx], axis=1)], axis=1)
+    return np.stack(
+        [
+            np.stack([cy * cz, sy * sx * cz - cx * sz, sy * cx * cz + sx * sz], axis=1),
+            np.stack([cy * sz, sy * sx * sz + cx * cz, sy * cx * sz - sx * cz], axis=1),
+            np.stack([-sy, cy * sx, cy * cx], axis=1),
+        ],
+        axis=1,
+    )
 
 
 def _safe_div(a, b):
@@ -550,6 +677,7 @@ def snoise3(p):
 
     def lerp(t, a, b):
         return (1 - t) * a + t * b
+
     x00 = lerp(u, g(0, 0, 0), g(1, 0, 0))
     x10 = lerp(u, g(0, 1, 0), g(1, 1, 0))
     x01 = lerp(u, g(0, 0, 1), g(1, 0, 1))
@@ -571,8 +699,9 @@ def noise_fbm(p, detail, roughness, lacunarity, normalize):
     if rmd != 0.0:
         sum2 = total + snoise3(fscale * p) * amp
         if normalize:
-            return ((1 - rmd) * (0.5 * total / maxamp + 0.5)
-                    + rmd * (0.5 * sum2 / (maxamp + amp) + 0.5))
+            return (1 - rmd) * (0.5 * total / maxamp + 0.5) + rmd * (
+                0.5 * sum2 / (maxamp + amp) + 0.5
+            )
         return (1 - rmd) * total + rmd * sum2
     return 0.5 * total / maxamp + 0.5 if normalize else total
 
@@ -582,8 +711,12 @@ def _offset(seed):
     colour's green and blue use seeds 3 and 4 (0-2 belong to the distortion; measured: seeds 1
     and 2 were 15% off Cycles, 3 and 4 agree to 0.005%)."""
     bits = int(np.float32(seed).view(np.uint32))
-    return np.array([100.0 + hash_uint2(bits, int(np.float32(k).view(np.uint32)))
-                     / 0xFFFFFFFF * 100.0 for k in range(3)])
+    return np.array(
+        [
+            100.0 + hash_uint2(bits, int(np.float32(k).view(np.uint32))) / 0xFFFFFFFF * 100.0
+            for k in range(3)
+        ]
+    )
 
 
 def noise_texture(vec, scale, detail, roughness, lacunarity, normalize):
@@ -592,8 +725,9 @@ def noise_texture(vec, scale, detail, roughness, lacunarity, normalize):
     p = vec * scale
     args = (detail, max(roughness, 0.0), lacunarity, normalize)
     value = noise_fbm(p, *args)
-    return np.stack([value, noise_fbm(p + _offset(3.0), *args),
-                     noise_fbm(p + _offset(4.0), *args)], axis=1)
+    return np.stack(
+        [value, noise_fbm(p + _offset(3.0), *args), noise_fbm(p + _offset(4.0), *args)], axis=1
+    )
 
 
 WAVE_TYPES = ("BANDS", "RINGS")
@@ -695,24 +829,40 @@ def _brick_noise(n):
     n = (n.astype(np.int64) + 1013) & 0x7FFFFFFF
     n = ((n >> 13) ^ n) & 0xFFFFFFFF
     u = n.astype(np.uint64)
-    nn = (u * ((u * u * np.uint64(60493) + np.uint64(19990303)) & _M32) + np.uint64(1376312589))
+    nn = u * ((u * u * np.uint64(60493) + np.uint64(19990303)) & _M32) + np.uint64(1376312589)
     nn = nn & np.uint64(0x7FFFFFFF)
     return 0.5 * (nn.astype(np.float64) / 1073741824.0)
 
 
-def brick(vec, c1, c2, mortar_color, offset_amount, offset_freq, squash_amount, squash_freq,
-          scale, mortar_size, mortar_smooth, bias, brick_width, row_height):
+def brick(
+    vec,
+    c1,
+    c2,
+    mortar_color,
+    offset_amount,
+    offset_freq,
+    squash_amount,
+    squash_freq,
+    scale,
+    mortar_size,
+    mortar_smooth,
+    bias,
+    brick_width,
+    row_height,
+):
     """Cycles' Brick Texture (svm_brick): (colour, mortar factor)."""
     p = vec * scale
     rownum = np.floor(p[:, 1] / row_height).astype(np.int64)
     width = np.full(len(p), brick_width)
     offset = np.zeros(len(p))
     # (Blender's frequencies are 1..99; an untrusted file's 1e30 must not overflow int())
-    offset_freq, squash_freq = (int(np.clip(np.nan_to_num(f), 0, 1 << 20))
-                                for f in (offset_freq, squash_freq))
+    offset_freq, squash_freq = (
+        int(np.clip(np.nan_to_num(f), 0, 1 << 20)) for f in (offset_freq, squash_freq)
+    )
     if offset_freq and squash_freq:
-        width = np.where(np.fmod(rownum, squash_freq) != 0, brick_width,
-                         brick_width * squash_amount)
+        width = np.where(
+            np.fmod(rownum, squash_freq) != 0, brick_width, brick_width * squash_amount
+        )
         offset = np.where(np.fmod(rownum, offset_freq) != 0, 0.0, width * offset_amount)
     bricknum = np.floor((p[:, 0] + offset) / width).astype(np.int64)
     x = p[:, 0] + offset - width * bricknum
@@ -724,8 +874,9 @@ def brick(vec, c1, c2, mortar_color, offset_amount, offset_freq, squash_amount, 
     else:
         d = 1.0 - dist / mortar_size
         f = np.clip(d / mortar_smooth, 0.0, 1.0)
-        mortar = np.where(dist >= mortar_size, 0.0,
-                          np.where(d < mortar_smooth, f * f * (3 - 2 * f), 1.0))
+        mortar = np.where(
+            dist >= mortar_size, 0.0, np.where(d < mortar_smooth, f * f * (3 - 2 * f), 1.0)
+        )
     col = (1 - tint)[:, None] * c1 + tint[:, None] * c2
     col = (1 - mortar)[:, None] * col + mortar[:, None] * mortar_color
     return col, mortar
@@ -762,8 +913,12 @@ def _hsv_to_rgb(h, s, v):
     i = np.floor(h6).astype(np.int64) % 6
     f = h6 - np.floor(h6)
     p, q, t = v * (1 - s), v * (1 - s * f), v * (1 - s * (1 - f))
-    table = np.stack([np.stack(x, axis=1) for x in
-                      ((v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q))])
+    table = np.stack(
+        [
+            np.stack(x, axis=1)
+            for x in ((v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q))
+        ]
+    )
     return table[i, np.arange(len(h))]
 
 
@@ -795,7 +950,7 @@ def _step(scene, row, regs, r, inputs, const):
     """One instruction: writes its output register(s) into regs."""
     op, out, a, b, c, d, e, k = (int(x) for x in row)
     if op == CONST:  # one row: constants broadcast against per-point registers
-        res = np.array(const[k:k + 3], np.float64)[None]
+        res = np.array(const[k : k + 3], np.float64)[None]
     elif op == UV:
         res = inputs.uv(int(const[k]))
     elif op == COLOR_ATTR:
@@ -812,9 +967,9 @@ def _step(scene, row, regs, r, inputs, const):
     elif op == NORMAL:
         res = inputs.normal.astype(np.float64)
     elif op == IMAGE:
-        img, interp, ext = (int(x) for x in const[k:k + 3])
+        img, interp, ext = (int(x) for x in const[k : k + 3])
         off, w, h, srgb = (int(x) for x in scene.tex_images[img])
-        texels = scene.tex_pixels[off:off + 4 * w * h].reshape(h, w, 4)
+        texels = scene.tex_pixels[off : off + 4 * w * h].reshape(h, w, 4)
         rgba = sample_image(texels, srgb, r(a), interp, ext)
         res = rgba[:, :3]
         if e >= 0:
@@ -822,7 +977,7 @@ def _step(scene, row, regs, r, inputs, const):
     elif op == MAPPING:
         res = mapping(r(a), r(b), r(c), r(d), int(const[k]))
     elif op == MIX:
-        mode, clamp_fac, clamp_res, uniform = (int(x) for x in const[k:k + 4])
+        mode, clamp_fac, clamp_res, uniform = (int(x) for x in const[k : k + 4])
         t = r(a)[:, :1] if uniform else r(a)
         if clamp_fac:
             t = np.clip(t, 0.0, 1.0)
@@ -838,7 +993,7 @@ def _step(scene, row, regs, r, inputs, const):
         res = vector_math(int(const[k]), r(a), r(b), r(c), r(d))
     elif op == RAMP:
         m = int(const[k + 1])
-        block = const[k + 2:k + 2 + 5 * m]
+        block = const[k + 2 : k + 2 + 5 * m]
         rgba = color_ramp(_f(r(a)), int(const[k]), block[:m], block[m:].reshape(m, 4))
         res = rgba[:, :3]
         if e >= 0:
@@ -871,21 +1026,30 @@ def _step(scene, row, regs, r, inputs, const):
     elif op == GRADIENT:
         res = _bcast(gradient(r(a), int(const[k])))
     elif op == MAP_RANGE:
-        res = _bcast(map_range(_f(r(a)), _f(r(b)), _f(r(c)), _f(r(d)), _f(r(e)),
-                               int(const[k]), int(const[k + 1])))
+        res = _bcast(
+            map_range(
+                _f(r(a)), _f(r(b)), _f(r(c)), _f(r(d)), _f(r(e)), int(const[k]), int(const[k + 1])
+            )
+        )
     elif op == NOISE:
-        res = noise_texture(r(a), float(r(b)[0, 0]), float(r(c)[0, 0]), float(r(d)[0, 0]),
-                            float(r(e)[0, 0]), int(const[k]))
+        res = noise_texture(
+            r(a),
+            float(r(b)[0, 0]),
+            float(r(c)[0, 0]),
+            float(r(d)[0, 0]),
+            float(r(e)[0, 0]),
+            int(const[k]),
+        )
     elif op == WAVE:
-        kind, direction, profile = (int(x) for x in const[k:k + 3])
-        res = _bcast(wave(r(a), kind, direction, profile, *const[k + 3:k + 9]))
+        kind, direction, profile = (int(x) for x in const[k : k + 3])
+        res = _bcast(wave(r(a), kind, direction, profile, *const[k + 3 : k + 9]))
     elif op == BRICK:
-        col, mortar = brick(r(a), r(b), r(c), r(d), *const[k:k + 10])
+        col, mortar = brick(r(a), r(b), r(c), r(d), *const[k : k + 10])
         res = col
         if e >= 0:
             regs[e] = _bcast(mortar)
     elif op == VORONOI:
-        res, dist = voronoi_f1(r(a), int(const[k]), *const[k + 1:k + 4])
+        res, dist = voronoi_f1(r(a), int(const[k]), *const[k + 1 : k + 4])
         if e >= 0:
             regs[e] = _bcast(dist)
     elif op == NORMAL_MAP:
@@ -896,8 +1060,7 @@ def _step(scene, row, regs, r, inputs, const):
         if int(const[k]):
             lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
         res = _bcast(np.minimum(np.maximum(_f(r(a)), lo), hi))
-    regs[out] = np.nan_to_num(np.asarray(res, np.float64), nan=0.0, posinf=1e30,
-                              neginf=-1e30)
+    regs[out] = np.nan_to_num(np.asarray(res, np.float64), nan=0.0, posinf=1e30, neginf=-1e30)
 
 
 def shade(scene, mat, prim, u, v, position, normal, kd, ks, exponent):

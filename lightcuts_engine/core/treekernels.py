@@ -13,6 +13,7 @@ terms' cos/sin) or a random draw stays in NumPy, called by the caller between th
 Arrays are passed whole; per-pair work is inlined in the loops (a numba helper taking arrays pays
 ~110 ns of reference counting per call, GUIDE section 7).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -54,8 +55,11 @@ def morton_key(points, normals, bits):
     hi = np.empty(dims)
     for d in range(dims):
         for i in range(n):
-            v = points[i, d] / div if d < 3 and six else (
-                points[i, d] if d < 3 else normals[i, d - 3])
+            v = (
+                points[i, d] / div
+                if d < 3 and six
+                else (points[i, d] if d < 3 else normals[i, d - 3])
+            )
             if i == 0:
                 lo[d] = v
                 hi[d] = v
@@ -65,14 +69,17 @@ def morton_key(points, normals, bits):
     span = hi[0] - lo[0]
     for d in range(1, dims):
         span = _mx(span, hi[d] - lo[d])
-    scale = (2 ** bits - 1) / span if span > 0.0 else 0.0
-    top = float(2 ** bits - 1)
+    scale = (2**bits - 1) / span if span > 0.0 else 0.0
+    top = float(2**bits - 1)
     code = np.zeros(n, np.uint64)
     for i in range(n):
         c = np.uint64(0)
         for d in range(dims):
-            v = points[i, d] / div if d < 3 and six else (
-                points[i, d] if d < 3 else normals[i, d - 3])
+            v = (
+                points[i, d] / div
+                if d < 3 and six
+                else (points[i, d] if d < 3 else normals[i, d - 3])
+            )
             v = _mn(_mx((v - lo[d]) * scale, 0.0), top)
             q = np.uint64(v)
             for b in range(bits):
@@ -82,8 +89,7 @@ def morton_key(points, normals, bits):
 
 
 @njit(**_JIT)
-def leaf_clusters(order, points, weight, axis, theta, any_spot, omni, half_pi_cos, lo, hi, w,
-                  cone):
+def leaf_clusters(order, points, weight, axis, theta, any_spot, omni, half_pi_cos, lo, hi, w, cone):
     """The first round's cluster arrays, leaves in Morton order: lighttree._build_fast's
     gathers and _cone_terms of leaves (whose half-angle is 0 or pi, _leaf_cones) in one pass."""
     with_cone = cone.shape[1] > 0
@@ -188,9 +194,31 @@ def best_partners(lo, hi, w, cone, c2, window, k, best_p):
 
 
 @njit(**_JIT)
-def merge(first, second, u, node, lo, hi, w, new0, bmin, bmax, intensity, weight, rep, left,
-          right, has_spot, any_spot, cos_outer_min, spread_lambert, spread_tan, spread_norm,
-          theta, axis):
+def merge(
+    first,
+    second,
+    u,
+    node,
+    lo,
+    hi,
+    w,
+    new0,
+    bmin,
+    bmax,
+    intensity,
+    weight,
+    rep,
+    left,
+    right,
+    has_spot,
+    any_spot,
+    cos_outer_min,
+    spread_lambert,
+    spread_tan,
+    spread_norm,
+    theta,
+    axis,
+):
     """Nodes new0 + q merging clusters first[q] and second[q] (lighttree._Nodes.merge, field by
     field, with the representative drawn from u[q]); the cluster arrays at first[q] become the
     merged cluster. Returns the q whose children both have a bounded cone: their cone union is

@@ -18,6 +18,7 @@ hence nothing bounces); glossy visibility does not change them. Particles of a l
 shadows are still traced with occlusion -- documented approximation (Cycles lights the backs of
 occluders too, and their bounce light).
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -38,6 +38,7 @@ a VPL's falloff uses max(d^2, r^2) with r = clamp x scene diagonal (LightSet.cla
 this removes is estimated by `frame_clamp_loss` (1024 points over the whole frame: the clamped sum
 from a cut through the VPL tree, the pairs within r exact) and written to the render stats.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -77,8 +78,8 @@ def _spot_power_factor(cos_outer, width, samples=256):
     out = np.empty(len(co))
     step = 4096
     for s in range(0, len(co), step):
-        f = spot_factor(c[None, :], co[s:s + step, None], wd[s:s + step, None])
-        out[s:s + step] = 2 * np.pi * f.sum(axis=1) * (2.0 / samples)
+        f = spot_factor(c[None, :], co[s : s + step, None], wd[s : s + step, None])
+        out[s : s + step] = 2 * np.pi * f.sum(axis=1) * (2.0 / samples)
     result = np.empty(len(order))
     result[order] = out[np.cumsum(first) - 1]
     return result
@@ -113,27 +114,48 @@ def _emit(ls, idx, xy, center, radius):
         phi = 2 * np.pi * xy[:, 1]
         d = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
         from .lightset import spot_factor
-        f = spot_factor(np.einsum("ij,ij->i", d, ls.direction[idx]), ls.cos_outer[idx],
-                        ls.blend_width[idx])
+
+        f = spot_factor(
+            np.einsum("ij,ij->i", d, ls.direction[idx]), ls.cos_outer[idx], ls.blend_width[idx]
+        )
         mean = _spot_power_factor(ls.cos_outer[idx], ls.blend_width[idx]) / (4 * np.pi)
         return ls.position[idx], d, f / np.maximum(mean, 1e-300)
     if ls.kind == "oriented":
         if ls.spread_tan is not None:  # area-light spread: directions inside its cone
-            d, wgt = emission_directions(ls.spread_tan[idx], ls.spread_norm[idx],
-                                         ls.direction[idx], xy, cosine_directions)
+            d, wgt = emission_directions(
+                ls.spread_tan[idx], ls.spread_norm[idx], ls.direction[idx], xy, cosine_directions
+            )
             return ls.position[idx], d, wgt
         return ls.position[idx], cosine_directions(ls.direction[idx], xy), np.ones(k)
     d = ls.direction[idx]
     t1, t2 = tangent_frame(d)
     r = radius * np.sqrt(xy[:, 0])
     phi = 2 * np.pi * xy[:, 1]
-    o = (center - 2.0 * radius * d + (r * np.cos(phi))[:, None] * t1
-         + (r * np.sin(phi))[:, None] * t2)
+    o = (
+        center
+        - 2.0 * radius * d
+        + (r * np.cos(phi))[:, None] * t1
+        + (r * np.sin(phi))[:, None] * t2
+    )
     return o, d.copy(), np.ones(k)
 
 
-def _trace_particles(scene, tracer, emitters, cdf, owners, local, power, total, n, max_bounces,
-                     rng, center, radius, stats):
+def _trace_particles(
+    scene,
+    tracer,
+    emitters,
+    cdf,
+    owners,
+    local,
+    power,
+    total,
+    n,
+    max_bounces,
+    rng,
+    center,
+    radius,
+    stats,
+):
     """Traces n particles whole (stratified choice of light over the n); returns their deposits
     (position, normal, unnormalised intensity: divide by the particles traced), in the order
     bounce-major within the batch, light-CDF order within a bounce."""
@@ -244,8 +266,10 @@ def trace_vpls(scene, light_sets, tracer, count=100_000, max_bounces=2, clamp=0.
     # particles almost never hit), traced in chunks of max(4 x count, 65536) (memory).
     particles = int(min(np.ceil(count * pilot / max(d0, 0.5)), 50 * count))
     chunk = max(4 * count, 65536)
-    parts = [_trace_particles(*args, min(chunk, particles - s), max_bounces, rng, center,
-                              radius, stats) for s in range(0, particles, chunk)]
+    parts = [
+        _trace_particles(*args, min(chunk, particles - s), max_bounces, rng, center, radius, stats)
+        for s in range(0, particles, chunk)
+    ]
     pos, nrm, inten = (np.concatenate([p[k] for p in parts]) for k in range(3))
     if len(pos) == 0:
         return None, stats
@@ -253,8 +277,9 @@ def trace_vpls(scene, light_sets, tracer, count=100_000, max_bounces=2, clamp=0.
     pos, nrm, inten = _exactly(count, pos, nrm, inten / particles, rng.random())
     vpls = oriented_set(pos, nrm, inten, np.full(len(pos), -1))
     vpls.clamp2 = (clamp * diag) ** 2
-    stats.update(vpls=len(pos), particles=particles, vpl_deposits=deposits,
-                 clamp_distance=clamp * diag)
+    stats.update(
+        vpls=len(pos), particles=particles, vpl_deposits=deposits, clamp_distance=clamp * diag
+    )
     return vpls, stats
 
 
@@ -305,8 +330,11 @@ class _VplGrid:
         qp, first, count = self.ranges(points)
         per_point = np.bincount(qp, count, len(points))
         li, pi = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
-        edges = np.unique(np.searchsorted(np.cumsum(per_point),
-                                          np.arange(0, per_point.sum(), per_batch), side="right"))
+        edges = np.unique(
+            np.searchsorted(
+                np.cumsum(per_point), np.arange(0, per_point.sum(), per_batch), side="right"
+            )
+        )
         for p0, p1 in zip(edges, np.r_[edges[1:], len(points)]):
             a, b = np.searchsorted(qp, [p0, p1])  # qp is sorted (np.nonzero order)
             c = count[a:b]
@@ -353,8 +381,7 @@ def frame_points(scene, tracer, seed=0, samples=1024):
     return shading_points(scene, hit, prim[hit], u[hit], v[hit], origins[hit], dirs[hit])
 
 
-def clamp_loss(points, vpls, tracer, seed=0, samples=32, forest=None, epsilon=0.02,
-               max_cut=1000):
+def clamp_loss(points, vpls, tracer, seed=0, samples=32, forest=None, epsilon=0.02, max_cut=1000):
     """Fraction of the indirect light the VPL clamp removes at shading points:
     (unclamped - clamped) / unclamped, summed in luminance over the points.
 
@@ -378,11 +405,13 @@ def clamp_loss(points, vpls, tracer, seed=0, samples=32, forest=None, epsilon=0.
     grid = None
     if forest is None:
         from .exact import exact_direct
+
         rng = np.random.default_rng([seed, 606])
         sub = points.take(rng.choice(len(points), min(samples, len(points)), replace=False))
         clamped, _ = exact_direct(sub, {"vpl": vpls}, tracer)
     else:
         from .lightcuts import lightcuts_direct
+
         sub = points
         grid = _VplGrid(vpls) if len(vpls) else None
         if grid is not None:
@@ -391,8 +420,9 @@ def clamp_loss(points, vpls, tracer, seed=0, samples=32, forest=None, epsilon=0.
             qp, _, count = grid.ranges(points.position)
             cand = np.bincount(qp, count, len(points))
             perm = np.random.default_rng([seed, 608]).permutation(len(points))
-            keep = max(1, int(np.searchsorted(np.cumsum(cand[perm]), NEAR_PAIR_BUDGET,
-                                              side="right")))
+            keep = max(
+                1, int(np.searchsorted(np.cumsum(cand[perm]), NEAR_PAIR_BUDGET, side="right"))
+            )
             if keep < len(points):
                 sub = points.take(np.sort(perm[:keep]))
         cap = max_cut if max_cut > 0 else np.iinfo(np.int64).max  # 0: no limit (the setting)
@@ -414,23 +444,34 @@ def clamp_loss(points, vpls, tracer, seed=0, samples=32, forest=None, epsilon=0.
         # Near pairs only (d < r): the clamped falloff is the free one x d^2 / r^2, so
         # free = clamped x r^2 / d^2 (one falloff evaluation, not two).
         d2 = dist * dist
-        rad_free = rad_clamped * np.where(d2 > 0, vpls.clamp2 / np.where(d2 > 0, d2, 1.0),
-                                          0.0)[:, None]
+        rad_free = (
+            rad_clamped * np.where(d2 > 0, vpls.clamp2 / np.where(d2 > 0, d2, 1.0), 0.0)[:, None]
+        )
         kd, ks = vpls.material(sub.kd[pi], sub.ks[pi])
         f = bsdf_cos(kd, ks, sub.exponent[pi], sub.normal[pi], sub.refl[pi], wi)
         diff = (rad_free - rad_clamped) * f
         live = np.nonzero((rad_free * f).max(axis=-1) > 0.0)[0]  # the pairs exact_direct traces
         if vpls.shadow:
-            origins, dists = shadow_rays(pos[live], sub.geo_normal[pi[live]], wi[live],
-                                         dist[live], sub.ray_offset[pi[live]])
+            origins, dists = shadow_rays(
+                pos[live], sub.geo_normal[pi[live]], wi[live], dist[live], sub.ray_offset[pi[live]]
+            )
             live = live[~tracer.occluded(origins, wi[live], dists)]
         extra = float((diff[live] @ LUMINANCE).sum())
     a = b + extra
     return extra / a if a > 0 else 0.0
 
 
-def frame_clamp_loss(scene, vpls, forest, tracer, seed=0, epsilon=0.02, max_cut=1000,
-                     samples=1024, camera_tracer=None):
+def frame_clamp_loss(
+    scene,
+    vpls,
+    forest,
+    tracer,
+    seed=0,
+    epsilon=0.02,
+    max_cut=1000,
+    samples=1024,
+    camera_tracer=None,
+):
     """The render's figure (stats "vpl_clamp_energy_removed"): clamp_loss over `samples`
     stratified points of the whole frame (frame_points), the clamped sum from a cut through the
     VPL tree. Deterministic (seed only), independent of resolution, tiles and threads; costs
@@ -439,5 +480,4 @@ def frame_clamp_loss(scene, vpls, forest, tracer, seed=0, epsilon=0.02, max_cut=
     if vpls is None or vpls.clamp2 <= 0:
         return 0.0
     points = frame_points(scene, camera_tracer or tracer, seed, samples)
-    return clamp_loss(points, vpls, tracer, seed, forest=forest, epsilon=epsilon,
-                      max_cut=max_cut)
+    return clamp_loss(points, vpls, tracer, seed, forest=forest, epsilon=epsilon, max_cut=max_cut)

@@ -1,4 +1,5 @@
 """Blender camera -> image plane, clip range, resolution and crop (border render)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -26,13 +27,21 @@ def crop_region(render, width, height):
     if not render.use_border:
         return 0, 0, width, height
     f32 = np.float32
-    x0, x1, y0, y1 = (int(f32(b) * f32(n)) for b, n in (
-        (render.border_min_x, width), (render.border_max_x, width),
-        (render.border_min_y, height), (render.border_max_y, height)))
+    x0, x1, y0, y1 = (
+        int(f32(b) * f32(n))
+        for b, n in (
+            (render.border_min_x, width),
+            (render.border_max_x, width),
+            (render.border_min_y, height),
+            (render.border_max_y, height),
+        )
+    )
     if x1 - x0 < 1 or y1 - y0 < 1:
         # Blender refuses such a render itself ("Image too small"); say it the same way.
-        raise CameraError(f"render border is {max(x1 - x0, 0)}x{max(y1 - y0, 0)} pixels "
-                          f"of {width}x{height}: image too small")
+        raise CameraError(
+            f"render border is {max(x1 - x0, 0)}x{max(y1 - y0, 0)} pixels "
+            f"of {width}x{height}: image too small"
+        )
     return x0, y0, x1, y1
 
 
@@ -68,8 +77,9 @@ def export_camera(scene, depsgraph, resolution=None):
     cam = cam_obj.data
     warnings = []
     if cam.type == "PANO":
-        warnings.append(f"camera '{cam_obj.name}': panoramic cameras are not supported, "
-                        "rendered as perspective")
+        warnings.append(
+            f"camera '{cam_obj.name}': panoramic cameras are not supported, rendered as perspective"
+        )
     render = scene.render
     # Ignored, so said: one instant.
     if render.use_motion_blur:
@@ -84,19 +94,21 @@ def export_camera(scene, depsgraph, resolution=None):
         raise CameraError(f"camera '{cam_obj.name}': its transform is not finite (NaN or inf)")
     scale = np.linalg.norm(m[:3, :3], axis=0)
     if not (scale > 0).all():
-        raise CameraError(f"camera '{cam_obj.name}' is scaled to zero (scale "
-                          f"{', '.join(f'{v:g}' for v in scale)}): it sees no image")
+        raise CameraError(
+            f"camera '{cam_obj.name}' is scaled to zero (scale "
+            f"{', '.join(f'{v:g}' for v in scale)}): it sees no image"
+        )
     m[:3, :3] /= scale
     if cam.type == "ORTHO" and not cam.ortho_scale > 0:
-        raise CameraError(f"camera '{cam_obj.name}': orthographic scale is 0, "
-                          "the image would be a single point")
+        raise CameraError(
+            f"camera '{cam_obj.name}': orthographic scale is 0, the image would be a single point"
+        )
     if cam.clip_start <= 0 or cam.clip_end <= cam.clip_start:
         raise CameraError(f"camera '{cam_obj.name}': clip start must be > 0 and < clip end")
     fields = dict(
         camera_to_world=m,
         camera_ortho=cam.type == "ORTHO",
-        camera_plane=image_plane(cam, width, height, render.pixel_aspect_x,
-                                 render.pixel_aspect_y),
+        camera_plane=image_plane(cam, width, height, render.pixel_aspect_x, render.pixel_aspect_y),
         camera_clip=np.array([cam.clip_start, cam.clip_end], np.float64),
         resolution=np.array([width, height], np.int64),
         crop=np.array(crop_region(render, width, height), np.int64),
@@ -122,9 +134,14 @@ def _depth_of_field(cam_obj, cam, m, warnings):
         pos = np.array(target.matrix_world.translation, np.float64)
         focus = abs(float(np.dot(view, pos - m[:3, 3])))
     if getattr(dof, "focus_subtarget", "") and target is not None:
-        warnings.append(f"camera '{cam_obj.name}': depth of field focus bone is not supported, "
-                        "using the object's origin")
-    return dict(camera_aperture=aperture, camera_focus=max(focus, 1e-6),
-                camera_blades=int(dof.aperture_blades) if dof.aperture_blades >= 3 else 0,
-                camera_blade_rotation=float(dof.aperture_rotation),
-                camera_aperture_ratio=max(float(dof.aperture_ratio), 1e-3))
+        warnings.append(
+            f"camera '{cam_obj.name}': depth of field focus bone is not supported, "
+            "using the object's origin"
+        )
+    return dict(
+        camera_aperture=aperture,
+        camera_focus=max(focus, 1e-6),
+        camera_blades=int(dof.aperture_blades) if dof.aperture_blades >= 3 else 0,
+        camera_blade_rotation=float(dof.aperture_rotation),
+        camera_aperture_ratio=max(float(dof.aperture_ratio), 1e-3),
+    )

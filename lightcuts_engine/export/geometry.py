@@ -4,6 +4,7 @@ Reads every instance of the evaluated depsgraph (modifiers, collection instances
 so what is hidden from render or in a disabled collection never arrives. A mesh shared by many
 instances is read once and transformed per instance.
 """
+
 from __future__ import annotations
 
 from contextlib import contextmanager
@@ -16,9 +17,12 @@ from .hair import read_hair
 GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "META", "FONT", "CURVES"}
 
 # Object ray visibility this renderer has no rays for: those rays still see the object (warned).
-_UNMODELLED_VISIBILITY = (("visible_diffuse", "Diffuse"), ("visible_glossy", "Glossy"),
-                          ("visible_transmission", "Transmission"),
-                          ("visible_volume_scatter", "Volume Scatter"))
+_UNMODELLED_VISIBILITY = (
+    ("visible_diffuse", "Diffuse"),
+    ("visible_glossy", "Glossy"),
+    ("visible_transmission", "Transmission"),
+    ("visible_volume_scatter", "Volume Scatter"),
+)
 
 
 def object_visibility(obj, view_layer, warnings) -> int:
@@ -41,12 +45,16 @@ def object_visibility(obj, view_layer, warnings) -> int:
         bits |= OBJ_HOLDOUT
     for attr, what in _UNMODELLED_VISIBILITY:
         if not getattr(obj, attr, True):
-            warnings.append(f"object '{obj.name}': {what} ray visibility off is not modelled "
-                            "(rendered as if on)")
+            warnings.append(
+                f"object '{obj.name}': {what} ray visibility off is not modelled "
+                "(rendered as if on)"
+            )
     try:
         if view_layer is not None and original.indirect_only_get(view_layer=view_layer):
-            warnings.append(f"object '{obj.name}': Indirect Only is not modelled (rendered as "
-                            "an ordinary object)")
+            warnings.append(
+                f"object '{obj.name}': Indirect Only is not modelled (rendered as "
+                "an ordinary object)"
+            )
     except (AttributeError, TypeError, RuntimeError):
         pass
     return bits
@@ -96,11 +104,15 @@ def read_layers(mesh, uv_names, color_names, tangent_names, owner, warnings):
     tris.foreach_get("vertices", vidx)
     uv = np.zeros((nt, len(uv_names), 3, 2), np.float32)
     for k, name in enumerate(uv_names):
-        layer = (next((x for x in mesh.uv_layers if x.active_render), None) if name == ""
-                 else mesh.uv_layers.get(name))
+        layer = (
+            next((x for x in mesh.uv_layers if x.active_render), None)
+            if name == ""
+            else mesh.uv_layers.get(name)
+        )
         if layer is None:
-            warnings.append(f"object '{owner}': no UV map '{name or '(active)'}' for its "
-                            "textures: UV 0 used")
+            warnings.append(
+                f"object '{owner}': no UV map '{name or '(active)'}' for its textures: UV 0 used"
+            )
             continue
         buf = np.empty(len(mesh.loops) * 2, np.float32)
         layer.uv.foreach_get("vector", buf)
@@ -114,8 +126,10 @@ def read_layers(mesh, uv_names, color_names, tangent_names, owner, warnings):
         else:
             attr = attrs.get(name)
         if attr is None or attr.domain not in ("POINT", "CORNER"):
-            warnings.append(f"object '{owner}': no colour attribute '{name or '(render)'}' "
-                            "for its textures: black used")
+            warnings.append(
+                f"object '{owner}': no colour attribute '{name or '(render)'}' "
+                "for its textures: black used"
+            )
             continue
         buf = np.empty(len(attr.data) * 4, np.float32)
         attr.data.foreach_get("color", buf)  # scene linear for byte and float attributes
@@ -123,15 +137,20 @@ def read_layers(mesh, uv_names, color_names, tangent_names, owner, warnings):
         col[:, k] = buf.reshape(-1, 4)[idx].reshape(nt, 3, 4)
     tan = np.zeros((nt, len(tangent_names), 3, 4), np.float32)
     for k, name in enumerate(tangent_names):
-        layer = (next((x for x in mesh.uv_layers if x.active_render), None) if name == ""
-                 else mesh.uv_layers.get(name))
+        layer = (
+            next((x for x in mesh.uv_layers if x.active_render), None)
+            if name == ""
+            else mesh.uv_layers.get(name)
+        )
         try:
             if layer is None:
                 raise RuntimeError("no such UV map")
             mesh.calc_tangents(uvmap=layer.name)  # (MikkTSpace, as Cycles)
         except RuntimeError as e:
-            warnings.append(f"object '{owner}': no tangents for normal map UV "
-                            f"'{name or '(active)'}' ({' '.join(str(e).split())[:80]}): flat")
+            warnings.append(
+                f"object '{owner}': no tangents for normal map UV "
+                f"'{name or '(active)'}' ({' '.join(str(e).split())[:80]}): flat"
+            )
             continue
         t = np.empty(len(mesh.loops) * 3, np.float32)
         mesh.loops.foreach_get("tangent", t)
@@ -161,8 +180,10 @@ def _warn_particle_hair(obj, warnings):
     for ps in getattr(obj, "particle_systems", ()):
         settings = ps.settings
         if settings.type == "HAIR" and settings.render_type == "PATH":
-            warnings.append(f"object '{obj.name}': particle hair '{ps.name}' is not rendered "
-                            "(convert it to a Curves object)")
+            warnings.append(
+                f"object '{obj.name}': particle hair '{ps.name}' is not rendered "
+                "(convert it to a Curves object)"
+            )
 
 
 class GeometryCollector:
@@ -181,8 +202,11 @@ class GeometryCollector:
         obj = inst.object
         if obj.type not in GEOMETRY_TYPES:
             return
-        key = obj.data.as_pointer() if obj.type in ("MESH", "CURVES") and obj.data is not None \
+        key = (
+            obj.data.as_pointer()
+            if obj.type in ("MESH", "CURVES") and obj.data is not None
             else None
+        )
         local = self._cache.get(key) if key is not None else None
         if local is None:
             if obj.type == "CURVES":  # hair: no mesh to evaluate, its strands become tubes
@@ -200,8 +224,10 @@ class GeometryCollector:
             return
         co, tri, cn, slot = local
         slots = obj.material_slots
-        lookup = np.array([self.material_index(s.material) for s in slots] or
-                          [self.material_index(None)], np.int32)
+        lookup = np.array(
+            [self.material_index(s.material) for s in slots] or [self.material_index(None)],
+            np.int32,
+        )
         layers = self._texture_layers(obj, key, lookup, warnings)
         m = np.array(inst.matrix_world, np.float64)
         verts = co @ m[:3, :3].T + m[:3, 3]
@@ -217,13 +243,15 @@ class GeometryCollector:
         mats = lookup[np.clip(slot, 0, len(lookup) - 1)]
         inv = np.linalg.inv(m)
         self.object_local.append(inv[:3, :4])
-        self.object_texspace.append(np.stack(texture_space(
-            co, obj.data if obj.type == "MESH" else None)))
+        self.object_texspace.append(
+            np.stack(texture_space(co, obj.data if obj.type == "MESH" else None))
+        )
         self.layers.append(layers)
         self.object_names.append(obj.name)
         self.object_visibility.append(object_visibility(obj, self.view_layer, warnings))
-        self.parts.append((verts, tri, normals.astype(np.float32), mats,
-                           len(self.object_names) - 1))
+        self.parts.append(
+            (verts, tri, normals.astype(np.float32), mats, len(self.object_names) - 1)
+        )
 
     def _texture_layers(self, obj, key, lookup, warnings):
         """UV / colour layers of an instance whose materials have texture programs, else
@@ -242,8 +270,11 @@ class GeometryCollector:
             return None
         try:
             with evaluated_mesh(obj) as mesh:
-                layers = (read_layers(mesh, *names, obj.name, warnings) + (names,)
-                          if mesh is not None else None)
+                layers = (
+                    read_layers(mesh, *names, obj.name, warnings) + (names,)
+                    if mesh is not None
+                    else None
+                )
         except RuntimeError:
             layers = None
         if key is not None:
@@ -264,14 +295,16 @@ class GeometryCollector:
             c = np.zeros((len(tri), nt, 3, 4), np.float32)
             if layers is not None:
                 lu, lc, lt, (un, cn, tn) = layers
-                a[:, :len(un)] = lu  # names only grow: a prefix of today's lists
-                b[:, :len(cn)] = lc
-                c[:, :len(tn)] = lt
+                a[:, : len(un)] = lu  # names only grow: a prefix of today's lists
+                b[:, : len(cn)] = lc
+                c[:, : len(tn)] = lt
             uv.append(a)
             col.append(b)
             tan.append(c)
-        out = dict(object_local=np.array(self.object_local, np.float64).reshape(-1, 3, 4),
-                   object_texspace=np.array(self.object_texspace, np.float64).reshape(-1, 2, 3))
+        out = dict(
+            object_local=np.array(self.object_local, np.float64).reshape(-1, 3, 4),
+            object_texspace=np.array(self.object_texspace, np.float64).reshape(-1, 2, 3),
+        )
         if nu:
             out["tri_uv"] = np.concatenate(uv)
         if nc:
@@ -282,19 +315,27 @@ class GeometryCollector:
 
     def arrays(self):
         if not self.parts:
-            return dict(vertices=np.zeros((0, 3)), triangles=np.zeros((0, 3), np.int32),
-                        corner_normals=np.zeros((0, 3, 3), np.float32),
-                        tri_material=np.zeros(0, np.int32), tri_object=np.zeros(0, np.int32),
-                        object_names=np.zeros(0, "U64"), object_visibility=np.zeros(0, np.int8))
+            return dict(
+                vertices=np.zeros((0, 3)),
+                triangles=np.zeros((0, 3), np.int32),
+                corner_normals=np.zeros((0, 3, 3), np.float32),
+                tri_material=np.zeros(0, np.int32),
+                tri_object=np.zeros(0, np.int32),
+                object_names=np.zeros(0, "U64"),
+                object_visibility=np.zeros(0, np.int8),
+            )
         offsets = np.cumsum([0] + [len(p[0]) for p in self.parts[:-1]])
         return dict(
             vertices=np.concatenate([p[0] for p in self.parts]),
             triangles=np.concatenate([p[1] + o for p, o in zip(self.parts, offsets)]).astype(
-                np.int32),
+                np.int32
+            ),
             corner_normals=np.concatenate([p[2] for p in self.parts]),
             tri_material=np.concatenate([p[3] for p in self.parts]),
             tri_object=np.concatenate([np.full(len(p[1]), p[4], np.int32) for p in self.parts]),
             object_names=np.array(self.object_names, "U64"),
             # (none when every object is ordinary: such a scene pays nothing for visibility)
-            object_visibility=np.array(self.object_visibility if any(self.object_visibility)
-                                       else [], np.int8))
+            object_visibility=np.array(
+                self.object_visibility if any(self.object_visibility) else [], np.int8
+            ),
+        )

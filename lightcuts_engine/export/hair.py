@@ -7,6 +7,7 @@ one strand share one reference direction projected off each point's tangent (no 
 neighbouring rings, and no per-point loop). Strands are straight between points (Cycles
 interpolates a smooth curve through them: visible only on coarse strands).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -62,8 +63,9 @@ def tubes(pos, offsets, radius, curve_slot, sides=TUBE_SIDES):
     u = np.where(ulen > 1e-3, u / np.where(ulen > 0, ulen, 1.0), fallback)
     v = np.cross(tangent, u)
     theta = 2 * np.pi * np.arange(sides) / sides
-    radial = (np.cos(theta)[None, :, None] * u[:, None, :]
-              + np.sin(theta)[None, :, None] * v[:, None, :])  # (N, K, 3)
+    radial = (
+        np.cos(theta)[None, :, None] * u[:, None, :] + np.sin(theta)[None, :, None] * v[:, None, :]
+    )  # (N, K, 3)
     verts = (pos[:, None, :] + np.maximum(radius, 0.0)[:, None, None] * radial).reshape(-1, 3)
     # Segments (i, i + 1) inside a strand; a quad per side, two triangles per quad.
     seg = np.nonzero(np.arange(n) < last)[0]

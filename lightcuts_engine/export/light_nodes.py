@@ -15,6 +15,7 @@ Anything else (textures, geometry, Light Falloff's Constant / Linear, ...) canno
 its socket is read as its unlinked default value, with a warning naming the light, the node and
 the socket.
 """
+
 from __future__ import annotations
 
 import math
@@ -46,8 +47,10 @@ def node_factor(light, light_name, warnings) -> np.ndarray:
     if surface is None or not surface.is_linked:
         # No Light Output, or nothing plugged into it: Cycles renders the light black
         # (measured, 4.2 and 5.3).
-        warnings.append(f"light '{light_name}': its node tree has no emission connected to a "
-                        "Light Output, the light is black (as in Cycles)")
+        warnings.append(
+            f"light '{light_name}': its node tree has no emission connected to a "
+            "Light Output, the light is black (as in Cycles)"
+        )
         return np.zeros(3)
     ev = _Evaluator(light_name, warnings)
     return np.maximum(ev.shader(surface), 0.0)
@@ -58,8 +61,10 @@ class _Evaluator:
         self.light_name, self.warnings = light_name, warnings
 
     def _warn(self, node, socket, what):
-        self.warnings.append(f"light '{self.light_name}': node '{node.name}' on socket "
-                             f"'{socket.name}' of '{socket.node.name}' {what}")
+        self.warnings.append(
+            f"light '{self.light_name}': node '{node.name}' on socket "
+            f"'{socket.name}' of '{socket.node.name}' {what}"
+        )
 
     # -------------------------------------------------------------------- shaders
     def shader(self, socket):
@@ -94,14 +99,20 @@ class _Evaluator:
 
     def _socket(self, socket):
         """Value (float or RGB array) at an input socket: its default, or the linked output."""
-        if socket.is_linked and socket.links[0].is_valid \
-                and not getattr(socket.links[0], "is_muted", False):
+        if (
+            socket.is_linked
+            and socket.links[0].is_valid
+            and not getattr(socket.links[0], "is_muted", False)
+        ):
             link = socket.links[0]
             try:
                 return self._output(link.from_node, link.from_socket)
             except _Unsupported as e:
-                self._warn(e.node, socket, "cannot be evaluated as a constant, using the "
-                           "socket's default value")
+                self._warn(
+                    e.node,
+                    socket,
+                    "cannot be evaluated as a constant, using the socket's default value",
+                )
         return _default(socket)
 
     def _output(self, node, out):
@@ -118,8 +129,12 @@ class _Evaluator:
             return self._mix(node, out)
         if kind == "ShaderNodeMixRGB":
             f = self.value(node.inputs["Fac"])
-            res = _blend(node.blend_type, min(max(f, 0.0), 1.0), self.color(node.inputs[1]),
-                         self.color(node.inputs[2]))
+            res = _blend(
+                node.blend_type,
+                min(max(f, 0.0), 1.0),
+                self.color(node.inputs[1]),
+                self.color(node.inputs[2]),
+            )
             if res is None:
                 raise _Unsupported(node, out)
             return np.clip(res, 0.0, 1.0) if node.use_clamp else res
@@ -129,8 +144,11 @@ class _Evaluator:
         if kind == "ShaderNodeGamma":
             c, g = self.color(node.inputs["Color"]), self.value(node.inputs["Gamma"])
             return np.where(c > 0.0, np.power(np.maximum(c, 0.0), g), c)
-        if kind == "ShaderNodeLightFalloff" and out.name == "Quadratic" \
-                and self.value(node.inputs["Smooth"]) == 0.0:
+        if (
+            kind == "ShaderNodeLightFalloff"
+            and out.name == "Quadratic"
+            and self.value(node.inputs["Smooth"]) == 0.0
+        ):
             return self.value(node.inputs["Strength"])
         raise _Unsupported(node, out)
 
@@ -138,12 +156,18 @@ class _Evaluator:
         ins = [s for s in node.inputs if s.enabled]
         a = self.value(ins[0]) if ins else 0.0
         b = self.value(ins[1]) if len(ins) > 1 else 0.0
-        ops = {"ADD": lambda: a + b, "SUBTRACT": lambda: a - b, "MULTIPLY": lambda: a * b,
-               "DIVIDE": lambda: a / b if b != 0.0 else 0.0,
-               "POWER": lambda: a ** b if a > 0.0 or float(b).is_integer() else 0.0,
-               "MINIMUM": lambda: min(a, b), "MAXIMUM": lambda: max(a, b),
-               "ABSOLUTE": lambda: abs(a), "SQRT": lambda: math.sqrt(a) if a > 0 else 0.0,
-               "EXPONENT": lambda: math.exp(a)}
+        ops = {
+            "ADD": lambda: a + b,
+            "SUBTRACT": lambda: a - b,
+            "MULTIPLY": lambda: a * b,
+            "DIVIDE": lambda: a / b if b != 0.0 else 0.0,
+            "POWER": lambda: a**b if a > 0.0 or float(b).is_integer() else 0.0,
+            "MINIMUM": lambda: min(a, b),
+            "MAXIMUM": lambda: max(a, b),
+            "ABSOLUTE": lambda: abs(a),
+            "SQRT": lambda: math.sqrt(a) if a > 0 else 0.0,
+            "EXPONENT": lambda: math.exp(a),
+        }
         if node.operation == "MULTIPLY_ADD":
             c = self.value(ins[2]) if len(ins) > 2 else 0.0
             r = a * b + c

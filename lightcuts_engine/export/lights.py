@@ -12,6 +12,7 @@ A light's node tree scales S by its constant emission (light_nodes.py); an area 
 is kept (core/spread.py); Cast Shadow and the object's diffuse / glossy ray visibility become
 per-light flags (core/visibility.py).
 """
+
 from __future__ import annotations
 
 import math
@@ -57,8 +58,9 @@ def export_light(obj, matrix, warnings):
         return export_area_light(obj, matrix, warnings)
     kind = _TYPES.get(light.type)
     if kind is None:
-        warnings.append(f"light '{obj.name}': {light.type.lower()} lights are not supported, "
-                        "ignored")
+        warnings.append(
+            f"light '{obj.name}': {light.type.lower()} lights are not supported, ignored"
+        )
         return None
     m = np.array(matrix, np.float64)
     direction = -m[:3, 2]
@@ -80,9 +82,18 @@ def export_light(obj, matrix, warnings):
     if kind == SPOT:
         cos_outer = math.cos(light.spot_size / 2.0)
         width = light.spot_blend * (1.0 - cos_outer)
-    return dict(type=kind, position=m[:3, 3].copy(), direction=direction, color=color,
-                cos_outer=cos_outer, blend_width=width, angle=angle,
-                radius=radius if kind != SUN else 0.0, name=obj.name, flags=light_flags(obj))
+    return dict(
+        type=kind,
+        position=m[:3, 3].copy(),
+        direction=direction,
+        color=color,
+        cos_outer=cos_outer,
+        blend_width=width,
+        angle=angle,
+        radius=radius if kind != SUN else 0.0,
+        name=obj.name,
+        flags=light_flags(obj),
+    )
 
 
 def export_area_light(obj, matrix, warnings):
@@ -104,13 +115,25 @@ def export_area_light(obj, matrix, warnings):
     radiance = s / np.pi / (area if getattr(light, "normalize", True) else 1.0)
     spread = float(getattr(light, "spread", np.pi))
     if spread < MIN_SPREAD:
-        warnings.append(f"light '{obj.name}': spread {np.degrees(spread):.2f}° rendered as "
-                        f"{np.degrees(MIN_SPREAD):.0f}° (a collimated beam has no point samples)")
+        warnings.append(
+            f"light '{obj.name}': spread {np.degrees(spread):.2f}° rendered as "
+            f"{np.degrees(MIN_SPREAD):.0f}° (a collimated beam has no point samples)"
+        )
         spread = float(MIN_SPREAD)
     override = getattr(getattr(light, "lightcuts", None), "samples", 0)
-    return dict(area=True, position=m[:3, 3].copy(), u=u, v=v, normal=normal / n_len,
-                shape=1 if ellipse else 0, radiance=radiance, samples=int(override),
-                name=obj.name, spread=min(spread, np.pi), flags=light_flags(obj))
+    return dict(
+        area=True,
+        position=m[:3, 3].copy(),
+        u=u,
+        v=v,
+        normal=normal / n_len,
+        shape=1 if ellipse else 0,
+        radiance=radiance,
+        samples=int(override),
+        name=obj.name,
+        spread=min(spread, np.pi),
+        flags=light_flags(obj),
+    )
 
 
 def pack_area_lights(lights):
@@ -119,11 +142,18 @@ def pack_area_lights(lights):
     def col(key, shape=(), dtype=np.float64):
         return np.array([l[key] for l in lights], dtype).reshape((n, *shape))
 
-    return dict(area_position=col("position", (3,)), area_u=col("u", (3,)), area_v=col("v", (3,)),
-                area_normal=col("normal", (3,)), area_shape=col("shape", dtype=np.int8),
-                area_radiance=col("radiance", (3,)), area_samples=col("samples", dtype=np.int64),
-                area_spread=col("spread"), area_flags=col("flags", dtype=np.int8),
-                area_names=np.array([l["name"] for l in lights], "U64").reshape(n))
+    return dict(
+        area_position=col("position", (3,)),
+        area_u=col("u", (3,)),
+        area_v=col("v", (3,)),
+        area_normal=col("normal", (3,)),
+        area_shape=col("shape", dtype=np.int8),
+        area_radiance=col("radiance", (3,)),
+        area_samples=col("samples", dtype=np.int64),
+        area_spread=col("spread"),
+        area_flags=col("flags", dtype=np.int8),
+        area_names=np.array([l["name"] for l in lights], "U64").reshape(n),
+    )
 
 
 def pack_lights(lights):
@@ -134,9 +164,14 @@ def pack_lights(lights):
         return np.array([l[key] for l in lights], dtype).reshape((n, *shape))
 
     return dict(
-        light_type=col("type", dtype=np.int8), light_position=col("position", (3,)),
-        light_direction=col("direction", (3,)), light_color=col("color", (3,)),
-        light_spot_cos_outer=col("cos_outer"), light_spot_blend_width=col("blend_width"),
-        light_angle=col("angle"), light_radius=col("radius"),
+        light_type=col("type", dtype=np.int8),
+        light_position=col("position", (3,)),
+        light_direction=col("direction", (3,)),
+        light_color=col("color", (3,)),
+        light_spot_cos_outer=col("cos_outer"),
+        light_spot_blend_width=col("blend_width"),
+        light_angle=col("angle"),
+        light_radius=col("radius"),
         light_flags=col("flags", dtype=np.int8),
-        light_names=np.array([l["name"] for l in lights], "U64").reshape(n))
+        light_names=np.array([l["name"] for l in lights], "U64").reshape(n),
+    )

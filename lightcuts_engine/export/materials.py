@@ -5,6 +5,7 @@ diffuse + Phong lobe; constant inputs only. Anything else (textures on inputs, o
 transmission, coat, sheen, subsurface, emission, alpha) falls back to what the model can say, and
 a warning names the material and what was approximated.
 """
+
 from __future__ import annotations
 
 import bpy
@@ -13,8 +14,9 @@ import numpy as np
 from ..core.shading import phong_exponent
 from .texture_nodes import compile_program
 
-DEFAULT = dict(name="<default>", kd=(0.8, 0.8, 0.8), ks=(0.0, 0.0, 0.0), exponent=0.0,
-               emission=(0.0, 0.0, 0.0))
+DEFAULT = dict(
+    name="<default>", kd=(0.8, 0.8, 0.8), ks=(0.0, 0.0, 0.0), exponent=0.0, emission=(0.0, 0.0, 0.0)
+)
 
 # Principled inputs the model has no term for: (socket, value at which it is inactive, what).
 _UNSUPPORTED = (
@@ -81,9 +83,14 @@ def _program(mat, node, kind, f0, pool, warnings):
     normal = normal if normal is not None and normal.is_linked else None
     if not any(s is not None and s.is_linked for s in socks) and normal is None:
         return None
-    prog = compile_program(mat.name, pool, warnings, socks,
-                           fixed_metallic=1.0 if kind != "ShaderNodeBsdfPrincipled"
-                           and names[1] else 0.0, normal=normal)
+    prog = compile_program(
+        mat.name,
+        pool,
+        warnings,
+        socks,
+        fixed_metallic=1.0 if kind != "ShaderNodeBsdfPrincipled" and names[1] else 0.0,
+        normal=normal,
+    )
     if prog is not None:
         prog["f0"] = f0
     return prog
@@ -104,23 +111,35 @@ def _principled(mat, node, warnings, textured=()):
         warnings.append(f"material '{mat.name}': Alpha not supported, rendered opaque")
     # Principled: F0 of the dielectric from IOR, scaled by 2 x Specular IOR Level (0.5 = as is).
     f0 = min(((ior - 1.0) / (ior + 1.0)) ** 2 * 2.0 * level, 1.0)
-    emission = (np.array(r.get("Emission Color", (0.0, 0.0, 0.0)), np.float64)
-                * float(r.get("Emission Strength", 0.0)))
+    emission = np.array(r.get("Emission Color", (0.0, 0.0, 0.0)), np.float64) * float(
+        r.get("Emission Strength", 0.0)
+    )
     if r.linked:
-        warnings.append(f"material '{mat.name}': {', '.join(r.linked)} linked to nodes, "
-                        "using the viewport display values")
+        warnings.append(
+            f"material '{mat.name}': {', '.join(r.linked)} linked to nodes, "
+            "using the viewport display values"
+        )
     if rough < SHARP_ROUGHNESS:
         # Sharp: the specular part is a traced path (core/specular.py), not a lobe for the
         # lights -- the metal's reflection (Schlick from the base colour), the dielectric's
         # Fresnel-split reflection (untinted) and transmission (tinted by the base colour).
         tw = float(np.clip(transmission, 0.0, 1.0))
-        return dict(kd=base * (1.0 - metallic) * (1.0 - tw) * (1.0 - f0), ks=np.zeros(3),
-                    exponent=0.0, emission=emission, mirror=metallic * base,
-                    reflect=np.full(3, (1.0 - metallic) * min(1.0, 2.0 * level)),
-                    transmit=(1.0 - metallic) * tw * base, ior=max(ior, 1e-3), f0=f0)
+        return dict(
+            kd=base * (1.0 - metallic) * (1.0 - tw) * (1.0 - f0),
+            ks=np.zeros(3),
+            exponent=0.0,
+            emission=emission,
+            mirror=metallic * base,
+            reflect=np.full(3, (1.0 - metallic) * min(1.0, 2.0 * level)),
+            transmit=(1.0 - metallic) * tw * base,
+            ior=max(ior, 1e-3),
+            f0=f0,
+        )
     if transmission > 0.0:
-        warnings.append(f"material '{mat.name}': Transmission not supported at roughness "
-                        f">= {SHARP_ROUGHNESS}, ignored")
+        warnings.append(
+            f"material '{mat.name}': Transmission not supported at roughness "
+            f">= {SHARP_ROUGHNESS}, ignored"
+        )
     ks = (1.0 - metallic) * f0 + metallic * base
     kd = base * (1.0 - metallic) * (1.0 - f0)
     return dict(kd=kd, ks=ks, exponent=float(phong_exponent(rough)), emission=emission, f0=f0)
@@ -138,75 +157,117 @@ def export_material(mat, warnings, pool=None):
         values = _principled(mat, node, warnings, textured)
     elif kind == "ShaderNodeBsdfDiffuse":
         r = _Reader(node, textured)
-        values = dict(kd=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])),
-                      ks=np.zeros(3), exponent=0.0)
+        values = dict(
+            kd=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])), ks=np.zeros(3), exponent=0.0
+        )
         if r.linked:
-            warnings.append(f"material '{mat.name}': Color linked to nodes, "
-                            "using the viewport display colour")
+            warnings.append(
+                f"material '{mat.name}': Color linked to nodes, using the viewport display colour"
+            )
     elif kind == "ShaderNodeEmission":
         r = _Reader(node)
-        values = dict(kd=np.zeros(3), ks=np.zeros(3), exponent=0.0,
-                      emission=np.array(r.get("Color", (1.0, 1.0, 1.0)), np.float64)
-                      * float(r.get("Strength", 1.0)))
+        values = dict(
+            kd=np.zeros(3),
+            ks=np.zeros(3),
+            exponent=0.0,
+            emission=np.array(r.get("Color", (1.0, 1.0, 1.0)), np.float64)
+            * float(r.get("Strength", 1.0)),
+        )
         if r.linked:
-            warnings.append(f"material '{mat.name}': emission inputs linked to nodes, "
-                            "using their constant values")
+            warnings.append(
+                f"material '{mat.name}': emission inputs linked to nodes, "
+                "using their constant values"
+            )
     elif kind == "ShaderNodeHoldout":
         # A hole in the image where the camera sees it (alpha 0); it still casts shadows.
         values = dict(kd=np.zeros(3), ks=np.zeros(3), exponent=0.0, holdout=True)
-    elif kind == "ShaderNodeBsdfGlass" and _Reader(node).get("Roughness", 0.0) \
-            < SHARP_ROUGHNESS:
+    elif kind == "ShaderNodeBsdfGlass" and _Reader(node).get("Roughness", 0.0) < SHARP_ROUGHNESS:
         r = _Reader(node)
         c = np.array(r.get("Color", (1.0, 1.0, 1.0)), np.float64)
-        values = dict(kd=np.zeros(3), ks=np.zeros(3), exponent=0.0, reflect=c, transmit=c,
-                      ior=max(float(r.get("IOR", 1.5)), 1e-3))
+        values = dict(
+            kd=np.zeros(3),
+            ks=np.zeros(3),
+            exponent=0.0,
+            reflect=c,
+            transmit=c,
+            ior=max(float(r.get("IOR", 1.5)), 1e-3),
+        )
         if r.linked:
-            warnings.append(f"material '{mat.name}': inputs linked to nodes, "
-                            "using their constant values")
-    elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic") and _Reader(node).get(
-            "Roughness", mat.roughness) < SHARP_ROUGHNESS:
+            warnings.append(
+                f"material '{mat.name}': inputs linked to nodes, using their constant values"
+            )
+    elif (
+        kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic")
+        and _Reader(node).get("Roughness", mat.roughness) < SHARP_ROUGHNESS
+    ):
         r = _Reader(node)
-        values = dict(kd=np.zeros(3), ks=np.zeros(3), exponent=0.0,
-                      mirror=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])))
+        values = dict(
+            kd=np.zeros(3),
+            ks=np.zeros(3),
+            exponent=0.0,
+            mirror=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])),
+        )
         if r.linked:
-            warnings.append(f"material '{mat.name}': inputs linked to nodes, "
-                            "using the viewport display values")
+            warnings.append(
+                f"material '{mat.name}': inputs linked to nodes, using the viewport display values"
+            )
     elif kind in ("ShaderNodeBsdfGlossy", "ShaderNodeBsdfAnisotropic"):
         r = _Reader(node, textured)
-        values = dict(kd=np.zeros(3), ks=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])),
-                      exponent=float(phong_exponent(r.get("Roughness", mat.roughness))))
+        values = dict(
+            kd=np.zeros(3),
+            ks=np.array(r.get("Color", tuple(mat.diffuse_color)[:3])),
+            exponent=float(phong_exponent(r.get("Roughness", mat.roughness))),
+        )
         if r.linked:
-            warnings.append(f"material '{mat.name}': inputs linked to nodes, "
-                            "using the viewport display values")
+            warnings.append(
+                f"material '{mat.name}': inputs linked to nodes, using the viewport display values"
+            )
     else:
         what = node.name if node is not None else "no surface shader"
         if node is not None or mat.node_tree is not None:
-            warnings.append(f"material '{mat.name}': {what} not supported, "
-                            "rendered with the viewport display values")
+            warnings.append(
+                f"material '{mat.name}': {what} not supported, "
+                "rendered with the viewport display values"
+            )
         metallic = float(mat.metallic)
         base = np.array(tuple(mat.diffuse_color)[:3], np.float64)
-        values = dict(kd=base * (1.0 - metallic), ks=0.04 * (1 - metallic) + metallic * base,
-                      exponent=float(phong_exponent(mat.roughness)))
+        values = dict(
+            kd=base * (1.0 - metallic),
+            ks=0.04 * (1 - metallic) + metallic * base,
+            exponent=float(phong_exponent(mat.roughness)),
+        )
     # A sharp material is a specular path (core/specular.py) with constant weights: its
     # textures are not evaluated (warned), the program's lobe mapping would not apply.
     sharp = any(key in values for key in ("mirror", "reflect", "transmit"))
-    program = (_program(mat, node, kind, float(values.get("f0", 0.0)), pool, warnings)
-               if node is not None and not sharp else None)
+    program = (
+        _program(mat, node, kind, float(values.get("f0", 0.0)), pool, warnings)
+        if node is not None and not sharp
+        else None
+    )
     if sharp and node is not None and kind == "ShaderNodeBsdfPrincipled":
-        linked = [n for n in textured if node.inputs.get(n) is not None
-                  and node.inputs[n].is_linked]
+        linked = [
+            n for n in textured if node.inputs.get(n) is not None and node.inputs[n].is_linked
+        ]
         if linked:
-            warnings.append(f"material '{mat.name}': {', '.join(linked)} linked to nodes on a "
-                            "sharp (traced) surface: its textures are not evaluated, using "
-                            "the viewport display values")
+            warnings.append(
+                f"material '{mat.name}': {', '.join(linked)} linked to nodes on a "
+                "sharp (traced) surface: its textures are not evaluated, using "
+                "the viewport display values"
+            )
     if node is not None:
-        linked = [name for name in ("Normal", "Coat Normal", "Tangent")
-                  if name in node.inputs and node.inputs[name].is_linked
-                  # (the program evaluates a Normal Map there, or has warned about the node)
-                  and not (name == "Normal" and program is not None)]
+        linked = [
+            name
+            for name in ("Normal", "Coat Normal", "Tangent")
+            if name in node.inputs
+            and node.inputs[name].is_linked
+            # (the program evaluates a Normal Map there, or has warned about the node)
+            and not (name == "Normal" and program is not None)
+        ]
         if linked:  # a normal or bump map: shading uses the mesh's own normals
-            warnings.append(f"material '{mat.name}': {', '.join(linked)} linked to nodes "
-                            "(normal/bump map) not supported, ignored")
+            warnings.append(
+                f"material '{mat.name}': {', '.join(linked)} linked to nodes "
+                "(normal/bump map) not supported, ignored"
+            )
     if program is not None:
         values["program"] = program
     values["name"] = mat.name

@@ -1,4 +1,5 @@
 """The whole export: depsgraph -> core.Scene (+ warnings)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,9 +18,11 @@ def _bounce_limits(scene):
     the Cycles settings are absent)."""
     c = getattr(scene, "cycles", None)
     get = (lambda k, d: int(getattr(c, k, d))) if c is not None else (lambda k, d: d)
-    return dict(glossy_bounces=get("glossy_bounces", 4),
-                transmission_bounces=get("transmission_bounces", 12),
-                max_bounces=get("max_bounces", 12))
+    return dict(
+        glossy_bounces=get("glossy_bounces", 4),
+        transmission_bounces=get("transmission_bounces", 12),
+        max_bounces=get("max_bounces", 12),
+    )
 
 
 class ExportError(ValueError):
@@ -61,20 +64,32 @@ class _MaterialTable:
             for op, out, a, b, c, d, e, k in prog["code"]:
                 code.append((op, out, a, b, c, d, e, k + k0))
             const.append(prog["f0"])
-            tex_mat.append((start, len(code), *prog["outputs"], len(const) - 1,
-                            prog.get("normal", -1)))
-        return dict(tex_mat=np.array(tex_mat, np.int32).reshape(-1, 7),
-                    tex_code=np.array(code, np.int32).reshape(-1, 8),
-                    tex_const=np.array(const, np.float64), **self.pool.arrays())
+            tex_mat.append(
+                (start, len(code), *prog["outputs"], len(const) - 1, prog.get("normal", -1))
+            )
+        return dict(
+            tex_mat=np.array(tex_mat, np.int32).reshape(-1, 7),
+            tex_code=np.array(code, np.int32).reshape(-1, 8),
+            tex_const=np.array(const, np.float64),
+            **self.pool.arrays(),
+        )
 
     def _specular(self):
         """The sharp-path arrays, empty when no material has one (nothing to pay)."""
         keys = ("mirror", "reflect", "transmit")
         if not any(np.any(r.get(k, 0.0)) for r in self.rows for k in keys):
-            return dict(mat_mirror=np.zeros((0, 3)), mat_reflect=np.zeros((0, 3)),
-                        mat_transmit=np.zeros((0, 3)), mat_ior=np.zeros(0))
-        out = {f"mat_{k}": np.array([r.get(k, np.zeros(3)) for r in self.rows],
-                                    np.float64).reshape(-1, 3) for k in keys}
+            return dict(
+                mat_mirror=np.zeros((0, 3)),
+                mat_reflect=np.zeros((0, 3)),
+                mat_transmit=np.zeros((0, 3)),
+                mat_ior=np.zeros(0),
+            )
+        out = {
+            f"mat_{k}": np.array([r.get(k, np.zeros(3)) for r in self.rows], np.float64).reshape(
+                -1, 3
+            )
+            for k in keys
+        }
         out["mat_ior"] = np.array([r.get("ior", 1.5) for r in self.rows], np.float64)
         return out
 
@@ -86,8 +101,13 @@ class _MaterialTable:
             mat_emission=np.array([r["emission"] for r in self.rows], np.float64).reshape(-1, 3),
             mat_names=np.array([r["name"] for r in self.rows], "U64"),
             **self._specular(),
-            mat_holdout=np.array([int(r.get("holdout", False)) for r in self.rows]
-                                 if any(r.get("holdout") for r in self.rows) else [], np.int8))
+            mat_holdout=np.array(
+                [int(r.get("holdout", False)) for r in self.rows]
+                if any(r.get("holdout") for r in self.rows)
+                else [],
+                np.int8,
+            ),
+        )
 
 
 def export_scene(depsgraph, resolution=None):
@@ -102,8 +122,10 @@ def export_scene(depsgraph, resolution=None):
     if not scene.frame_start <= scene.frame_current <= scene.frame_end:
         # Rendered anyway (a user may mean it), but never silently: farms render ranges, and a
         # frame outside the range is usually a wrong --frame or a wrong file.
-        warnings.append(f"frame {scene.frame_current} is outside the scene's frame range "
-                        f"{scene.frame_start}..{scene.frame_end}")
+        warnings.append(
+            f"frame {scene.frame_current} is outside the scene's frame range "
+            f"{scene.frame_start}..{scene.frame_end}"
+        )
     materials = _MaterialTable(warnings)
     geometry = GeometryCollector(materials, depsgraph.view_layer)
     lights, areas = [], []
@@ -117,10 +139,17 @@ def export_scene(depsgraph, resolution=None):
             geometry.add_instance(inst, warnings)
     world = export_world(scene.world, warnings)
     try:
-        core = Scene(**geometry.arrays(), **geometry.texture_arrays(), **materials.arrays(),
-                     **materials.texture_arrays(), **pack_lights(lights),
-                     **pack_area_lights(areas), **cam_fields, **world,
-                     **_bounce_limits(scene))
+        core = Scene(
+            **geometry.arrays(),
+            **geometry.texture_arrays(),
+            **materials.arrays(),
+            **materials.texture_arrays(),
+            **pack_lights(lights),
+            **pack_area_lights(areas),
+            **cam_fields,
+            **world,
+            **_bounce_limits(scene),
+        )
     except ValueError as e:
         raise ExportError(str(e)) from None
     # One warning per distinct message, in order: an instanced object warns once.

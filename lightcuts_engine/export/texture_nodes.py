@@ -7,6 +7,7 @@ matching input of its Group Output node, a Group Input socket at the group node'
 A node or socket the core cannot evaluate gives a warning naming the material, the node and the
 socket, and the consuming socket's own default value (what Cycles shows with the link removed).
 """
+
 from __future__ import annotations
 
 import bpy
@@ -17,8 +18,17 @@ from ..core import textures as T
 _FLOATS = ("VALUE", "INT", "BOOLEAN")
 # Cycles' colour for an image it cannot load.
 MISSING_IMAGE = (1.0, 0.0, 1.0)
-_NON_COLOR = ("non-color", "raw", "generic data", "linear", "linear rec.709", "linear cie-xyz e",
-              "linear cie-xyz d65", "scene linear", "data")
+_NON_COLOR = (
+    "non-color",
+    "raw",
+    "generic data",
+    "linear",
+    "linear rec.709",
+    "linear cie-xyz e",
+    "linear cie-xyz d65",
+    "scene linear",
+    "data",
+)
 
 
 class TexturePool:
@@ -60,8 +70,10 @@ class TexturePool:
             except (RuntimeError, ValueError):
                 buf = None
         if buf is None:
-            self.warnings.append(f"material '{owner}': image '{image.name}' has no pixels "
-                                 "(missing file?), rendered magenta as Cycles does")
+            self.warnings.append(
+                f"material '{owner}': image '{image.name}' has no pixels "
+                "(missing file?), rendered magenta as Cycles does"
+            )
             w = h = 1
             rgba = np.array([[*MISSING_IMAGE, 1.0]], np.float32)
         else:
@@ -82,12 +94,16 @@ class TexturePool:
             if space.startswith("srgb"):
                 srgb = 1  # interpolated as stored, converted after (Cycles' 8-bit sRGB path)
             elif space not in _NON_COLOR:
-                self.warnings.append(f"material '{owner}': image '{image.name}': colour space "
-                                     f"'{image.colorspace_settings.name}' read as sRGB")
+                self.warnings.append(
+                    f"material '{owner}': image '{image.name}': colour space "
+                    f"'{image.colorspace_settings.name}' read as sRGB"
+                )
                 srgb = 1
         if image.source not in ("FILE", "GENERATED"):
-            self.warnings.append(f"material '{owner}': image '{image.name}' ({image.source}): "
-                                 "only its first frame / tile is rendered")
+            self.warnings.append(
+                f"material '{owner}': image '{image.name}' ({image.source}): "
+                "only its first frame / tile is rendered"
+            )
         rgba = np.nan_to_num(rgba, nan=0.0, posinf=0.0, neginf=0.0).ravel()
         self.images[key] = len(self.image_rows)
         self.image_rows.append((self.size, w, h, srgb))
@@ -96,9 +112,10 @@ class TexturePool:
         return self.images[key]
 
     def arrays(self):
-        return dict(tex_images=np.array(self.image_rows, np.int64).reshape(-1, 4),
-                    tex_pixels=(np.concatenate(self.pixels) if self.pixels
-                                else np.zeros(0, np.float32)))
+        return dict(
+            tex_images=np.array(self.image_rows, np.int64).reshape(-1, 4),
+            tex_pixels=(np.concatenate(self.pixels) if self.pixels else np.zeros(0, np.float32)),
+        )
 
 
 def _default(sock):
@@ -152,15 +169,21 @@ class Compiler:
         coordinates (texture nodes: UV or Generated)."""
         links = [link for link in sock.links if link.is_valid and not link.is_muted]
         if not links:
-            if implicit is not None and sock.type == "VECTOR" and getattr(sock, "hide_value",
-                                                                          False):
+            if (
+                implicit is not None
+                and sock.type == "VECTOR"
+                and getattr(sock, "hide_value", False)
+            ):
                 return implicit()
             return self.constant(_default(sock))
         link = links[0]
         got = self.output(link.from_node, link.from_socket, path)
         if got is None:
-            if implicit is not None and sock.type == "VECTOR" and getattr(sock, "hide_value",
-                                                                          False):
+            if (
+                implicit is not None
+                and sock.type == "VECTOR"
+                and getattr(sock, "hide_value", False)
+            ):
                 return implicit()
             return self.constant(_default(sock))
         reg, kind = got
@@ -178,20 +201,23 @@ class Compiler:
                 self.memo[key] = self.node(node, path)
             except _Unsupported as e:
                 into = getattr(self, "consumer", None)
-                into = (f" into '{into.node.name}' input '{into.name}'" if into is not None
-                        else "")
-                self.warnings.append(f"material '{self.name}': node '{node.name}' "
-                                     f"({node.bl_idname.replace('ShaderNode', '')}), output "
-                                     f"'{sock.name}'{into}: {e}; using that input's default "
-                                     "value")
+                into = f" into '{into.node.name}' input '{into.name}'" if into is not None else ""
+                self.warnings.append(
+                    f"material '{self.name}': node '{node.name}' "
+                    f"({node.bl_idname.replace('ShaderNode', '')}), output "
+                    f"'{sock.name}'{into}: {e}; using that input's default "
+                    "value"
+                )
                 self.memo[key] = {}
         outs = self.memo[key]
         if callable(outs):  # pass-through nodes resolve per output socket
             return outs(sock)
         got = outs.get(sock.identifier)
         if got is None and outs:
-            self.warnings.append(f"material '{self.name}': node '{node.name}', output "
-                                 f"'{sock.name}' not supported; using the input's default value")
+            self.warnings.append(
+                f"material '{self.name}': node '{node.name}', output "
+                f"'{sock.name}' not supported; using the input's default value"
+            )
         return None if got is None else (got, sock.type)
 
     def uv_default(self):
@@ -212,22 +238,31 @@ class Compiler:
         if kind == "NodeReroute":
             return lambda sock: self._through(inp[0], sock, path)
         if getattr(node, "mute", False):
+
             def through(sock):
                 for link in node.internal_links:
                     if link.to_socket.identifier == sock.identifier:
                         return self._through(link.from_socket, sock, path)
                 return None
+
             return through
         if kind == "ShaderNodeGroup":
             tree = node.node_tree
-            out = next((n for n in (tree.nodes if tree else ())
-                        if n.bl_idname == "NodeGroupOutput" and n.is_active_output), None)
+            out = next(
+                (
+                    n
+                    for n in (tree.nodes if tree else ())
+                    if n.bl_idname == "NodeGroupOutput" and n.is_active_output
+                ),
+                None,
+            )
             if out is None:
                 raise _Unsupported("group without an output")
 
             def group(sock):
                 inner = next((s for s in out.inputs if s.identifier == sock.identifier), None)
                 return None if inner is None else self._through(inner, sock, path + (node,))
+
             return group
         if kind == "NodeGroupInput":
             if not path:
@@ -237,6 +272,7 @@ class Compiler:
             def group_input(sock):
                 s = next((s for s in outer.inputs if s.identifier == sock.identifier), None)
                 return None if s is None else self._through(s, sock, path[:-1], True)
+
             return group_input
         if kind == "ShaderNodeRGB":
             return {node.outputs[0].identifier: self.constant(_default(node.outputs[0]))}
@@ -246,11 +282,16 @@ class Compiler:
             return self.image(node, i)
         if kind == "ShaderNodeTexCoord":
             if node.object is not None:
-                self.warnings.append(f"material '{self.name}': node '{node.name}': Object "
-                                     f"'{node.object.name}' ignored, the shaded object's own "
-                                     "coordinates used")
-            return {"UV": self.uv_default(), "Generated": self.generated(),
-                    "Object": self.emit(T.OBJECT)}
+                self.warnings.append(
+                    f"material '{self.name}': node '{node.name}': Object "
+                    f"'{node.object.name}' ignored, the shaded object's own "
+                    "coordinates used"
+                )
+            return {
+                "UV": self.uv_default(),
+                "Generated": self.generated(),
+                "Object": self.emit(T.OBJECT),
+            }
         if kind == "ShaderNodeUVMap":
             if getattr(node, "from_instancer", False):
                 raise _Unsupported("From Instancer not supported")
@@ -258,46 +299,69 @@ class Compiler:
         if kind == "ShaderNodeNewGeometry":
             return {"Position": self.emit(T.POSITION), "Normal": self.emit(T.NORMAL)}
         if kind == "ShaderNodeVertexColor":
-            col, alpha = self.emit(T.COLOR_ATTR, params=(self.pool.color(node.layer_name),),
-                                   second=True)
+            col, alpha = self.emit(
+                T.COLOR_ATTR, params=(self.pool.color(node.layer_name),), second=True
+            )
             return {"Color": col, "Alpha": alpha}
         if kind == "ShaderNodeMapping":
             vec = i("Vector")
-            return {"Vector": self.emit(T.MAPPING, vec, i("Location"), i("Rotation"),
-                                        i("Scale"),
-                                        params=(T.MAPPING_TYPES.index(node.vector_type),))}
+            return {
+                "Vector": self.emit(
+                    T.MAPPING,
+                    vec,
+                    i("Location"),
+                    i("Rotation"),
+                    i("Scale"),
+                    params=(T.MAPPING_TYPES.index(node.vector_type),),
+                )
+            }
         if kind == "ShaderNodeMix":
             return self.mix(node, path)
         if kind == "ShaderNodeMixRGB":
             mode = self.blend(node.blend_type)
-            out = self.emit(T.MIX, i("Fac"), i("Color1"), i("Color2"),
-                            params=(mode, 1, int(node.use_clamp), 1))
+            out = self.emit(
+                T.MIX, i("Fac"), i("Color1"), i("Color2"), params=(mode, 1, int(node.use_clamp), 1)
+            )
             return {"Color": out}
         if kind == "ShaderNodeMath":
             if node.operation not in T.MATH_OPS:
                 raise _Unsupported(f"operation {node.operation} not supported")
-            out = self.emit(T.MATH, i(0), i(1), i(2),
-                            params=(T.MATH_OPS.index(node.operation), int(node.use_clamp)))
+            out = self.emit(
+                T.MATH,
+                i(0),
+                i(1),
+                i(2),
+                params=(T.MATH_OPS.index(node.operation), int(node.use_clamp)),
+            )
             return {"Value": out}
         if kind == "ShaderNodeVectorMath":
             if node.operation not in T.VMATH_OPS:
                 raise _Unsupported(f"operation {node.operation} not supported")
-            out = self.emit(T.VMATH, i(0), i(1), i(2), i(3),
-                            params=(T.VMATH_OPS.index(node.operation),))
+            out = self.emit(
+                T.VMATH, i(0), i(1), i(2), i(3), params=(T.VMATH_OPS.index(node.operation),)
+            )
             return {"Vector": out, "Value": out}
         if kind == "ShaderNodeValToRGB":
             ramp = node.color_ramp
             if ramp.interpolation not in T.RAMP_INTERPOLATION:
-                self.warnings.append(f"material '{self.name}': node '{node.name}': "
-                                     f"{ramp.interpolation} interpolation rendered LINEAR")
+                self.warnings.append(
+                    f"material '{self.name}': node '{node.name}': "
+                    f"{ramp.interpolation} interpolation rendered LINEAR"
+                )
             if ramp.color_mode != "RGB":
-                self.warnings.append(f"material '{self.name}': node '{node.name}': colour mode "
-                                     f"{ramp.color_mode} interpolated in RGB")
+                self.warnings.append(
+                    f"material '{self.name}': node '{node.name}': colour mode "
+                    f"{ramp.color_mode} interpolated in RGB"
+                )
             els = list(ramp.elements)
-            interp = (T.RAMP_INTERPOLATION.index(ramp.interpolation)
-                      if ramp.interpolation in T.RAMP_INTERPOLATION else 0)
-            params = ([interp, len(els)] + [e.position for e in els]
-                      + [c for e in els for c in e.color])
+            interp = (
+                T.RAMP_INTERPOLATION.index(ramp.interpolation)
+                if ramp.interpolation in T.RAMP_INTERPOLATION
+                else 0
+            )
+            params = (
+                [interp, len(els)] + [e.position for e in els] + [c for e in els for c in e.color]
+            )
             col, alpha = self.emit(T.RAMP, i("Fac"), params=params, second=True)
             return {"Color": col, "Alpha": alpha}
         if kind == "ShaderNodeInvert":
@@ -305,18 +369,21 @@ class Compiler:
         if kind == "ShaderNodeGamma":
             return {"Color": self.emit(T.GAMMA, i("Gamma"), i("Color"))}
         if kind == "ShaderNodeBrightContrast":
-            return {"Color": self.emit(T.BRIGHT_CONTRAST, i("Bright"), i("Color"),
-                                       i("Contrast"))}
+            return {"Color": self.emit(T.BRIGHT_CONTRAST, i("Bright"), i("Color"), i("Contrast"))}
         if kind == "ShaderNodeHueSaturation":
-            return {"Color": self.emit(T.HSV, i("Hue"), i("Saturation"), i("Value"), i("Fac"),
-                                       i("Color"))}
-        if kind in ("ShaderNodeSeparateXYZ", "ShaderNodeSeparateColor",
-                    "ShaderNodeSeparateRGB"):
+            return {
+                "Color": self.emit(
+                    T.HSV, i("Hue"), i("Saturation"), i("Value"), i("Fac"), i("Color")
+                )
+            }
+        if kind in ("ShaderNodeSeparateXYZ", "ShaderNodeSeparateColor", "ShaderNodeSeparateRGB"):
             if getattr(node, "mode", "RGB") != "RGB":
                 raise _Unsupported(f"mode {node.mode} not supported")
             src = i(0)
-            return {o.identifier: self.emit(T.SEPARATE, src, params=(j,))
-                    for j, o in enumerate(node.outputs[:3])}
+            return {
+                o.identifier: self.emit(T.SEPARATE, src, params=(j,))
+                for j, o in enumerate(node.outputs[:3])
+            }
         if kind in ("ShaderNodeCombineXYZ", "ShaderNodeCombineColor", "ShaderNodeCombineRGB"):
             if getattr(node, "mode", "RGB") != "RGB":
                 raise _Unsupported(f"mode {node.mode} not supported")
@@ -324,21 +391,36 @@ class Compiler:
         if kind == "ShaderNodeRGBToBW":
             return {"Val": self.emit(T.LUM, i("Color"))}
         if kind == "ShaderNodeTexChecker":
-            col, fac = self.emit(T.CHECKER, i("Vector", implicit=self.generated), i("Color1"),
-                                 i("Color2"), i("Scale"), second=True)
+            col, fac = self.emit(
+                T.CHECKER,
+                i("Vector", implicit=self.generated),
+                i("Color1"),
+                i("Color2"),
+                i("Scale"),
+                second=True,
+            )
             return {"Color": col, "Fac": fac}
         if kind == "ShaderNodeTexGradient":
-            f = self.emit(T.GRADIENT, i("Vector", implicit=self.generated),
-                          params=(T.GRADIENT_TYPES.index(node.gradient_type),))
+            f = self.emit(
+                T.GRADIENT,
+                i("Vector", implicit=self.generated),
+                params=(T.GRADIENT_TYPES.index(node.gradient_type),),
+            )
             return {"Color": f, "Fac": f}
         if kind == "ShaderNodeMapRange":
             if node.data_type != "FLOAT":
                 raise _Unsupported(f"data type {node.data_type} not supported")
             if node.interpolation_type not in T.MAP_RANGE_TYPES:
                 raise _Unsupported(f"interpolation {node.interpolation_type} not supported")
-            out = self.emit(T.MAP_RANGE, i(0), i(1), i(2), i(3), i(4),
-                            params=(T.MAP_RANGE_TYPES.index(node.interpolation_type),
-                                    int(node.clamp)))
+            out = self.emit(
+                T.MAP_RANGE,
+                i(0),
+                i(1),
+                i(2),
+                i(3),
+                i(4),
+                params=(T.MAP_RANGE_TYPES.index(node.interpolation_type), int(node.clamp)),
+            )
             return {"Result": out}
         if kind == "ShaderNodeTexNoise":
             return self.noise(node, i)
@@ -351,12 +433,14 @@ class Compiler:
         if kind == "ShaderNodeNormalMap":
             if node.space != "TANGENT":
                 raise _Unsupported(f"{node.space} space not supported (tangent space only)")
-            out = self.emit(T.NORMAL_MAP, i("Strength"), i("Color"),
-                            params=(self.pool.tangent(node.uv_map),))
+            out = self.emit(
+                T.NORMAL_MAP, i("Strength"), i("Color"), params=(self.pool.tangent(node.uv_map),)
+            )
             return {"Normal": out}
         if kind == "ShaderNodeClamp":
-            out = self.emit(T.CLAMP, i("Value"), i("Min"), i("Max"),
-                            params=(int(node.clamp_type == "RANGE"),))
+            out = self.emit(
+                T.CLAMP, i("Value"), i("Min"), i("Max"), params=(int(node.clamp_type == "RANGE"),)
+            )
             return {"Result": out}
         raise _Unsupported("node not supported")
 
@@ -392,9 +476,13 @@ class Compiler:
         sa = next(s for s in node.inputs if s.identifier == a)
         sb = next(s for s in node.inputs if s.identifier == b)
         clamp_res = int(getattr(node, "clamp_result", False)) if dtype == "RGBA" else 0
-        out = self.emit(T.MIX, self.input(fac, path), self.input(sa, path),
-                        self.input(sb, path),
-                        params=(mode, int(node.clamp_factor), clamp_res, int(uniform)))
+        out = self.emit(
+            T.MIX,
+            self.input(fac, path),
+            self.input(sa, path),
+            self.input(sb, path),
+            params=(mode, int(node.clamp_factor), clamp_res, int(uniform)),
+        )
         return {suffix: out}
 
     def noise(self, node, i):
@@ -422,34 +510,52 @@ class Compiler:
         """Wave Texture with constant Scale, Distortion, Detail, Detail Scale, Detail
         Roughness and Phase Offset."""
         values = []
-        for name in ("Scale", "Distortion", "Detail", "Detail Scale", "Detail Roughness",
-                     "Phase Offset"):
+        for name in (
+            "Scale",
+            "Distortion",
+            "Detail",
+            "Detail Scale",
+            "Detail Roughness",
+            "Phase Offset",
+        ):
             sock = node.inputs[name]
             if sock.is_linked:
                 raise _Unsupported(f"a linked {name} not supported")
             values.append(float(sock.default_value))
         kind = T.WAVE_TYPES.index(node.wave_type)
-        direction = (node.bands_direction if kind == 0 else node.rings_direction)
+        direction = node.bands_direction if kind == 0 else node.rings_direction
         direction = ("X", "Y", "Z").index(direction) if direction in ("X", "Y", "Z") else 3
         vec = i("Vector", implicit=self.generated)
-        out = self.emit(T.WAVE, vec, params=(kind, direction,
-                                             T.WAVE_PROFILES.index(node.wave_profile), *values))
+        out = self.emit(
+            T.WAVE, vec, params=(kind, direction, T.WAVE_PROFILES.index(node.wave_profile), *values)
+        )
         return {"Fac": out, "Color": out}
 
     def brick(self, node, i):
         """Brick Texture with constant Scale, Mortar Size / Smooth, Bias, Brick Width and Row
         Height (colours may be textured)."""
         values = []
-        for name in ("Scale", "Mortar Size", "Mortar Smooth", "Bias", "Brick Width",
-                     "Row Height"):
+        for name in ("Scale", "Mortar Size", "Mortar Smooth", "Bias", "Brick Width", "Row Height"):
             sock = node.inputs[name]
             if sock.is_linked:
                 raise _Unsupported(f"a linked {name} not supported")
             values.append(float(sock.default_value))
         vec = i("Vector", implicit=self.generated)
-        col, fac = self.emit(T.BRICK, vec, i("Color1"), i("Color2"), i("Mortar"), params=(
-            node.offset, node.offset_frequency, node.squash, node.squash_frequency, *values),
-            second=True)
+        col, fac = self.emit(
+            T.BRICK,
+            vec,
+            i("Color1"),
+            i("Color2"),
+            i("Mortar"),
+            params=(
+                node.offset,
+                node.offset_frequency,
+                node.squash,
+                node.squash_frequency,
+                *values,
+            ),
+            second=True,
+        )
         return {"Color": col, "Fac": fac}
 
     def voronoi(self, node, i):
@@ -458,8 +564,9 @@ class Compiler:
         if bpy.app.version >= (5, 0, 0):
             raise _Unsupported("not supported on Blender 5 (its cells differ from 4.x's)")
         if node.voronoi_dimensions != "3D" or node.feature != "F1":
-            raise _Unsupported(f"{node.voronoi_dimensions} {node.feature} not supported "
-                               "(3D F1 only)")
+            raise _Unsupported(
+                f"{node.voronoi_dimensions} {node.feature} not supported (3D F1 only)"
+            )
         metrics = ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV", "MINKOWSKI")
         if node.distance not in metrics:
             raise _Unsupported(f"metric {node.distance} not supported")
@@ -475,27 +582,35 @@ class Compiler:
         if values[3] != 0.0:
             raise _Unsupported("Detail > 0 not supported")
         vec = i("Vector", implicit=self.generated)
-        col, dist = self.emit(T.VORONOI, vec, params=(metrics.index(node.distance),
-                                                      *values[:3]), second=True)
+        col, dist = self.emit(
+            T.VORONOI, vec, params=(metrics.index(node.distance), *values[:3]), second=True
+        )
         return {"Color": col, "Distance": dist}
 
     def image(self, node, i):
         image = node.image
         interp = node.interpolation
         if interp not in T.INTERPOLATION:
-            self.warnings.append(f"material '{self.name}': node '{node.name}': {interp} "
-                                 "interpolation rendered Linear")
+            self.warnings.append(
+                f"material '{self.name}': node '{node.name}': {interp} "
+                "interpolation rendered Linear"
+            )
             interp = "Linear"
         if node.projection != "FLAT":
-            self.warnings.append(f"material '{self.name}': node '{node.name}': "
-                                 f"{node.projection} projection rendered Flat")
+            self.warnings.append(
+                f"material '{self.name}': node '{node.name}': "
+                f"{node.projection} projection rendered Flat"
+            )
         vec = i("Vector", implicit=self.uv_default)
         if image is None:  # Cycles: an Image Texture without an image is black, alpha 0
             return {"Color": self.constant((0.0, 0.0, 0.0)), "Alpha": self.constant((0.0,) * 3)}
         index = self.pool.image(image, self.name)
-        col, alpha = self.emit(T.IMAGE, vec, params=(
-            index, T.INTERPOLATION.index(interp), T.EXTENSION.index(node.extension)),
-            second=True)
+        col, alpha = self.emit(
+            T.IMAGE,
+            vec,
+            params=(index, T.INTERPOLATION.index(interp), T.EXTENSION.index(node.extension)),
+            second=True,
+        )
         return {"Color": col, "Alpha": alpha}
 
 
@@ -514,8 +629,11 @@ def compile_program(mat_name, pool, warnings, sockets, fixed_metallic=None, norm
     try:
         base = comp.input(base_sock)
         rough = comp.input(rough_sock) if rough_sock is not None else comp.constant((1.0,) * 3)
-        metal = (comp.input(metal_sock) if metal_sock is not None
-                 else comp.constant((float(fixed_metallic or 0.0),) * 3))
+        metal = (
+            comp.input(metal_sock)
+            if metal_sock is not None
+            else comp.constant((float(fixed_metallic or 0.0),) * 3)
+        )
     except _Unsupported as e:
         warnings.append(f"material '{mat_name}': {e}; using the viewport display values")
         return None

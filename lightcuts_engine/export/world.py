@@ -10,6 +10,7 @@ Three paths, cheapest first, so each scene pays only for what it uses:
    Where that bake cannot run (not in background mode), the viewport colour, with a warning
    naming the world and the node.
 """
+
 from __future__ import annotations
 
 import bpy
@@ -39,8 +40,10 @@ def read_equirect(image, warnings, owner):
     space = image.colorspace_settings.name
     if not image.is_float and space.lower().startswith("srgb"):
         rgb = _srgb_to_linear(rgb)
-    elif space not in ("Linear Rec.709", "Linear", "sRGB", "Non-Color", "Linear CIE-XYZ E") \
-            and not image.is_float:
+    elif (
+        space not in ("Linear Rec.709", "Linear", "sRGB", "Non-Color", "Linear CIE-XYZ E")
+        and not image.is_float
+    ):
         warnings.append(f"world '{owner}': colour space '{space}' read as sRGB")
         rgb = _srgb_to_linear(rgb)
     return sanitize_radiance(rgb, warnings, f"world '{owner}': image '{image.name}'")
@@ -59,8 +62,11 @@ def sanitize_radiance(rgb, warnings, what):
     bad_inf = int((~finite).sum()) - bad_nan
     neg = int((rgb[finite] < 0).sum())
     if bad_nan or bad_inf or neg:
-        parts = [f"{n} {label}" for n, label in ((neg, "negative"), (bad_nan, "NaN"),
-                                                 (bad_inf, "infinite")) if n]
+        parts = [
+            f"{n} {label}"
+            for n, label in ((neg, "negative"), (bad_nan, "NaN"), (bad_inf, "infinite"))
+            if n
+        ]
         warnings.append(f"{what}: {', '.join(parts)} of {rgb.size} channel values set to 0")
         rgb = np.where(finite & (rgb > 0), rgb, np.float32(0.0))
     return np.ascontiguousarray(rgb, np.float32)
@@ -68,14 +74,16 @@ def sanitize_radiance(rgb, warnings, what):
 
 def export_world(world, warnings):
     """-> dict(world_color, world_image, world_lighting) for core.Scene."""
-    none = dict(world_color=np.zeros(3), world_image=np.zeros((0, 0, 3), np.float32),
-                world_lighting=False)
+    none = dict(
+        world_color=np.zeros(3), world_image=np.zeros((0, 0, 3), np.float32), world_lighting=False
+    )
     if world is None:
         return none
     tree = world.node_tree
     if tree is None or (bpy.app.version < (5, 0, 0) and not world.use_nodes):
-        color = sanitize_radiance(np.array(world.color[:3]), warnings,
-                                  f"world '{world.name}': colour").astype(np.float64)
+        color = sanitize_radiance(
+            np.array(world.color[:3]), warnings, f"world '{world.name}': colour"
+        ).astype(np.float64)
         return dict(none, world_color=color, world_lighting=bool(color.max() > 0))
     out = tree.get_output_node("CYCLES") or tree.get_output_node("ALL")
     surface = out.inputs.get("Surface") if out is not None else None
@@ -121,8 +129,9 @@ def _simple(world, node, warnings, none):
     if src.inputs["Vector"].is_linked:
         img = resample(img, lookup, nearest=src.interpolation == "Closest")
     img = img * np.float32(k)
-    return dict(world_color=np.zeros(3), world_image=img,
-                world_lighting=bool(k > 0 and img.max() > 0))
+    return dict(
+        world_color=np.zeros(3), world_image=img, world_lighting=bool(k > 0 and img.max() > 0)
+    )
 
 
 def _upstream(socket):
@@ -152,8 +161,10 @@ def _baked(world, surface, reason, warnings, none):
         warnings.append(f"{reason} not supported ({e}), using the viewport colour")
         return dict(none, world_color=viewport, world_lighting=bool(viewport.max() > 0))
     names = ", ".join(f"'{n.name}'" for n in nodes[:4]) + (", ..." if len(nodes) > 4 else "")
-    warnings.append(f"{what}: node tree ({names}) evaluated by Cycles into a {width}x{width // 2} "
-                    "environment map")
+    warnings.append(
+        f"{what}: node tree ({names}) evaluated by Cycles into a {width}x{width // 2} "
+        "environment map"
+    )
     if any(n.bl_idname == "ShaderNodeLightPath" for n in nodes):
         warnings.append(f"{what}: Light Path node: lit by the world as the camera sees it")
     img = sanitize_radiance(img, warnings, f"{what}: Cycles world map")

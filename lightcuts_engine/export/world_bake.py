@@ -17,6 +17,7 @@ brighter than the rest are rendered again through a render border with REFINE_SA
 The camera sees what camera rays see: a world that differs for other ray types (Light Path node)
 is baked as the camera sees it (warned by the caller).
 """
+
 from __future__ import annotations
 
 import math
@@ -49,8 +50,12 @@ def _hot_box(img):
         return None
     rows, cols = np.nonzero(hot)
     h, w = lum.shape
-    box = (max(rows.min() - 1, 0), min(rows.max() + 1, h - 1),
-           max(cols.min() - 1, 0), min(cols.max() + 1, w - 1))
+    box = (
+        max(rows.min() - 1, 0),
+        min(rows.max() + 1, h - 1),
+        max(cols.min() - 1, 0),
+        min(cols.max() + 1, w - 1),
+    )
     # Spread-out hot texels (two suns, the seam) would make the border most of the map: skip.
     if (box[1] - box[0] + 1) * (box[3] - box[2] + 1) > 0.01 * h * w:
         return None
@@ -104,6 +109,7 @@ def bake_world(world, width, height, samples=BAKE_SAMPLES, refine=True):
             r.border_min_x, r.border_max_x = c0 / width, (c1 + 1) / width
             r.border_min_y, r.border_max_y = (height - 1 - r1) / height, (height - r0) / height
             from .camera import crop_region  # the texels Blender actually renders
+
             x0, y0, x1, y1 = crop_region(r, width, height)
             hot = _render(scene, os.path.join(folder, "hot.exr"), REFINE_SAMPLES)
             rows = slice(height - y1, height - y0)

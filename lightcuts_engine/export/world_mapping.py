@@ -14,6 +14,7 @@ node chain sends D to. Cycles' formulas (intern/cycles/kernel/svm/mapping_util.h
 Verified against Cycles itself (tests/blender/test_world_parity.py bakes the same world with a
 panoramic camera and compares).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -39,9 +40,13 @@ def axis_angle(axis, angle):
     """Rodrigues' rotation matrix about a unit axis (right-handed)."""
     x, y, z = axis
     c, s, t = np.cos(angle), np.sin(angle), 1 - np.cos(angle)
-    return np.array([[t * x * x + c, t * x * y - s * z, t * x * z + s * y],
-                     [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
-                     [t * x * z - s * y, t * y * z + s * x, t * z * z + c]])
+    return np.array(
+        [
+            [t * x * x + c, t * x * y - s * z, t * x * z + s * y],
+            [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
+            [t * x * z - s * y, t * y * z + s * x, t * z * z + c],
+        ]
+    )
 
 
 def _apply(mat, v):
@@ -59,13 +64,16 @@ def _const(node, name, what):
     sock = node.inputs[name]
     if sock.is_linked:
         raise Unsupported(f"{what}: linked input '{name}' of '{node.name}'")
-    return np.array(sock.default_value[:3] if hasattr(sock.default_value, "__len__")
-                    else sock.default_value, np.float64)
+    return np.array(
+        sock.default_value[:3] if hasattr(sock.default_value, "__len__") else sock.default_value,
+        np.float64,
+    )
 
 
 def _mapping(node, v, what):
-    loc = _const(node, "Location", what) if node.vector_type in ("POINT", "TEXTURE") \
-        else np.zeros(3)
+    loc = (
+        _const(node, "Location", what) if node.vector_type in ("POINT", "TEXTURE") else np.zeros(3)
+    )
     rot = euler_xyz(_const(node, "Rotation", what))
     scale = _const(node, "Scale", what)
     kind = node.vector_type

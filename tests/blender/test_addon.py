@@ -1,13 +1,12 @@
 """Registration, panels, passes, border render, resolution % (Blender layer)."""
 
 import bpy
-from mathutils import Vector
 import numpy as np
 import pytest
-
-from lightcuts_engine.core.render import PASSES
+from mathutils import Vector
 
 from lightcuts_engine import scenes
+from lightcuts_engine.core.render import PASSES
 from lightcuts_engine.scenes import render_run
 
 
@@ -62,8 +61,9 @@ def test_every_registered_pass_is_in_the_exr_with_sane_values(addon, tmp_path):
     assert comb[hit][:, :3].max() > 0.1
     np.testing.assert_allclose(np.linalg.norm(img["Normal"][hit], axis=-1), 1.0, atol=1e-4)
     np.testing.assert_allclose(img["Albedo"][hit], 0.8, atol=1e-6)
-    np.testing.assert_allclose(img["Direct"][hit] + img["Indirect"][hit], comb[hit][:, :3],
-                               rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(
+        img["Direct"][hit] + img["Indirect"][hit], comb[hit][:, :3], rtol=1e-5, atol=1e-7
+    )
     assert img["Indirect"][hit].max() > 0  # the floor lights the cube and back
     assert img["Cut Size"][hit].min() >= 1
     assert 0 <= img["Error Bound"][hit].max() <= 0.02 + 1e-6
@@ -74,6 +74,7 @@ def test_every_registered_pass_is_in_the_exr_with_sane_values(addon, tmp_path):
     # The Render Report operator puts the last render's report into a Text block.
     assert bpy.ops.lightcuts.render_report() == {"FINISHED"}
     import json
+
     report = json.loads(bpy.data.texts["Lightcuts Report"].as_string())
     assert report["pixels"] == 48 * 36 and report["tiles"] >= 1 and not report["cancelled"]
 
@@ -106,8 +107,9 @@ def test_resolution_percentage(addon, tmp_path):
     assert abs(half[..., :3].mean() - blocks[..., :3].mean()) < 0.05 * blocks[..., :3].mean()
 
 
-@pytest.mark.parametrize("case", ["persp_auto", "persp_vertical_shift", "ortho_horizontal",
-                                  "portrait_auto"])
+@pytest.mark.parametrize(
+    "case", ["persp_auto", "persp_vertical_shift", "ortho_horizontal", "portrait_auto"]
+)
 def test_camera_projection_matches_blender(addon, tmp_path, case):
     from bpy_extras.object_utils import world_to_camera_view
 

@@ -6,6 +6,7 @@ to render. The reference here is Blender: a probe engine records the result size
 and writes each pixel's own coordinates (as the exporter computed them) into the image, so an
 uncropped border render shows where Blender put them.
 """
+
 from __future__ import annotations
 
 import random
@@ -14,9 +15,8 @@ import bpy
 import numpy as np
 import pytest
 
-from lightcuts_engine.export.camera import CameraError, crop_region, render_size
-
 from lightcuts_engine import scenes
+from lightcuts_engine.export.camera import CameraError, crop_region, render_size
 
 _seen = {}
 
@@ -40,7 +40,8 @@ class _Probe(bpy.types.RenderEngine):
             y, x = np.mgrid[y0:y1, x0:x1]
             rect = np.stack([x + 1, y + 1, np.ones_like(x), np.ones_like(x)], -1)
             result.layers[0].passes["Combined"].rect.foreach_set(
-                rect.reshape(-1).astype(np.float32))
+                rect.reshape(-1).astype(np.float32)
+            )
         self.end_result(result)
 
 
@@ -63,11 +64,15 @@ def _border(scene, res, pct, rect, crop):
 
 def _cases(count, seed=7):
     rnd = random.Random(seed)
-    out = [((160, 120), 100, (0.25, 0.7, 0.0, 1.0), True),  # the reported case (72 vs 71)
-           ((160, 120), 100, (0.25, 0.7, 0.0, 1.0), False)]
+    out = [
+        ((160, 120), 100, (0.25, 0.7, 0.0, 1.0), True),  # the reported case (72 vs 71)
+        ((160, 120), 100, (0.25, 0.7, 0.0, 1.0), False),
+    ]
     for _ in range(count):
-        res = (rnd.choice([160, 1920, 37, 641, 3, 1000, 333]),
-               rnd.choice([120, 1080, 53, 7, 480, 999]))
+        res = (
+            rnd.choice([160, 1920, 37, 641, 3, 1000, 333]),
+            rnd.choice([120, 1080, 53, 7, 480, 999]),
+        )
         pct = rnd.choice([100, 50, 33, 17, 1, 150, 73, 10])
         # Hand-dragged values (arbitrary floats) and "nice" decimals, which are not exact in
         # float32 (0.1, 0.3, 0.7, ...): those are where float64 and float32 products differ.
@@ -115,8 +120,9 @@ def test_crop_sits_where_blender_puts_it(probe, tmp_path):
             x0, y0, x1, y1 = crop_region(probe.render, w, h)
         except CameraError:
             continue
-        img = scenes.render_exr(probe, tmp_path / f"b{k}.exr",
-                                engine=_Probe.bl_idname)["Combined"][::-1]  # rows bottom-up
+        img = scenes.render_exr(probe, tmp_path / f"b{k}.exr", engine=_Probe.bl_idname)["Combined"][
+            ::-1
+        ]  # rows bottom-up
         assert img.shape[:2] == (h, w)
         y, x = np.mgrid[0:h, 0:w]
         inside = (x >= x0) & (x < x1) & (y >= y0) & (y < y1)

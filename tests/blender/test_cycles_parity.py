@@ -1,6 +1,7 @@
 """Brightness parity with Cycles in the same bpy: one scene per light type over diffuse surfaces,
 Cycles with direct light only, pixel-centre sampling and enough samples; mean relative difference
 over the lit pixels <= 2%."""
+
 import math
 
 import bpy
@@ -26,11 +27,17 @@ def _scene(light):
 
 LIGHTS = {
     "point": lambda: scenes.add_light("POINT", energy=800.0, location=(-1.0, -1.0, 2.5)),
-    "spot": lambda: scenes.add_light("SPOT", energy=2000.0, location=(-1.5, -2.0, 3.0),
-                                     rotation=(math.radians(35), 0, math.radians(-30)),
-                                     spot_size=math.radians(60), spot_blend=0.4),
-    "sun": lambda: scenes.add_light("SUN", energy=3.0, rotation=(math.radians(40), 0,
-                                                                 math.radians(25))),
+    "spot": lambda: scenes.add_light(
+        "SPOT",
+        energy=2000.0,
+        location=(-1.5, -2.0, 3.0),
+        rotation=(math.radians(35), 0, math.radians(-30)),
+        spot_size=math.radians(60),
+        spot_blend=0.4,
+    ),
+    "sun": lambda: scenes.add_light(
+        "SUN", energy=3.0, rotation=(math.radians(40), 0, math.radians(25))
+    ),
 }
 
 
@@ -51,18 +58,31 @@ def test_direct_light_matches_cycles(addon, tmp_path, kind, integrator):
     scenes.configure_cycles_direct(scene, samples=16)
     ref = scenes.render_exr(scene, tmp_path / "cycles.exr", engine="CYCLES")["Combined"]
     diff, lit = mean_relative_difference(ours, ref)
-    print(f"parity {kind} ({integrator}): mean relative difference {100 * diff:.3f}% over {lit} lit pixels")
+    print(
+        f"parity {kind} ({integrator}): mean relative difference {100 * diff:.3f}% over "
+        f"{lit} lit pixels"
+    )
     assert lit > 0.3 * ours.shape[0] * ours.shape[1]
     assert diff <= 0.02
 
 
-@pytest.mark.skipif(bpy.app.version < (4, 2, 0) or not hasattr(bpy.types.Light, "bl_rna")
-                    or "use_temperature" not in bpy.types.Light.bl_rna.properties,
-                    reason="this Blender has no light temperature")
+@pytest.mark.skipif(
+    bpy.app.version < (4, 2, 0)
+    or not hasattr(bpy.types.Light, "bl_rna")
+    or "use_temperature" not in bpy.types.Light.bl_rna.properties,
+    reason="this Blender has no light temperature",
+)
 def test_light_temperature_and_exposure_match_cycles(addon, tmp_path):
     def light():
-        scenes.add_light("POINT", energy=200.0, location=(-1.0, -1.0, 2.5),
-                         use_temperature=True, temperature=3200.0, exposure=1.5)
+        scenes.add_light(
+            "POINT",
+            energy=200.0,
+            location=(-1.0, -1.0, 2.5),
+            use_temperature=True,
+            temperature=3200.0,
+            exposure=1.5,
+        )
+
     scene = _scene(light)
     scene.lightcuts.indirect = False
     ours = scenes.render_exr(scene, tmp_path / "lc.exr")["Combined"]

@@ -1,15 +1,15 @@
 """No silent damage (issue #9.8, camera and world part): a camera that sees no image is refused in
 one line; values that are clamped or ignored, and frames outside the scene's range, warn."""
+
 from __future__ import annotations
 
 import bpy
-from mathutils import Vector
 import numpy as np
 import pytest
-
-from lightcuts_engine.export import ExportError, export_scene
+from mathutils import Vector
 
 from lightcuts_engine import scenes
+from lightcuts_engine.export import ExportError, export_scene
 from lightcuts_engine.scenes import render_run
 
 

@@ -4,7 +4,7 @@ Its sphere came from bmesh.ops.create_uvsphere, whose face order changes from ru
 faces, another order), so the exported triangle order, and with it a few Normal-pass pixels of
 the demo, differed between runs. Only separate processes show it: within one process the order
 can repeat."""
-import hashlib
+
 import os
 import subprocess
 import sys
@@ -27,8 +27,14 @@ print("DIGEST", h.hexdigest(), len(core.triangles))
 
 def _digest():
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True,
-                          env=env, timeout=300, cwd=ROOT)
+    proc = subprocess.run(
+        [sys.executable, "-c", SCRIPT],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+        cwd=ROOT,
+    )
     line = [l for l in proc.stdout.splitlines() if l.startswith("DIGEST")]
     assert line, proc.stdout[-2000:] + proc.stderr[-2000:]
     return line[0]

@@ -1,5 +1,6 @@
 """Depth of field (a thin lens, core/camera.py) against Cycles in the same bpy: cubes at three
 depths on a floor, focused on the middle one, round and hexagonal apertures."""
+
 import math
 
 import numpy as np
@@ -20,9 +21,14 @@ def _scene(blades):
     scene.lightcuts.samples = 16
     scenes.add_plane(size=30.0, material=scenes.diffuse_material("Floor", (0.8, 0.8, 0.8)))
     for k, (x, y) in enumerate(((-0.9, -3.6), (0.2, 1.0), (1.4, 6.0))):
-        scenes.add_cube(f"Cube{k}", material=scenes.diffuse_material(
-            f"C{k}", ((0.9, 0.2, 0.1), (0.2, 0.8, 0.2), (0.2, 0.3, 0.9))[k]),
-            location=(x, y, 0.5), rotation=(0, 0, 0.4))
+        scenes.add_cube(
+            f"Cube{k}",
+            material=scenes.diffuse_material(
+                f"C{k}", ((0.9, 0.2, 0.1), (0.2, 0.8, 0.2), (0.2, 0.3, 0.9))[k]
+            ),
+            location=(x, y, 0.5),
+            rotation=(0, 0, 0.4),
+        )
     cam = scenes.add_camera(location=(0, -6, 1.6), rotation=(math.radians(82), 0, 0))
     scenes.add_light("SUN", energy=3.0, rotation=(math.radians(40), 0, math.radians(30)))
     cam.data.dof.use_dof = True
@@ -44,7 +50,9 @@ def test_depth_of_field_matches_cycles(addon, tmp_path, blades):
     cam.data.dof.use_dof = False
     sharp = render_run(scene, tmp_path / "sharp.exr")[0]["Combined"]
     diff, ignoring = _difference(ours, ref), _difference(sharp, ref)
-    print(f"depth of field, blades {blades}: {100 * diff:.2f}% vs Cycles (in focus: "
-          f"{100 * ignoring:.2f}%)")
+    print(
+        f"depth of field, blades {blades}: {100 * diff:.2f}% vs Cycles (in focus: "
+        f"{100 * ignoring:.2f}%)"
+    )
     assert diff <= 0.03 and ignoring >= 2 * diff
     assert np.isfinite(ours).all()

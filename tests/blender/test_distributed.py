@@ -5,6 +5,7 @@ cluster or frame mistake is one line, exit 2.
 "The same files": Blender's EXR header carries the stamp's wall clock (Date, RenderTime), which
 differs between any two renders; the files are compared byte for byte with those two values
 zeroed (outputs.exr_bytes_without), i.e. every pixel bit and every other header field."""
+
 import os
 import socket
 import subprocess
@@ -42,34 +43,56 @@ def animated_blend(tmp_path_factory):
 def local_frames(animated_blend, tmp_path_factory):
     """Frames 1 and 2 rendered locally (no cluster): local_1.exr, local_2.exr."""
     folder = tmp_path_factory.mktemp("local")
-    local = run_cli("render", animated_blend, "-o", folder / "local_#.exr", "--frames", "1-2",
-                    *SETTINGS)
+    local = run_cli(
+        "render", animated_blend, "-o", folder / "local_#.exr", "--frames", "1-2", *SETTINGS
+    )
     assert local.returncode == 0, local.stderr[-3000:]
     return folder
 
 
-def test_workers_render_the_local_animation_byte_for_byte(animated_blend, local_frames,
-                                                          tmp_path):
-    dist = run_cli("render", animated_blend, "-o", tmp_path / "dist_###.exr", "--frames",
-                   "1-2", "--workers", "2", *SETTINGS)
+def test_workers_render_the_local_animation_byte_for_byte(animated_blend, local_frames, tmp_path):
+    dist = run_cli(
+        "render",
+        animated_blend,
+        "-o",
+        tmp_path / "dist_###.exr",
+        "--frames",
+        "1-2",
+        "--workers",
+        "2",
+        *SETTINGS,
+    )
     assert dist.returncode == 0, dist.stderr[-3000:]
     names = sorted(p.name for p in tmp_path.iterdir())
-    assert names == sorted(f"dist_{n}.{ext}" for n in ("001", "002")
-                           for ext in ("exr", "png", "json"))  # no temporaries left
+    assert names == sorted(
+        f"dist_{n}.{ext}" for n in ("001", "002") for ext in ("exr", "png", "json")
+    )  # no temporaries left
     for f in (1, 2):
         a, b = local_frames / f"local_{f}.exr", tmp_path / f"dist_{f:03d}.exr"
         assert outputs.exr_differences(a, b) == []
         assert outputs.exr_bytes_without(a) == outputs.exr_bytes_without(b)
     # The frames are the animation's: the light moved, and the stamp says which frame.
     assert outputs.exr_bytes_without(tmp_path / "dist_001.exr") != outputs.exr_bytes_without(
-        tmp_path / "dist_002.exr")
-    assert any("Frame: '001' vs '002'" in d for d in outputs.exr_differences(
-        tmp_path / "dist_001.exr", tmp_path / "dist_002.exr"))
+        tmp_path / "dist_002.exr"
+    )
+    assert any(
+        "Frame: '001' vs '002'" in d
+        for d in outputs.exr_differences(tmp_path / "dist_001.exr", tmp_path / "dist_002.exr")
+    )
     assert dist.stdout.count("lightcuts: wrote") == 2
     # Never overwrite: an existing frame stops the run before anything starts.
     before = (tmp_path / "dist_002.exr").read_bytes()
-    again = run_cli("render", animated_blend, "-o", tmp_path / "dist_###.exr", "--frames",
-                    "2-3", "--workers", "2", *SETTINGS)
+    again = run_cli(
+        "render",
+        animated_blend,
+        "-o",
+        tmp_path / "dist_###.exr",
+        "--frames",
+        "2-3",
+        "--workers",
+        "2",
+        *SETTINGS,
+    )
     assert_usage_error(again, "dist_002.exr exists", "--overwrite")
     assert (tmp_path / "dist_002.exr").read_bytes() == before
 
@@ -89,21 +112,33 @@ def scheduler():
     cluster.close()
 
 
-def test_cluster_renders_one_frame_like_the_local_render(animated_blend, local_frames, tmp_path,
-                                                        scheduler):
+def test_cluster_renders_one_frame_like_the_local_render(
+    animated_blend, local_frames, tmp_path, scheduler
+):
     import time
 
     address, client = scheduler
     t0 = time.time()
-    dist = run_cli("render", animated_blend, "-o", tmp_path / "dist.exr", "--frame", "2",
-                   "--cluster", address, *SETTINGS)
+    dist = run_cli(
+        "render",
+        animated_blend,
+        "-o",
+        tmp_path / "dist.exr",
+        "--frame",
+        "2",
+        "--cluster",
+        address,
+        *SETTINGS,
+    )
     assert dist.returncode == 0, dist.stderr[-3000:]
     assert outputs.exr_differences(local_frames / "local_2.exr", tmp_path / "dist.exr") == []
     assert outputs.exr_bytes_without(local_frames / "local_2.exr") == outputs.exr_bytes_without(
-        tmp_path / "dist.exr")
+        tmp_path / "dist.exr"
+    )
     # The tiles were the cluster's: 4 tile tasks, on both workers.
-    tiles = [t for t in client.get_task_stream(start=t0)
-             if str(t["key"]).startswith("lightcuts-tile-")]
+    tiles = [
+        t for t in client.get_task_stream(start=t0) if str(t["key"]).startswith("lightcuts-tile-")
+    ]
     assert len(tiles) == 4 and len({t["worker"] for t in tiles}) == 2
 
 
@@ -113,9 +148,19 @@ def _free_port():
         return s.getsockname()[1]
 
 
-@pytest.mark.parametrize("case", ["unreachable", "not_an_address", "both", "zero_workers",
-                                  "frames_without_hash", "frames_backwards", "frames_and_frame",
-                                  "frames_and_save_scene"])
+@pytest.mark.parametrize(
+    "case",
+    [
+        "unreachable",
+        "not_an_address",
+        "both",
+        "zero_workers",
+        "frames_without_hash",
+        "frames_backwards",
+        "frames_and_frame",
+        "frames_and_save_scene",
+    ],
+)
 def test_cluster_and_frame_mistakes_are_one_line_exit_2(animated_blend, tmp_path, case):
     out = tmp_path / "o_#.exr"
     args = {
@@ -128,16 +173,27 @@ def test_cluster_and_frame_mistakes_are_one_line_exit_2(animated_blend, tmp_path
         "frames_and_frame": ("--frames", "1-2", "--frame", "1"),
         "frames_and_save_scene": ("--frames", "1-2", "--save-scene", tmp_path / "s.npz"),
     }[case]
-    words = {"unreachable": "cannot reach a Dask scheduler", "not_an_address": "tcp://HOST:PORT",
-             "both": "choose one", "zero_workers": "from 1 to", "frames_without_hash": "'#'",
-             "frames_backwards": "ends before", "frames_and_frame": "choose one",
-             "frames_and_save_scene": "--save-scene"}[case]
+    words = {
+        "unreachable": "cannot reach a Dask scheduler",
+        "not_an_address": "tcp://HOST:PORT",
+        "both": "choose one",
+        "zero_workers": "from 1 to",
+        "frames_without_hash": "'#'",
+        "frames_backwards": "ends before",
+        "frames_and_frame": "choose one",
+        "frames_and_save_scene": "--save-scene",
+    }[case]
     if "-o" not in args:
         args = ("-o", out, *args)
     env = dict(os.environ, PYTHONPATH=str(ROOT), LIGHTCUTS_CLUSTER_TIMEOUT="2")
-    proc = subprocess.run([sys.executable, "-m", "lightcuts_engine", "render", str(animated_blend),
-                           *map(str, args)], capture_output=True, text=True, cwd=ROOT, env=env,
-                          timeout=120)
+    proc = subprocess.run(
+        [sys.executable, "-m", "lightcuts_engine", "render", str(animated_blend), *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=120,
+    )
     assert_usage_error(proc, words)
     assert not list(tmp_path.iterdir())
 
@@ -148,10 +204,26 @@ def test_without_dask_the_cluster_options_say_what_is_missing(animated_blend, tm
     shim = tmp_path / "shim" / "distributed"
     shim.mkdir(parents=True)
     (shim / "__init__.py").write_text(
-        "raise ModuleNotFoundError(\"No module named 'distributed'\", name='distributed')\n")
+        "raise ModuleNotFoundError(\"No module named 'distributed'\", name='distributed')\n"
+    )
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(shim.parent), str(ROOT)]))
-    proc = subprocess.run([sys.executable, "-m", "lightcuts_engine", "render", str(animated_blend),
-                           "-o", str(tmp_path / "o.exr"), "--workers", "2"],
-                          capture_output=True, text=True, cwd=ROOT, env=env, timeout=120)
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "lightcuts_engine",
+            "render",
+            str(animated_blend),
+            "-o",
+            str(tmp_path / "o.exr"),
+            "--workers",
+            "2",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=120,
+    )
     assert_usage_error(proc, "'distributed'", "not installed")
     assert not (tmp_path / "o.exr").exists()

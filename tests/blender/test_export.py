@@ -1,12 +1,12 @@
 """What the exporter sends to the core: only what the render sees, in world space, with the
 shading and the warnings a user needs."""
+
 import math
 
 import bmesh
 import bpy
 import numpy as np
 import pytest
-
 
 from lightcuts_engine import scenes
 from lightcuts_engine.scenes import render_run
@@ -64,16 +64,24 @@ def test_modifiers_and_collection_instances_are_exported_in_world_space(addon, t
     np.testing.assert_allclose(v.max(axis=0), [2.5, 0.5, 1.0], atol=1e-6)
     w = core.vertices[core.triangles[inst]].reshape(-1, 3)
     # A 0.5 m cube rotated 45 degrees about Z at (0, 5, 0): half-diagonal 0.25 * sqrt(2).
-    np.testing.assert_allclose(w.max(axis=0), [0.25 * math.sqrt(2), 5 + 0.25 * math.sqrt(2),
-                                               0.25], atol=1e-6)
+    np.testing.assert_allclose(
+        w.max(axis=0), [0.25 * math.sqrt(2), 5 + 0.25 * math.sqrt(2), 0.25], atol=1e-6
+    )
 
 
 def test_flat_smooth_and_sharp_edge_normals(addon, tmp_path):
     scene = _base()
-    flat = scenes.add_mesh("Flat", lambda bm: bmesh.ops.create_uvsphere(
-        bm, u_segments=8, v_segments=4, radius=1.0), location=(-2, 0, 1))
-    smooth = scenes.add_mesh("Smooth", lambda bm: bmesh.ops.create_uvsphere(
-        bm, u_segments=8, v_segments=4, radius=1.0), location=(2, 0, 1), smooth=True)
+    scenes.add_mesh(
+        "Flat",
+        lambda bm: bmesh.ops.create_uvsphere(bm, u_segments=8, v_segments=4, radius=1.0),
+        location=(-2, 0, 1),
+    )
+    scenes.add_mesh(
+        "Smooth",
+        lambda bm: bmesh.ops.create_uvsphere(bm, u_segments=8, v_segments=4, radius=1.0),
+        location=(2, 0, 1),
+        smooth=True,
+    )
     core, _ = _render(scene, tmp_path)
     for name, expect_flat in (("Flat", True), ("Smooth", False)):
         sel = core.tri_object == list(core.object_names).index(name)
@@ -94,25 +102,29 @@ def test_flat_smooth_and_sharp_edge_normals(addon, tmp_path):
 def test_materials_map_onto_the_model_and_warn_about_what_is_approximated(addon, tmp_path):
     scene = _base()
     glass = scenes.principled_material("Glass", **{"Transmission Weight": 1.0})
-    plain = scenes.principled_material("Plain", **{"Base Color": (0.2, 0.4, 0.6, 1.0),
-                                                   "Specular IOR Level": 0.0, "Roughness": 0.7})
-    metal = scenes.principled_material("Metal", **{"Base Color": (0.9, 0.5, 0.1, 1.0),
-                                                   "Metallic": 1.0, "Roughness": 0.2})
+    plain = scenes.principled_material(
+        "Plain", **{"Base Color": (0.2, 0.4, 0.6, 1.0), "Specular IOR Level": 0.0, "Roughness": 0.7}
+    )
+    metal = scenes.principled_material(
+        "Metal", **{"Base Color": (0.9, 0.5, 0.1, 1.0), "Metallic": 1.0, "Roughness": 0.2}
+    )
     tex = scenes.principled_material("Textured")
     noise = tex.node_tree.nodes.new("ShaderNodeTexMagic")
-    tex.node_tree.links.new(noise.outputs["Color"],
-                            tex.node_tree.nodes["Principled BSDF"].inputs["Base Color"])
+    tex.node_tree.links.new(
+        noise.outputs["Color"], tex.node_tree.nodes["Principled BSDF"].inputs["Base Color"]
+    )
     for k, m in enumerate((glass, plain, metal, tex)):
         scenes.add_cube(m.name, material=m, location=(2 * k, 0, 0))
     scenes.add_light("AREA", name="Panel", location=(0, 0, 4), spread=math.radians(90))
     core, stats = _render(scene, tmp_path)
     warnings = stats["warnings"]
-    assert "material 'Glass': Transmission not supported at roughness >= 0.1, ignored" \
-        in warnings
+    assert "material 'Glass': Transmission not supported at roughness >= 0.1, ignored" in warnings
     # Magic is not evaluated (yet): named, with the node and the input it feeds.
-    assert any(f"material 'Textured': node '{noise.name}' (TexMagic), output 'Color' into "
-               "'Principled BSDF' input 'Base Color': node not supported" in w
-               for w in warnings), warnings
+    assert any(
+        f"material 'Textured': node '{noise.name}' (TexMagic), output 'Color' into "
+        "'Principled BSDF' input 'Base Color': node not supported" in w
+        for w in warnings
+    ), warnings
     # The spread is modelled now (core/spread.py): kept, not warned.
     np.testing.assert_allclose(core.area_spread, [math.radians(90)], rtol=1e-6)
     assert not any("spread" in w for w in warnings)
@@ -128,21 +140,31 @@ def test_materials_map_onto_the_model_and_warn_about_what_is_approximated(addon,
 
 def test_light_units_follow_cycles(addon, tmp_path):
     scene = _base()
-    scenes.add_light("SPOT", name="S", energy=400.0, color=(1, 0.5, 0.25), location=(0, 0, 2),
-                     spot_size=math.radians(40), spot_blend=0.5)
+    scenes.add_light(
+        "SPOT",
+        name="S",
+        energy=400.0,
+        color=(1, 0.5, 0.25),
+        location=(0, 0, 2),
+        spot_size=math.radians(40),
+        spot_blend=0.5,
+    )
     scenes.add_light("SUN", name="Sun", energy=2.5, rotation=(math.radians(30), 0, 0))
     core, _ = _render(scene, tmp_path)
     names = list(core.light_names)
     s, sun = names.index("S"), names.index("Sun")
     np.testing.assert_allclose(core.light_color[s], np.array([1, 0.5, 0.25]) * 400 / (4 * np.pi))
     np.testing.assert_allclose(core.light_spot_cos_outer[s], math.cos(math.radians(20)))
-    np.testing.assert_allclose(core.light_spot_blend_width[s],
-                               0.5 * (1 - math.cos(math.radians(20))))
+    np.testing.assert_allclose(
+        core.light_spot_blend_width[s], 0.5 * (1 - math.cos(math.radians(20)))
+    )
     np.testing.assert_allclose(core.light_direction[s], [0, 0, -1], atol=1e-7)
     np.testing.assert_allclose(core.light_color[sun], 2.5)
-    np.testing.assert_allclose(core.light_direction[sun],
-                               [0, math.sin(math.radians(30)), -math.cos(math.radians(30))],
-                               atol=1e-7)
+    np.testing.assert_allclose(
+        core.light_direction[sun],
+        [0, math.sin(math.radians(30)), -math.cos(math.radians(30))],
+        atol=1e-7,
+    )
 
 
 def test_normal_maps_and_mirrors_are_warned_about(addon, tmp_path):
@@ -161,11 +183,14 @@ def test_normal_maps_and_mirrors_are_warned_about(addon, tmp_path):
         scenes.add_cube(f"C{k}", material=mat, location=(2.5 * k, 0, 0))
     _, stats = _render(scene, tmp_path)
     warnings = stats["warnings"]
-    assert any(w.startswith(f"material 'Bumpy': node '{bump.name}' (Bump), output 'Normal' "
-                            "into 'Principled BSDF' input 'Normal': node not supported")
-               for w in warnings), warnings
-    assert any(w.startswith("mirror/glass materials ('Chrome'): lamps") for w in warnings), \
-        warnings
+    assert any(
+        w.startswith(
+            f"material 'Bumpy': node '{bump.name}' (Bump), output 'Normal' "
+            "into 'Principled BSDF' input 'Normal': node not supported"
+        )
+        for w in warnings
+    ), warnings
+    assert any(w.startswith("mirror/glass materials ('Chrome'): lamps") for w in warnings), warnings
     assert not any("'Satin'" in w for w in warnings), warnings
 
 
@@ -176,13 +201,15 @@ def test_sharp_materials_export_as_specular_paths(addon, tmp_path):
     scenes.add_cube("Plain", material=scenes.principled_material("Plain"))
     core, _ = _render(scene, tmp_path)
     assert core.mat_mirror.size == 0 and core.mat_transmit.size == 0
-    glass = scenes.single_node_material("Glass", "ShaderNodeBsdfGlass", "BSDF",
-                                        Roughness=0.0, IOR=1.45,
-                                        Color=(0.9, 1.0, 0.9, 1.0))
-    clear = scenes.principled_material("Clear", **{"Transmission Weight": 1.0,
-                                                   "Roughness": 0.0, "IOR": 1.33})
-    chrome = scenes.principled_material("Chrome", **{"Metallic": 1.0, "Roughness": 0.05,
-                                                     "Base Color": (0.9, 0.8, 0.7, 1.0)})
+    glass = scenes.single_node_material(
+        "Glass", "ShaderNodeBsdfGlass", "BSDF", Roughness=0.0, IOR=1.45, Color=(0.9, 1.0, 0.9, 1.0)
+    )
+    clear = scenes.principled_material(
+        "Clear", **{"Transmission Weight": 1.0, "Roughness": 0.0, "IOR": 1.33}
+    )
+    chrome = scenes.principled_material(
+        "Chrome", **{"Metallic": 1.0, "Roughness": 0.05, "Base Color": (0.9, 0.8, 0.7, 1.0)}
+    )
     for k, m in enumerate((glass, clear, chrome)):
         scenes.add_cube(m.name, material=m, location=(2 * (k + 1), 0, 0))
     core, _ = _render(scene, tmp_path)

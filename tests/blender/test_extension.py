@@ -6,6 +6,7 @@ directory (so nothing is written to ~/.config/blender).
 The checkout's add-on (the session fixture `addon`) registers the same RenderEngine and scene
 properties, so it is unregistered for the duration and re-registered afterwards.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -16,8 +17,8 @@ import sys
 import zipfile
 from pathlib import Path
 
-import bpy
 import addon_utils
+import bpy
 import numpy as np
 import pytest
 
@@ -44,8 +45,9 @@ def _this_platform():
 
 def _blender_cli():
     """bl_pkg's command line tool (`blender --command extension ...` runs the same code)."""
-    found = sorted(Path(bpy.utils.system_resource("SCRIPTS")).glob(
-        "addons_core/bl_pkg/cli/blender_ext.py"))
+    found = sorted(
+        Path(bpy.utils.system_resource("SCRIPTS")).glob("addons_core/bl_pkg/cli/blender_ext.py")
+    )
     assert found, "bl_pkg command line tool not found"
     return found[0]
 
@@ -56,9 +58,22 @@ def package(tmp_path_factory):
     out = tmp_path_factory.mktemp("dist")
     plat = _this_platform()
     # --lenient: the strict manifest rules are tested separately below.
-    r = subprocess.run([sys.executable, str(BUILD), "--out", str(out), "--platforms", plat,
-                        "--cache", str(WHEEL_CACHE), "--lenient"],
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(BUILD),
+            "--out",
+            str(out),
+            "--platforms",
+            plat,
+            "--cache",
+            str(WHEEL_CACHE),
+            "--lenient",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     zips = sorted(out.glob(f"{PKG_ID}-*-{plat.replace('-', '_')}.zip"))
     assert len(zips) == 1, (r.stdout, sorted(p.name for p in out.iterdir()))
@@ -89,8 +104,12 @@ def test_package_layout(package):
 
 def test_package_passes_blenders_strict_validation(package):
     """What `blender --command extension validate` and extensions.blender.org check."""
-    r = subprocess.run([sys.executable, str(_blender_cli()), "validate", str(package)],
-                       capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, str(_blender_cli()), "validate", str(package)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
 
 
@@ -118,9 +137,9 @@ def test_platform_without_optional_wheels_still_builds(package, tmp_path, monkey
     plat = _this_platform()
     absent.add("numba")
     lines = []
-    (zip_path, plats, wheel_map), = build.build(tmp_path / "a", [plat], ["3.11", "3.13"],
-                                                cache=WHEEL_CACHE, lenient=True,
-                                                log=lines.append)
+    ((zip_path, plats, wheel_map),) = build.build(
+        tmp_path / "a", [plat], ["3.11", "3.13"], cache=WHEEL_CACHE, lenient=True, log=lines.append
+    )
     assert plats == [plat]
     projects = sorted({name.split("-")[0] for _p, name in wheel_map})
     assert projects == ["embreex"], projects  # llvmlite goes with numba
@@ -130,8 +149,14 @@ def test_platform_without_optional_wheels_still_builds(package, tmp_path, monkey
 
     absent.add("embreex")
     with pytest.raises(build.BuildError, match="nothing built"):
-        build.build(tmp_path / "b", [plat], ["3.11", "3.13"], cache=WHEEL_CACHE, lenient=True,
-                    log=lines.append)
+        build.build(
+            tmp_path / "b",
+            [plat],
+            ["3.11", "3.13"],
+            cache=WHEEL_CACHE,
+            lenient=True,
+            log=lines.append,
+        )
     assert any(f"no embreex==4.4.0.post1 wheel for {plat}" in line for line in lines), lines
 
 
@@ -176,8 +201,7 @@ def _extensions_site_packages_first(site_packages):
 
 
 def _modules_of(*names):
-    return {k: v for k, v in sys.modules.items()
-            if k in names or k.split(".", 1)[0] in names}
+    return {k: v for k, v in sys.modules.items() if k in names or k.split(".", 1)[0] in names}
 
 
 def _embreex_modules():
@@ -225,13 +249,18 @@ def test_install_enable_render_uninstall(package, tmp_path, capfd):
     repo = None
     try:
         with _user_resources(resources):
-            repo = prefs.extensions.repos.new(name="Lightcuts test", module=REPO_MODULE,
-                                              custom_directory=str(repo_dir), source="USER")
+            repo = prefs.extensions.repos.new(
+                name="Lightcuts test",
+                module=REPO_MODULE,
+                custom_directory=str(repo_dir),
+                source="USER",
+            )
             assert Path(repo.directory) == repo_dir
             _extensions_site_packages_first(site_packages)
             try:
                 result = bpy.ops.extensions.package_install_files(
-                    filepath=str(package), repo=REPO_MODULE, enable_on_install=True)
+                    filepath=str(package), repo=REPO_MODULE, enable_on_install=True
+                )
                 assert result == {"FINISHED"}, result
                 assert (repo_dir / PKG_ID / "blender_manifest.toml").is_file()
                 assert _addon_enabled(), sorted(a.module for a in prefs.addons)
@@ -260,9 +289,11 @@ def test_install_enable_render_uninstall(package, tmp_path, capfd):
                 # Background Blender 4.2 prints each update_stats line to stdout (what a user
                 # sees in the status bar); 5.3 does not (checked), and a Python override of
                 # update_stats is not called (RNA functions win the lookup).
-                engine_lines = [line.rsplit(" | Lightcuts", 1)[-1]
-                                for line in "".join(capfd.readouterr()).splitlines()
-                                if " | Lightcuts" in line]
+                engine_lines = [
+                    line.rsplit(" | Lightcuts", 1)[-1]
+                    for line in "".join(capfd.readouterr()).splitlines()
+                    if " | Lightcuts" in line
+                ]
                 assert exr.is_file()
                 # The render ran the installed extension's core with the bundled embreex.
                 assert run.error is None, run.error
@@ -297,7 +328,8 @@ def test_install_enable_render_uninstall(package, tmp_path, capfd):
                 if (repo_dir / PKG_ID).exists():
                     idx = list(prefs.extensions.repos).index(repo)
                     result = bpy.ops.extensions.package_uninstall(
-                        repo_directory=str(repo_dir), repo_index=idx, pkg_id=PKG_ID)
+                        repo_directory=str(repo_dir), repo_index=idx, pkg_id=PKG_ID
+                    )
                     assert result == {"FINISHED"}, result
             assert not (repo_dir / PKG_ID).exists()
             assert not _addon_enabled()

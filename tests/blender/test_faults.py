@@ -3,6 +3,7 @@ concurrent renders, damaged .blend files and bpy 4.2's exit-time crash. Every te
 command line (or a plain bpy render) in a subprocess: the failure mode is a crash or an exit
 code. Faults are injected inside the real render by tests/blender/faultinject/sitecustomize.py.
 """
+
 import json
 import os
 import resource
@@ -40,21 +41,35 @@ def cli_env(fault=None, marker=None):
 
 
 def run_cli(*args, fault=None, preexec_fn=None, timeout=300, env_extra=None):
-    return subprocess.run(cli_cmd(*args), capture_output=True, text=True, cwd=ROOT,
-                          env=dict(cli_env(fault), **(env_extra or {})), timeout=timeout,
-                          preexec_fn=preexec_fn)
+    return subprocess.run(
+        cli_cmd(*args),
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=dict(cli_env(fault), **(env_extra or {})),
+        timeout=timeout,
+        preexec_fn=preexec_fn,
+    )
 
 
 def error_lines(proc):
     """stderr without the progress bar and Blender's own chatter."""
-    return [l for l in proc.stderr.splitlines()
-            if l.strip() and "tiles," not in l and "Traceback" not in l or "Traceback" in l]
+    return [
+        l
+        for l in proc.stderr.splitlines()
+        if l.strip() and "tiles," not in l and "Traceback" not in l or "Traceback" in l
+    ]
 
 
 def one_line(proc, code, *words):
     assert proc.returncode == code, (proc.returncode, proc.stdout[-1500:], proc.stderr[-3000:])
-    lines = [l for l in error_lines(proc) if l.startswith("lightcuts: ") and "tiles," not in l
-             and not l.startswith("lightcuts: warning")]
+    lines = [
+        l
+        for l in error_lines(proc)
+        if l.startswith("lightcuts: ")
+        and "tiles," not in l
+        and not l.startswith("lightcuts: warning")
+    ]
     assert "Traceback" not in proc.stderr, proc.stderr
     assert len(lines) == 1, proc.stderr
     for w in words:
@@ -152,24 +167,34 @@ ENGINE_SCRIPT = textwrap.dedent("""
     lightcuts_engine.unregister()
 """)
 
-EXCEPTIONS = {"MemoryError": "internal", "ZeroDivisionError": "internal", "ValueError": "input",
-              "KeyboardInterrupt": "interrupted"}
+EXCEPTIONS = {
+    "MemoryError": "internal",
+    "ZeroDivisionError": "internal",
+    "ValueError": "input",
+    "KeyboardInterrupt": "interrupted",
+}
 
 
 def test_engine_catches_everything_raised_in_a_render(tmp_path):
     """A plain bpy render (as `blender -b` on a farm): each exception is reported, Blender lives
     on (and renders again); an interrupt keeps the finished tile like Esc does."""
     script = tmp_path / "render.py"
-    script.write_text(ENGINE_SCRIPT.format(root=str(ROOT), out=str(tmp_path / "r-"),
-                                           excs=list(EXCEPTIONS)))
-    proc = subprocess.run([sys.executable, str(script)], capture_output=True, text=True,
-                          cwd=tmp_path, timeout=300)
+    script.write_text(
+        ENGINE_SCRIPT.format(root=str(ROOT), out=str(tmp_path / "r-"), excs=list(EXCEPTIONS))
+    )
+    proc = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, cwd=tmp_path, timeout=300
+    )
     assert proc.returncode == 0, (proc.returncode, proc.stderr[-3000:])
-    results = [json.loads(l[len("RESULT "):]) for l in proc.stdout.splitlines()
-               if l.startswith("RESULT ")]
+    results = [
+        json.loads(l[len("RESULT ") :]) for l in proc.stdout.splitlines() if l.startswith("RESULT ")
+    ]
     assert [r["exc"] for r in results] == list(EXCEPTIONS)
-    display = next(json.loads(l[len("DISPLAY "):]) for l in proc.stdout.splitlines()
-                   if l.startswith("DISPLAY "))
+    display = next(
+        json.loads(l[len("DISPLAY ") :])
+        for l in proc.stdout.splitlines()
+        if l.startswith("DISPLAY ")
+    )
     from lightcuts_engine.core.render import PASSES
 
     assert display == {"background": True, "copies": len(PASSES), "tiles": 3}  # the final ones
@@ -188,11 +213,15 @@ def test_engine_catches_everything_raised_in_a_render(tmp_path):
 
 # --- 1. exit codes of the command line ------------------------------------------------------
 
-@pytest.mark.parametrize("fault, code, words", [
-    ("raise:MemoryError", 1, ["internal error", "MemoryError", "traceback in"]),
-    ("raise:ValueError", 2, ["error: injected ValueError"]),
-    ("segv:render", 1, ["internal error", "SIGSEGV", "details in"]),
-])
+
+@pytest.mark.parametrize(
+    "fault, code, words",
+    [
+        ("raise:MemoryError", 1, ["internal error", "MemoryError", "traceback in"]),
+        ("raise:ValueError", 2, ["error: injected ValueError"]),
+        ("segv:render", 1, ["internal error", "SIGSEGV", "details in"]),
+    ],
+)
 def test_cli_exit_codes_and_one_line(good_output, fault, code, words):
     out, saved = good_output
     proc = run_cli("render", "-o", out, "--overwrite", *FAST, fault=fault)
@@ -206,15 +235,21 @@ def test_cli_exit_codes_and_one_line(good_output, fault, code, words):
         log.unlink()
 
 
-@pytest.mark.parametrize("sig, code, when", [(signal.SIGINT, 130, "rendering"),
-                                             (signal.SIGTERM, 143, "written")])
+@pytest.mark.parametrize(
+    "sig, code, when", [(signal.SIGINT, 130, "rendering"), (signal.SIGTERM, 143, "written")]
+)
 def test_signals_exit_130_143_and_leave_no_temp_files(good_output, tmp_path, sig, code, when):
     out, saved = good_output
     marker = tmp_path / "marker"
     fault = "pause:1" if when == "rendering" else "pause:written"
-    proc = subprocess.Popen(cli_cmd("render", "-o", out, "--overwrite", *FAST), cwd=ROOT,
-                            env=cli_env(fault, marker), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        cli_cmd("render", "-o", out, "--overwrite", *FAST),
+        cwd=ROOT,
+        env=cli_env(fault, marker),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     _wait_for(marker, proc)
     if when == "written":  # the temporary EXR exists now
         assert any(n.endswith(".exr") for n in temps_in(out.parent))
@@ -231,9 +266,13 @@ def test_killed_supervisor_still_removes_temp_files(good_output, tmp_path):
     up after itself."""
     out, saved = good_output
     marker = tmp_path / "marker"
-    proc = subprocess.Popen(cli_cmd("render", "-o", out, "--overwrite", *FAST), cwd=ROOT,
-                            env=cli_env("pause:written", marker), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        cli_cmd("render", "-o", out, "--overwrite", *FAST),
+        cwd=ROOT,
+        env=cli_env("pause:written", marker),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     _wait_for(marker, proc)
     child = int(marker.read_text())
     assert temps_in(out.parent)
@@ -285,6 +324,7 @@ def _alive(pid):
 
 # --- 1/4. bpy 4.2's exit-time crash is absorbed --------------------------------------------
 
+
 def test_crash_at_exit_after_verified_outputs_is_exit_0(blend_file, tmp_path):
     out = tmp_path / "out.exr"
     proc = run_cli("render", blend_file, "-o", out, *FAST, fault="segv:exit")
@@ -314,11 +354,13 @@ def test_blocked_scripted_driver_renders_with_exit_0(tmp_path):
 
 # --- 2. output never lost or half-written -------------------------------------------------
 
+
 def _file_size_limit(limit):
     def apply():
         resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
         # Python ignores SIGXFSZ itself; say so anyway: the write must fail with EFBIG.
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+
     return apply
 
 
@@ -326,8 +368,17 @@ def test_failed_exr_write_is_exit_1_and_keeps_the_old_output(good_output):
     """A file-size limit (as a full disk would) cuts Blender's EXR short; Blender still says
     'Saved'. The check finds it: exit 1, one line, the previous output byte-identical."""
     out, saved = good_output
-    proc = run_cli("render", "-o", out, "--overwrite", "--resolution", "64x48", "--set",
-                   "indirect=false", preexec_fn=_file_size_limit(16384))
+    proc = run_cli(
+        "render",
+        "-o",
+        out,
+        "--overwrite",
+        "--resolution",
+        "64x48",
+        "--set",
+        "indirect=false",
+        preexec_fn=_file_size_limit(16384),
+    )
     one_line(proc, 1, "EXR", "damaged", "nothing was replaced")
     assert_intact(saved)
     assert temps_in(out.parent) == []
@@ -341,11 +392,18 @@ def test_concurrent_renders_never_replace_each_other(blend_file, tmp_path):
     for k, res in enumerate(("32x24", "40x30")):
         marker = tmp_path / f"marker{k}"
         markers.append(marker)
-        procs.append(subprocess.Popen(
-            cli_cmd("render", blend_file, "-o", out, "--resolution", res, "--set",
-                    "indirect=false"),
-            cwd=ROOT, env=cli_env("gate", marker), stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE, text=True))
+        procs.append(
+            subprocess.Popen(
+                cli_cmd(
+                    "render", blend_file, "-o", out, "--resolution", res, "--set", "indirect=false"
+                ),
+                cwd=ROOT,
+                env=cli_env("gate", marker),
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                text=True,
+            )
+        )
     for marker, proc in zip(markers, procs):
         _wait_for(marker, proc)
     for marker in markers:
@@ -370,8 +428,15 @@ def test_save_scene_follows_the_output_rules_before_rendering(blend_file, tmp_pa
     one_line(proc, 2, "scene.npz", "exists", "--overwrite")
     assert "tiles" not in proc.stderr  # refused before the render, not after
     assert npz.read_bytes() == b"keep me" and not out.exists()
-    proc = run_cli("render", blend_file, "-o", out, *FAST, "--save-scene",
-                   tmp_path / "no" / "such" / "scene.npz")
+    proc = run_cli(
+        "render",
+        blend_file,
+        "-o",
+        out,
+        *FAST,
+        "--save-scene",
+        tmp_path / "no" / "such" / "scene.npz",
+    )
     one_line(proc, 2, "does not exist")
     assert "tiles" not in proc.stderr and not out.exists()
     proc = run_cli("render", blend_file, "-o", out, *FAST, "--save-scene", npz, "--overwrite")
@@ -383,14 +448,23 @@ def test_save_scene_follows_the_output_rules_before_rendering(blend_file, tmp_pa
 def test_outputs_honour_the_umask(blend_file, tmp_path, umask=0o027):
     out = tmp_path / "out.exr"
     npz = tmp_path / "scene.npz"
-    proc = run_cli("render", blend_file, "-o", out, *FAST, "--save-scene", npz,
-                   preexec_fn=lambda: os.umask(umask))
+    proc = run_cli(
+        "render",
+        blend_file,
+        "-o",
+        out,
+        *FAST,
+        "--save-scene",
+        npz,
+        preexec_fn=lambda: os.umask(umask),
+    )
     assert proc.returncode == 0, proc.stderr
     for path in (out, out.with_suffix(".png"), out.with_suffix(".json"), npz):
         assert path.stat().st_mode & 0o777 == 0o666 & ~umask, path
 
 
 # --- 4. damaged .blend files ------------------------------------------------------------------
+
 
 def test_damaged_blend_files_give_one_line_never_a_crash(tmp_path):
     """Copies of a real .blend (the demo, saved here) with 1-64 random bytes flipped. Each must
@@ -421,8 +495,15 @@ def test_damaged_blend_files_give_one_line_never_a_crash(tmp_path):
         path = tmp_path / f"damaged{k}.blend"
         path.write_bytes(bytes(buf))
         out = tmp_path / f"o{k}.exr"
-        proc = run_cli("render", path, "-o", out, *FAST, timeout=120, env_extra={
-            "LIGHTCUTS_READ_TIMEOUT": "30"})
+        proc = run_cli(
+            "render",
+            path,
+            "-o",
+            out,
+            *FAST,
+            timeout=120,
+            env_extra={"LIGHTCUTS_READ_TIMEOUT": "30"},
+        )
         outcomes.append((k, proc.returncode, proc.stderr[-300:]))
         assert proc.returncode in (0, 2), outcomes[-1]
         if proc.returncode == 2:

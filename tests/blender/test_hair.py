@@ -1,5 +1,6 @@
 """Hair Curves objects render as tubes (export/hair.py), against Cycles' 3D curves in the same
 bpy: straight strands standing on a floor under a sun, seen from the side."""
+
 import math
 
 import bpy
@@ -39,8 +40,7 @@ def _scene(radius=0.04, bend=0.0):
         scene.cycles_curves.shape = "THICK"  # round 3D curves (Cycles' default)
     scenes.add_plane(size=12.0, material=scenes.diffuse_material("Floor", (0.8, 0.8, 0.8)))
     roots = [(x, y) for x in np.linspace(-1.2, 1.2, 7) for y in (-0.3, 0.3)]
-    hair = _hair("Hair", roots, 1.5, radius, scenes.diffuse_material("Fur", (0.7, 0.4, 0.2)),
-                 bend)
+    hair = _hair("Hair", roots, 1.5, radius, scenes.diffuse_material("Fur", (0.7, 0.4, 0.2)), bend)
     scenes.add_camera(location=(0, -6, 1.5), rotation=(math.radians(85), 0, 0))
     scenes.add_light("SUN", energy=3.0, rotation=(math.radians(40), 0, math.radians(30)))
     return scene, hair
@@ -64,8 +64,10 @@ def test_hair_matches_cycles(addon, tmp_path, radius, bend):
     bpy.data.objects.remove(hair)  # what a renderer that drops hair would show
     bald = _cycles(scene, tmp_path, "bald")
     missing = _difference(bald, ref)
-    print(f"hair radius {radius} bend {bend}: {100 * diff:.2f}% vs Cycles "
-          f"(without the hair: {100 * missing:.2f}%)")
+    print(
+        f"hair radius {radius} bend {bend}: {100 * diff:.2f}% vs Cycles "
+        f"(without the hair: {100 * missing:.2f}%)"
+    )
     assert len(run.scene.triangles) == 2 + 14 * 3 * 2 * 6  # the floor and the tubes
     assert diff <= 0.03
     if radius is None:  # Blender's default radius: thin strands, the export's ring size

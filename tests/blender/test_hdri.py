@@ -2,6 +2,7 @@
 slightly negative pixels; with some seeds those reached the light tree as negative intensities and
 the render failed. Each is rendered here with several seeds (tiny image, few world lights, direct
 light only, so it stays fast)."""
+
 from __future__ import annotations
 
 import os
@@ -10,13 +11,13 @@ import bpy
 import numpy as np
 import pytest
 
-
 from lightcuts_engine import scenes
 from lightcuts_engine.scenes import render_run
 
 HDRI_DIR = os.path.join(bpy.utils.system_resource("DATAFILES"), "studiolights", "world")
-HDRIS = sorted(f for f in os.listdir(HDRI_DIR) if f.endswith(".exr")) \
-    if os.path.isdir(HDRI_DIR) else []
+HDRIS = (
+    sorted(f for f in os.listdir(HDRI_DIR) if f.endswith(".exr")) if os.path.isdir(HDRI_DIR) else []
+)
 
 
 def test_the_wheel_ships_the_eight_hdris():
@@ -30,8 +31,7 @@ def test_real_hdri_renders_with_every_seed(empty_scene, tmp_path, name):
     scene.lightcuts.indirect = False
     scene.lightcuts.world_lights = 64
     scenes.add_plane(material=scenes.diffuse_material())
-    scenes.add_cube(material=scenes.diffuse_material("Box", (0.3, 0.5, 0.7)),
-                    location=(0, 0, 0.5))
+    scenes.add_cube(material=scenes.diffuse_material("Box", (0.3, 0.5, 0.7)), location=(0, 0, 0.5))
     scenes.add_camera()
     tree = scene.world.node_tree
     env = tree.nodes.new("ShaderNodeTexEnvironment")
@@ -67,8 +67,9 @@ def test_nan_and_inf_pixels_are_zeroed_and_counted(empty_scene, tmp_path):
     img[7, 8, 2] = -np.inf
     img[9, 10] = -0.25
     path = tmp_path / "damaged.exr"
-    OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
-                 {"RGB": img}).write(str(path))
+    OpenEXR.File(
+        {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}, {"RGB": img}
+    ).write(str(path))
     scene = empty_scene
     scene.render.resolution_x, scene.render.resolution_y = 12, 9
     scene.lightcuts.indirect = False
@@ -83,5 +84,7 @@ def test_nan_and_inf_pixels_are_zeroed_and_counted(empty_scene, tmp_path):
     out = images["Combined"]
     assert np.isfinite(out).all() and out[..., :3].min() >= 0
     warn = [w for w in run.stats["warnings"] if "damaged.exr" in w]
-    assert warn == [f"world '{scene.world.name}': image 'damaged.exr': 3 negative, 1 NaN, "
-                    f"2 infinite of {img.size} channel values set to 0"], warn
+    assert warn == [
+        f"world '{scene.world.name}': image 'damaged.exr': 3 negative, 1 NaN, "
+        f"2 infinite of {img.size} channel values set to 0"
+    ], warn

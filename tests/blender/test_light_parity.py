@@ -1,6 +1,7 @@
 """Every Blender light type through lightcuts vs Cycles in the same bpy (issue 4): area lights of
 each shape, an emissive mesh, a constant world and an HDRI world, direct light only, Exact and
 Lightcuts at 2%. (The Cornell box with full global illumination: test_cornell_gi.py.)"""
+
 import math
 
 import bpy
@@ -44,16 +45,28 @@ def _area(shape):
         extra = dict(shape=shape, size=1.2)
         if shape in ("RECTANGLE", "ELLIPSE"):
             extra["size_y"] = 0.6
-        scenes.add_light("AREA", energy=300.0, location=(-0.8, -1.0, 2.2),
-                         rotation=(math.radians(20), math.radians(-15), 0), **extra)
+        scenes.add_light(
+            "AREA",
+            energy=300.0,
+            location=(-0.8, -1.0, 2.2),
+            rotation=(math.radians(20), math.radians(-15), 0),
+            **extra,
+        )
+
     return build
 
 
 def _emissive():
     mat = scenes.emission_material("Glow", (1.0, 0.8, 0.5), 12.0)
     # A 1 x 0.5 m panel tilted over the box, in view of the camera.
-    scenes.add_plane("Panel", size=1.0, material=mat, location=(-0.6, 0.2, 1.8),
-                     rotation=(math.radians(150), 0, 0), scale=(1.0, 0.5, 1.0))
+    scenes.add_plane(
+        "Panel",
+        size=1.0,
+        material=mat,
+        location=(-0.6, 0.2, 1.8),
+        rotation=(math.radians(150), 0, 0),
+        scale=(1.0, 0.5, 1.0),
+    )
 
 
 def _world_constant():
@@ -78,11 +91,19 @@ def _world_hdri(path):
         env = tree.nodes.new("ShaderNodeTexEnvironment")
         env.image = bpy.data.images.load(str(path))
         tree.links.new(env.outputs["Color"], tree.nodes["Background"].inputs["Color"])
+
     return build
 
 
-CASES = ["area_square", "area_rectangle", "area_disk", "area_ellipse", "emissive_mesh",
-         "world_constant", "world_hdri"]
+CASES = [
+    "area_square",
+    "area_rectangle",
+    "area_disk",
+    "area_ellipse",
+    "emissive_mesh",
+    "world_constant",
+    "world_hdri",
+]
 
 
 @pytest.mark.parametrize("case", CASES)
@@ -100,9 +121,12 @@ def test_direct_light_matches_cycles(addon, tmp_path, case):
     for integrator in ("EXACT", "LIGHTCUTS"):
         ours, ref = _run(scene, tmp_path, integrator=integrator)
         figures[integrator] = compare(ours, ref)
-    print(f"parity {case}: " + ", ".join(
-        f"{k.lower()} {100 * v[0]:.2f}% per pixel / {100 * v[1]:.2f}% on 2x2 bins"
-        for k, v in figures.items()))
+    print(
+        f"parity {case}: "
+        + ", ".join(
+            f"{k.lower()} {100 * v[0]:.2f}% per pixel / {100 * v[1]:.2f}% on 2x2 bins"
+            for k, v in figures.items()
+        )
+    )
     for per_pixel, on_bins in figures.values():
         assert on_bins <= 0.03
-

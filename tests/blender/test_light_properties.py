@@ -3,6 +3,7 @@ tree (Emission + Blackbody), area-light spread 30 and 90 degrees, Cast Shadow of
 diffuse / glossy ray visibility. Direct light only, 48x36, mean relative difference of luminance
 on 4x4 bins <= 2% (Exact and Lightcuts at the default 2%); where Cycles is dark we must be dark too
 (what a property removes must be gone, not just averaged away)."""
+
 import math
 
 import bpy
@@ -42,9 +43,15 @@ def _spread(deg):
     def build():
         # High and large, so the 30 degree spot covers much of the frame (its edge, where
         # Cycles' noise and our sample cones' edges live, is then a small share of the bins).
-        scenes.add_light("AREA", energy=300.0, location=(-0.3, -0.3, 3.2), size=1.6,
-                         rotation=(math.radians(12), math.radians(-10), 0),
-                         spread=math.radians(deg))
+        scenes.add_light(
+            "AREA",
+            energy=300.0,
+            location=(-0.3, -0.3, 3.2),
+            size=1.6,
+            rotation=(math.radians(12), math.radians(-10), 0),
+            spread=math.radians(deg),
+        )
+
     return build
 
 
@@ -81,8 +88,9 @@ CASES = {
 
 
 def _metal():
-    return scenes.single_node_material("Metal", "ShaderNodeBsdfGlossy", "BSDF",
-                                       Color=(0.9, 0.8, 0.6, 1.0), Roughness=0.7)
+    return scenes.single_node_material(
+        "Metal", "ShaderNodeBsdfGlossy", "BSDF", Color=(0.9, 0.8, 0.6, 1.0), Roughness=0.7
+    )
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
@@ -104,9 +112,14 @@ def test_light_property_matches_cycles(addon, tmp_path, case):
         dark = b <= 1e-3 * b.max()
         stray = float(a[dark].sum() / b.sum()) if dark.any() else 0.0
         figures[integrator] = (on_bins, stray, ours[..., :3].mean() / ref[..., :3].mean())
-    print(f"light property {case}: " + ", ".join(
-        f"{k.lower()} {100 * v[0]:.2f}% on 4x4 bins, image mean ratio {v[2]:.4f}, "
-        f"stray light {100 * v[1]:.2f}%" for k, v in figures.items()))
+    print(
+        f"light property {case}: "
+        + ", ".join(
+            f"{k.lower()} {100 * v[0]:.2f}% on 4x4 bins, image mean ratio {v[2]:.4f}, "
+            f"stray light {100 * v[1]:.2f}%"
+            for k, v in figures.items()
+        )
+    )
     for on_bins, stray, _ in figures.values():
         assert on_bins <= 0.02
         assert stray <= 0.005
@@ -137,8 +150,10 @@ def _mix_blackbody(tree):
     bb = tree.nodes.new("ShaderNodeBlackbody")
     bb.inputs[0].default_value = 4000.0
     tree.links.new(bb.outputs[0], ins["B_Color"])
-    tree.links.new(m.outputs["Result"] if "Result" in m.outputs else m.outputs[2],
-                   _emission(tree).inputs["Color"])
+    tree.links.new(
+        m.outputs["Result"] if "Result" in m.outputs else m.outputs[2],
+        _emission(tree).inputs["Color"],
+    )
 
 
 def _falloff(tree):
@@ -167,9 +182,14 @@ def _unplugged(tree):
     tree.links.remove(_output(tree).inputs["Surface"].links[0])
 
 
-NODE_TREES = {"math": _math, "mix_blackbody": _mix_blackbody, "falloff": _falloff,
-              "rgb_as_strength": _rgb_as_strength, "add_shader": _add_shader,
-              "unplugged": _unplugged}
+NODE_TREES = {
+    "math": _math,
+    "mix_blackbody": _mix_blackbody,
+    "falloff": _falloff,
+    "rgb_as_strength": _rgb_as_strength,
+    "add_shader": _add_shader,
+    "unplugged": _unplugged,
+}
 
 
 def _node_scene(edit):
@@ -211,9 +231,13 @@ def test_light_node_tree_warns_naming_light_node_and_socket(addon, tmp_path):
     scene = _node_scene(texture)
     scenes.set_exr_output(scene, tmp_path / "r.exr")
     from lightcuts_engine.export.scene import export_scene
+
     core, warnings = export_scene(bpy.context.evaluated_depsgraph_get())
-    assert any("light 'Point'" in w and "'Noise Texture'" in w and "'Color'" in w
-               and "'Emission'" in w for w in warnings), warnings
+    assert any(
+        "light 'Point'" in w and "'Noise Texture'" in w and "'Color'" in w and "'Emission'" in w
+        for w in warnings
+    ), warnings
     # The socket falls back to its default (white): the light keeps its plain power.
     import numpy as np
+
     np.testing.assert_allclose(core.light_color[0], 100.0 / (4 * np.pi), rtol=1e-6)

@@ -1,5 +1,6 @@
 """Object ray visibility (Camera, Shadow), object holdout and the Holdout shader, against Cycles
 in the same bpy (direct light, pixel-centre sampling): a cube over a floor under a sun."""
+
 import math
 
 import numpy as np
@@ -16,8 +17,11 @@ def _scene():
     scene.render.resolution_x, scene.render.resolution_y = 64, 48
     scene.lightcuts.indirect = False  # Cycles renders direct light only here
     scenes.add_plane(size=12.0, material=scenes.diffuse_material("Floor", (0.8, 0.8, 0.8)))
-    cube = scenes.add_cube(material=scenes.diffuse_material("Box", (0.3, 0.5, 0.7)),
-                           location=(0.2, 0.3, 0.8), rotation=(0, 0, 0.5))
+    cube = scenes.add_cube(
+        material=scenes.diffuse_material("Box", (0.3, 0.5, 0.7)),
+        location=(0.2, 0.3, 0.8),
+        rotation=(0, 0, 0.5),
+    )
     scenes.add_camera(location=(0, -5, 4), rotation=(math.radians(50), 0, 0))
     scenes.add_light("SUN", energy=3.0, rotation=(math.radians(35), 0, math.radians(25)))
     return scene, cube
@@ -25,7 +29,7 @@ def _scene():
 
 def _bins(img, k=4):
     h, w = img.shape[:2]
-    return img[:h - h % k, :w - w % k].reshape(h // k, k, w // k, k, -1).mean(axis=(1, 3))
+    return img[: h - h % k, : w - w % k].reshape(h // k, k, w // k, k, -1).mean(axis=(1, 3))
 
 
 def _difference(ours, ref):
@@ -88,5 +92,6 @@ def test_ordinary_scene_exports_no_visibility_arrays(addon, tmp_path):
     assert run.scene.object_visibility.size == 0 and run.scene.mat_holdout.size == 0
     cube.visible_diffuse = False
     _, run = render_run(scene, tmp_path / "b.exr")
-    assert any("Diffuse ray visibility off is not modelled" in w for w in run.warnings), \
+    assert any("Diffuse ray visibility off is not modelled" in w for w in run.warnings), (
         run.warnings
+    )

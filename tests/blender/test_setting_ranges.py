@@ -1,5 +1,6 @@
 """The UI's hard ranges are the core's (render.RANGES): the CLI's --set checks RNA's hard_min /
 hard_max, so what the core would refuse is refused there, before any render starts."""
+
 import pytest
 
 from lightcuts_engine.core.conversion import MAX_AREA_SAMPLES
@@ -23,8 +24,16 @@ def test_ui_ranges_are_within_the_core_ranges(addon):
     assert light.hard_max == MAX_AREA_SAMPLES
 
 
-@pytest.mark.parametrize("item", ["vpl_count=2147483647", "world_lights=2e9", "samples=2000000000",
-                                  "emission_lights=100000000", "max_bounces=1000"])
+@pytest.mark.parametrize(
+    "item",
+    [
+        "vpl_count=2147483647",
+        "world_lights=2e9",
+        "samples=2000000000",
+        "emission_lights=100000000",
+        "max_bounces=1000",
+    ],
+)
 def test_cli_set_refuses_values_past_the_hard_range(addon, item):
     import bpy
 
@@ -38,13 +47,13 @@ def test_cli_set_refuses_values_past_the_hard_range(addon, item):
         bpy.data.scenes.remove(scene)
 
 
-def test_area_light_samples_stored_past_the_ui_range_reach_the_core_check(addon, tmp_path,
-                                                                          monkeypatch):
+def test_area_light_samples_stored_past_the_ui_range_reach_the_core_check(
+    addon, tmp_path, monkeypatch
+):
     """A .blend can hold an area light's Samples of 2^31 - 1 (RNA reads it back; only a set
     clamps). It used to allocate 128 GiB and crash. The core caps it (MAX_AREA_SAMPLES, with a
     warning: tests/core/test_budget.py) and counts the capped value in its memory estimate;
     with less memory than even that needs, the render is refused by the light's name."""
-    import bpy
 
     from lightcuts_engine import scenes
     from lightcuts_engine.core import budget
@@ -65,4 +74,5 @@ def test_area_light_samples_stored_past_the_ui_range_reach_the_core_check(addon,
     assert run.error_kind == "input"
     assert run.error.startswith(
         "not enough memory: area light 'Panel' Samples=2147483647 needs "
-        f"~{MAX_AREA_SAMPLES * budget.LIGHT_BYTES / 2**20:.1f} MiB"), run.error
+        f"~{MAX_AREA_SAMPLES * budget.LIGHT_BYTES / 2**20:.1f} MiB"
+    ), run.error

@@ -7,6 +7,7 @@ rows (direct light only, pixel-centre sampling); both profiles are averaged over
 too few light samples the penumbra is a staircase: copies of the hard edge, flat between them
 (16 for a 15° sun at the old fixed count, the plate's edge once for a point light whose radius
 was dropped)."""
+
 import math
 
 import bpy
@@ -30,8 +31,9 @@ def _profile_scene(light, view_width):
     floor = scenes.diffuse_material("Floor", (0.8, 0.8, 0.8))
     scenes.add_plane(size=12.0, material=floor)
     scenes.add_plane("Plate", size=4.0, material=floor, location=(-2.0, 0.0, 1.0))
-    scenes.add_camera(location=(0.0, 0.0, 0.5), rotation=(0, 0, 0), type="ORTHO",
-                      ortho_scale=view_width)
+    scenes.add_camera(
+        location=(0.0, 0.0, 0.5), rotation=(0, 0, 0), type="ORTHO", ortho_scale=view_width
+    )
     light()
     return scene
 
@@ -44,8 +46,9 @@ def _sun():
 def _area():
     # 1 m square: 64 samples at the old default density, on a lattice whose projections across
     # an edge at 30° to its axes bunch together (gaps up to 5x the mean: a staircase).
-    scenes.add_light("AREA", energy=300.0, location=(0, 0, 3.0), rotation=(0, 0, math.radians(30)),
-                     size=1.0)
+    scenes.add_light(
+        "AREA", energy=300.0, location=(0, 0, 3.0), rotation=(0, 0, math.radians(30)), size=1.0
+    )
 
 
 def _point():
@@ -57,13 +60,17 @@ def _emissive():
     # floor with 160x its power (Cycles samples only its front, facing away: it lights nothing
     # it sees). The old fixed budget, spread by power, gave the square 13 of its 2048 points.
     glow = scenes.emission_material("Glow", (1.0, 1.0, 1.0), 30.0)
-    scenes.add_plane("Glow", size=1.0, material=glow, location=(0, 0, 3.0),
-                     rotation=(math.pi, 0, math.radians(30)))
+    scenes.add_plane(
+        "Glow",
+        size=1.0,
+        material=glow,
+        location=(0, 0, 3.0),
+        rotation=(math.pi, 0, math.radians(30)),
+    )
     far = scenes.emission_material("Far", (1.0, 1.0, 1.0), 300.0)
     if hasattr(far, "emission_sampling"):
         far.emission_sampling = "FRONT"
-    scenes.add_plane("Far", size=4.0, material=far, location=(0, 0, -5.0),
-                     rotation=(math.pi, 0, 0))
+    scenes.add_plane("Far", size=4.0, material=far, location=(0, 0, -5.0), rotation=(math.pi, 0, 0))
 
 
 def _world():
@@ -72,8 +79,13 @@ def _world():
     bg.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
 
 
-PROFILES = {"sun_disc": (_sun, 0.5), "area_large": (_area, 1.4), "point_radius": (_point, 0.7),
-            "emissive_large": (_emissive, 1.4), "world_constant": (_world, 3.0)}
+PROFILES = {
+    "sun_disc": (_sun, 0.5),
+    "area_large": (_area, 1.4),
+    "point_radius": (_point, 0.7),
+    "emissive_large": (_emissive, 1.4),
+    "world_constant": (_world, 3.0),
+}
 
 
 def profiles(scene, tmp_path):
@@ -96,7 +108,7 @@ def penumbra_figures(ours, ref):
     lit = ref.max()
     dev = float(np.abs(ours - ref).max() / lit)
     inside = np.nonzero((ref > 0.1 * lit) & (ref < 0.9 * lit))[0]
-    steps = np.diff(ours[inside[0]:inside[-1] + 1])
+    steps = np.diff(ours[inside[0] : inside[-1] + 1])
     mean_rise = (ours[inside[-1]] - ours[inside[0]]) / len(steps)
     flat = float((steps < 0.25 * mean_rise).mean())
     drop = float(max(0.0, -steps.min()) / lit)
@@ -123,8 +135,10 @@ def test_penumbra_profile_matches_cycles_without_staircase(addon, tmp_path, case
     ours, ref = profiles(scene, tmp_path)
     for integrator, profile in ours.items():
         dev, flat, drop, n = penumbra_figures(profile, ref)
-        print(f"penumbra {case} ({integrator.lower()}): max deviation {100 * dev:.2f}% of lit, "
-              f"flat steps {100 * flat:.0f}% of {n}, largest drop {100 * drop:.2f}%")
+        print(
+            f"penumbra {case} ({integrator.lower()}): max deviation {100 * dev:.2f}% of lit, "
+            f"flat steps {100 * flat:.0f}% of {n}, largest drop {100 * drop:.2f}%"
+        )
         max_dev, max_flat = CASE_LIMITS.get((case, integrator), LIMITS[integrator])
         assert n >= 20  # the penumbra spans enough pixels for the test to mean something
         assert dev <= max_dev and flat <= max_flat
@@ -132,14 +146,24 @@ def test_penumbra_profile_matches_cycles_without_staircase(addon, tmp_path, case
 
 
 PARITY = {
-    "sun_disc": lambda: scenes.add_light("SUN", energy=3.0, angle=math.radians(15.0),
-                                         rotation=(math.radians(30), 0, math.radians(20))),
-    "sphere_light": lambda: scenes.add_light("POINT", energy=800.0, location=(-1.0, -1.0, 2.5),
-                                             shadow_soft_size=0.3),
-    "spot_radius": lambda: scenes.add_light("SPOT", energy=2000.0, location=(-1.5, -2.0, 3.0),
-                                            rotation=(math.radians(35), 0, math.radians(-30)),
-                                            spot_size=math.radians(60), spot_blend=0.4,
-                                            shadow_soft_size=0.3),
+    "sun_disc": lambda: scenes.add_light(
+        "SUN",
+        energy=3.0,
+        angle=math.radians(15.0),
+        rotation=(math.radians(30), 0, math.radians(20)),
+    ),
+    "sphere_light": lambda: scenes.add_light(
+        "POINT", energy=800.0, location=(-1.0, -1.0, 2.5), shadow_soft_size=0.3
+    ),
+    "spot_radius": lambda: scenes.add_light(
+        "SPOT",
+        energy=2000.0,
+        location=(-1.5, -2.0, 3.0),
+        rotation=(math.radians(35), 0, math.radians(-30)),
+        spot_size=math.radians(60),
+        spot_blend=0.4,
+        shadow_soft_size=0.3,
+    ),
 }
 
 
@@ -154,10 +178,16 @@ def test_soft_light_parity_with_cycles(addon, tmp_path, case):
         scene.lightcuts.integrator = integrator
         figures[integrator] = compare(
             scenes.render_exr(scene, tmp_path / f"{integrator}.exr")["Combined"],
-            _cycles(scene, tmp_path), k=4)
-    print(f"parity {case}: " + ", ".join(
-        f"{k.lower()} {100 * v[0]:.2f}% per pixel / {100 * v[1]:.2f}% on 4x4 bins"
-        for k, v in figures.items()))
+            _cycles(scene, tmp_path),
+            k=4,
+        )
+    print(
+        f"parity {case}: "
+        + ", ".join(
+            f"{k.lower()} {100 * v[0]:.2f}% per pixel / {100 * v[1]:.2f}% on 4x4 bins"
+            for k, v in figures.items()
+        )
+    )
     for per_pixel, on_bins in figures.values():
         assert on_bins <= 0.02
 

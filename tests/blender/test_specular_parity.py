@@ -1,11 +1,11 @@
 """Mirrors and glass (core/specular.py) against Cycles in the same bpy: a chrome and a glass
 sphere on a floor under one of the bpy wheel's HDRIs, plus a sun. Cycles traces glossy and
 transmission bounces but no diffuse ones and no caustics -- what the specular paths model."""
+
 import math
 import os
 
 import bpy
-import numpy as np
 import pytest
 
 from lightcuts_engine import scenes
@@ -15,13 +15,11 @@ from .test_object_visibility import _difference
 
 pytestmark = pytest.mark.cycles
 
-HDRI = os.path.join(bpy.utils.system_resource("DATAFILES"), "studiolights", "world",
-                    "forest.exr")
+HDRI = os.path.join(bpy.utils.system_resource("DATAFILES"), "studiolights", "world", "forest.exr")
 
 
 def _sphere(name, material, location):
-    bpy.ops.mesh.primitive_uv_sphere_add(segments=48, ring_count=24, radius=0.8,
-                                         location=location)
+    bpy.ops.mesh.primitive_uv_sphere_add(segments=48, ring_count=24, radius=0.8, location=location)
     obj = bpy.context.active_object
     obj.name = name
     bpy.ops.object.shade_smooth()
@@ -41,8 +39,9 @@ def _scene(make_material):
     tree.links.new(env.outputs["Color"], tree.nodes["Background"].inputs["Color"])
     scenes.add_plane(size=12.0, material=scenes.diffuse_material("Floor", (0.6, 0.6, 0.6)))
     # Something for the sphere to reflect / refract besides the sky.
-    scenes.add_cube(material=scenes.diffuse_material("Box", (0.2, 0.5, 0.8)),
-                    location=(-1.6, 1.2, 0.5))
+    scenes.add_cube(
+        material=scenes.diffuse_material("Box", (0.2, 0.5, 0.8)), location=(-1.6, 1.2, 0.5)
+    )
     ball = _sphere("Ball", material, (0.3, 0.0, 0.8))
     scenes.add_camera(location=(0, -5, 2.2), rotation=(math.radians(72), 0, 0))
     scenes.add_light("SUN", energy=2.0, rotation=(math.radians(40), 0, math.radians(30)))
@@ -61,12 +60,15 @@ def _cycles(scene, path):
 
 
 MATERIALS = {
-    "chrome": lambda: scenes.principled_material("Chrome", **{
-        "Base Color": (0.9, 0.9, 0.9, 1.0), "Metallic": 1.0, "Roughness": 0.0}),
-    "gold": lambda: scenes.principled_material("Gold", **{
-        "Base Color": (1.0, 0.76, 0.33, 1.0), "Metallic": 1.0, "Roughness": 0.02}),
-    "glass": lambda: scenes.single_node_material("Glass", "ShaderNodeBsdfGlass", "BSDF",
-                                                 Roughness=0.0, IOR=1.45),
+    "chrome": lambda: scenes.principled_material(
+        "Chrome", **{"Base Color": (0.9, 0.9, 0.9, 1.0), "Metallic": 1.0, "Roughness": 0.0}
+    ),
+    "gold": lambda: scenes.principled_material(
+        "Gold", **{"Base Color": (1.0, 0.76, 0.33, 1.0), "Metallic": 1.0, "Roughness": 0.02}
+    ),
+    "glass": lambda: scenes.single_node_material(
+        "Glass", "ShaderNodeBsdfGlass", "BSDF", Roughness=0.0, IOR=1.45
+    ),
 }
 
 
@@ -81,7 +83,6 @@ def test_sharp_specular_matches_cycles(addon, tmp_path, kind):
     ball.data.materials[0] = scenes.principled_material("Lobe", Roughness=0.3, Metallic=1.0)
     dull = render_run(scene, tmp_path / "dull.exr")[0]["Combined"]
     without = _difference(dull, ref)
-    print(f"specular {kind}: {100 * diff:.2f}% vs Cycles (as a rough lobe: "
-          f"{100 * without:.2f}%)")
+    print(f"specular {kind}: {100 * diff:.2f}% vs Cycles (as a rough lobe: {100 * without:.2f}%)")
     assert run.stats["nonfinite_values"] == 0
     assert diff <= 0.03 and without >= 3 * diff

@@ -1,6 +1,7 @@
 """Texture nodes against Cycles in the same bpy: one small scene per node family
 (texture_scenes.py), direct light, pixel-centre sampling, mean difference on 4x4 bins <= 3%, and
 the same scene with the texture links removed must be far off (so ignoring it fails)."""
+
 import numpy as np
 import pytest
 
@@ -47,11 +48,18 @@ def test_unsupported_node_warns_and_falls_back(addon, tmp_path):
     from lightcuts_engine.core import textures
 
     prim = np.arange(2)
-    kd, _, _, _ = textures.shade(core, core.tri_material[prim], prim, np.full(2, 0.3),
-                              np.full(2, 0.3), core.vertices[core.triangles[prim, 0]],
-                              np.tile([0.0, 0.0, 1.0], (2, 1)), core.mat_diffuse[
-                                  core.tri_material[prim]], core.mat_specular[prim],
-                              core.mat_exponent[prim])
+    kd, _, _, _ = textures.shade(
+        core,
+        core.tri_material[prim],
+        prim,
+        np.full(2, 0.3),
+        np.full(2, 0.3),
+        core.vertices[core.triangles[prim, 0]],
+        np.tile([0.0, 0.0, 1.0], (2, 1)),
+        core.mat_diffuse[core.tri_material[prim]],
+        core.mat_specular[prim],
+        core.mat_exponent[prim],
+    )
     assert np.allclose(kd, (0.2, 0.4, 0.6))
 
 
@@ -89,8 +97,13 @@ def test_indirect_light_carries_the_texture_colour(addon, tmp_path):
     scenes.add_plane(size=8.0, material=floor_mat)
     # The wall stands at y = 1 facing -y (towards the camera); the sun comes from +y, so the
     # wall's front is lit by the floor alone.
-    scenes.add_plane("Wall", size=4.0, material=scenes.diffuse_material("White", (0.8,) * 3),
-                     location=(0, 1, 2), rotation=(math.radians(90), 0, 0))
+    scenes.add_plane(
+        "Wall",
+        size=4.0,
+        material=scenes.diffuse_material("White", (0.8,) * 3),
+        location=(0, 1, 2),
+        rotation=(math.radians(90), 0, 0),
+    )
     scenes.add_camera(location=(0, -5, 2), rotation=(math.radians(90), 0, 0))
     scenes.add_light("SUN", energy=3.0, rotation=(math.radians(-40), 0, 0))
     ours, run = render_run(scene, tmp_path / "lc.exr")
@@ -101,8 +114,9 @@ def test_indirect_light_carries_the_texture_colour(addon, tmp_path):
     a = ours["Combined"][wall][..., :3].mean(axis=(0, 1))
     b = ref[wall][..., :3].mean(axis=(0, 1))
     rg_ours, rg_ref = a[0] / a[1], b[0] / b[1]
-    print(f"wall colour R/G: ours {rg_ours:.3f}, Cycles {rg_ref:.3f}; "
-          f"level {a.mean() / b.mean():.3f}")
+    print(
+        f"wall colour R/G: ours {rg_ours:.3f}, Cycles {rg_ref:.3f}; level {a.mean() / b.mean():.3f}"
+    )
     assert rg_ref > 1.5  # the scene shows colour bleeding at all (a grey floor gives 1)
     assert rg_ours == pytest.approx(rg_ref, rel=0.05)
     assert a.mean() == pytest.approx(b.mean(), rel=0.15)
@@ -114,10 +128,18 @@ def _kd_at(core, prim=0):
 
     p = np.array([prim])
     mat = core.tri_material[p]
-    kd, _, _, _ = textures.shade(core, mat, p, np.full(1, 0.3), np.full(1, 0.3),
-                                 core.vertices[core.triangles[p, 0]],
-                                 np.array([[0.0, 0.0, 1.0]]), core.mat_diffuse[mat],
-                                 core.mat_specular[mat], core.mat_exponent[mat])
+    kd, _, _, _ = textures.shade(
+        core,
+        mat,
+        p,
+        np.full(1, 0.3),
+        np.full(1, 0.3),
+        core.vertices[core.triangles[p, 0]],
+        np.array([[0.0, 0.0, 1.0]]),
+        core.mat_diffuse[mat],
+        core.mat_specular[mat],
+        core.mat_exponent[mat],
+    )
     return kd[0]
 
 
@@ -144,8 +166,9 @@ def test_missing_image_muted_node_and_sharp_material(addon, tmp_path):
     assert np.allclose(_kd_at(core), (1.0, 0.0, 1.0))  # muted Invert: magenta, not green
     chrome = scenes.principled_material("Chrome", Metallic=1.0, Roughness=0.02)
     ch = chrome.node_tree.nodes.new("ShaderNodeTexChecker")
-    chrome.node_tree.links.new(ch.outputs["Color"],
-                               chrome.node_tree.nodes["Principled BSDF"].inputs["Base Color"])
+    chrome.node_tree.links.new(
+        ch.outputs["Color"], chrome.node_tree.nodes["Principled BSDF"].inputs["Base Color"]
+    )
     scenes.add_cube(material=chrome, location=(0, 0, 0.5))
     _, run = export_run(scene)
     assert any("'Chrome'" in w and "sharp" in w for w in run.warnings), run.warnings

@@ -5,6 +5,7 @@
 2. Parity vs Cycles rendering the scene (direct light only, 4x4 bins <= 2%): a rotated HDRI and
    a Sky Texture (evaluated by the Cycles world bake).
 """
+
 from __future__ import annotations
 
 import math
@@ -15,7 +16,6 @@ import pytest
 
 from lightcuts_engine.export.world import export_world
 from lightcuts_engine.export.world_bake import bake_world
-
 from lightcuts_engine.scenes import compare
 
 from .test_light_parity import _run, _stage, write_hdri
@@ -67,7 +67,9 @@ CHAINS = {
     "mapping_normal_scale": lambda t: [_mapping(t, "NORMAL", scale=(1.0, 2.0, 0.7))],
     "rotate_axis_angle": lambda t: [_rotate(t, "AXIS_ANGLE", Axis=(1, 1, 0), Angle=0.7)],
     "rotate_euler_then_mapping": lambda t: [
-        _rotate(t, "EULER_XYZ", Rotation=(0.2, 0.5, -0.4)), _mapping(t, "POINT")],
+        _rotate(t, "EULER_XYZ", Rotation=(0.2, 0.5, -0.4)),
+        _mapping(t, "POINT"),
+    ],
 }
 
 
@@ -85,8 +87,10 @@ def test_mapped_environment_equals_cycles_own_world(empty_scene, tmp_path, case)
     assert not warnings, warnings  # handled in NumPy, not baked, no fallback
     ref = bake_world(world, 128, 64)
     err, unrotated = _rel(ours, ref), _rel(plain, ref)
-    print(f"world mapping {case}: {100 * err:.2f}% mean abs diff vs Cycles "
-          f"(unmapped image: {100 * unrotated:.1f}%)")
+    print(
+        f"world mapping {case}: {100 * err:.2f}% mean abs diff vs Cycles "
+        f"(unmapped image: {100 * unrotated:.1f}%)"
+    )
     assert unrotated > 0.1  # the chain really moves the image, so the check can fail
     assert err < 0.03
 
@@ -114,9 +118,13 @@ def _parity(scene, tmp_path, label):
         ours, ref = _run(scene, tmp_path, samples=256, integrator=integrator)
         (mean_ours, mean_ref) = ours[..., :3].mean(), ref[..., :3].mean()
         figures[integrator] = compare(ours, ref, k=4) + [mean_ours / mean_ref - 1]
-    print(f"parity {label}: " + ", ".join(
-        f"{k.lower()} {100 * v[1]:.2f}% on 4x4 bins, image mean {100 * v[2]:+.2f}%"
-        for k, v in figures.items()))
+    print(
+        f"parity {label}: "
+        + ", ".join(
+            f"{k.lower()} {100 * v[1]:.2f}% on 4x4 bins, image mean {100 * v[2]:+.2f}%"
+            for k, v in figures.items()
+        )
+    )
     return figures
 
 
@@ -158,9 +166,11 @@ def test_without_the_bake_the_fallback_names_world_and_node(empty_scene, monkeyp
     warnings = []
     out = export_world(world, warnings)
     np.testing.assert_allclose(out["world_color"], (0.1, 0.2, 0.3), rtol=1e-6)
-    assert warnings == [f"world '{world.name}': '{grad.name}' on the background colour not "
-                        "supported (the Cycles world bake runs only in background renders), "
-                        "using the viewport colour"], warnings
+    assert warnings == [
+        f"world '{world.name}': '{grad.name}' on the background colour not "
+        "supported (the Cycles world bake runs only in background renders), "
+        "using the viewport colour"
+    ], warnings
 
 
 def test_hot_box_finds_a_sun_disc_and_only_a_compact_one():

@@ -5,6 +5,7 @@ for every light of a random cluster; a bound must be >= it for every light (up t
 and 1e-12 absolute slack). Hypothesis picks the configuration (which degenerate case) and a seed;
 NumPy draws the vectors from the seed, so a failure reproduces from the printed example.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -130,8 +131,13 @@ def shading_frames(rng, to_light, normal_mode, refl_mode):
 def materials(rng, exp_mode):
     kd = rng.uniform(0.0, 1.0, (K, 3)) * rng.integers(2, size=(K, 1))
     ks = rng.uniform(0.0, 1.0, (K, 3))
-    e = {"zero": np.zeros(K), "rough": rng.uniform(0.0, 1.0, K), "mid": rng.uniform(1.0, 100.0, K),
-         "glossy": rng.uniform(1e3, MAX_EXPONENT, K), "max": np.full(K, MAX_EXPONENT)}[exp_mode]
+    e = {
+        "zero": np.zeros(K),
+        "rough": rng.uniform(0.0, 1.0, K),
+        "mid": rng.uniform(1.0, 100.0, K),
+        "glossy": rng.uniform(1e3, MAX_EXPONENT, K),
+        "max": np.full(K, MAX_EXPONENT),
+    }[exp_mode]
     return kd, ks, e
 
 
@@ -165,8 +171,15 @@ def check_total(lights, pts, geo_true, mat_true, gb, mb):
 
 def falloff(lights, pts):
     li, pi = pairs(len(lights))
-    ones = LightSet(lights.kind, lights.position, lights.direction, np.ones_like(lights.intensity),
-                    lights.cos_outer, lights.blend_width, lights.source)
+    ones = LightSet(
+        lights.kind,
+        lights.position,
+        lights.direction,
+        np.ones_like(lights.intensity),
+        lights.cos_outer,
+        lights.blend_width,
+        lights.source,
+    )
     radiant, wi, _ = ones.incident(li, pts[pi])
     assert np.allclose(radiant[:, 0], radiant[:, 2])
     return radiant[:, 0], wi
@@ -209,8 +222,15 @@ def test_point_light_cluster(seed, m, box, where, normal_mode, refl_mode, exp_mo
     rng = np.random.default_rng(seed)
     pos = light_positions(rng, m, box)
     m = len(pos)
-    lights = LightSet("omni", pos, np.zeros((m, 3)), rand_intensity(rng, m), np.full(m, NO_CONE),
-                      np.zeros(m), np.arange(m))
+    lights = LightSet(
+        "omni",
+        pos,
+        np.zeros((m, 3)),
+        rand_intensity(rng, m),
+        np.full(m, NO_CONE),
+        np.zeros(m),
+        np.arange(m),
+    )
     pts = shading_positions(rng, pos, where)
     lo, hi = np.broadcast_to(pos.min(0), (K, 3)), np.broadcast_to(pos.max(0), (K, 3))
     n, refl = frames_toward(rng, pos, pts, normal_mode, refl_mode)
@@ -227,8 +247,9 @@ def test_point_light_cluster(seed, m, box, where, normal_mode, refl_mode, exp_mo
 
 
 @SETTINGS
-@given(SEED, M, BOX, WHERE, CONE, BASE,
-       st.sampled_from(["spots", "hard", "narrow", "mixed", "closed"]))
+@given(
+    SEED, M, BOX, WHERE, CONE, BASE, st.sampled_from(["spots", "hard", "narrow", "mixed", "closed"])
+)
 def test_spot_cluster(seed, m, box, where, cone, base_mode, spot_mode):
     rng = np.random.default_rng(seed)
     pos = light_positions(rng, m, box)
@@ -256,11 +277,17 @@ def test_spot_cluster(seed, m, box, where, cone, base_mode, spot_mode):
     else:
         axis, cos_beta = np.zeros(3), -1.0
     lo, hi = np.broadcast_to(pos.min(0), (K, 3)), np.broadcast_to(pos.max(0), (K, 3))
-    gb = B.omni_bound(pts, lo, hi, np.broadcast_to(axis, (K, 3)), np.full(K, cos_beta),
-                      # the widest SPOT cone: the point lights of a mixed cluster are left to
-                      # has_spot (a cluster-wide min would be NO_CONE and hide a has_spot bug)
-                      np.full(K, cos_outer[is_spot].min() if is_spot.any() else NO_CONE),
-                      np.full(K, is_spot.all()))
+    gb = B.omni_bound(
+        pts,
+        lo,
+        hi,
+        np.broadcast_to(axis, (K, 3)),
+        np.full(K, cos_beta),
+        # the widest SPOT cone: the point lights of a mixed cluster are left to
+        # has_spot (a cluster-wide min would be NO_CONE and hide a has_spot bug)
+        np.full(K, cos_outer[is_spot].min() if is_spot.any() else NO_CONE),
+        np.full(K, is_spot.all()),
+    )
     assert not np.isnan(gb).any() and (gb >= 0).all()
     geo, _ = falloff(lights, pts)
     assert_leq(geo, gb[pairs(m)[1]], "spot falloff")
@@ -277,8 +304,15 @@ def test_oriented_cluster(seed, m, box, where, cone, base_mode, normal_mode, ref
     pts = shading_positions(rng, pos, where)
     base = base_axis(rng, base_mode, pts[0] - pos.mean(0))
     normals = directions_about(rng, base, m, cone)
-    lights = LightSet("oriented", pos, normals, rand_intensity(rng, m), np.full(m, NO_CONE),
-                      np.zeros(m), np.arange(m))
+    lights = LightSet(
+        "oriented",
+        pos,
+        normals,
+        rand_intensity(rng, m),
+        np.full(m, NO_CONE),
+        np.zeros(m),
+        np.arange(m),
+    )
     axis, cos_beta = B.bounding_cone(normals)
     assert np.all(normals @ axis >= cos_beta) or cos_beta == -1.0
     if cone == "opposite" and m > 1:
@@ -301,13 +335,21 @@ def test_directional_cluster(seed, m, cone, base_mode, normal_mode, refl_mode, e
     rng = np.random.default_rng(seed)
     base = base_axis(rng, "random" if base_mode == "aim" else base_mode, np.zeros(3))
     dirs = directions_about(rng, base, m, cone)  # directions the light travels along
-    lights = LightSet("directional", np.zeros((m, 3)), dirs, rand_intensity(rng, m),
-                      np.full(m, NO_CONE), np.zeros(m), np.arange(m))
+    lights = LightSet(
+        "directional",
+        np.zeros((m, 3)),
+        dirs,
+        rand_intensity(rng, m),
+        np.full(m, NO_CONE),
+        np.zeros(m),
+        np.arange(m),
+    )
     pts = rng.normal(size=(K, 3))
     n, refl = shading_frames(rng, -dirs[rng.integers(m, size=K)], normal_mode, refl_mode)
     kd, ks, e = materials(rng, exp_mode)
-    lo, hi = B.to_light_box(np.broadcast_to(dirs.min(0), (K, 3)),
-                            np.broadcast_to(dirs.max(0), (K, 3)))
+    lo, hi = B.to_light_box(
+        np.broadcast_to(dirs.min(0), (K, 3)), np.broadcast_to(dirs.max(0), (K, 3))
+    )
     gb = B.directional_bound(pts)
     assert (gb == 1.0).all()
     geo, _ = falloff(lights, pts)
@@ -317,8 +359,11 @@ def test_directional_cluster(seed, m, cone, base_mode, normal_mode, refl_mode, e
 
 
 @SETTINGS
-@given(SEED, st.sampled_from(["random", "axis", "grazing"]),
-       st.sampled_from(["point", "small", "big", "flat", "around"]))
+@given(
+    SEED,
+    st.sampled_from(["random", "axis", "grazing"]),
+    st.sampled_from(["point", "small", "big", "flat", "around"]),
+)
 def test_cos_bound_vs_samples(seed, axis_mode, box):
     """cos_bound >= the cosine of many sampled box points (corners, faces, edges, interior)."""
     rng = np.random.default_rng(seed)
@@ -388,9 +433,16 @@ def test_cos_bound_corner_max_is_not_a_bound():
 
 @pytest.mark.parametrize("axis", list(AXES) + [np.zeros(3), np.array([0.0, 0.0, -0.0])])
 def test_cos_bound_degenerate_no_nan(axis):
-    boxes = [([1.0, 2, 3], [1.0, 2, 3]), ([0.0, 0, 0], [0.0, 0, 0]), ([-1.0, -1, -1], [1.0, 1, 1]),
-             ([0.0, 0, 0], [1.0, 1, 1]), ([-1.0, -1, -1], [0.0, 0, 0]), ([0.0, 1, -1], [0.0, 1, 1]),
-             ([1e-300, 0, 0], [1e-300, 0, 0]), ([1e300, 1e300, 1e300], [1e300, 1e300, 1e300])]
+    boxes = [
+        ([1.0, 2, 3], [1.0, 2, 3]),
+        ([0.0, 0, 0], [0.0, 0, 0]),
+        ([-1.0, -1, -1], [1.0, 1, 1]),
+        ([0.0, 0, 0], [1.0, 1, 1]),
+        ([-1.0, -1, -1], [0.0, 0, 0]),
+        ([0.0, 1, -1], [0.0, 1, 1]),
+        ([1e-300, 0, 0], [1e-300, 0, 0]),
+        ([1e300, 1e300, 1e300], [1e300, 1e300, 1e300]),
+    ]
     lo = np.array([b[0] for b in boxes])
     hi = np.array([b[1] for b in boxes])
     cb = B.cos_bound(np.broadcast_to(axis, lo.shape), lo, hi)
@@ -401,13 +453,19 @@ def test_cos_bound_degenerate_no_nan(axis):
 
 
 def test_frame_orthonormal():
-    a = np.concatenate([AXES, random_unit(np.random.default_rng(0), 1000),
-                        [[0.0, 0.0, -0.0], [1e-20, 0, -1.0], [0, 1e-20, 1.0]]])
+    a = np.concatenate(
+        [
+            AXES,
+            random_unit(np.random.default_rng(0), 1000),
+            [[0.0, 0.0, -0.0], [1e-20, 0, -1.0], [0, 1e-20, 1.0]],
+        ]
+    )
     a = unit(np.where(np.linalg.norm(a, axis=-1, keepdims=True) > 0, a, [0, 0, 1.0]))
     t1, t2 = B.frame(a)
     m = np.stack([t1, t2, a], axis=1)
-    np.testing.assert_allclose(m @ m.transpose(0, 2, 1), np.broadcast_to(np.eye(3), m.shape),
-                               atol=1e-14)
+    np.testing.assert_allclose(
+        m @ m.transpose(0, 2, 1), np.broadcast_to(np.eye(3), m.shape), atol=1e-14
+    )
 
 
 def test_cos_bound_sign_cases():
@@ -449,9 +507,21 @@ def test_widen_is_a_bound(seed):
 
 def test_distance2_min_analytic():
     lo, hi = np.array([0.0, 0, 0]), np.array([1.0, 2, 3])
-    p = np.array([[0.5, 1, 1], [0, 0, 0], [1, 2, 3], [0.5, 0, 1.5],  # inside, corners, face
-                  [2, 1, 1], [-1, 1, 1], [0.5, 5, 1], [0.5, 1, -4],  # along one axis
-                  [2, 4, 5], [-1, -2, -2], [2, 3, 1.5]])  # diagonal
+    p = np.array(
+        [
+            [0.5, 1, 1],
+            [0, 0, 0],
+            [1, 2, 3],
+            [0.5, 0, 1.5],  # inside, corners, face
+            [2, 1, 1],
+            [-1, 1, 1],
+            [0.5, 5, 1],
+            [0.5, 1, -4],  # along one axis
+            [2, 4, 5],
+            [-1, -2, -2],
+            [2, 3, 1.5],
+        ]
+    )  # diagonal
     expect = np.array([0, 0, 0, 0, 1, 1, 9, 16, 1 + 4 + 4, 1 + 4 + 4, 1 + 1])
     d2 = B.distance2_min(p, np.broadcast_to(lo, p.shape), np.broadcast_to(hi, p.shape))
     np.testing.assert_array_equal(d2, expect)
@@ -469,8 +539,15 @@ def test_single_light_bounds_are_tight():
     normals = random_unit(rng, m)
     idx = np.arange(m)
     for kind in ("omni", "oriented"):
-        ls = LightSet(kind, pos, normals if kind == "oriented" else np.zeros((m, 3)),
-                      np.ones((m, 3)), np.full(m, NO_CONE), np.zeros(m), idx)
+        ls = LightSet(
+            kind,
+            pos,
+            normals if kind == "oriented" else np.zeros((m, 3)),
+            np.ones((m, 3)),
+            np.full(m, NO_CONE),
+            np.zeros(m),
+            idx,
+        )
         radiant, wi, _ = ls.incident(idx, pts)
         if kind == "omni":
             gb = B.omni_bound(pts, pos, pos)
@@ -505,8 +582,9 @@ def test_spot_pointing_away_is_dark():
     lo, hi = np.array([[-0.1, -0.1, -0.1]] * 2), np.array([[0.1, 0.1, 0.1]] * 2)
     p = np.array([[0.0, 0, 5], [0.0, 0, 5]])
     axis = np.array([[0.0, 0, -1], [0.0, 0, 1]])  # away from p, toward p
-    g = B.omni_bound(p, lo, hi, axis, np.full(2, np.cos(0.1)), np.full(2, np.cos(0.5)),
-                     np.ones(2, bool))
+    g = B.omni_bound(
+        p, lo, hi, axis, np.full(2, np.cos(0.1)), np.full(2, np.cos(0.5)), np.ones(2, bool)
+    )
     assert g[0] == 0.0
     np.testing.assert_allclose(g[1], 1 / 4.9**2, rtol=1e-12)
 
@@ -517,8 +595,12 @@ def test_bounding_and_merged_cones_contain_directions(seed, m, cone, base_mode):
     rng = np.random.default_rng(seed)
     base = base_axis(rng, "random" if base_mode == "aim" else base_mode, np.zeros(3))
     d1 = directions_about(rng, base, m, cone)
-    d2 = directions_about(rng, base_axis(rng, base_mode, -base), rng.integers(1, 21),
-                          ["same", "narrow", "wide", "sphere"][rng.integers(4)])
+    d2 = directions_about(
+        rng,
+        base_axis(rng, base_mode, -base),
+        rng.integers(1, 21),
+        ["same", "narrow", "wide", "sphere"][rng.integers(4)],
+    )
     a1, c1 = B.bounding_cone(d1)
     a2, c2 = B.bounding_cone(d2)
     assert np.isfinite(a1).all() and -1.0 <= c1 <= 1.0

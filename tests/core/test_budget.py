@@ -1,5 +1,6 @@
 """Memory is estimated before it is allocated: hard ranges on the settings, and budget.check()
 refusing, in one line naming the setting or object, a render that cannot fit."""
+
 import dataclasses
 import tracemalloc
 
@@ -16,11 +17,23 @@ from lightcuts_engine.core.scenes import mesh_scene, point, quad, with_area
 GIB = 1 << 30
 
 
-@pytest.mark.parametrize("name,value", [
-    ("vpl_count", 2147483647), ("world_lights", 2e9), ("samples", 2e9), ("samples", 0),
-    ("emission_lights", 10**8), ("max_bounces", 1000), ("area_min_samples", 2**31 - 1),
-    ("sun_samples", 10**9), ("epsilon", float("nan")), ("filter_width", 1e9),
-    ("area_density", 1e300), ("threads", -1)])
+@pytest.mark.parametrize(
+    "name,value",
+    [
+        ("vpl_count", 2147483647),
+        ("world_lights", 2e9),
+        ("samples", 2e9),
+        ("samples", 0),
+        ("emission_lights", 10**8),
+        ("max_bounces", 1000),
+        ("area_min_samples", 2**31 - 1),
+        ("sun_samples", 10**9),
+        ("epsilon", float("nan")),
+        ("filter_width", 1e9),
+        ("area_density", 1e300),
+        ("threads", -1),
+    ],
+)
 def test_settings_outside_their_hard_range_are_refused(name, value):
     with pytest.raises(ValueError, match=f"^{name} must be"):
         RenderSettings(**{name: value})
@@ -62,15 +75,26 @@ def _refused_before_allocating(monkeypatch, scene, settings, *words, available=4
 
 def test_huge_resolution_is_refused(monkeypatch):
     s = _scene((20000, 20000))
-    msg = _refused_before_allocating(monkeypatch, s, RenderSettings(samples=1), "resolution 20000x20000",
-                                     "32.8 GiB", "4.0 GiB available")
+    msg = _refused_before_allocating(
+        monkeypatch,
+        s,
+        RenderSettings(samples=1),
+        "resolution 20000x20000",
+        "32.8 GiB",
+        "4.0 GiB available",
+    )
     assert msg.startswith("not enough memory: ")
 
 
 def test_vpl_count_at_its_hard_maximum_is_refused_when_it_does_not_fit(monkeypatch):
     s = _scene()
-    _refused_before_allocating(monkeypatch, s, RenderSettings(samples=1, vpl_count=10_000_000),
-                               "vpl_count=10000000 needs ~14.0 GiB", available=2 * GIB)
+    _refused_before_allocating(
+        monkeypatch,
+        s,
+        RenderSettings(samples=1, vpl_count=10_000_000),
+        "vpl_count=10000000 needs ~14.0 GiB",
+        available=2 * GIB,
+    )
 
 
 def test_an_area_lights_own_samples_are_capped_with_a_warning(monkeypatch):
@@ -82,14 +106,21 @@ def test_an_area_lights_own_samples_are_capped_with_a_warning(monkeypatch):
     s.area_samples = np.array([2**31 - 1])
     assert conversion.area_light_counts(s, 64.0, 16).tolist() == [conversion.MAX_AREA_SAMPLES]
     assert render_warnings(s, RenderSettings(samples=1)) == [
-        f"light 'Panel': Samples 2147483647 capped to {conversion.MAX_AREA_SAMPLES}"]
+        f"light 'Panel': Samples 2147483647 capped to {conversion.MAX_AREA_SAMPLES}"
+    ]
     est = budget.estimate(s, RenderSettings(samples=1, indirect=False))
-    assert est.parts["area light 'Panel' Samples=2147483647"] == \
-        conversion.MAX_AREA_SAMPLES * budget.LIGHT_BYTES
+    assert (
+        est.parts["area light 'Panel' Samples=2147483647"]
+        == conversion.MAX_AREA_SAMPLES * budget.LIGHT_BYTES
+    )
     mib = conversion.MAX_AREA_SAMPLES * budget.LIGHT_BYTES / 2**20
-    _refused_before_allocating(monkeypatch, s, RenderSettings(samples=1, indirect=False),
-                               f"area light 'Panel' Samples=2147483647 needs ~{mib:.1f} MiB",
-                               available=512 << 20)
+    _refused_before_allocating(
+        monkeypatch,
+        s,
+        RenderSettings(samples=1, indirect=False),
+        f"area light 'Panel' Samples=2147483647 needs ~{mib:.1f} MiB",
+        available=512 << 20,
+    )
 
 
 def test_large_samples_shrink_the_tiles():
@@ -102,9 +133,10 @@ def test_large_samples_shrink_the_tiles():
     # (a reconstructed sample holds its 6 voters' cuts: at most 6x a full cut's pairs)
     assert one.parts["samples=1"] < many.parts["samples=4096"] <= 6 * one.parts["samples=1"]
     s = _scene((40, 40))
-    out = render(dataclasses.replace(s, resolution=np.array([40, 40]),
-                                     crop=np.array([0, 0, 40, 40])),
-                 RenderSettings(samples=16, indirect=False, threads=1))
+    out = render(
+        dataclasses.replace(s, resolution=np.array([40, 40]), crop=np.array([0, 0, 40, 40])),
+        RenderSettings(samples=16, indirect=False, threads=1),
+    )
     assert out.stats["tiles"] == 4  # 32 x 32 tiles over 40 x 40
 
 
@@ -125,9 +157,11 @@ def test_light_bytes_cover_the_light_set_and_the_forest_build(monkeypatch):
     monkeypatch.setattr(kernels, "KERNELS", "numpy")
     rng = np.random.default_rng(1)
     n = 20000
-    s = mesh_scene([quad((0, 0, 0), 6.0)],
-                   [point(tuple(p), 1.0) for p in rng.uniform(-2, 2, (n, 3)) + [0, 0, 3]],
-                   resolution=(8, 8))
+    s = mesh_scene(
+        [quad((0, 0, 0), 6.0)],
+        [point(tuple(p), 1.0) for p in rng.uniform(-2, 2, (n, 3)) + [0, 0, 3]],
+        resolution=(8, 8),
+    )
     s.light_type[::2] = SPOT  # spots: the cone term and the 6-D Morton key
     tracemalloc.start()
     try:

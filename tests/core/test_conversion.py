@@ -1,5 +1,6 @@
 """Light conversion and VPLs (no Blender): counts are what the settings ask, power is conserved,
 and nothing is built that the scene does not need."""
+
 import numpy as np
 import pytest
 
@@ -16,10 +17,12 @@ def _stats(s, **kw):
 def test_area_light_counts_and_power():
     # The density counts alone (soft_spacing 0: no solid-angle count; see test_soft_lights.py).
     s = with_area(mesh_scene([quad((0, 0, 0), 6.0)], []))
-    assert _stats(s, indirect=False, area_density=64, area_min_samples=16,
-                  soft_spacing=0)["lights"] == {"oriented": 32}  # 0.5 m² x 64
-    assert _stats(s, indirect=False, area_density=1, area_min_samples=16,
-                  soft_spacing=0)["lights"] == {"oriented": 16}
+    assert _stats(s, indirect=False, area_density=64, area_min_samples=16, soft_spacing=0)[
+        "lights"
+    ] == {"oriented": 32}  # 0.5 m² x 64
+    assert _stats(s, indirect=False, area_density=1, area_min_samples=16, soft_spacing=0)[
+        "lights"
+    ] == {"oriented": 16}
     s.area_samples[:] = 7  # the per-light override wins
     assert _stats(s, indirect=False)["lights"] == {"oriented": 7}
     for shape, area in ((RECTANGLE, 0.5), (ELLIPSE, 0.5 * np.pi / 4)):
@@ -29,7 +32,7 @@ def test_area_light_counts_and_power():
         np.testing.assert_allclose((ls.intensity * np.pi).sum(axis=0), np.pi * 2.0 * area)
         local = ls.position - s.area_position
         r = local[:, 0] ** 2 / 0.25 + local[:, 1] ** 2 / 0.0625
-        assert np.all(r <= 1 + 1e-9) if shape == ELLIPSE else np.all(np.abs(local[:, 0]) <= .5)
+        assert np.all(r <= 1 + 1e-9) if shape == ELLIPSE else np.all(np.abs(local[:, 0]) <= 0.5)
 
 
 def test_emissive_mesh_lights_count_power_and_two_sides():
@@ -47,15 +50,18 @@ def test_emissive_mesh_lights_count_power_and_two_sides():
     front, back = ls.direction[:500], ls.direction[500:]
     np.testing.assert_allclose(front, -back)
     # (soft_spacing 0: the budget alone; test_soft_lights checks the solid-angle minimum.)
-    out = render(s, RenderSettings(samples=1, indirect=False, emission_lights=1000, soft_spacing=0.0))
+    out = render(
+        s, RenderSettings(samples=1, indirect=False, emission_lights=1000, soft_spacing=0.0)
+    )
     assert out.stats["lights"] == {"oriented": 1000}
     # The emitter is seen by the camera with its radiance (it hides the floor in the middle).
     np.testing.assert_allclose(out.passes["Combined"][16, 16, :3], [3.0, 2.0, 1.0], rtol=1e-6)
 
 
 def test_world_lights_sum_to_the_sky():
-    s = mesh_scene([quad((0, 0, 0), 6.0)], [], world_color=np.array([0.5, 0.5, 0.5]),
-                   world_lighting=True)
+    s = mesh_scene(
+        [quad((0, 0, 0), 6.0)], [], world_color=np.array([0.5, 0.5, 0.5]), world_lighting=True
+    )
     ls = conversion.world_lights(s, count=512)
     assert len(ls) == 512
     np.testing.assert_allclose(ls.intensity.sum(axis=0), 4 * np.pi * 0.5)
@@ -78,24 +84,26 @@ def test_sun_with_angle_is_spread_over_its_disc():
     ls = conversion.sun_disc_lights(s, samples=16)
     assert len(ls) == 16
     # Cycles' strength is the irradiance on a surface facing the sun, whole disc included.
-    np.testing.assert_allclose((ls.intensity * -ls.direction[:, 2:]).sum(axis=0), 3.0,
-                               rtol=1e-3)
+    np.testing.assert_allclose((ls.intensity * -ls.direction[:, 2:]).sum(axis=0), 3.0, rtol=1e-3)
     cos = -ls.direction[:, 2]
     assert np.all(cos >= np.cos(np.radians(5.0)) - 1e-12) and cos.min() < 0.9999
 
 
 def test_vpl_count_is_exact_and_nothing_runs_without_need():
     room = box((0, 0, 0), 4.0)
-    s = mesh_scene([room], [point((0.2, 0.1, 0.5), 5.0)], albedo=0.6,
-                   camera=dict(to_world=np.eye(4), plane=(-0.5, 0.5, -0.5, 0.5)))
+    s = mesh_scene(
+        [room],
+        [point((0.2, 0.1, 0.5), 5.0)],
+        albedo=0.6,
+        camera=dict(to_world=np.eye(4), plane=(-0.5, 0.5, -0.5, 0.5)),
+    )
     st = _stats(s, vpl_count=1234, max_bounces=2)
     assert st["vpls"] == 1234 and st["lights"]["vpl"] == 1234
     assert 0.0 <= st["vpl_clamp_energy_removed"] < 1.0
     for kw in (dict(indirect=False), dict(max_bounces=0), dict(vpl_count=0)):
         st = _stats(s, **kw)
         assert "vpl" not in st["lights"] and "vpls" not in st, kw
-    dark = mesh_scene([room], [], camera=dict(to_world=np.eye(4),
-                                              plane=(-0.5, 0.5, -0.5, 0.5)))
+    dark = mesh_scene([room], [], camera=dict(to_world=np.eye(4), plane=(-0.5, 0.5, -0.5, 0.5)))
     st = _stats(dark)
     assert st["lights"] == {} and "trees" not in st and st.get("vpls", 0) == 0
 
@@ -113,7 +121,7 @@ def test_vpl_power_per_bounce_in_a_closed_room(rho):
     for bounces in (1, 2, 3):
         vp, _ = vpl.trace_vpls(s, sets, tr, 100_000, bounces, 0.0, 0)
         total = (vp.intensity.mean(axis=1) * np.pi).sum() / phi
-        expected = sum(rho ** k for k in range(1, bounces + 1))
+        expected = sum(rho**k for k in range(1, bounces + 1))
         assert total == pytest.approx(expected, rel=0.01), bounces
 
 

@@ -2,6 +2,7 @@
 processes renders the same bytes as local threads, survives a worker killed mid-render, stops
 when asked; the command line's argument rules (frames, output names, scheduler addresses) and
 the EXR comparison that ignores only the stamp's clock fields."""
+
 import os
 import signal
 import threading
@@ -15,17 +16,38 @@ from lightcuts_engine.core.scenes import many_light_scene
 
 # --- arguments -------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("text, frames", [
-    ("1-3", [1, 2, 3]), ("7", [7]), ("1-2,5,9-10", [1, 2, 5, 9, 10]), (" 3 - 4 ", [3, 4]),
-    ("-2-1", [-2, -1, 0, 1]), ("-5--4", [-5, -4]), ("10,2", [10, 2])])
+
+@pytest.mark.parametrize(
+    "text, frames",
+    [
+        ("1-3", [1, 2, 3]),
+        ("7", [7]),
+        ("1-2,5,9-10", [1, 2, 5, 9, 10]),
+        (" 3 - 4 ", [3, 4]),
+        ("-2-1", [-2, -1, 0, 1]),
+        ("-5--4", [-5, -4]),
+        ("10,2", [10, 2]),
+    ],
+)
 def test_frames_parse(text, frames):
     assert D.parse_frames(text) == frames
 
 
-@pytest.mark.parametrize("text, words", [
-    ("", "expected"), ("a-b", "expected"), ("1-", "expected"), ("1-2-3", "expected"),
-    ("5-1", "ends before"), ("1-3,2", "twice"), ("1,1", "twice"),
-    ("0-2000000", "outside"), ("1-100001", "more than"), ("1.5", "expected")])
+@pytest.mark.parametrize(
+    "text, words",
+    [
+        ("", "expected"),
+        ("a-b", "expected"),
+        ("1-", "expected"),
+        ("1-2-3", "expected"),
+        ("5-1", "ends before"),
+        ("1-3,2", "twice"),
+        ("1,1", "twice"),
+        ("0-2000000", "outside"),
+        ("1-100001", "more than"),
+        ("1.5", "expected"),
+    ],
+)
 def test_frames_refused_in_one_line(text, words):
     with pytest.raises(D.ClusterError) as e:
         D.parse_frames(text)
@@ -44,15 +66,31 @@ def test_frame_names_follow_blenders_hash_rule(tmp_path):
         D.frame_path(tmp_path / "a#" / "out.exr", 1)
 
 
-@pytest.mark.parametrize("text, address", [
-    ("tcp://farm:8786", "tcp://farm:8786"), ("10.0.0.5:8786", "tcp://10.0.0.5:8786"),
-    ("TLS://head.local:9000", "tls://head.local:9000"), ("tcp://[::1]:8786", "tcp://[::1]:8786")])
+@pytest.mark.parametrize(
+    "text, address",
+    [
+        ("tcp://farm:8786", "tcp://farm:8786"),
+        ("10.0.0.5:8786", "tcp://10.0.0.5:8786"),
+        ("TLS://head.local:9000", "tls://head.local:9000"),
+        ("tcp://[::1]:8786", "tcp://[::1]:8786"),
+    ],
+)
 def test_scheduler_addresses(text, address):
     assert D.check_address(text) == address
 
 
-@pytest.mark.parametrize("text", ["farm", "tcp://farm", "http://farm:8786", "tcp://farm:0",
-                                  "tcp://farm:70000", "tcp://:8786", "tcp://a b:1"])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "farm",
+        "tcp://farm",
+        "http://farm:8786",
+        "tcp://farm:0",
+        "tcp://farm:70000",
+        "tcp://:8786",
+        "tcp://a b:1",
+    ],
+)
 def test_bad_scheduler_addresses(text):
     with pytest.raises(D.ClusterError, match="tcp://HOST:PORT"):
         D.check_address(text)
@@ -69,8 +107,13 @@ def test_exr_comparison_ignores_only_the_clock_fields(tmp_path):
     pixels = np.arange(12, dtype=np.float32).reshape(3, 4)
 
     def write(name, date, values, frame="001"):
-        header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage,
-                  "Date": date, "RenderTime": "00:01.00", "Frame": frame}
+        header = {
+            "compression": OpenEXR.ZIP_COMPRESSION,
+            "type": OpenEXR.scanlineimage,
+            "Date": date,
+            "RenderTime": "00:01.00",
+            "Frame": frame,
+        }
         path = tmp_path / name
         OpenEXR.File(header, {"R": values}).write(str(path))
         return path
@@ -88,6 +131,7 @@ def test_exr_comparison_ignores_only_the_clock_fields(tmp_path):
 
 
 # --- on a LocalCluster of 2 processes -------------------------------------------------------------
+
 
 @pytest.fixture(scope="module")
 def client():
@@ -146,13 +190,19 @@ def test_stop_cancels_the_tiles_not_yet_done(client):
     assert 2 <= len(got) < len(frame.tiles) == 6
     # Through render(): the finished tiles are kept, the render says it was cancelled.
     seen = []
-    out = _render(scene, settings, run_tiles=D.dask_tiles(client),
-                  on_tile=lambda *a: seen.append(a[0]), should_stop=lambda: len(seen) >= 2)
+    out = _render(
+        scene,
+        settings,
+        run_tiles=D.dask_tiles(client),
+        on_tile=lambda *a: seen.append(a[0]),
+        should_stop=lambda: len(seen) >= 2,
+    )
     assert out.stats["cancelled"] and 2 <= out.stats["tiles_done"] < 6
     # Nothing of either is left on the cluster (not running, not held).
     for _ in range(50):
         left = [k for keys in client.processing().values() for k in keys] + [
-            k for k in client.who_has() if str(k).startswith("lightcuts-")]
+            k for k in client.who_has() if str(k).startswith("lightcuts-")
+        ]
         if not left:
             break
         threading.Event().wait(0.1)
@@ -178,8 +228,11 @@ def test_a_worker_killed_mid_render_has_its_tiles_rerun(client):
 
     def should_stop():  # called after each tile result: after the first, kill a busy worker
         if not killed:
-            busy = {w: keys for w, keys in client.processing().items()
-                    if any(str(k).startswith("lightcuts-tile-") for k in keys)}
+            busy = {
+                w: keys
+                for w, keys in client.processing().items()
+                if any(str(k).startswith("lightcuts-tile-") for k in keys)
+            }
             victim = min(busy)
             killed.update(worker=victim, keys=busy[victim])
             os.kill(pids[victim], signal.SIGKILL)

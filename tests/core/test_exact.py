@@ -1,12 +1,12 @@
 """Exact direct lighting against analytic answers (no Blender)."""
+
 import numpy as np
 import pytest
 
 from lightcuts_engine.core.camera import generate_rays, pixel_grid, project
 from lightcuts_engine.core.render import BACKGROUND_DEPTH, render
 from lightcuts_engine.core.scene import Scene
-from lightcuts_engine.core.scenes import (
-    direct_only, mesh_scene, point, quad, spot, sun, top_camera)
+from lightcuts_engine.core.scenes import direct_only, mesh_scene, point, quad, spot, sun, top_camera
 
 RHO = 0.8
 
@@ -22,8 +22,12 @@ def plane_points(scene, z=0.0):
 def test_point_light_over_plane_is_rho_over_pi_I_cos_over_d2():
     light = np.array([0.3, -0.2, 2.0])
     intensity = 1000.0 / (4 * np.pi)
-    s = mesh_scene([quad((0, 0, 0), 20.0)], [point(light, intensity)],
-                   camera=top_camera(half_width=0.8), resolution=(24, 24))
+    s = mesh_scene(
+        [quad((0, 0, 0), 20.0)],
+        [point(light, intensity)],
+        camera=top_camera(half_width=0.8),
+        resolution=(24, 24),
+    )
     img = render(s, direct_only()).passes["Combined"][..., :3]
     x = plane_points(s)
     d = light - x
@@ -42,9 +46,12 @@ def test_spot_falloff_outside_inside_and_in_the_blend(where):
     cos_outer = np.cos(half)
     blend = 0.4
     width = blend * (1 - cos_outer)
-    s = mesh_scene([quad((0, 0, 0), 20.0)],
-                   [spot((0, 0, 1.0), (0, 0, -1.0), 50.0, cos_outer, width)],
-                   camera=top_camera(half_width=0.4), resolution=(33, 33))
+    s = mesh_scene(
+        [quad((0, 0, 0), 20.0)],
+        [spot((0, 0, 1.0), (0, 0, -1.0), 50.0, cos_outer, width)],
+        camera=top_camera(half_width=0.4),
+        resolution=(33, 33),
+    )
     img = render(s, direct_only()).passes["Combined"][..., 0]
     x = plane_points(s)
     r = np.hypot(x[..., 0], x[..., 1])
@@ -52,8 +59,9 @@ def test_spot_falloff_outside_inside_and_in_the_blend(where):
     t = np.clip((cos - cos_outer) / width, 0, 1)
     smooth = t * t * (3 - 2 * t)
     expected = RHO / np.pi * 50.0 * smooth * cos / (1.0 + r * r)
-    region = {"outside": cos < cos_outer, "blend": (cos > cos_outer) & (t < 1),
-              "inside": t >= 1}[where]
+    region = {"outside": cos < cos_outer, "blend": (cos > cos_outer) & (t < 1), "inside": t >= 1}[
+        where
+    ]
     assert region.sum() > 10
     np.testing.assert_allclose(img[region], expected[region], rtol=2e-5, atol=1e-7)
     if where == "outside":
@@ -75,6 +83,7 @@ def test_occluder_removes_exactly_the_occluded_light():
     blocker = quad((0, 0, 1.0), 0.5)
     floor = quad((0, 0, 0), 20.0)
     cam = top_camera(height=0.9, half_width=0.05)  # below the blocker, sees a patch of floor
+
     def image(parts, lights):
         return render(mesh_scene(parts, lights, camera=cam), direct_only()).passes["Combined"]
 
@@ -110,18 +119,24 @@ def test_light_on_the_surface_contributes_no_nan():
 
 def test_passes_depth_normal_albedo_and_background():
     cam = top_camera(height=5.0, half_width=0.4)  # sees +-2 m of the z = 0 plane
-    s = mesh_scene([quad((0, 0, 0), 2.0)], [point((0, 0, 3), 1.0)], camera=cam,
-                   resolution=(16, 16), world_color=np.array([0.1, 0.2, 0.3]))
+    s = mesh_scene(
+        [quad((0, 0, 0), 2.0)],
+        [point((0, 0, 3), 1.0)],
+        camera=cam,
+        resolution=(16, 16),
+        world_color=np.array([0.1, 0.2, 0.3]),
+    )
     p = render(s, direct_only()).passes
     hit = p["Combined"][..., 3] == 1.0
     inside = np.zeros((16, 16), bool)
     inside[4:12, 4:12] = True  # the 2x2 quad covers the middle half of the 4x4 m view
-    assert (p["Depth"][..., 0][inside] == pytest.approx(5.0, rel=1e-5))
+    assert p["Depth"][..., 0][inside] == pytest.approx(5.0, rel=1e-5)
     assert np.all(p["Depth"][..., 0][~inside] == BACKGROUND_DEPTH)
     np.testing.assert_allclose(p["Normal"][inside], [[0, 0, 1]] * inside.sum(), atol=1e-6)
     np.testing.assert_allclose(p["Albedo"][inside], RHO)
-    np.testing.assert_allclose(p["Combined"][~inside][:, :3], [[0.1, 0.2, 0.3]] * (~inside).sum(),
-                               rtol=1e-6)
+    np.testing.assert_allclose(
+        p["Combined"][~inside][:, :3], [[0.1, 0.2, 0.3]] * (~inside).sum(), rtol=1e-6
+    )
     assert hit.all()
     np.testing.assert_array_equal(p["Direct"][~inside], 0.0)
 
@@ -148,8 +163,9 @@ def test_perspective_projection_by_hand():
     # Camera at origin looking down -Z, plane half-width 0.5 at distance 1 (36 mm sensor at a
     # 36 mm lens), 100x100: the world point (1, 0.5, -4) lands at x = 1/4 -> pixel 75,
     # y = 0.5/4 -> pixel 62.5.
-    s = mesh_scene([], [], camera=dict(to_world=np.eye(4), plane=(-0.5, 0.5, -0.5, 0.5)),
-                   resolution=(100, 100))
+    s = mesh_scene(
+        [], [], camera=dict(to_world=np.eye(4), plane=(-0.5, 0.5, -0.5, 0.5)), resolution=(100, 100)
+    )
     px, py, depth = project(s, np.array([[1.0, 0.5, -4.0]]))
     assert px[0] == pytest.approx(75.0) and py[0] == pytest.approx(62.5)
     assert depth[0] == pytest.approx(4.0)

@@ -2,12 +2,14 @@
 
 Every case renders without an exception, with stats["nonfinite_values"] == 0 (NaN/inf the render
 produced, then zeroed: the passes are finite by construction, so the counter is the check) and
-stats["overflow_values"] == 0, and matches an exact answer where one is known: a scaled copy of the scene (up to the
+stats["overflow_values"] == 0, and matches an exact answer where one is known: a scaled copy of the
+scene (up to the
 physical factor), the Exact integrator on the same lights, or plain 0. Non-finite inputs are
 refused at Scene construction with a one-line message naming what to fix.
 
 Sized for CI: small images, few VPLs; the whole file runs in well under a minute on one core.
 """
+
 import dataclasses
 
 import numpy as np
@@ -18,7 +20,16 @@ from lightcuts_engine.core import pipeline as render_mod
 from lightcuts_engine.core.camera import generate_rays
 from lightcuts_engine.core.render import BACKGROUND_DEPTH, RenderSettings, render
 from lightcuts_engine.core.scenes import (
-    box, many_light_scene, mesh_scene, point, quad, spot, sun, top_camera, with_area)
+    box,
+    many_light_scene,
+    mesh_scene,
+    point,
+    quad,
+    spot,
+    sun,
+    top_camera,
+    with_area,
+)
 
 LUM = conversion.LUMINANCE
 
@@ -79,8 +90,11 @@ def _against_exact(scene, share=0.97, **kw):
         assert rel.mean() <= 0.02 and (rel <= 0.05).mean() >= 0.99, (rel.mean(), rel.max())
     else:
         within = (rel <= 0.02).mean()
-        assert within >= share and rel.mean() <= 0.01 and rel.max() <= 0.1, \
-            (within, rel.mean(), rel.max())
+        assert within >= share and rel.mean() <= 0.01 and rel.max() <= 0.1, (
+            within,
+            rel.mean(),
+            rel.max(),
+        )
     return lc, ex
 
 
@@ -91,8 +105,11 @@ def _scale_scene(kind):
     parts = [quad((0, 0, 0), 6.0), box((0.4, 0.2, 0.5), 1.0)]
     cam = top_camera(height=6.0, half_width=0.45)
     if kind == "point":
-        lights = [point((-1.0, 0.5, 2.5), 3.0), point((1.5, -1.0, 1.5), 1.0),
-                  point((0.2, 1.4, 0.8), 0.5)]
+        lights = [
+            point((-1.0, 0.5, 2.5), 3.0),
+            point((1.5, -1.0, 1.5), 1.0),
+            point((0.2, 1.4, 0.8), 0.5),
+        ]
         return mesh_scene(parts, lights, camera=cam, resolution=(24, 24))
     s = with_area(mesh_scene(parts, [], camera=cam, resolution=(24, 24)), samples=32)
     s.area_position = np.array([[-0.8, -0.6, 2.0]])
@@ -105,9 +122,15 @@ def _scaled(s, k):
     m = s.camera_to_world.copy()
     m[:3, 3] *= k
     return dataclasses.replace(
-        s, vertices=s.vertices * k, light_position=s.light_position * k,
-        area_position=s.area_position * k, area_u=s.area_u * k, area_v=s.area_v * k,
-        camera_to_world=m, camera_clip=s.camera_clip * k)
+        s,
+        vertices=s.vertices * k,
+        light_position=s.light_position * k,
+        area_position=s.area_position * k,
+        area_u=s.area_u * k,
+        area_v=s.area_v * k,
+        camera_to_world=m,
+        camera_clip=s.camera_clip * k,
+    )
 
 
 @pytest.mark.parametrize("indirect", [False, True], ids=["direct", "indirect"])
@@ -138,8 +161,9 @@ def test_scene_scale_changes_only_the_physical_factor(k, kind, integrator, indir
         assert (rel <= 1e-3).mean() >= 0.98 and rel.max() <= 2 * 0.02
     if indirect:
         assert out.stats["vpls"] == ref.stats["vpls"] == 300
-        assert out.stats["clamp_distance"] == pytest.approx(k * ref.stats["clamp_distance"],
-                                                            rel=1e-12)
+        assert out.stats["clamp_distance"] == pytest.approx(
+            k * ref.stats["clamp_distance"], rel=1e-12
+        )
 
 
 def test_huge_area_light_gets_a_capped_sample_count():
@@ -172,15 +196,28 @@ def test_light_power_spanning_forty_orders_of_magnitude():
     n_out, n_in = 300, 100
     out_xy = rng.uniform(-3, 3, (4 * n_out, 2))
     out_xy = out_xy[np.any(np.abs(out_xy - c) > h + 0.3, axis=1)][:n_out]
-    lights = [point((x, y, z), w) for (x, y), z, w in zip(
-        out_xy, rng.uniform(0.3, 1.2, n_out),
-        10.0 ** rng.permutation(np.linspace(-10, 20, n_out)))]
+    lights = [
+        point((x, y, z), w)
+        for (x, y), z, w in zip(
+            out_xy,
+            rng.uniform(0.3, 1.2, n_out),
+            10.0 ** rng.permutation(np.linspace(-10, 20, n_out)),
+        )
+    ]
     in_xy = c + rng.uniform(-0.6, 0.6, (n_in, 2))
-    lights += [point((x, y, z), w) for (x, y), z, w in zip(
-        in_xy, rng.uniform(0.2, 1.2, n_in), 10.0 ** rng.permutation(np.linspace(-20, -10, n_in)))]
+    lights += [
+        point((x, y, z), w)
+        for (x, y), z, w in zip(
+            in_xy, rng.uniform(0.2, 1.2, n_in), 10.0 ** rng.permutation(np.linspace(-20, -10, n_in))
+        )
+    ]
     lights += [sun((0.3, 0.2, -1.0) / np.linalg.norm((0.3, 0.2, -1.0)), 1e-20)]
-    s = mesh_scene([quad((0, 0, 0), 8.0), box((-0.5, -0.4, 0.5), 1.0)] + walls, lights,
-                   camera=top_camera(height=6, half_width=0.5), resolution=(24, 24))
+    s = mesh_scene(
+        [quad((0, 0, 0), 8.0), box((-0.5, -0.4, 0.5), 1.0)] + walls,
+        lights,
+        camera=top_camera(height=6, half_width=0.5),
+        resolution=(24, 24),
+    )
     # (the helper also checks every final cluster's bound against 2% of its pixel's estimate)
     _, ex = _against_exact(s, share=0.99, indirect=False)
     lum = _lum(ex.passes["Combined"])
@@ -189,10 +226,12 @@ def test_light_power_spanning_forty_orders_of_magnitude():
 
 
 def test_all_lights_zero_power_is_black_without_trees():
-    lights = [point((0, 0, 2), 0.0), spot((1, 0, 2), (0, 0, -1), 0.0, 0.5, 0.1),
-              sun((0, 0, -1), 0.0)]
-    s = with_area(mesh_scene([quad((0, 0, 0), 6.0), box((0, 0, 0.5), 1.0)], lights),
-                  radiance=0.0)
+    lights = [
+        point((0, 0, 2), 0.0),
+        spot((1, 0, 2), (0, 0, -1), 0.0, 0.5, 0.1),
+        sun((0, 0, -1), 0.0),
+    ]
+    s = with_area(mesh_scene([quad((0, 0, 0), 6.0), box((0, 0, 0.5), 1.0)], lights), radiance=0.0)
     s.mat_emission = np.zeros((1, 3))
     for integrator in ("lightcuts", "exact"):
         out = _render(s, integrator=integrator)  # indirect on: nothing to trace either
@@ -202,10 +241,16 @@ def test_all_lights_zero_power_is_black_without_trees():
         assert np.all(out.passes["Cut Size"] == 0)
 
 
-@pytest.mark.parametrize("light", [
-    point((0.3, 0.2, 2.0), 5.0), spot((0.3, 0.2, 2.0), (0, 0, -1.0), 5.0, 0.9, 0.05),
-    sun((0.2, 0.1, -1.0) / np.linalg.norm((0.2, 0.1, -1.0)), 2.0), "area"],
-    ids=["point", "spot", "sun", "area"])
+@pytest.mark.parametrize(
+    "light",
+    [
+        point((0.3, 0.2, 2.0), 5.0),
+        spot((0.3, 0.2, 2.0), (0, 0, -1.0), 5.0, 0.9, 0.05),
+        sun((0.2, 0.1, -1.0) / np.linalg.norm((0.2, 0.1, -1.0)), 2.0),
+        "area",
+    ],
+    ids=["point", "spot", "sun", "area"],
+)
 def test_single_light_is_exact(light):
     parts = [quad((0, 0, 0), 6.0), box((0.4, 0.2, 0.5), 1.0)]
     s = mesh_scene(parts, [] if light == "area" else [light])
@@ -214,8 +259,7 @@ def test_single_light_is_exact(light):
     ex = _render(s, integrator="exact", indirect=False)
     lc = _render(s, indirect=False)
     assert _lum(ex.passes["Combined"]).max() > 0
-    np.testing.assert_allclose(lc.passes["Combined"], ex.passes["Combined"], rtol=1e-6,
-                               atol=0)
+    np.testing.assert_allclose(lc.passes["Combined"], ex.passes["Combined"], rtol=1e-6, atol=0)
     assert np.all(lc.passes["Cut Size"][_hits(lc)] == 1)
     _against_exact(s, vpl_count=300)
 
@@ -243,8 +287,12 @@ def million():
     """1M point lights of random colours over a floor and a box, an 8x8 image."""
     n = 1_000_000
     rng = np.random.default_rng(1)
-    s = mesh_scene([quad((0, 0, 0), 6.0), box((0.4, 0.2, 0.5), 1.0)], [],
-                   camera=top_camera(height=6.0, half_width=0.45), resolution=(8, 8))
+    s = mesh_scene(
+        [quad((0, 0, 0), 6.0), box((0.4, 0.2, 0.5), 1.0)],
+        [],
+        camera=top_camera(height=6.0, half_width=0.45),
+        resolution=(8, 8),
+    )
     s.light_type = np.zeros(n, np.int8)
     s.light_position = np.c_[rng.uniform(-4, 4, (n, 2)), rng.uniform(2, 4, n)]
     s.light_direction = np.tile([0, 0, -1.0], (n, 1))
@@ -308,8 +356,10 @@ def test_a_million_point_lights_with_default_settings(million):
 def test_all_lights_at_one_point():
     p = (0.3, -0.2, 1.5)
     lights = [dict(point(p, 0.5), color=(1.0, 0.2 * (k % 5), 0.1)) for k in range(30)]
-    lights += [spot(p, (np.sin(a), 0.0, -np.cos(a)), 2.0, np.cos(0.4), 0.05)
-               for a in np.linspace(-0.6, 0.6, 30)]
+    lights += [
+        spot(p, (np.sin(a), 0.0, -np.cos(a)), 2.0, np.cos(0.4), 0.05)
+        for a in np.linspace(-0.6, 0.6, 30)
+    ]
     s = mesh_scene([quad((0, 0, 0), 6.0), box((0.4, 0.2, 0.5), 0.6)], lights)
     _against_exact(s, indirect=False)
     _against_exact(s, vpl_count=300)
@@ -342,7 +392,7 @@ def test_shading_points_inside_the_cluster_boxes():
     n = 100
     pos = np.c_[rng.uniform(-1.5, 1.5, (n, 2)), rng.choice([-0.3, 0.3], n)]
     lights = [point(p, 0.05) for p in pos[: n // 2]]
-    lights += [spot(p, (0, 0, -np.sign(p[2])), 0.05, 0.3, 0.1) for p in pos[n // 2:]]
+    lights += [spot(p, (0, 0, -np.sign(p[2])), 0.05, 0.3, 0.1) for p in pos[n // 2 :]]
     s = mesh_scene([quad((0, 0, 0), 6.0)], lights, camera=top_camera(height=3, half_width=0.5))
     # plus an area light straddling the floor: samples above and below the shading points
     s = with_area(s, samples=64, size=(3.0, 3.0))
@@ -361,8 +411,11 @@ def test_shading_points_inside_the_cluster_boxes():
 def _light_in_a_box():
     """A closed box floating over a floor, a point, a spot and an area light inside it."""
     lights = [point((0.1, 0.1, 1.0), 5.0), spot((-0.1, 0.0, 1.2), (0, 0, -1.0), 5.0, 0.5, 0.1)]
-    s = mesh_scene([quad((0, 0, 0), 6.0), box((0, 0, 1.0), 1.0)], lights,
-                   camera=top_camera(height=5.0, half_width=0.5))
+    s = mesh_scene(
+        [quad((0, 0, 0), 6.0), box((0, 0, 1.0), 1.0)],
+        lights,
+        camera=top_camera(height=5.0, half_width=0.5),
+    )
     s = with_area(s, size=(0.4, 0.4))
     s.area_position = np.array([[0.0, 0.0, 1.3]])
     return s
@@ -386,8 +439,7 @@ def test_light_inside_a_closed_box_lights_nothing_outside():
 
 # ------------------------------------------------------------------------- cut parameters
 def _param_scene():
-    return with_area(many_light_scene(300, ("point", "spot"), suns=2, res=(24, 18)),
-                     samples=16)
+    return with_area(many_light_scene(300, ("point", "spot"), suns=2, res=(24, 18)), samples=16)
 
 
 def _roots(out):
@@ -445,12 +497,23 @@ def test_degenerate_triangles():
     """Zero-area triangles (a repeated vertex, three equal vertices, collinear vertices) mixed
     into the geometry, some of them emissive: ignored by rays and by emission sampling."""
     floor_v, floor_f = quad((0, 0, 0), 6.0)
-    dv = np.array([[0.2, 0.2, 0.5], [0.2, 0.2, 0.5], [0.6, 0.1, 0.5],  # repeated vertex
-                   [-0.3, 0.1, 0.4], [-0.3, 0.1, 0.4], [-0.3, 0.1, 0.4],  # one point
-                   [-1, -1, 0.3], [0, 0, 0.3], [1, 1, 0.3]])  # collinear
+    dv = np.array(
+        [
+            [0.2, 0.2, 0.5],
+            [0.2, 0.2, 0.5],
+            [0.6, 0.1, 0.5],  # repeated vertex
+            [-0.3, 0.1, 0.4],
+            [-0.3, 0.1, 0.4],
+            [-0.3, 0.1, 0.4],  # one point
+            [-1, -1, 0.3],
+            [0, 0, 0.3],
+            [1, 1, 0.3],
+        ]
+    )  # collinear
     df = np.array([[0, 1, 2], [3, 4, 5], [6, 7, 8], [0, 0, 0]])
-    s = mesh_scene([(floor_v, floor_f), (dv, df)], [point((0.3, 0.2, 2.0), 3.0),
-                                                    point((-1.0, 0.5, 1.0), 1.0)])
+    s = mesh_scene(
+        [(floor_v, floor_f), (dv, df)], [point((0.3, 0.2, 2.0), 3.0), point((-1.0, 0.5, 1.0), 1.0)]
+    )
     s.mat_diffuse = np.array([[0.8] * 3, [0.5] * 3])
     s.mat_specular, s.mat_exponent = np.zeros((2, 3)), np.zeros(2)
     s.mat_emission = np.array([[0.0] * 3, [5.0] * 3])
@@ -460,31 +523,51 @@ def test_degenerate_triangles():
     _against_exact(s, vpl_count=300)
     assert conversion.emissive_lights(s) is None  # zero area: nothing to sample
     # A mesh of degenerate triangles only: nothing is hit, the background stays.
-    only = mesh_scene([(dv, df)], [point((0, 0, 2), 1.0)], world_color=np.array([0.1, .2, .3]))
+    only = mesh_scene([(dv, df)], [point((0, 0, 2), 1.0)], world_color=np.array([0.1, 0.2, 0.3]))
     # Default settings: 100k VPLs wanted, but no particle can hit anything. This used to ask for
     # a batch of 1e10 particles (MemoryError), and then took 60 s (a per-particle spot integral)
     # before giving up after 50 x 100k particles; measured now: ~2.5 s (idle).
     out = _render(only)
     assert out.stats["hits"] == 0 and out.stats["vpls"] == 0
     assert out.stats["seconds"]["total"] < HUNG
-    np.testing.assert_allclose(out.passes["Combined"][..., :3], np.broadcast_to([.1, .2, .3],
-                                                                                (32, 32, 3)))
+    np.testing.assert_allclose(
+        out.passes["Combined"][..., :3], np.broadcast_to([0.1, 0.2, 0.3], (32, 32, 3))
+    )
 
 
 def test_non_manifold_meshes():
     """Three faces on one edge (a 'book' of three pages standing on the floor) and isolated
     triangles floating in the air, in one object."""
-    v = np.array([[0, -0.5, 0], [0, 0.5, 0],  # the shared edge
-                  [0.5, -0.5, 0.5], [0.5, 0.5, 0.5], [-0.5, -0.5, 0.5], [-0.5, 0.5, 0.5],
-                  [0, -0.5, 0.7], [0, 0.5, 0.7],
-                  [1, 1, 1], [1.4, 1, 1], [1, 1.4, 1.1], [-1, 1, 0.8], [-1.4, 1, 0.8],
-                  [-1, 1.3, 0.9]], float)
-    f = np.array([[0, 1, 3], [0, 3, 2], [0, 1, 5], [0, 5, 4], [0, 1, 7], [0, 7, 6],
-                  [8, 9, 10], [11, 12, 13]])
-    lights = [point((0.8, 0.3, 2.0), 3.0), point((-0.9, -0.4, 1.5), 2.0),
-              spot((0.0, 0.0, 2.0), (0, 0, -1.0), 4.0, 0.8, 0.1)]
-    s = mesh_scene([quad((0, 0, 0), 6.0), (v, f)], lights,
-                   camera=top_camera(height=5, half_width=0.4))
+    v = np.array(
+        [
+            [0, -0.5, 0],
+            [0, 0.5, 0],  # the shared edge
+            [0.5, -0.5, 0.5],
+            [0.5, 0.5, 0.5],
+            [-0.5, -0.5, 0.5],
+            [-0.5, 0.5, 0.5],
+            [0, -0.5, 0.7],
+            [0, 0.5, 0.7],
+            [1, 1, 1],
+            [1.4, 1, 1],
+            [1, 1.4, 1.1],
+            [-1, 1, 0.8],
+            [-1.4, 1, 0.8],
+            [-1, 1.3, 0.9],
+        ],
+        float,
+    )
+    f = np.array(
+        [[0, 1, 3], [0, 3, 2], [0, 1, 5], [0, 5, 4], [0, 1, 7], [0, 7, 6], [8, 9, 10], [11, 12, 13]]
+    )
+    lights = [
+        point((0.8, 0.3, 2.0), 3.0),
+        point((-0.9, -0.4, 1.5), 2.0),
+        spot((0.0, 0.0, 2.0), (0, 0, -1.0), 4.0, 0.8, 0.1),
+    ]
+    s = mesh_scene(
+        [quad((0, 0, 0), 6.0), (v, f)], lights, camera=top_camera(height=5, half_width=0.4)
+    )
     _against_exact(s, indirect=False)
     _against_exact(s, vpl_count=300)
 
@@ -493,9 +576,12 @@ def test_camera_inside_a_closed_box_with_a_light():
     m = np.eye(4)
     m[:3, 3] = (0.1, -0.1, 0.2)
     cam = dict(to_world=m, plane=(-0.8, 0.8, -0.8, 0.8), clip=(0.01, 100.0))
-    s = mesh_scene([box((0, 0, 0), 2.0), box((0.3, 0.2, -0.7), 0.4)],
-                   [point((-0.3, 0.4, 0.6), 2.0), spot((0.5, 0.5, 0.8), (0, 0, -1), 3, .7, .1)],
-                   camera=cam, resolution=(24, 24))
+    s = mesh_scene(
+        [box((0, 0, 0), 2.0), box((0.3, 0.2, -0.7), 0.4)],
+        [point((-0.3, 0.4, 0.6), 2.0), spot((0.5, 0.5, 0.8), (0, 0, -1), 3, 0.7, 0.1)],
+        camera=cam,
+        resolution=(24, 24),
+    )
     lc, _ = _against_exact(s, indirect=False)
     assert lc.stats["hits"] == 24 * 24  # every ray hits a wall
     _against_exact(s, vpl_count=500)
@@ -503,9 +589,14 @@ def test_camera_inside_a_closed_box_with_a_light():
 
 # -------------------------------------------------------------------------- invalid input
 def _named_scene():
-    s = mesh_scene([quad((0, 0, 0), 6.0), box((0, 0, 0.5), 1.0)],
-                   [point((0, 0, 2), 1.0), spot((1, 0, 2), (0, 0, -1.0), 1.0, 0.5, 0.1),
-                    sun((0, 0, -1.0), 1.0)])
+    s = mesh_scene(
+        [quad((0, 0, 0), 6.0), box((0, 0, 0.5), 1.0)],
+        [
+            point((0, 0, 2), 1.0),
+            spot((1, 0, 2), (0, 0, -1.0), 1.0, 0.5, 0.1),
+            sun((0, 0, -1.0), 1.0),
+        ],
+    )
     s = with_area(s)
     s.object_names = np.array(["Floor", "Cube"])
     s.light_names = np.array(["Key", "Spot", "Sun"])
@@ -545,8 +636,9 @@ BAD_FIELDS = [
 
 
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf], ids=["nan", "inf", "-inf"])
-@pytest.mark.parametrize("field,index,words", BAD_FIELDS,
-                         ids=[f"{f}{list(i)}" for f, i, _ in BAD_FIELDS])
+@pytest.mark.parametrize(
+    "field,index,words", BAD_FIELDS, ids=[f"{f}{list(i)}" for f, i, _ in BAD_FIELDS]
+)
 def test_non_finite_input_is_refused_at_the_door(field, index, words, bad):
     s = _named_scene()
     arr = np.array(getattr(s, field), dtype=np.result_type(getattr(s, field), np.float32))
@@ -571,9 +663,11 @@ BAD_VALUES = [
 ]
 
 
-@pytest.mark.parametrize("field,index,value,message", BAD_VALUES,
-                         ids=[m.split(": ")[1].replace(" ", "_") + f"-{f}"
-                              for f, _, _, m in BAD_VALUES])
+@pytest.mark.parametrize(
+    "field,index,value,message",
+    BAD_VALUES,
+    ids=[m.split(": ")[1].replace(" ", "_") + f"-{f}" for f, _, _, m in BAD_VALUES],
+)
 def test_invalid_finite_input_is_refused_at_the_door(field, index, value, message):
     s = _named_scene()
     arr = np.array(getattr(s, field), np.float64)
@@ -587,15 +681,25 @@ def test_what_the_door_still_lets_through_renders_finite():
     gave twice the light and broke the bounds), point lights with any direction, spot cones of
     zero and full width, an albedo above 1, a huge Phong exponent (1e10), suns with a huge
     disc."""
-    s = with_area(mesh_scene([quad((0, 0, 0), 6.0), box((0.4, 0.2, 0.5), 1.0)], [
-        dict(point((0, 0, 2), 1.0), direction=(0, 0, 0)),
-        spot((1, 0, 2), (0, 0, -3.0), 1.0, 1.0, 0.0), spot((-1, 0, 2), (0, 0, -1.0), 1.0, -1.0, 0),
-        sun((0.1, 0, -1.0), 0.5), sun((0, 0.1, -1.0), 0.5)], resolution=(16, 16)))
+    s = with_area(
+        mesh_scene(
+            [quad((0, 0, 0), 6.0), box((0.4, 0.2, 0.5), 1.0)],
+            [
+                dict(point((0, 0, 2), 1.0), direction=(0, 0, 0)),
+                spot((1, 0, 2), (0, 0, -3.0), 1.0, 1.0, 0.0),
+                spot((-1, 0, 2), (0, 0, -1.0), 1.0, -1.0, 0),
+                sun((0.1, 0, -1.0), 0.5),
+                sun((0, 0.1, -1.0), 0.5),
+            ],
+            resolution=(16, 16),
+        )
+    )
     s.light_angle = np.array([0, 0, 0, np.pi, 10.0])
     unit = _render(s, integrator="exact", vpl_count=300).passes["Combined"]
     s.area_normal = s.area_normal * 2.0
-    np.testing.assert_array_equal(_render(s, integrator="exact", vpl_count=300)
-                                  .passes["Combined"], unit)
+    np.testing.assert_array_equal(
+        _render(s, integrator="exact", vpl_count=300).passes["Combined"], unit
+    )
     # Fixed sun counts for the comparisons: from its solid angle a hemisphere-sized sun gets
     # MAX_SOFT_SAMPLES lights, a sky of equal clusters where the per-cluster criterion adds up
     # past this helper's 97%-within-2% (see README, Accuracy); finiteness is checked above.
@@ -614,8 +718,11 @@ def _overflow_scene(watts_per_sr):
     past float32; every other pixel is far below it."""
     z = 1e-3
     c = 0.078125 * (5 - z) / 5  # the centre of pixel (16, 16) on the tile (camera at height 5)
-    return mesh_scene([quad((0, 0, 0), 6.0), quad((c, c, z), 0.01)],
-                      [point((c, c, z + 1e-5), watts_per_sr)], resolution=(32, 32))
+    return mesh_scene(
+        [quad((0, 0, 0), 6.0), quad((c, c, z), 0.01)],
+        [point((c, c, z + 1e-5), watts_per_sr)],
+        resolution=(32, 32),
+    )
 
 
 @pytest.mark.parametrize("integrator", ["lightcuts", "exact"])
@@ -629,7 +736,8 @@ def test_pixels_past_float32_are_zeroed_with_a_warning(integrator):
     assert out.stats["overflow_values"] == 6  # RGB of one pixel in Combined and in Direct
     assert out.warnings == [
         "3 pixel values exceeded float32 and were set to 0 in pass Combined",
-        "3 pixel values exceeded float32 and were set to 0 in pass Direct"]
+        "3 pixel values exceeded float32 and were set to 0 in pass Direct",
+    ]
     comb = out.passes["Combined"][..., :3]
     zeroed = np.argwhere((comb == 0).all(axis=-1))
     assert zeroed.tolist() == [[15, 16]]  # row 15 from the top = pixel row 16 from the bottom
@@ -662,17 +770,22 @@ def test_an_injected_nan_is_counted_and_fails_the_suite(monkeypatch, integrator)
     s = mesh_scene([quad((0, 0, 0), 6.0)], [point((0, 0, 2), 1.0)], resolution=(40, 8))
     kw = dict(indirect=False, threads=1, integrator=integrator, samples=1)
     clean = _render(s, **kw)  # (counters 0 before the injection)
-    _inject(monkeypatch, np.nan, "lightcuts_direct" if integrator == "lightcuts"
-            else "exact_direct")
+    _inject(
+        monkeypatch, np.nan, "lightcuts_direct" if integrator == "lightcuts" else "exact_direct"
+    )
     out = render(s, RenderSettings(**kw), tile_size=16)  # 3 tiles
     assert out.stats["tiles"] == 3
     assert out.stats["nonfinite_values"] == 2 * 3 and out.stats["overflow_values"] == 0
     assert out.warnings == [
         "3 NaN/inf pixel values were set to 0 in pass Combined (a bug: please report the scene)",
-        "3 NaN/inf pixel values were set to 0 in pass Direct (a bug: please report the scene)"]
+        "3 NaN/inf pixel values were set to 0 in pass Direct (a bug: please report the scene)",
+    ]
     g = out.passes["Combined"][..., 1]
-    assert np.isfinite(g).all() and (g == 0).sum() == 3 and (clean.passes["Combined"][..., 1]
-                                                              > 0).all()
+    assert (
+        np.isfinite(g).all()
+        and (g == 0).sum() == 3
+        and (clean.passes["Combined"][..., 1] > 0).all()
+    )
     with pytest.raises(AssertionError):
         _finite(out)
     # inf is a non-finite value too; a finite float64 past float32 is an overflow

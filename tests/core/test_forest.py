@@ -3,6 +3,7 @@
 Reference: each set's tree built on its own by build_tree (same seed) and concatenated with
 shifted indices by this test -- what build_forest did before it packed the nodes.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,8 +19,13 @@ from .test_lighttree import TREE_FIELDS, make_lights
 
 def _sets():
     vpl = make_lights("oriented", 150, 3)
-    return {"directional": make_lights("directional", 40, 2), "omni": make_lights("spot", 300, 1),
-            "vpl": vpl, "oriented": make_lights("oriented", 90, 4), "empty": None}
+    return {
+        "directional": make_lights("directional", 40, 2),
+        "omni": make_lights("spot", 300, 1),
+        "vpl": vpl,
+        "oriented": make_lights("oriented", 90, 4),
+        "empty": None,
+    }
 
 
 def test_forest_is_its_trees_concatenated_and_packed():
@@ -28,20 +34,32 @@ def test_forest_is_its_trees_concatenated_and_packed():
     assert f.names == ("omni", "oriented", "directional", "vpl")
     node_off = light_off = 0
     for k, name in enumerate(f.names):
-        ref = build_tree(sets[name], scene_diagonal=6.0,
-                         seed=5 * 7919 + SET_NAMES.index(name), method="fast")
+        ref = build_tree(
+            sets[name], scene_diagonal=6.0, seed=5 * 7919 + SET_NAMES.index(name), method="fast"
+        )
         tree = f.trees[name]
         for field in TREE_FIELDS:  # the forest's tree: the standalone tree, local indices
             assert np.array_equal(getattr(tree, field), getattr(ref, field)), (name, field)
         rows = slice(node_off, node_off + len(ref))
-        for field in ("bmin", "bmax", "cone_axis", "cone_cos", "cos_outer_min", "intensity",
-                      "has_spot", "spread_lambert", "spread_tan", "spread_norm"):
+        for field in (
+            "bmin",
+            "bmax",
+            "cone_axis",
+            "cone_cos",
+            "cos_outer_min",
+            "intensity",
+            "has_spot",
+            "spread_lambert",
+            "spread_tan",
+            "spread_norm",
+        ):
             assert np.array_equal(getattr(f, field)[rows], getattr(ref, field)), (name, field)
         assert np.array_equal(f.rep[rows], ref.rep + light_off)
         for side in ("left", "right"):
             local = getattr(ref, side)
-            assert np.array_equal(getattr(f, side)[rows],
-                                  np.where(local >= 0, local + node_off, -1)), (name, side)
+            assert np.array_equal(
+                getattr(f, side)[rows], np.where(local >= 0, local + node_off, -1)
+            ), (name, side)
         assert (f.node_set[rows] == k).all() and f.roots[k] == ref.root + node_off
         assert f.light_offset[name] == light_off
         node_off += len(ref)

@@ -4,6 +4,7 @@ one-line change it was seen to fail under. They check public results -- render p
 `lightcuts_direct`, `reconstruct` -- against independent references (Exact, the strict
 max-heap cut, what the voters know), not private internals, so they guard any implementation of
 the same behaviour (the NumPy path and compiled kernels alike)."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -17,17 +18,31 @@ from lightcuts_engine.core.forest import build_forest
 from lightcuts_engine.core.raytracer import RayTracer
 from lightcuts_engine.core.reconstruction import reconstruct
 from lightcuts_engine.core.render import RenderSettings, render
-from lightcuts_engine.core.surface import camera_points
 from lightcuts_engine.core.scenes import (
-    direct_only, many_light_scene, mesh_scene, point, quad, sun, top_camera)
+    direct_only,
+    many_light_scene,
+    mesh_scene,
+    point,
+    quad,
+    sun,
+    top_camera,
+)
+from lightcuts_engine.core.surface import camera_points
 
 from .test_lightcuts import _lum, _setup
 
 LUM = LUMINANCE
 # Reconstruction cuts have two implementations (NumPy, the reference; compiled kernels): the
 # reconstruction guards run on both.
-PATHS = ["numpy", pytest.param("numba", marks=pytest.mark.skipif(
-    kernels.compiled() is None, reason=f"numba not importable here ({kernels.reason})"))]
+PATHS = [
+    "numpy",
+    pytest.param(
+        "numba",
+        marks=pytest.mark.skipif(
+            kernels.compiled() is None, reason=f"numba not importable here ({kernels.reason})"
+        ),
+    ),
+]
 
 
 # ------------------------------------------------------------------------- Error Bound pass
@@ -80,8 +95,9 @@ def test_capped_cuts_approach_the_strict_largest_first_order():
 
     for cap in (40, 60):
         rgb, cut, _, _ = lightcuts.lightcuts_direct(sub, forest, tr, 0.0, cap)
-        ref = np.array([lightcuts.reference_cut(forest, sub, i, tr, 0.0, cap)[0]
-                        for i in range(len(sub))])
+        ref = np.array(
+            [lightcuts.reference_cut(forest, sub, i, tr, 0.0, cap)[0] for i in range(len(sub))]
+        )
         print(f"cap {cap}: wavefront {100 * err(rgb):.2f}%, strict {100 * err(ref):.2f}%")
         assert cut.max() == cap and cut.mean() > cap - 1  # the cap binds
         assert err(rgb) <= 6.0 * err(ref)
@@ -113,15 +129,21 @@ def _strip_scene(height, tan_elev, tilt=0.0, own_material=False):
     m = np.eye(4)
     m[:3, 3] = (0.0, 0.0, 5.0)
     cam = dict(to_world=m, plane=(-0.4, 0.4, -0.4, 0.4), ortho=True)
-    s = mesh_scene([floor, strip, rod], [sun(d / np.linalg.norm(d), 3.0)], camera=cam,
-                   resolution=(8, 8))
+    s = mesh_scene(
+        [floor, strip, rod], [sun(d / np.linalg.norm(d), 3.0)], camera=cam, resolution=(8, 8)
+    )
     if own_material:
         tri_mat = np.zeros(len(s.triangles), np.int32)
         tri_mat[2:4] = 1  # the strip's two triangles
         s = dataclasses.replace(
-            s, tri_material=tri_mat, mat_diffuse=np.array([[0.8] * 3, [0.5, 0.6, 0.7]]),
-            mat_specular=np.zeros((2, 3)), mat_exponent=np.zeros(2),
-            mat_emission=np.zeros((2, 3)), mat_names=np.array(["floor", "strip"], "U64"))
+            s,
+            tri_material=tri_mat,
+            mat_diffuse=np.array([[0.8] * 3, [0.5, 0.6, 0.7]]),
+            mat_specular=np.zeros((2, 3)),
+            mat_exponent=np.zeros(2),
+            mat_emission=np.zeros((2, 3)),
+            mat_names=np.array(["floor", "strip"], "U64"),
+        )
     return s
 
 
@@ -142,9 +164,11 @@ def test_reconstruction_votes_only_from_similar_anchors(case, path, monkeypatch)
     of core/reconkernels.py `_select` on the compiled path: `same = False` never set, `dot > 0.9`
     -> `dot > -2.0`, `gap <= 3.0 * footprint` -> `gap >= 0.0`."""
     monkeypatch.setattr(kernels, "KERNELS", path)
-    args = {"material": dict(height=0.15, tan_elev=0.75, own_material=True),
-            "normal": dict(height=0.15, tan_elev=0.75, tilt=np.radians(-45)),  # faces the sun
-            "distance": dict(height=0.6, tan_elev=3.0)}[case]
+    args = {
+        "material": dict(height=0.15, tan_elev=0.75, own_material=True),
+        "normal": dict(height=0.15, tan_elev=0.75, tilt=np.radians(-45)),  # faces the sun
+        "distance": dict(height=0.6, tan_elev=3.0),
+    }[case]
     s = _strip_scene(**args)
     common = dict(indirect=False, samples=16, filter_type="box", filter_width=1.0)
     ex = _lum(render(s, RenderSettings(integrator="exact", **common)).passes["Combined"])
@@ -161,8 +185,12 @@ def test_reconstruction_votes_only_from_similar_anchors(case, path, monkeypatch)
 def _vote_setup():
     """A floor, a blocker and one point light; camera points under the blocker (in shadow)
     and beside it (lit), and the lit ones' full cuts (the anchors')."""
-    s = mesh_scene([quad((0, 0, 0), 8.0), quad((0, 0, 1.0), 0.6)], [point((0, 0, 2.0), 10.0)],
-                   camera=top_camera(height=0.9, half_width=0.8), resolution=(16, 16))
+    s = mesh_scene(
+        [quad((0, 0, 0), 8.0), quad((0, 0, 1.0), 0.6)],
+        [point((0, 0, 2.0), 10.0)],
+        camera=top_camera(height=0.9, half_width=0.8),
+        resolution=(16, 16),
+    )
     tr = RayTracer(s.vertices, s.triangles)
     pts = camera_points(s, tr)
     sets = direct_light_sets(s, RenderSettings(samples=1))
@@ -195,17 +223,20 @@ def test_one_vote_is_not_a_consensus(path):
     k = len(samples)
     base = np.zeros(k, np.int64)
     one = np.stack([np.zeros(k, np.int64), np.full(k, -1)], axis=1)
-    rgb, _, rays = reconstruct(forest, samples, base, one, anchor_cut, tr, samples.ray_offset,
-                               kernels=path)
+    rgb, _, rays = reconstruct(
+        forest, samples, base, one, anchor_cut, tr, samples.ray_offset, kernels=path
+    )
     assert rays == k  # each sample traced its light (one leaf: the cut is the light)
     assert np.all(rgb == 0)  # ... and found it blocked
     two = np.stack([np.zeros(k, np.int64), np.ones(k, np.int64)], axis=1)
-    rgb2, _, rays2 = reconstruct(forest, samples, base, two, anchor_cut, tr, samples.ray_offset,
-                                 kernels=path)
+    rgb2, _, rays2 = reconstruct(
+        forest, samples, base, two, anchor_cut, tr, samples.ray_offset, kernels=path
+    )
     assert rays2 == 0 and np.all(rgb2 @ LUM > 0)
     # min_votes is honoured as given: with 1, one voter suffices.
-    rgb1, _, rays1 = reconstruct(forest, samples, base, one, anchor_cut, tr, samples.ray_offset,
-                                 min_votes=1, kernels=path)
+    rgb1, _, rays1 = reconstruct(
+        forest, samples, base, one, anchor_cut, tr, samples.ray_offset, min_votes=1, kernels=path
+    )
     assert rays1 == 0 and np.allclose(rgb1, rgb2)
 
 
@@ -233,10 +264,16 @@ def test_lights_behind_every_surface_cost_no_shadow_rays():
 
     Guards core/lightcuts.py `rep_contributions`: `live = val.max(axis=1) > 0.0` -> `>= 0.0`
     (a ray for every zero pair; same image; every other test still passed)."""
-    lights = [point((0.3 * np.cos(a), 0.3 * np.sin(a), -0.5), 2.0)
-              for a in np.linspace(0, 2 * np.pi, 40, endpoint=False)]
-    s = mesh_scene([quad((0, 0, 0), 8.0)], lights, camera=top_camera(height=2, half_width=0.5),
-                   resolution=(12, 12))
+    lights = [
+        point((0.3 * np.cos(a), 0.3 * np.sin(a), -0.5), 2.0)
+        for a in np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    ]
+    s = mesh_scene(
+        [quad((0, 0, 0), 8.0)],
+        lights,
+        camera=top_camera(height=2, half_width=0.5),
+        resolution=(12, 12),
+    )
     for samples in (1, 4):
         out = render(s, direct_only(samples=samples, epsilon=0.0))
         assert out.stats["hits"] == 12 * 12 * samples

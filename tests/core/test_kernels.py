@@ -1,6 +1,7 @@
 """Compiled (numba) cut kernels against the NumPy path, the reference: the same cuts, the same
 shadow rays and the same pixels (to 1e-12 relative) on scenes covering every light feature; and
 the fallback to NumPy when numba is forced off or cannot load."""
+
 import os
 import subprocess
 import sys
@@ -8,12 +9,20 @@ import sys
 import numpy as np
 import pytest
 
-from lightcuts_engine.core import kernels, lightcuts, raytracer, surface
+from lightcuts_engine.core import kernels, lightcuts, surface
 from lightcuts_engine.core.pipeline import prepare
 from lightcuts_engine.core.render import RenderSettings, render
 from lightcuts_engine.core.scene import NO_DIFFUSE, NO_GLOSSY, NO_SHADOW
 from lightcuts_engine.core.scenes import (
-    many_light_scene, mesh_scene, point, quad, spot, sun, top_camera, with_area)
+    many_light_scene,
+    mesh_scene,
+    point,
+    quad,
+    spot,
+    sun,
+    top_camera,
+    with_area,
+)
 
 from .test_spread import spread_scene
 from .test_visibility import scene as visibility_scene
@@ -22,7 +31,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 
 needs_numba = pytest.mark.skipif(
     kernels.compiled() is None,
-    reason=f"numba not importable here ({kernels.reason}): only the NumPy path can run")
+    reason=f"numba not importable here ({kernels.reason}): only the NumPy path can run",
+)
 
 
 def _both(s, settings, keep_cut=False):
@@ -35,8 +45,16 @@ def _both(s, settings, keep_cut=False):
     for path in ("numpy", "numba"):
         ind = np.zeros((len(points), 3))
         rgb, cut, ratio, st = lightcuts.lightcuts_direct(
-            points, forest, tracer, settings.epsilon, max_cut, 1, indirect_out=ind,
-            keep_cut=keep_cut, kernels=path)
+            points,
+            forest,
+            tracer,
+            settings.epsilon,
+            max_cut,
+            1,
+            indirect_out=ind,
+            keep_cut=keep_cut,
+            kernels=path,
+        )
         assert st["kernels"] == path
         out[path] = (rgb, cut, ratio, st, ind)
     return out, forest
@@ -68,24 +86,33 @@ def _visibility_classes():
         else:
             lights.append(point(p, 1.0))
         fl.append(flags[k % 4])
-    return visibility_scene([quad((0, 0, 0), 4.0), quad((0.2, 0.1, 0.5), 0.6)], lights, fl,
-                            ks=0.3)
+    return visibility_scene([quad((0, 0, 0), 4.0), quad((0.2, 0.1, 0.5), 0.6)], lights, fl, ks=0.3)
 
 
 def _soft():
     parts = [quad((0, 0, 0), 6.0), quad((-1.5, 0, 1.0), 3.0)]
-    s = mesh_scene(parts, [point((0.3, 0.2, 2.5), 3.0),
-                           spot((-0.2, 0.1, 2.0), (0, 0, -1.0), 4.0, 0.7, 0.1),
-                           sun((0.1, 0, -1.0), 1.0)], resolution=(24, 24))
+    s = mesh_scene(
+        parts,
+        [
+            point((0.3, 0.2, 2.5), 3.0),
+            spot((-0.2, 0.1, 2.0), (0, 0, -1.0), 4.0, 0.7, 0.1),
+            sun((0.1, 0, -1.0), 1.0),
+        ],
+        resolution=(24, 24),
+    )
     s.light_radius = np.array([0.3, 0.2, 0.0])
     s.light_angle = np.array([0.0, 0.0, np.radians(10.0)])
     return with_area(s, size=(1.0, 1.0))
 
 
 def _world():
-    return mesh_scene([quad((0, 0, 0), 6.0), quad((0.3, 0, 0.8), 1.0)],
-                      camera=top_camera(4.0, 1.0), resolution=(24, 24),
-                      world_color=np.array([0.4, 0.6, 1.0]), world_lighting=True)
+    return mesh_scene(
+        [quad((0, 0, 0), 6.0), quad((0.3, 0, 0.8), 1.0)],
+        camera=top_camera(4.0, 1.0),
+        resolution=(24, 24),
+        world_color=np.array([0.4, 0.6, 1.0]),
+        world_lighting=True,
+    )
 
 
 def _glossy_points():
@@ -98,16 +125,22 @@ def _glossy_points():
 CASES = {
     "point+spot+sun": (lambda: many_light_scene(1500), dict(indirect=False)),
     "glossy point+spot": (_glossy_points, dict(indirect=False)),
-    "capped small max_cut": (lambda: many_light_scene(800), dict(indirect=False, max_cut=12,
-                                                                 epsilon=0.001)),
-    "eps 0 uncapped": (lambda: many_light_scene(200, res=(20, 15)),
-                       dict(indirect=False, epsilon=0.0, max_cut=0)),
+    "capped small max_cut": (
+        lambda: many_light_scene(800),
+        dict(indirect=False, max_cut=12, epsilon=0.001),
+    ),
+    "eps 0 uncapped": (
+        lambda: many_light_scene(200, res=(20, 15)),
+        dict(indirect=False, epsilon=0.0, max_cut=0),
+    ),
     "area/radius/sun disc": (_soft, dict(indirect=False)),
     "spread area lights": (spread_scene, dict(indirect=False, area_density=200.0)),
     "world (directional)": (_world, dict(indirect=False, world_lights=256)),
     # An open scene: the camera sees surfaces within the clamp radius of unoccluded VPLs.
-    "VPLs with clamp": (lambda: many_light_scene(100, kinds=("point",), res=(24, 18)),
-                        dict(indirect=True, vpl_count=3000, vpl_clamp=0.05)),
+    "VPLs with clamp": (
+        lambda: many_light_scene(100, kinds=("point",), res=(24, 18)),
+        dict(indirect=True, vpl_count=3000, vpl_clamp=0.05),
+    ),
     "visibility classes": (_visibility_classes, dict(indirect=False)),
 }
 
@@ -160,8 +193,9 @@ def test_forcing_numpy_reports_numpy(monkeypatch):
 def _child(code, env_extra):
     env = {k: v for k, v in os.environ.items() if k != "LIGHTCUTS_KERNELS"}
     env.update(env_extra)
-    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
-                       text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     return r.stdout.strip().splitlines()[-1]
 
@@ -171,8 +205,10 @@ _RENDER = (
     "from lightcuts_engine.core.scenes import many_light_scene\n"
     "from lightcuts_engine.core.render import RenderSettings, render\n"
     "from lightcuts_engine.core import kernels\n"
-    "st = render(many_light_scene(60, res=(6, 4)), RenderSettings(samples=1, indirect=False)).stats\n"
-    "print(st['kernels'], '|', kernels.reason)\n")
+    "st = render(many_light_scene(60, res=(6, 4)),\n"
+    "            RenderSettings(samples=1, indirect=False)).stats\n"
+    "print(st['kernels'], '|', kernels.reason)\n"
+)
 
 
 def test_numba_failing_to_import_falls_back_to_numpy():
@@ -189,17 +225,21 @@ def test_env_var_forces_numpy():
 def test_no_writable_cache_folder_falls_back():
     # No NUMBA_CACHE_DIR and no folder can be created: NumPy, numba never imported (with
     # cache=True and no locator numba would raise).
-    pre = ("import os; os.environ.pop('NUMBA_CACHE_DIR', None)\n"
-           "def _ro(*a, **k):\n    raise OSError('read-only')\n"
-           "os.makedirs = _ro")
+    pre = (
+        "import os; os.environ.pop('NUMBA_CACHE_DIR', None)\n"
+        "def _ro(*a, **k):\n    raise OSError('read-only')\n"
+        "os.makedirs = _ro"
+    )
     line = _child(_RENDER.format(pre=pre), {})
     assert line.startswith("numpy |") and "cache" in line
 
 
 def test_numba_raising_at_kernel_definition_falls_back():
     # What numba does with cache=True and no usable cache locator: RuntimeError, not ImportError.
-    pre = ("import types\nfake = types.ModuleType('numba')\n"
-           "def njit(**k):\n    raise RuntimeError('cannot cache function: no locator available')\n"
-           "fake.njit = njit\nsys.modules['numba'] = fake")
+    pre = (
+        "import types\nfake = types.ModuleType('numba')\n"
+        "def njit(**k):\n    raise RuntimeError('cannot cache function: no locator available')\n"
+        "fake.njit = njit\nsys.modules['numba'] = fake"
+    )
     line = _child(_RENDER.format(pre=pre), {})
     assert line.startswith("numpy |") and "RuntimeError" in line

@@ -1,13 +1,21 @@
 """Lightcuts against the exact sum over the very same lights (no Blender)."""
+
 import numpy as np
 import pytest
 
-from lightcuts_engine.core import exact, forest as forest_mod, lightcuts
+from lightcuts_engine.core import exact, lightcuts, raytracer, surface
+from lightcuts_engine.core import forest as forest_mod
 from lightcuts_engine.core.conversion import LUMINANCE, direct_light_sets
-from lightcuts_engine.core import raytracer, surface
 from lightcuts_engine.core.render import RenderSettings, render
 from lightcuts_engine.core.scenes import (
-    box, direct_only, many_light_scene, mesh_scene, point, quad, top_camera)
+    box,
+    direct_only,
+    many_light_scene,
+    mesh_scene,
+    point,
+    quad,
+    top_camera,
+)
 
 LUM = LUMINANCE
 
@@ -23,8 +31,9 @@ def test_epsilon_zero_without_cap_equals_exact():
     np.testing.assert_allclose(lc, ex, rtol=1e-9, atol=1e-12)
 
 
-@pytest.mark.parametrize("kinds,suns", [(("point",), 0), (("spot",), 0), (("point", "spot"), 0),
-                                        (("point", "spot"), 3)])
+@pytest.mark.parametrize(
+    "kinds,suns", [(("point",), 0), (("spot",), 0), (("point", "spot"), 0), (("point", "spot"), 3)]
+)
 def test_two_percent_error_on_99_percent_of_lit_pixels(kinds, suns):
     s = many_light_scene(1500, kinds, suns=suns)
     ex = _lum(render(s, direct_only(integrator="exact")).passes["Combined"])
@@ -33,8 +42,10 @@ def test_two_percent_error_on_99_percent_of_lit_pixels(kinds, suns):
     lit = ex > 1e-6 * ex.max()
     rel = np.abs(lc - ex)[lit] / ex[lit]
     share = float((rel <= 0.02).mean())
-    print(f"{kinds}: mean cut {out.stats['cut_mean']:.1f} of {len(s.light_type)} lights, "
-          f"mean error {100 * rel.mean():.3f}%, {100 * share:.2f}% of lit pixels within 2%")
+    print(
+        f"{kinds}: mean cut {out.stats['cut_mean']:.1f} of {len(s.light_type)} lights, "
+        f"mean error {100 * rel.mean():.3f}%, {100 * share:.2f}% of lit pixels within 2%"
+    )
     assert share >= 0.99
     # Every cluster of every final cut is within the criterion (the cap was not reached).
     assert out.passes["Error Bound"].max() <= 0.02 * (1 + 1e-9)
@@ -52,8 +63,10 @@ def test_many_suns_keep_the_per_cluster_criterion():
     lc = _lum(out.passes["Combined"])
     lit = ex > 1e-6 * ex.max()
     rel = np.abs(lc - ex)[lit] / ex[lit]
-    print(f"suns: mean cut {out.stats['cut_mean']:.1f}, mean error {100 * rel.mean():.3f}%, "
-          f"{100 * (rel <= 0.02).mean():.2f}% of lit pixels within 2%")
+    print(
+        f"suns: mean cut {out.stats['cut_mean']:.1f}, mean error {100 * rel.mean():.3f}%, "
+        f"{100 * (rel <= 0.02).mean():.2f}% of lit pixels within 2%"
+    )
     assert out.passes["Error Bound"].max() <= 0.02 * (1 + 1e-9)
     assert (rel <= 0.02).mean() >= 0.95 and rel.mean() <= 0.01
 
@@ -101,8 +114,10 @@ def test_wavefront_order_costs_little_against_the_strict_max_heap():
     lit = ex @ LUM > 0
     err = np.abs((rgb - ex) @ LUM)[lit] / (ex @ LUM)[lit]
     ref_err = np.abs((ref_rgb - ex) @ LUM)[lit] / (ex @ LUM)[lit]
-    print(f"wavefront: mean cut {cut.mean():.1f}, mean error {100 * err.mean():.3f}%; "
-          f"strict: mean cut {ref_cut.mean():.1f}, mean error {100 * ref_err.mean():.3f}%")
+    print(
+        f"wavefront: mean cut {cut.mean():.1f}, mean error {100 * err.mean():.3f}%; "
+        f"strict: mean cut {ref_cut.mean():.1f}, mean error {100 * ref_err.mean():.3f}%"
+    )
     assert abs(cut.mean() - ref_cut.mean()) <= 0.1 * ref_cut.mean()
     assert err.mean() <= 1.5 * ref_err.mean() + 1e-4
 

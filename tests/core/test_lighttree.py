@@ -3,6 +3,7 @@
 Every check recomputes what it needs from the leaves by its own traversal; the only hard-coded
 output is the Figure-2 dump of a hand-built 4-light tree.
 """
+
 from __future__ import annotations
 
 import math
@@ -103,8 +104,9 @@ def check_bounds(tree: LightTree, lights: LightSet, under):
     dirs = np.asarray(lights.direction)
     has_dir = np.linalg.norm(dirs, axis=1) > 0
     for node, idx in under.items():
-        np.testing.assert_allclose(tree.intensity[node], lights.intensity[idx].sum(axis=0),
-                                   rtol=1e-12, atol=1e-300)
+        np.testing.assert_allclose(
+            tree.intensity[node], lights.intensity[idx].sum(axis=0), rtol=1e-12, atol=1e-300
+        )
         # the box is exactly the box of the leaves (min/max are exact operations)
         assert np.array_equal(tree.bmin[node], pts[idx].min(axis=0)), node
         assert np.array_equal(tree.bmax[node], pts[idx].max(axis=0)), node
@@ -141,8 +143,19 @@ def test_deterministic(method):
     lights = make_lights("oriented", 200, 7)
     a = build_tree(lights, seed=11, method=method)
     b = build_tree(lights, seed=11, method=method)
-    names = ("bmin", "bmax", "cone_axis", "cone_cos", "has_spot", "cos_outer_min", "intensity",
-             "rep", "left", "right", "light")
+    names = (
+        "bmin",
+        "bmax",
+        "cone_axis",
+        "cone_cos",
+        "has_spot",
+        "cos_outer_min",
+        "intensity",
+        "rep",
+        "left",
+        "right",
+        "light",
+    )
     for name in names:
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     # the seed only drives representatives: topology is the same, some representative differs
@@ -157,18 +170,21 @@ def test_representative_frequency(method):
     topology, since the per-merge choices telescope. Colours chosen so luminance would differ."""
     inten = np.array([[3.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.5, 0.5, 0.0], [0.0, 2.0, 1.0]])
     pos = np.array([[0.0, 0, 0], [1.0, 0, 0], [0.0, 3, 0], [1.0, 3, 0]])
-    lights = LightSet("omni", pos, np.zeros((4, 3)), inten, np.full(4, NO_CONE), np.zeros(4),
-                      np.arange(4))
+    lights = LightSet(
+        "omni", pos, np.zeros((4, 3)), inten, np.full(4, NO_CONE), np.zeros(4), np.arange(4)
+    )
     runs = 1500
-    counts = np.bincount([build_tree(lights, seed=s, method=method).rep[-1] for s in range(runs)],
-                         minlength=4)
+    counts = np.bincount(
+        [build_tree(lights, seed=s, method=method).rep[-1] for s in range(runs)], minlength=4
+    )
     p = inten.sum(axis=1) / inten.sum()
     sigma = np.sqrt(runs * p * (1 - p))
     assert (np.abs(counts - runs * p) < 5 * sigma + 1).all(), (counts, runs * p)
     # 2-light tree
     two = lights.subset([0, 1])
-    counts = np.bincount([build_tree(two, seed=s, method=method).rep[-1] for s in range(runs)],
-                         minlength=2)
+    counts = np.bincount(
+        [build_tree(two, seed=s, method=method).rep[-1] for s in range(runs)], minlength=2
+    )
     assert abs(counts[0] / runs - 0.75) < 5 * math.sqrt(0.75 * 0.25 / runs)
 
 
@@ -223,8 +239,15 @@ def test_chain_of_growing_gaps_stays_shallow():
     round; the forced merges keep the rounds (and the depth) logarithmic."""
     n = 3000
     x = 1.01 ** np.arange(n)
-    lights = LightSet("omni", np.stack([x, 0 * x, 0 * x], axis=1), np.zeros((n, 3)),
-                      np.ones((n, 3)), np.full(n, NO_CONE), np.zeros(n), np.arange(n))
+    lights = LightSet(
+        "omni",
+        np.stack([x, 0 * x, 0 * x], axis=1),
+        np.zeros((n, 3)),
+        np.ones((n, 3)),
+        np.full(n, NO_CONE),
+        np.zeros(n),
+        np.arange(n),
+    )
     tree = build_tree(lights)
     check_structure(tree, n)
     assert tree.build_info["forced_rounds"] > 0
@@ -252,8 +275,9 @@ def naive_greedy_merges(lights):
         lo = np.array([lights.position[c].min(axis=0) for c in clusters])
         hi = np.array([lights.position[c].max(axis=0) for c in clusters])
         w = np.array([inten[c].sum() for c in clusters])
-        diag2 = np.sum((np.maximum(hi[:, None], hi[None]) - np.minimum(lo[:, None], lo[None])) ** 2,
-                       axis=2)
+        diag2 = np.sum(
+            (np.maximum(hi[:, None], hi[None]) - np.minimum(lo[:, None], lo[None])) ** 2, axis=2
+        )
         cost = (w[:, None] + w[None]) * diag2
         np.fill_diagonal(cost, np.inf)
         i, j = np.unravel_index(np.argmin(cost), cost.shape)
@@ -309,10 +333,21 @@ def test_dump_tree_figure2_format():
     inten = np.array([[1.1, 1.2, 1.1], [0.9, 1.0, 0.9], [2.0, 2.1, 2.0], [1.6, 1.7, 1.6]])
     inten = np.concatenate([inten, [inten[0] + inten[1], inten[2] + inten[3], inten.sum(axis=0)]])
     z3, z = np.zeros((7, 3)), np.zeros(7)
-    tree = LightTree("omni", z3, z3, z3, z - 1, np.zeros(7, bool), z + NO_CONE, inten,
-                     rep=np.array([0, 1, 2, 3, 0, 2, 2]), left=np.array([-1, -1, -1, -1, 0, 2, 4]),
-                     right=np.array([-1, -1, -1, -1, 1, 3, 5]),
-                     light=np.array([0, 1, 2, 3, -1, -1, -1]), root=6)
+    tree = LightTree(
+        "omni",
+        z3,
+        z3,
+        z3,
+        z - 1,
+        np.zeros(7, bool),
+        z + NO_CONE,
+        inten,
+        rep=np.array([0, 1, 2, 3, 0, 2, 2]),
+        left=np.array([-1, -1, -1, -1, 0, 2, 4]),
+        right=np.array([-1, -1, -1, -1, 1, 3, 5]),
+        light=np.array([0, 1, 2, 3, -1, -1, -1]),
+        root=6,
+    )
     assert dump_tree(tree) == (
         "Cluster (5.6, 6.0, 5.6)\n"
         "| Cluster (2.0, 2.2, 2.0)\n"
@@ -320,9 +355,11 @@ def test_dump_tree_figure2_format():
         "| | Leaf (0.9, 1.0, 0.9)\n"
         "| Cluster (3.6, 3.8, 3.6)\n"
         "| | Leaf (2.0, 2.1, 2.0)\n"
-        "| | Leaf (1.6, 1.7, 1.6)")
+        "| | Leaf (1.6, 1.7, 1.6)"
+    )
     assert dump_tree(tree, max_depth=1) == (
-        "Cluster (5.6, 6.0, 5.6)\n| Cluster (2.0, 2.2, 2.0)\n| Cluster (3.6, 3.8, 3.6)")
+        "Cluster (5.6, 6.0, 5.6)\n| Cluster (2.0, 2.2, 2.0)\n| Cluster (3.6, 3.8, 3.6)"
+    )
     assert dump_tree(tree, max_depth=0) == "Cluster (5.6, 6.0, 5.6)"
     stats = tree_stats(tree)
     assert stats["nodes"] == 7 and stats["leaves"] == 4
@@ -358,17 +395,26 @@ def sphere_cap_samples(axis, theta, rng, k=64):
     v = np.cross(axis, u)
     ang = np.concatenate([rng.uniform(0, theta, k - 16), np.full(16, theta)])
     phi = rng.uniform(0, 2 * np.pi, k)
-    return (np.cos(ang)[:, None] * axis + np.sin(ang)[:, None]
-            * (np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v))
+    return np.cos(ang)[:, None] * axis + np.sin(ang)[:, None] * (
+        np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v
+    )
 
 
 vec = st.tuples(*[st.floats(-1, 1, allow_nan=False)] * 3).filter(
-    lambda v: sum(x * x for x in v) > 1e-6)
+    lambda v: sum(x * x for x in v) > 1e-6
+)
 
 
 @settings(max_examples=300, deadline=None)
-@given(a=vec, b=vec, ta=st.floats(0, math.pi), tb=st.floats(0, math.pi),
-       flip=st.booleans(), same=st.booleans(), seed=st.integers(0, 2 ** 31))
+@given(
+    a=vec,
+    b=vec,
+    ta=st.floats(0, math.pi),
+    tb=st.floats(0, math.pi),
+    flip=st.booleans(),
+    same=st.booleans(),
+    seed=st.integers(0, 2**31),
+)
 def test_cone_union_bounds_both(a, b, ta, tb, flip, same, seed):
     a = np.array(a) / np.linalg.norm(a)
     b = np.array(b) / np.linalg.norm(b)
@@ -387,8 +433,22 @@ def test_cone_union_bounds_both(a, b, ta, tb, flip, same, seed):
 
 
 # ------------------------------------------------------------------ compiled builder (numba)
-TREE_FIELDS = ("bmin", "bmax", "cone_axis", "cone_cos", "has_spot", "cos_outer_min", "intensity",
-               "rep", "left", "right", "light", "spread_lambert", "spread_tan", "spread_norm")
+TREE_FIELDS = (
+    "bmin",
+    "bmax",
+    "cone_axis",
+    "cone_cos",
+    "has_spot",
+    "cos_outer_min",
+    "intensity",
+    "rep",
+    "left",
+    "right",
+    "light",
+    "spread_lambert",
+    "spread_tan",
+    "spread_norm",
+)
 
 
 def _tree_kernels():
@@ -407,8 +467,9 @@ def assert_same_tree(a, b):
     assert a.build_info["rounds"] == b.build_info["rounds"]
 
 
-@pytest.mark.parametrize("case", ["omni", "spot", "oriented", "directional", "coincident",
-                                  "zero", "chain"])
+@pytest.mark.parametrize(
+    "case", ["omni", "spot", "oriented", "directional", "coincident", "zero", "chain"]
+)
 def test_compiled_builder_gives_the_numpy_tree_bytes(case):
     """Same Morton order, pairs, ties, merges, draws and cone terms: the same bytes. Covers the
     cone term (spot, oriented), exact ties (coincident, zero intensity: the parity rule) and
@@ -417,8 +478,15 @@ def test_compiled_builder_gives_the_numpy_tree_bytes(case):
     n = 3000
     if case == "chain":
         x = 1.01 ** np.arange(n)
-        lights = LightSet("omni", np.stack([x, 0 * x, 0 * x], axis=1), np.zeros((n, 3)),
-                          np.ones((n, 3)), np.full(n, NO_CONE), np.zeros(n), np.arange(n))
+        lights = LightSet(
+            "omni",
+            np.stack([x, 0 * x, 0 * x], axis=1),
+            np.zeros((n, 3)),
+            np.ones((n, 3)),
+            np.full(n, NO_CONE),
+            np.zeros(n),
+            np.arange(n),
+        )
     elif case in ("coincident", "zero"):
         lights = make_lights("spot", n, 5)
         if case == "coincident":
@@ -450,9 +518,12 @@ def test_compiled_builder_is_valid_and_deterministic():
 def test_radix_argsort_is_the_stable_argsort():
     tk = _tree_kernels()
     r = np.random.default_rng(3)
-    for code in (r.integers(0, 2**63, 5000, dtype=np.uint64),
-                 r.integers(0, 40, 5000).astype(np.uint64) << np.uint64(50),  # duplicates
-                 np.zeros(7, np.uint64), np.zeros(0, np.uint64)):
+    for code in (
+        r.integers(0, 2**63, 5000, dtype=np.uint64),
+        r.integers(0, 40, 5000).astype(np.uint64) << np.uint64(50),  # duplicates
+        np.zeros(7, np.uint64),
+        np.zeros(0, np.uint64),
+    ):
         assert np.array_equal(tk.argsort_codes(code), np.argsort(code, kind="stable"))
 
 
@@ -472,8 +543,9 @@ def test_kernel_choice(monkeypatch):
         assert build_tree(lights).build_info["kernels"] == "numba"
 
 
-@pytest.mark.parametrize("pre,env", [("sys.modules['numba'] = None", {}),
-                                     ("", {"LIGHTCUTS_KERNELS": "numpy"})])
+@pytest.mark.parametrize(
+    "pre,env", [("sys.modules['numba'] = None", {}), ("", {"LIGHTCUTS_KERNELS": "numpy"})]
+)
 def test_builder_falls_back_to_numpy(pre, env):
     """numba blocked at import, or NumPy forced: a big tree still builds, with the NumPy loops
     (a child process: this one may have numba loaded already)."""
@@ -481,15 +553,23 @@ def test_builder_falls_back_to_numpy(pre, env):
     import subprocess
     import sys
 
-    code = (f"import sys\n{pre}\n"
-            "from tests.core.test_lighttree import make_lights\n"
-            "from lightcuts_engine.core.lighttree import build_tree\n"
-            "t = build_tree(make_lights('spot', 5000, 1), scene_diagonal=5.0)\n"
-            "print(t.build_info['kernels'], t.n_lights)\n")
+    code = (
+        f"import sys\n{pre}\n"
+        "from tests.core.test_lighttree import make_lights\n"
+        "from lightcuts_engine.core.lighttree import build_tree\n"
+        "t = build_tree(make_lights('spot', 5000, 1), scene_diagonal=5.0)\n"
+        "print(t.build_info['kernels'], t.n_lights)\n"
+    )
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     full_env = {k: v for k, v in os.environ.items() if k != "LIGHTCUTS_KERNELS"}
     full_env.update(env)
-    r = subprocess.run([sys.executable, "-c", code], cwd=root, env=full_env,
-                       capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=root,
+        env=full_env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.split() == ["numpy", "5000"]

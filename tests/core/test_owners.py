@@ -1,6 +1,7 @@
 """One owner each for the luminance weights, the tangent frames and the cone union (issue 11,
 item 4). Where a compiled kernel needs its own copy (numba freezes globals and inlines code), the
 copy is checked here against the owner, so the two cannot drift apart."""
+
 import re
 from pathlib import Path
 
@@ -24,8 +25,11 @@ def test_the_compiled_luminance_weights_are_the_owners():
 def test_no_other_copy_of_the_luminance_weights():
     """The weights' digits appear in conversion.py (the owner) and cutkernels.py (the compiled
     copy above) only."""
-    found = sorted(str(p.relative_to(ROOT)) for p in (ROOT / "lightcuts_engine").rglob("*.py")
-                   if re.search(r"0\.2126\b", p.read_text()))
+    found = sorted(
+        str(p.relative_to(ROOT))
+        for p in (ROOT / "lightcuts_engine").rglob("*.py")
+        if re.search(r"0\.2126\b", p.read_text())
+    )
     assert found == ["lightcuts_engine/core/conversion.py", "lightcuts_engine/core/cutkernels.py"]
 
 
@@ -51,8 +55,9 @@ def test_the_compiled_cos_bound_and_its_frame_are_bounds_cos_bound():
     axis, lo, hi = _axes_and_boxes(np.random.default_rng(7), 4000)
     want = bounds.cos_bound(axis, lo, hi)
     unit, ok = cutkernels.unit_axes(axis)
-    got = np.array([cutkernels._cos_bound(ok[i], *unit[i], *lo[i], *hi[i])
-                    for i in range(len(axis))])
+    got = np.array(
+        [cutkernels._cos_bound(ok[i], *unit[i], *lo[i], *hi[i]) for i in range(len(axis))]
+    )
     assert np.array_equal(got, want)
     assert np.ptp(want) > 0.5  # the cases span tight and loose bounds
 
@@ -102,12 +107,16 @@ def test_the_compiled_cone_union_is_the_owners():
     th_a = rng.uniform(0, np.pi, k) * rng.choice([0.0, 0.01, 1.0], k)
     th_b = rng.uniform(0, np.pi, k) * rng.choice([0.0, 0.01, 1.0], k)
     th_b[::97] = np.pi
-    nodes = SimpleNamespace(left=np.arange(2 * k, dtype=np.int64) % k,
-                            right=np.arange(2 * k, dtype=np.int64) % k + k,
-                            axis=np.concatenate([a, b, np.zeros((k, 3))]),
-                            theta=np.concatenate([th_a, th_b, np.zeros(k)]))
-    nodes.left, nodes.right = np.concatenate([nodes.left, nodes.left[:k]]), \
-        np.concatenate([nodes.right, nodes.right[:k]])
+    nodes = SimpleNamespace(
+        left=np.arange(2 * k, dtype=np.int64) % k,
+        right=np.arange(2 * k, dtype=np.int64) % k + k,
+        axis=np.concatenate([a, b, np.zeros((k, 3))]),
+        theta=np.concatenate([th_a, th_b, np.zeros(k)]),
+    )
+    nodes.left, nodes.right = (
+        np.concatenate([nodes.left, nodes.left[:k]]),
+        np.concatenate([nodes.right, nodes.right[:k]]),
+    )
     new = np.arange(2 * k, 3 * k, dtype=np.int64)
     lighttree._cone_union_compiled(nodes, new, tk)
     want_ax, want_th = _cone_union(a.T, th_a, b.T, th_b)

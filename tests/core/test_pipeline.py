@@ -1,7 +1,6 @@
 """The pipeline: prepare -> render_tile (pure) -> assemble, the same bytes however tiles run."""
-import pickle
 
-import numpy as np
+import pickle
 
 from lightcuts_engine.core import budget
 from lightcuts_engine.core.pipeline import assemble, prepare, render_tile
@@ -92,8 +91,10 @@ def test_memory_estimate_counts_a_tile_per_thread():
     two = budget.estimate(s, RenderSettings(samples=1, threads=2))
     assert two.parts["samples=1"] == 2 * one.parts["samples=1"]
     small = many_light_scene(50, res=(16, 16))  # one tile: a second thread has nothing to do
-    assert budget.estimate(small, RenderSettings(samples=1, threads=2)).parts["samples=1"] == \
-        budget.estimate(small, RenderSettings(samples=1, threads=1)).parts["samples=1"]
+    assert (
+        budget.estimate(small, RenderSettings(samples=1, threads=2)).parts["samples=1"]
+        == budget.estimate(small, RenderSettings(samples=1, threads=1)).parts["samples=1"]
+    )
 
 
 def test_anti_aliasing_without_lights_renders_black_not_an_error():
@@ -112,7 +113,6 @@ def test_anchors_one_per_pixel_below_eight_samples_two_from_eight():
     """Reconstruction anchors (full cuts): sample 0 of each pixel, plus sample S // 2 from
     SECOND_ANCHOR_FROM samples on; every other sample is reconstructed."""
     from lightcuts_engine.core.pipeline import SECOND_ANCHOR_FROM
-
     from lightcuts_engine.core.scenes import mesh_scene, point, quad
 
     lights = [point((0.3 * k - 1.0, 0.2, 1.0 + 0.1 * k), 1.0) for k in range(8)]

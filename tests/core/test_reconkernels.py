@@ -2,6 +2,7 @@
 the same voters, the same shadow rays and the same sample values (to 1e-12 relative), inside
 real renders on scenes covering every light feature, and for hand-made voter sets; results
 independent of the thread count; the fallback when numba is forced off."""
+
 import numpy as np
 import pytest
 
@@ -33,20 +34,36 @@ def _render_both(monkeypatch, scene, settings):
             out = fn(*a, **k)
             voters[name] = out.copy()
             return out
+
         return run
 
     monkeypatch.setattr(rc, "_select_voters", capture("numpy", rc._select_voters))
 
-    def both(forest, points, hit, full, S, th, tw, anchor_cut, tracer, direct, indirect,
-             *rest, **kw):
+    def both(
+        forest, points, hit, full, S, th, tw, anchor_cut, tracer, direct, indirect, *rest, **kw
+    ):
         rk = rc.compiled(forest, "numba")
         assert rk is not None
         monkeypatch.setattr(rk, "select_voters", capture("numba", rk.select_voters))
         res = {}
         for path in ("numpy", "numba"):
             d, i = direct.copy(), indirect.copy()
-            rays = orig_tile(forest, points, hit, full, S, th, tw, anchor_cut, tracer, d, i,
-                             *rest, kernels=path, **kw)
+            rays = orig_tile(
+                forest,
+                points,
+                hit,
+                full,
+                S,
+                th,
+                tw,
+                anchor_cut,
+                tracer,
+                d,
+                i,
+                *rest,
+                kernels=path,
+                **kw,
+            )
             res[path] = (d, i, rays, voters.pop(path))
         tiles.append((res, ~full))
         direct[:], indirect[:] = res["numba"][0], res["numba"][1]
@@ -63,8 +80,9 @@ def _render_both(monkeypatch, scene, settings):
 def test_compiled_reconstruction_is_the_numpy_reconstruction(monkeypatch, case):
     build, kw = CASES[case]
     samples = 16 if case == "point+spot+sun" else 4
-    tiles, out = _render_both(monkeypatch, build(), RenderSettings(threads=1, samples=samples,
-                                                                  **kw))
+    tiles, out = _render_both(
+        monkeypatch, build(), RenderSettings(threads=1, samples=samples, **kw)
+    )
     rays = settled = 0
     for res, rest in tiles:
         a, b = res["numpy"], res["numba"]
@@ -105,8 +123,20 @@ def test_any_voter_sets_give_the_numpy_result(min_votes):
     voters[10:20] = voters[10]  # a run sharing one refinement
     voters[voters[:, 0] < 0, 0] = 5
     base = voters[:, 0]
-    res = {path: rc.reconstruct(forest, samples, base, voters, cut, tr, samples.ray_offset,
-                                min_votes=min_votes, kernels=path) for path in ("numpy", "numba")}
+    res = {
+        path: rc.reconstruct(
+            forest,
+            samples,
+            base,
+            voters,
+            cut,
+            tr,
+            samples.ray_offset,
+            min_votes=min_votes,
+            kernels=path,
+        )
+        for path in ("numpy", "numba")
+    }
     a, b = res["numpy"], res["numba"]
     assert b[2] == a[2] and a[2] > 0
     assert _close(b[0], a[0]) and _close(b[1], a[1])
@@ -119,8 +149,12 @@ def test_thread_count_changes_no_bit():
     big = samples.take(np.repeat(np.arange(len(samples)), 12))  # > 2 chunks of samples
     voters = rng.integers(-1, 40, (len(big), 6))
     voters[:, 0] = rng.integers(0, 40, len(big))
-    out = [rc.reconstruct(forest, big, voters[:, 0], voters, cut, tr, big.ray_offset,
-                          kernels="numba", threads=t) for t in (1, 2, 3)]
+    out = [
+        rc.reconstruct(
+            forest, big, voters[:, 0], voters, cut, tr, big.ray_offset, kernels="numba", threads=t
+        )
+        for t in (1, 2, 3)
+    ]
     for o in out[1:]:
         assert o[0].tobytes() == out[0][0].tobytes() and o[2] == out[0][2]
 
@@ -128,8 +162,9 @@ def test_thread_count_changes_no_bit():
 def test_forced_numpy_runs_the_numpy_reconstruction(monkeypatch):
     monkeypatch.setattr(kernels, "KERNELS", "numpy")
     called = []
-    monkeypatch.setattr(rc, "_select_voters",
-                        lambda *a, **k: called.append(1) or _orig_select(*a, **k))
+    monkeypatch.setattr(
+        rc, "_select_voters", lambda *a, **k: called.append(1) or _orig_select(*a, **k)
+    )
     s = many_light_scene(60, res=(8, 6))
     out = render(s, RenderSettings(threads=1, indirect=False, samples=4))
     assert out.stats["kernels"] == "numpy" and called

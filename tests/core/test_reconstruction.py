@@ -1,4 +1,5 @@
 """Anti-aliasing samples and reconstruction cuts against full lightcuts and the exact sum."""
+
 import numpy as np
 import pytest
 
@@ -6,6 +7,7 @@ from lightcuts_engine.core.forest import build_forest
 from lightcuts_engine.core.render import RenderSettings, render
 from lightcuts_engine.core.sampling import sample_offsets
 from lightcuts_engine.core.scenes import many_light_scene
+
 from .test_lightcuts import _lum
 
 
@@ -25,6 +27,7 @@ def test_sample_offsets_are_stratified_reproducible_and_inside_the_filter():
 def test_forest_intervals_nest_like_the_tree():
     s = many_light_scene(300)
     from lightcuts_engine.core.conversion import direct_light_sets
+
     f = build_forest(direct_light_sets(s, RenderSettings(samples=1)), 10.0)
     tin, tout = f.intervals()
     inner = np.nonzero(f.left >= 0)[0]
@@ -45,9 +48,11 @@ def test_reconstruction_cuts_trace_far_fewer_rays_at_the_same_error():
         return float((np.abs(_lum(out.passes["Combined"]) - ex)[lit] / ex[lit]).mean())
 
     fewer = full.stats["shadow_rays_per_sample"] / rec.stats["shadow_rays_per_sample"]
-    print(f"16 spp: full cuts {full.stats['shadow_rays_per_sample']:.1f} rays/sample, error "
-          f"{100 * err(full):.3f}%; reconstruction {rec.stats['shadow_rays_per_sample']:.1f} "
-          f"rays/sample ({fewer:.1f}x fewer), error {100 * err(rec):.3f}%")
+    print(
+        f"16 spp: full cuts {full.stats['shadow_rays_per_sample']:.1f} rays/sample, error "
+        f"{100 * err(full):.3f}%; reconstruction {rec.stats['shadow_rays_per_sample']:.1f} "
+        f"rays/sample ({fewer:.1f}x fewer), error {100 * err(rec):.3f}%"
+    )
     assert fewer >= 3.0
     assert err(rec) <= 1.5 * err(full)
     assert rec.stats["nonfinite_values"] == 0
@@ -62,12 +67,15 @@ def test_antialiasing_converges_to_the_exact_pixel_average():
     lc = _lum(render(s, RenderSettings(**common)).passes["Combined"])
     lit = ex > 1e-6 * ex.max()
     assert (np.abs(lc - ex)[lit] / ex[lit]).mean() <= 0.01
-    centre = _lum(render(s, RenderSettings(samples=1, integrator="exact", indirect=False)).passes["Combined"])
+    centre = _lum(
+        render(s, RenderSettings(samples=1, integrator="exact", indirect=False)).passes["Combined"]
+    )
     assert np.abs(centre - ex).max() > 0  # the samples really moved off the pixel centres
 
 
-@pytest.mark.parametrize("bad", [dict(samples=0), dict(filter_type="gauss"),
-                                 dict(filter_width=0.0)])
+@pytest.mark.parametrize(
+    "bad", [dict(samples=0), dict(filter_type="gauss"), dict(filter_width=0.0)]
+)
 def test_bad_sampling_settings_are_refused(bad):
     with pytest.raises(ValueError):
         RenderSettings(**bad)

@@ -2,6 +2,7 @@
 shape with symbolic dims, range, index bounds) from the .npy headers before allocating, caps the
 decompressed size, and refuses anything else with a one-line ValueError. A hypothesis fuzz test
 mutates valid files: each is refused with ValueError or renders finite pixels."""
+
 import dataclasses
 import io
 import time
@@ -18,14 +19,28 @@ from lightcuts_engine.core import scene as scene_mod
 from lightcuts_engine.core.render import RenderSettings, render
 from lightcuts_engine.core.scene import FORMAT_VERSION, SCHEMA, Scene
 from lightcuts_engine.core.scenes import (
-    box, mesh_scene, point, quad, spot, sun, top_camera, with_area)
+    box,
+    mesh_scene,
+    point,
+    quad,
+    spot,
+    sun,
+    top_camera,
+    with_area,
+)
 
 
 def _scene():
-    s = mesh_scene([quad((0, 0, 0), 6.0), box((0.4, 0.2, 0.5), 1.0)],
-                   [point((0.3, 0.2, 2.0), 3.0), spot((1, 0, 2), (0, 0, -1.0), 2.0, 0.8, 0.1),
-                    sun((0.2, 0.1, -1.0), 0.5)],
-                   camera=top_camera(height=5.0, half_width=0.5), resolution=(8, 6))
+    s = mesh_scene(
+        [quad((0, 0, 0), 6.0), box((0.4, 0.2, 0.5), 1.0)],
+        [
+            point((0.3, 0.2, 2.0), 3.0),
+            spot((1, 0, 2), (0, 0, -1.0), 2.0, 0.8, 0.1),
+            sun((0.2, 0.1, -1.0), 0.5),
+        ],
+        camera=top_camera(height=5.0, half_width=0.5),
+        resolution=(8, 6),
+    )
     s = with_area(s, samples=4)
     s.mat_emission = np.zeros((1, 3))
     s.validate()
@@ -68,8 +83,7 @@ def test_round_trip(tmp_path):
         a, b = np.asarray(getattr(s, f.name)), np.asarray(getattr(t, f.name))
         np.testing.assert_array_equal(a, b, err_msg=f.name)
     r = RenderSettings(samples=1, indirect=False, threads=1)
-    np.testing.assert_array_equal(render(s, r).passes["Combined"],
-                                  render(t, r).passes["Combined"])
+    np.testing.assert_array_equal(render(s, r).passes["Combined"], render(t, r).passes["Combined"])
 
 
 def _with(field, value):
@@ -91,21 +105,24 @@ S = _scene()
 BAD = [
     ("material index out of range", _set("tri_material", 3, 1), "tri_material[3] = 1"),
     ("material index negative", _set("tri_material", 0, -1), "tri_material[0] = -1"),
-    ("triangle index out of range", _set("triangles", (2, 1), len(S.vertices)),
-     "triangles[2, 1]"),
-    ("float triangle indices", _with("triangles", S.triangles.astype(np.float64)),
-     "'triangles' must be integers"),
-    ("NaN triangle index", _set("triangles", (0, 0), np.nan, np.float64),
-     "'triangles' must be integers"),
-    ("short normals", _with("corner_normals", S.corner_normals[:-1]),
-     "'corner_normals' has shape"),
+    ("triangle index out of range", _set("triangles", (2, 1), len(S.vertices)), "triangles[2, 1]"),
+    (
+        "float triangle indices",
+        _with("triangles", S.triangles.astype(np.float64)),
+        "'triangles' must be integers",
+    ),
+    (
+        "NaN triangle index",
+        _set("triangles", (0, 0), np.nan, np.float64),
+        "'triangles' must be integers",
+    ),
+    ("short normals", _with("corner_normals", S.corner_normals[:-1]), "'corner_normals' has shape"),
     ("3x3 camera", _with("camera_to_world", np.eye(3)), "'camera_to_world' has shape (3, 3)"),
     ("camera projective row", _set("camera_to_world", (3, 0), 0.5), "last row"),
     ("camera scaled to 0", _with("camera_to_world", np.diag([0.0, 0.0, 0.0, 1.0])), "singular"),
     ("inverted clip", _with("camera_clip", np.array([10.0, 1.0])), "clip end"),
     ("negative clip", _with("camera_clip", np.array([-1.0, 10.0])), "camera_clip[0]"),
-    ("zero image plane", _with("camera_plane", np.array([0.5, 0.5, -0.5, 0.5])),
-     "zero width"),
+    ("zero image plane", _with("camera_plane", np.array([0.5, 0.5, -0.5, 0.5])), "zero width"),
     ("light type 7", _set("light_type", 1, 7), "light 'light1': type 7 is unknown"),
     ("1e300 light", _set("light_color", (0, 1), 1e300), "light 'light0': color = 1e+300"),
     ("1e300 area radiance", _set("area_radiance", (0, 0), 1e300), "radiance = 1e+300"),
@@ -115,20 +132,28 @@ BAD = [
     ("area shape 5", _set("area_shape", 0, 5), "shape = 5"),
     ("negative area samples", _set("area_samples", 0, -3), "samples = -3"),
     ("resolution 0", _with("resolution", np.array([0, 6])), "resolution[0] = 0"),
-    ("resolution past Blender", _with("resolution", np.array([70000, 6])),
-     "resolution[0] = 70000"),
+    ("resolution past Blender", _with("resolution", np.array([70000, 6])), "resolution[0] = 70000"),
     ("crop outside", _with("crop", np.array([0, 0, 9, 6])), "crop region"),
-    ("light names short", _with("light_names", np.array(["a", "b"])),
-     "'light_names' has shape (2,), expected (L,) with L = 3"),
-    ("light arrays disagree", _with("light_color", np.ones((2, 3))),
-     "'light_color' has shape (2, 3), expected (L, 3) with L = 3"),
+    (
+        "light names short",
+        _with("light_names", np.array(["a", "b"])),
+        "'light_names' has shape (2,), expected (L,) with L = 3",
+    ),
+    (
+        "light arrays disagree",
+        _with("light_color", np.ones((2, 3))),
+        "'light_color' has shape (2, 3), expected (L, 3) with L = 3",
+    ),
     ("3-D vertices", _with("vertices", S.vertices[:, :, None]), "'vertices' has shape"),
     ("names as numbers", _with("mat_names", np.array([1.0])), "'mat_names' must be text"),
     ("bool as array", _with("camera_ortho", np.array([True, False])), "'camera_ortho'"),
     ("bool as float", _with("film_transparent", np.asarray(1.0)), "must be a boolean"),
     ("complex vertices", _with("vertices", S.vertices.astype(complex)), "must be floats"),
-    ("negative world image", _with("world_image", -np.ones((2, 4, 3), np.float32)),
-     "world_image[0, 0, 0] = -1"),
+    (
+        "negative world image",
+        _with("world_image", -np.ones((2, 4, 3), np.float32)),
+        "world_image[0, 0, 0] = -1",
+    ),
     ("huge name", _with("mat_names", np.array(["x" * 5000])), "'mat_names' must be text"),
 ]
 
@@ -168,8 +193,9 @@ def _raw_npy(shape, dtype="<f8", data=b""):
     """A .npy stream whose header declares `shape` whatever data follows."""
     header = repr({"descr": dtype, "fortran_order": False, "shape": tuple(shape)})
     buf = io.BytesIO()
-    np.lib.format.write_array_header_1_0(buf, {"descr": dtype, "fortran_order": False,
-                                               "shape": tuple(shape)})
+    np.lib.format.write_array_header_1_0(
+        buf, {"descr": dtype, "fortran_order": False, "shape": tuple(shape)}
+    )
     assert header
     return buf.getvalue() + data
 
@@ -188,8 +214,9 @@ def _zip_with(path, key, payload, compress=zipfile.ZIP_DEFLATED):
 
 def test_header_that_lies_is_refused_before_allocating(tmp_path):
     """An 11 KB file declaring 7.45 GiB used to allocate it before reading (MemoryError)."""
-    path = _zip_with(tmp_path / "lie.npz", "vertices",
-                     _raw_npy((333_333_333, 3), data=b"\0" * 8 * 24))
+    path = _zip_with(
+        tmp_path / "lie.npz", "vertices", _raw_npy((333_333_333, 3), data=b"\0" * 8 * 24)
+    )
     tracemalloc.start()
     try:
         msg = _refused(path, "'vertices' declares (333333333, 3)", "holds 192")
@@ -224,9 +251,13 @@ def test_truncated_and_corrupted_files(tmp_path):
     (tmp_path / "cut.npz").write_bytes(data[: len(data) // 2])
     _refused(tmp_path / "cut.npz", "not a readable scene file")
     # Flip a byte inside a compressed member: zlib or the CRC check catches it.
-    path = _zip_with(tmp_path / "crc.npz", "vertices", np.lib.format.header_data_from_array_1_0
-                     and _raw_npy((len(s.vertices), 3), data=s.vertices.tobytes()),
-                     compress=zipfile.ZIP_STORED)
+    path = _zip_with(
+        tmp_path / "crc.npz",
+        "vertices",
+        np.lib.format.header_data_from_array_1_0
+        and _raw_npy((len(s.vertices), 3), data=s.vertices.tobytes()),
+        compress=zipfile.ZIP_STORED,
+    )
     raw = bytearray(path.read_bytes())
     at = raw.find(s.vertices.tobytes()[:16])
     assert at > 0
@@ -236,9 +267,22 @@ def test_truncated_and_corrupted_files(tmp_path):
 
 
 # ------------------------------------------------------------------------------------ fuzz
-SPECIAL_FLOATS = [np.nan, np.inf, -np.inf, 0.0, -0.0, -1.0, 1e-300, 1e300, 1e30, 3e38, 0.5,
-                  -1e15, 7.0]
-SPECIAL_INTS = [-1, 0, 1, 2, 3, 7, 255, 2**31 - 1, -2**31, 2**62]
+SPECIAL_FLOATS = [
+    np.nan,
+    np.inf,
+    -np.inf,
+    0.0,
+    -0.0,
+    -1.0,
+    1e-300,
+    1e300,
+    1e30,
+    3e38,
+    0.5,
+    -1e15,
+    7.0,
+]
+SPECIAL_INTS = [-1, 0, 1, 2, 3, 7, 255, 2**31 - 1, -(2**31), 2**62]
 
 
 @st.composite
@@ -248,10 +292,17 @@ def mutations(draw):
     for _ in range(draw(st.integers(1, 3))):
         key = draw(st.sampled_from(keys))
         how = draw(st.sampled_from(["value", "value", "value", "dtype", "shape", "drop"]))
-        out.append((key, how, draw(st.integers(0, 2**31)), draw(st.sampled_from(SPECIAL_FLOATS)),
-                    draw(st.sampled_from(SPECIAL_INTS)),
-                    draw(st.sampled_from(["<f4", "<i4", "<i8", "|b1", "<U3", "<f2", "|u1"])),
-                    draw(st.sampled_from(["shorter", "longer", "flat", "extra_axis"]))))
+        out.append(
+            (
+                key,
+                how,
+                draw(st.integers(0, 2**31)),
+                draw(st.sampled_from(SPECIAL_FLOATS)),
+                draw(st.sampled_from(SPECIAL_INTS)),
+                draw(st.sampled_from(["<f4", "<i4", "<i8", "|b1", "<U3", "<f2", "|u1"])),
+                draw(st.sampled_from(["shorter", "longer", "flat", "extra_axis"])),
+            )
+        )
     return out
 
 
@@ -274,9 +325,9 @@ def _mutate(arrays, plan):
             if shape == "shorter" and arr.ndim and len(arr):
                 arr = arr[:-1]
             elif shape == "longer" and arr.ndim:
-                arr = np.concatenate([arr, arr[-1:] if len(arr) else np.zeros((1,) +
-                                                                            arr.shape[1:],
-                                                                            arr.dtype)])
+                arr = np.concatenate(
+                    [arr, arr[-1:] if len(arr) else np.zeros((1,) + arr.shape[1:], arr.dtype)]
+                )
             elif shape == "flat":
                 arr = arr.ravel()
             else:
@@ -304,8 +355,12 @@ FUZZ_AREA_CAP = 64
 BASE = _arrays(_scene())
 
 
-@settings(max_examples=300, deadline=None, database=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@settings(
+    max_examples=300,
+    deadline=None,
+    database=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
+)
 @given(plan=mutations(), flips=st.lists(st.integers(0, 10**9), max_size=3))
 def test_fuzzed_file_is_refused_or_renders_finite(tmp_path, plan, flips):
     path = tmp_path / "fuzz.npz"

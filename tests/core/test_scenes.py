@@ -1,6 +1,7 @@
 """The shared scene builders (core/scenes.py): where the shared data folder is found, what a
 missing one says, and the code-organisation rules around them (issue 11, item 4): the core never
 imports Blender, and neither the add-on nor the benchmarks import the tests."""
+
 import ast
 from pathlib import Path
 
@@ -33,8 +34,12 @@ def test_the_add_on_and_the_benchmarks_never_import_the_tests():
     files = sorted((ROOT / "benchmarks").glob("*.py"))
     files += sorted((ROOT / "lightcuts_engine").rglob("*.py"))
     assert len(files) > 20
-    bad = {str(f.relative_to(ROOT)): n for f in files for n in _imports(f)
-           if n == "tests" or n.startswith("tests.")}
+    bad = {
+        str(f.relative_to(ROOT)): n
+        for f in files
+        for n in _imports(f)
+        if n == "tests" or n.startswith("tests.")
+    }
     assert not bad
 
 
@@ -45,7 +50,8 @@ def _data(folder):
 
 
 def test_data_path_finds_the_folder_beside_a_checkout_or_a_worktree_or_lightcuts_data(
-        tmp_path, monkeypatch):
+    tmp_path, monkeypatch
+):
     monkeypatch.delenv("LIGHTCUTS_DATA", raising=False)
     beside = _data(tmp_path / "shared" / "data")  # /x/shared/data beside /x/checkout
     monkeypatch.setattr(scenes, "ROOT", tmp_path / "checkout")

@@ -1,6 +1,7 @@
 """Soft lights (no Blender): sample counts follow the light's solid angle as seen from the scene,
 point/spot radius becomes omni lights through the light's ball with the point light's power, and
 the integrators agree over them."""
+
 import dataclasses
 
 import numpy as np
@@ -10,8 +11,7 @@ from lightcuts_engine.core import conversion
 from lightcuts_engine.core.lightset import NO_CONE
 from lightcuts_engine.core.render import RenderSettings, render
 from lightcuts_engine.core.scene import Scene
-from lightcuts_engine.core.scenes import (
-    mesh_scene, point, quad, spot, sun, top_camera, with_area)
+from lightcuts_engine.core.scenes import mesh_scene, point, quad, spot, sun, top_camera, with_area
 
 SPACING = np.radians(1.0)
 
@@ -19,8 +19,9 @@ SPACING = np.radians(1.0)
 def test_soft_counts_follow_the_solid_angle():
     omega = conversion.cap_solid_angle(np.radians([0.25, 2.0, 7.5, 90.0]))
     k = conversion.soft_counts(omega, SPACING, minimum=1)
-    np.testing.assert_array_equal(k, np.clip(np.ceil(omega / SPACING ** 2), 1,
-                                             conversion.MAX_SOFT_SAMPLES))
+    np.testing.assert_array_equal(
+        k, np.clip(np.ceil(omega / SPACING**2), 1, conversion.MAX_SOFT_SAMPLES)
+    )
     assert k[0] == 1 and k[1] == 13 and k[-1] == conversion.MAX_SOFT_SAMPLES
     assert (conversion.soft_counts(omega, 0.0, minimum=16) == 16).all()  # spacing 0: fixed
 
@@ -33,12 +34,13 @@ def test_sun_disc_count_grows_with_its_angle_and_keeps_cycles_irradiance():
         ls = conversion.sun_disc_lights(s, samples=16, spacing=SPACING)
         counts.append(len(ls))
         # Cycles' strength: irradiance on a surface facing the sun, the whole disc included.
-        np.testing.assert_allclose((ls.intensity * -ls.direction[:, 2:]).sum(axis=0), 3.0,
-                                   rtol=2e-4)
+        np.testing.assert_allclose(
+            (ls.intensity * -ls.direction[:, 2:]).sum(axis=0), 3.0, rtol=2e-4
+        )
         assert (-ls.direction[:, 2] >= np.cos(np.radians(deg / 2)) - 1e-12).all()
     half = np.radians(15.0) / 2
     assert counts[0] == 16 and counts[1] == 16  # the minimum (sun_samples) still holds
-    assert counts[2] == int(np.ceil(2 * np.pi * (1 - np.cos(half)) / SPACING ** 2)) == 177
+    assert counts[2] == int(np.ceil(2 * np.pi * (1 - np.cos(half)) / SPACING**2)) == 177
 
 
 def test_area_light_count_follows_the_distance_to_the_geometry():
@@ -50,7 +52,7 @@ def test_area_light_count_follows_the_distance_to_the_geometry():
         s.area_position = np.array([[0.0, 0.0, height]])
         counts[height] = int(conversion.area_light_counts(s, 64.0, 16, SPACING)[0])
         r = np.sqrt(0.5 / np.pi)
-        expected = np.ceil(conversion.cap_solid_angle(np.arctan(r / height)) / SPACING ** 2)
+        expected = np.ceil(conversion.cap_solid_angle(np.arctan(r / height)) / SPACING**2)
         assert counts[height] == min(expected, conversion.MAX_SOFT_SAMPLES)
     assert 32 < counts[2.0] < counts[0.5]
     s.area_normal = np.array([[0, 0, 1.0]])  # emitting up, away from the floor
@@ -66,9 +68,14 @@ def _radius_scene(lights, radius):
 
 
 def test_radius_lights_keep_the_power_and_fill_the_ball():
-    s = _radius_scene([point((0.5, -0.2, 3.0), 2.0),
-                       spot((0, 0, 2.0), (0, 0.6, -0.8), 5.0, 0.8, 0.1), point((1, 1, 1), 1.0)],
-                      [0.4, 0.25, 0.0])
+    s = _radius_scene(
+        [
+            point((0.5, -0.2, 3.0), 2.0),
+            spot((0, 0, 2.0), (0, 0.6, -0.8), 5.0, 0.8, 0.1),
+            point((1, 1, 1), 1.0),
+        ],
+        [0.4, 0.25, 0.0],
+    )
     ls = conversion.radius_lights(s, SPACING, seed=3)
     for i, radius in ((0, 0.4), (1, 0.25)):
         mine = ls.source == i
@@ -101,17 +108,27 @@ def test_radius_light_irradiance_far_away_is_the_point_lights():
     """Far from its ball (d = 20 r) a radius light lights the floor as the point light does
     (Cycles' disc: I / (d² + r²), 0.25% off at this distance)."""
     s = _radius_scene([point((0, 0, 2.0), 4.0)], [0.1])
-    lit = render(s, RenderSettings(samples=1, indirect=False, integrator="exact")).passes["Combined"]
+    lit = render(s, RenderSettings(samples=1, indirect=False, integrator="exact")).passes[
+        "Combined"
+    ]
     s.light_radius = np.zeros(1)
-    hard = render(s, RenderSettings(samples=1, indirect=False, integrator="exact")).passes["Combined"]
+    hard = render(s, RenderSettings(samples=1, indirect=False, integrator="exact")).passes[
+        "Combined"
+    ]
     np.testing.assert_allclose(lit[..., :3], hard[..., :3], rtol=0.01)
 
 
 def test_lightcuts_at_eps_0_is_exact_over_soft_lights_and_deterministic():
     parts = [quad((0, 0, 0), 6.0), quad((-1.5, 0, 1.0), 3.0)]  # a plate: shadows, penumbrae
-    s = mesh_scene(parts, [point((0.3, 0.2, 2.5), 3.0),
-                           spot((-0.2, 0.1, 2.0), (0, 0, -1.0), 4.0, 0.7, 0.1),
-                           sun((0.1, 0, -1.0), 1.0)], resolution=(24, 24))
+    s = mesh_scene(
+        parts,
+        [
+            point((0.3, 0.2, 2.5), 3.0),
+            spot((-0.2, 0.1, 2.0), (0, 0, -1.0), 4.0, 0.7, 0.1),
+            sun((0.1, 0, -1.0), 1.0),
+        ],
+        resolution=(24, 24),
+    )
     s.light_radius = np.array([0.3, 0.2, 0.0])
     s.light_angle = np.array([0.0, 0.0, np.radians(10.0)])
     s = with_area(s, size=(1.0, 1.0))
@@ -143,9 +160,12 @@ def test_spot_axis_length_does_not_matter(radius):
     """A core scene's spot axis of length 1.06 (the exporter gives unit ones): the same image as
     the unit axis, and lightcuts within its bound (the cone bound normalised the axis, the spot
     factor did not: 11% mean error against Exact, 170% at the rim, before)."""
-    s = mesh_scene([quad((0, 0, 0), 8.0)], [spot((-0.5, -0.8, 2.5), (0.2, 0.3, -1.0), 40.0,
-                                                 0.8, 0.1)], resolution=(24, 24),
-                   camera=top_camera(height=4.0, half_width=0.6))
+    s = mesh_scene(
+        [quad((0, 0, 0), 8.0)],
+        [spot((-0.5, -0.8, 2.5), (0.2, 0.3, -1.0), 40.0, 0.8, 0.1)],
+        resolution=(24, 24),
+        camera=top_camera(height=4.0, half_width=0.6),
+    )
     s.light_radius = np.array([radius])
     kw = dict(indirect=False, soft_spacing=0.0, threads=1, samples=1)
     long_axis = render(s, RenderSettings(**kw)).passes["Combined"]
@@ -169,7 +189,7 @@ def test_grouped_geometry_distance_is_the_brute_force_one():
     normal = rng.normal(size=(60, 3))
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     for nrm in (None, normal):
-        brute = conversion.geometry_distance(s, centre, nrm, groups=10 ** 9)
+        brute = conversion.geometry_distance(s, centre, nrm, groups=10**9)
         assert brute.min() < 0.2 and brute.max() > 0.0
         grouped = conversion.geometry_distance(s, centre, nrm, groups=256, near=16)
         np.testing.assert_allclose(grouped, brute, rtol=1e-12)
@@ -183,9 +203,16 @@ def test_memory_estimate_counts_the_soft_lights_as_converted():
     the conversion makes: sun discs, area lights and lights with a radius by solid angle."""
     from lightcuts_engine.core import budget
 
-    s = with_area(_radius_scene([point((0.5, -0.2, 2.0), 2.0), sun((0, 0.1, -1.0), 1.0),
-                                 spot((0, 0, 2.0), (0, 0, -1.0), 5.0, 0.8, 0.1)],
-                                [0.4, 0.0, 0.2]))
+    s = with_area(
+        _radius_scene(
+            [
+                point((0.5, -0.2, 2.0), 2.0),
+                sun((0, 0.1, -1.0), 1.0),
+                spot((0, 0, 2.0), (0, 0, -1.0), 5.0, 0.8, 0.1),
+            ],
+            [0.4, 0.0, 0.2],
+        )
+    )
     s.light_angle = np.array([0.0, np.radians(15.0), 0.0])
     settings = RenderSettings(samples=1, indirect=False)
     converted = sum(len(v) for v in conversion.direct_light_sets(s, settings).values())
@@ -218,8 +245,10 @@ def test_emissive_object_gets_its_solid_angle_count_on_top_of_the_budget():
         half = len(ls) // 2
         on_small = int((ls.source[:half] >= 2).sum() - (ls.source[:half] >= 4).sum())
         r = np.sqrt(1.0 / np.pi)
-        want = min(np.ceil(conversion.cap_solid_angle(np.arctan(r / height)) / SPACING ** 2),
-                   conversion.MAX_SOFT_SAMPLES)
+        want = min(
+            np.ceil(conversion.cap_solid_angle(np.arctan(r / height)) / SPACING**2),
+            conversion.MAX_SOFT_SAMPLES,
+        )
         assert abs(on_small - want) <= 1  # stratified: the expected count, +- 1
         counts[height] = on_small
         # The far quad (5 m from the floor, 16 m²) also asks for its count, under its budget share.
@@ -228,16 +257,19 @@ def test_emissive_object_gets_its_solid_angle_count_on_top_of_the_budget():
         # Each quad's power is radiance x area on both sides, up to the +-1 of its stratified
         # count (unbiased: expected count x weight per point is exact).
         small = (ls.source >= 2) & (ls.source < 4)
-        np.testing.assert_allclose(ls.intensity[small].sum(axis=0), 2 * np.ones(3),
-                                   rtol=1.0 / on_small)
-        np.testing.assert_allclose(ls.intensity[ls.source >= 4].sum(axis=0),
-                                   2 * 160.0 * np.ones(3), rtol=1e-3)
+        np.testing.assert_allclose(
+            ls.intensity[small].sum(axis=0), 2 * np.ones(3), rtol=1.0 / on_small
+        )
+        np.testing.assert_allclose(
+            ls.intensity[ls.source >= 4].sum(axis=0), 2 * 160.0 * np.ones(3), rtol=1e-3
+        )
     assert 160 < counts[4.0] < counts[1.0] == conversion.MAX_SOFT_SAMPLES  # nearer: more
     # spacing 0: the budget alone (the old behaviour), 13 points on the small quad.
     old = conversion.emissive_lights(s, budget, seed=3)
     assert len(old) == budget and ((old.source >= 2) & (old.source < 4)).sum() // 2 <= 14
     # The estimate counts what the conversion makes; same seed -> same lights.
     from lightcuts_engine.core.budget import light_counts
+
     assert light_counts(s, RenderSettings(samples=1))["emission_lights=4096"] == len(ls)
     again = conversion.emissive_lights(s, budget, seed=3, spacing=SPACING)
     np.testing.assert_array_equal(again.position, ls.position)
@@ -246,11 +278,16 @@ def test_emissive_object_gets_its_solid_angle_count_on_top_of_the_budget():
 def test_exact_and_lightcuts_agree_over_emissive_lights_at_eps_0():
     s = _two_emitters(1.0, far_power=40.0)
     kw = dict(indirect=False, emission_lights=256, samples=1)
-    out = {"exact": render(s, RenderSettings(integrator="exact", **kw)).passes["Combined"],
-           "lightcuts": render(s, RenderSettings(epsilon=0.0, max_cut=0, **kw)
-                               ).passes["Combined"]}
-    assert render(s, RenderSettings(samples=1, indirect=False, emission_lights=256)).stats["lights"][
-        "oriented"] > 256  # the solid-angle minimum applies
+    out = {
+        "exact": render(s, RenderSettings(integrator="exact", **kw)).passes["Combined"],
+        "lightcuts": render(s, RenderSettings(epsilon=0.0, max_cut=0, **kw)).passes["Combined"],
+    }
+    assert (
+        render(s, RenderSettings(samples=1, indirect=False, emission_lights=256)).stats["lights"][
+            "oriented"
+        ]
+        > 256
+    )  # the solid-angle minimum applies
     np.testing.assert_allclose(out["lightcuts"], out["exact"], rtol=1e-6, atol=1e-9)
 
 

@@ -1,4 +1,5 @@
 """Sharp specular paths (core/specular.py) against analytic answers."""
+
 import dataclasses
 
 import numpy as np
@@ -12,9 +13,12 @@ from lightcuts_engine.core.specular import fresnel_dielectric
 def _with_materials(s, tri_material, **mats):
     """The scene with per-triangle materials and material arrays replaced (validated again)."""
     names = mats.pop("names")
-    return dataclasses.replace(s, tri_material=np.asarray(tri_material, np.int32),
-                               mat_names=np.array(names, "U64"), **{
-                                   k: np.asarray(v, np.float64) for k, v in mats.items()})
+    return dataclasses.replace(
+        s,
+        tri_material=np.asarray(tri_material, np.int32),
+        mat_names=np.array(names, "U64"),
+        **{k: np.asarray(v, np.float64) for k, v in mats.items()},
+    )
 
 
 def test_fresnel_matches_the_textbook_values():
@@ -37,11 +41,19 @@ def test_a_mirror_shows_what_the_mirrored_camera_sees():
     cam = top_camera(height=1.0, half_width=0.6)
     settings = RenderSettings(samples=1, indirect=False, threads=1)
     s = mesh_scene([mirror, ceiling], [light], camera=cam, resolution=(24, 24))
-    s = _with_materials(s, [0, 0, 1, 1], mat_diffuse=[[0, 0, 0], [0.8, 0.6, 0.4]],
-                        mat_specular=np.zeros((2, 3)), mat_exponent=[0, 0],
-                        mat_emission=np.zeros((2, 3)), mat_mirror=[[1, 1, 1], [0, 0, 0]],
-                        mat_reflect=np.zeros((2, 3)), mat_transmit=np.zeros((2, 3)),
-                        mat_ior=[1.5, 1.5], names=["Mirror", "Ceiling"])
+    s = _with_materials(
+        s,
+        [0, 0, 1, 1],
+        mat_diffuse=[[0, 0, 0], [0.8, 0.6, 0.4]],
+        mat_specular=np.zeros((2, 3)),
+        mat_exponent=[0, 0],
+        mat_emission=np.zeros((2, 3)),
+        mat_mirror=[[1, 1, 1], [0, 0, 0]],
+        mat_reflect=np.zeros((2, 3)),
+        mat_transmit=np.zeros((2, 3)),
+        mat_ior=[1.5, 1.5],
+        names=["Mirror", "Ceiling"],
+    )
     seen = render(s, settings).passes["Combined"]
     flipped = dict(cam, to_world=np.diag([1.0, 1.0, -1.0, 1.0]) @ cam["to_world"])
     direct = mesh_scene([ceiling], [light], camera=flipped, resolution=(24, 24))
@@ -59,14 +71,28 @@ def test_a_glass_slab_transmits_the_fresnel_series_up_to_the_bounce_limit(glossy
     top, bottom = quad((0, 0, 0.5), 20.0), quad((0, 0, 0.3), 20.0, flip=True)
     floor = quad((0, 0, 0.0), 20.0)
     cam = dict(top_camera(height=5.0, half_width=1.0), ortho=True)
-    s = mesh_scene([top, bottom, floor], camera=cam, resolution=(8, 8),
-                   glossy_bounces=glossy_bounces, transmission_bounces=12, max_bounces=12)
+    s = mesh_scene(
+        [top, bottom, floor],
+        camera=cam,
+        resolution=(8, 8),
+        glossy_bounces=glossy_bounces,
+        transmission_bounces=12,
+        max_bounces=12,
+    )
     E = np.array([2.0, 1.0, 0.5])
-    s = _with_materials(s, [0, 0, 0, 0, 1, 1], mat_diffuse=np.zeros((2, 3)),
-                        mat_specular=np.zeros((2, 3)), mat_exponent=[0, 0],
-                        mat_emission=[[0, 0, 0], E], mat_mirror=np.zeros((2, 3)),
-                        mat_reflect=[[1, 1, 1], [0, 0, 0]], mat_transmit=[[1, 1, 1], [0, 0, 0]],
-                        mat_ior=[1.5, 1.5], names=["Glass", "Floor"])
+    s = _with_materials(
+        s,
+        [0, 0, 0, 0, 1, 1],
+        mat_diffuse=np.zeros((2, 3)),
+        mat_specular=np.zeros((2, 3)),
+        mat_exponent=[0, 0],
+        mat_emission=[[0, 0, 0], E],
+        mat_mirror=np.zeros((2, 3)),
+        mat_reflect=[[1, 1, 1], [0, 0, 0]],
+        mat_transmit=[[1, 1, 1], [0, 0, 0]],
+        mat_ior=[1.5, 1.5],
+        names=["Glass", "Floor"],
+    )
     out = render(s, RenderSettings(samples=1, indirect=False, threads=1))
     F = 0.04
     k = glossy_bounces // 2

@@ -1,6 +1,7 @@
 """Area-light spread (core/spread.py): Cycles' soft-box attenuation, its power, its bound in the
 oriented tree (property-tested like test_bounds.py, against every light of random clusters and of
 built trees), and lightcuts at eps = 0 equal to Exact with spread lights in the scene."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -15,8 +16,22 @@ from lightcuts_engine.core.forest import build_forest
 from lightcuts_engine.core.lightset import NO_CONE, LightSet
 from lightcuts_engine.core.render import RenderSettings, render
 from lightcuts_engine.core.scenes import mesh_scene, quad
-from .test_bounds import (BASE, BOX, CONE, SEED, SETTINGS, WHERE, K, assert_leq, base_axis,
-                          directions_about, light_positions, shading_positions, unit)
+
+from .test_bounds import (
+    BASE,
+    BOX,
+    CONE,
+    SEED,
+    SETTINGS,
+    WHERE,
+    K,
+    assert_leq,
+    base_axis,
+    directions_about,
+    light_positions,
+    shading_positions,
+    unit,
+)
 
 
 def cycles_att(theta, spread):
@@ -29,9 +44,17 @@ def cycles_att(theta, spread):
 
 def one_light(spread):
     t, n = S.spread_parameters(np.array([spread]))
-    return LightSet("oriented", np.zeros((1, 3)), np.array([[0.0, 0.0, -1.0]]), np.ones((1, 3)),
-                    np.full(1, NO_CONE), np.zeros(1), np.zeros(1, np.int64), spread_tan=t,
-                    spread_norm=n)
+    return LightSet(
+        "oriented",
+        np.zeros((1, 3)),
+        np.array([[0.0, 0.0, -1.0]]),
+        np.ones((1, 3)),
+        np.full(1, NO_CONE),
+        np.zeros(1),
+        np.zeros(1, np.int64),
+        spread_tan=t,
+        spread_norm=n,
+    )
 
 
 @pytest.mark.parametrize("deg", [4.0, 30.0, 90.0, 150.0, 180.0])
@@ -77,8 +100,17 @@ def random_spreads(rng, m, mode):
 def spread_set(pos, normals, spreads, intensity):
     t, n = S.spread_parameters(spreads)
     m = len(pos)
-    return LightSet("oriented", pos, normals, intensity, np.full(m, NO_CONE), np.zeros(m),
-                    np.arange(m), spread_tan=t, spread_norm=n)
+    return LightSet(
+        "oriented",
+        pos,
+        normals,
+        intensity,
+        np.full(m, NO_CONE),
+        np.zeros(m),
+        np.arange(m),
+        spread_tan=t,
+        spread_norm=n,
+    )
 
 
 def true_falloff(lights, pts):
@@ -95,14 +127,14 @@ def test_spread_cluster_bound(seed, m, box, where, cone, base_mode, spread_mode)
     m = len(pos)
     pts = shading_positions(rng, pos, where)
     normals = directions_about(rng, base_axis(rng, base_mode, pts[0] - pos.mean(0)), m, cone)
-    lights = spread_set(pos, normals, random_spreads(rng, m, spread_mode),
-                        rng.uniform(0, 10, (m, 3)))
+    lights = spread_set(
+        pos, normals, random_spreads(rng, m, spread_mode), rng.uniform(0, 10, (m, 3))
+    )
     axis, cos_beta = B.bounding_cone(normals)
     lam, t, n = S.leaf_terms(lights.spread_tan, lights.spread_norm)
     terms = (np.full(K, lam.any()), np.full(K, t.max()), np.full(K, n.max()))
     lo, hi = np.broadcast_to(pos.min(0), (K, 3)), np.broadcast_to(pos.max(0), (K, 3))
-    gb = B.oriented_bound(pts, lo, hi, np.broadcast_to(axis, (K, 3)), np.full(K, cos_beta),
-                          terms)
+    gb = B.oriented_bound(pts, lo, hi, np.broadcast_to(axis, (K, 3)), np.full(K, cos_beta), terms)
     assert not np.isnan(gb).any() and (gb >= 0).all()
     assert np.isfinite(gb[B.distance2_min(pts, lo, hi) > 0]).all()
     assert_leq(true_falloff(lights, pts), gb[:, None], "spread falloff")
@@ -114,10 +146,12 @@ def test_every_node_of_a_built_tree_bounds_its_lights(seed, m, spread_mode, meth
     """The tree's merged spread terms (max / any) bound every light under every node."""
     rng = np.random.default_rng(seed)
     pos = rng.uniform(-1, 1, (m, 3))
-    normals = directions_about(rng, unit(rng.normal(size=3)), m,
-                               ["narrow", "wide", "hemi"][seed % 3])
-    lights = spread_set(pos, normals, random_spreads(rng, m, spread_mode),
-                        rng.uniform(0, 10, (m, 3)))
+    normals = directions_about(
+        rng, unit(rng.normal(size=3)), m, ["narrow", "wide", "hemi"][seed % 3]
+    )
+    lights = spread_set(
+        pos, normals, random_spreads(rng, m, spread_mode), rng.uniform(0, 10, (m, 3))
+    )
     forest = build_forest({"oriented": lights}, 3.0, seed=seed % 7, method=method)
     tin, tout = forest.intervals()
     leaf = np.nonzero(forest.left < 0)[0]
@@ -127,23 +161,40 @@ def test_every_node_of_a_built_tree_bounds_its_lights(seed, m, spread_mode, meth
     for node in nodes[forest.left >= 0]:
         under = leaf[(tin[leaf] >= tin[node]) & (tin[leaf] < tout[node])]
         lights_under = forest.rep[under]  # a leaf's representative is its light
-        args = [np.broadcast_to(a, (K,) + np.shape(a)) for a in (
-            forest.bmin[node], forest.bmax[node], forest.cone_axis[node])]
-        gb = B.oriented_bound(pts, args[0], args[1], args[2], np.full(K, forest.cone_cos[node]),
-                              (np.full(K, forest.spread_lambert[node]),
-                               np.full(K, forest.spread_tan[node]),
-                               np.full(K, forest.spread_norm[node])))
+        args = [
+            np.broadcast_to(a, (K,) + np.shape(a))
+            for a in (forest.bmin[node], forest.bmax[node], forest.cone_axis[node])
+        ]
+        gb = B.oriented_bound(
+            pts,
+            args[0],
+            args[1],
+            args[2],
+            np.full(K, forest.cone_cos[node]),
+            (
+                np.full(K, forest.spread_lambert[node]),
+                np.full(K, forest.spread_tan[node]),
+                np.full(K, forest.spread_norm[node]),
+            ),
+        )
         assert_leq(true[:, lights_under], gb[:, None], f"node {node}")
 
 
 def test_the_bound_is_tight_for_one_light_and_zero_outside_its_cone():
-    ls = spread_set(np.zeros((1, 3)), np.array([[0.0, 0.0, -1.0]]), np.array([np.radians(30)]),
-                    np.ones((1, 3)))
+    ls = spread_set(
+        np.zeros((1, 3)), np.array([[0.0, 0.0, -1.0]]), np.array([np.radians(30)]), np.ones((1, 3))
+    )
     lam, t, n = S.leaf_terms(ls.spread_tan, ls.spread_norm)
     theta = np.radians([0.0, 5.0, 10.0, 14.9, 15.1, 40.0])
     pts = np.stack([np.sin(theta), np.zeros(6), -np.cos(theta)], axis=1) * 2.0
-    gb = B.oriented_bound(pts, np.zeros((6, 3)), np.zeros((6, 3)), np.tile([0.0, 0, -1], (6, 1)),
-                          np.ones(6), (np.full(6, lam[0]), np.full(6, t[0]), np.full(6, n[0])))
+    gb = B.oriented_bound(
+        pts,
+        np.zeros((6, 3)),
+        np.zeros((6, 3)),
+        np.tile([0.0, 0, -1], (6, 1)),
+        np.ones(6),
+        (np.full(6, lam[0]), np.full(6, t[0]), np.full(6, n[0])),
+    )
     true = true_falloff(ls, pts)[:, 0]
     np.testing.assert_allclose(gb, true, rtol=1e-8, atol=1e-15)
     assert gb[-2] == 0.0 and gb[-1] == 0.0 and gb[0] > 10 * 0.25

@@ -1,5 +1,6 @@
 """Texture programs (core/textures.py) against hand-computed values: image lookups and wrap
 modes, node kernels, the Principled mapping at shading points, VPL deposits, validation."""
+
 import dataclasses
 
 import numpy as np
@@ -9,13 +10,15 @@ from lightcuts_engine.core import conversion, raytracer, vpl
 from lightcuts_engine.core import textures as T
 from lightcuts_engine.core.render import RenderSettings
 from lightcuts_engine.core.scene import Scene
+from lightcuts_engine.core.scenes import mesh_scene, point, quad
 from lightcuts_engine.core.shading import phong_exponent
 from lightcuts_engine.core.surface import camera_points
-from lightcuts_engine.core.scenes import mesh_scene, point, quad
 
 # A 2 x 2 RGBA image, rows bottom-up: texel (row, col).
-TEX = np.array([[[0.1, 0.2, 0.3, 1.0], [0.5, 0.6, 0.7, 0.5]],
-                [[0.9, 0.8, 0.1, 0.0], [0.3, 0.3, 0.9, 1.0]]], np.float32)
+TEX = np.array(
+    [[[0.1, 0.2, 0.3, 1.0], [0.5, 0.6, 0.7, 0.5]], [[0.9, 0.8, 0.1, 0.0], [0.3, 0.3, 0.9, 1.0]]],
+    np.float32,
+)
 
 
 def _at(u, v, interp=0, ext=0, srgb=0, tex=TEX):
@@ -64,17 +67,18 @@ def test_node_kernels_against_hand_values():
     assert np.allclose(T.mix(t, a, b, 4), [[1 - 0.75 * 0.8, 1 - 0.75 * 0.5, 1 - 0.2]])  # screen
     assert np.allclose(T.mix(t, a, b, 8), [[0.25, 0.5, 0.8]])  # lighten: max(a, b t)
     div = T.MATH_OPS.index("DIVIDE")
-    assert np.allclose(T.math_op(div, np.array([1.0, 1.0]), np.array([4.0, 0.0]), None),
-                       [0.25, 0.0])  # safe: 0 for / 0
+    assert np.allclose(
+        T.math_op(div, np.array([1.0, 1.0]), np.array([4.0, 0.0]), None), [0.25, 0.0]
+    )  # safe: 0 for / 0
     power = T.MATH_OPS.index("POWER")
-    assert np.allclose(T.math_op(power, np.array([-8.0, -8.0]), np.array([1 / 3, 2.0]), None),
-                       [0.0, 64.0])
+    assert np.allclose(
+        T.math_op(power, np.array([-8.0, -8.0]), np.array([1 / 3, 2.0]), None), [0.0, 64.0]
+    )
     pos = np.array([0.2, 0.8, 0.5])
     rgba = np.array([[1.0, 0, 0, 1], [0, 0, 1, 1], [0, 1, 0, 1]])
     x = np.array([0.0, 0.35, 0.5, 0.65, 1.0])
     lin = T.color_ramp(x, 0, pos, rgba)
-    assert np.allclose(lin[:, :3], [[1, 0, 0], [0.5, 0.5, 0], [0, 1, 0], [0, 0.5, 0.5],
-                                    [0, 0, 1]])
+    assert np.allclose(lin[:, :3], [[1, 0, 0], [0.5, 0.5, 0], [0, 1, 0], [0, 0.5, 0.5], [0, 0, 1]])
     const = T.color_ramp(x, 1, pos, rgba)
     assert np.allclose(const[:, :3], [[1, 0, 0], [1, 0, 0], [0, 1, 0], [0, 1, 0], [0, 0, 1]])
     ease = T.color_ramp(np.array([0.275]), 2, pos, rgba)  # f = 0.25 -> 0.15625
@@ -88,25 +92,38 @@ def test_node_kernels_against_hand_values():
     scale = rng.uniform(0.5, 2, (5, 3))
     there = T.mapping(vec, loc, rot, scale, 0)
     assert np.allclose(T.mapping(there, loc, rot, scale, 1), vec)
-    rz = T.mapping(np.array([[1.0, 0, 0]]), 0 * loc[:1], np.array([[0, 0, np.pi / 2]]),
-                   np.ones((1, 3)), 0)
+    rz = T.mapping(
+        np.array([[1.0, 0, 0]]), 0 * loc[:1], np.array([[0, 0, np.pi / 2]]), np.ones((1, 3)), 0
+    )
     assert np.allclose(rz, [[0, 1, 0]])
     assert np.allclose(T.map_range(np.array([0.25]), 0.0, 0.5, 1.0, 3.0, 0, 1), [2.0])
     assert np.allclose(T.gradient(np.array([[0.3, 0.9, 0]]), 3), [0.6])  # diagonal
-    hsv = T.hue_sat_val(np.array([0.5]), np.array([1.0]), np.array([1.0]), np.array([1.0]),
-                        np.array([[0.2, 0.4, 0.6]]))
+    hsv = T.hue_sat_val(
+        np.array([0.5]),
+        np.array([1.0]),
+        np.array([1.0]),
+        np.array([1.0]),
+        np.array([[0.2, 0.4, 0.6]]),
+    )
     assert np.allclose(hsv, [[0.2, 0.4, 0.6]])  # neutral settings keep the colour
-    hue = T.hue_sat_val(np.array([0.5 + 1 / 3]), np.array([1.0]), np.array([1.0]),
-                        np.array([1.0]), np.array([[0.9, 0.1, 0.1]]))
+    hue = T.hue_sat_val(
+        np.array([0.5 + 1 / 3]),
+        np.array([1.0]),
+        np.array([1.0]),
+        np.array([1.0]),
+        np.array([[0.9, 0.1, 0.1]]),
+    )
     assert np.allclose(hue, [[0.1, 0.9, 0.1]])  # red + 1/3 turn = green
 
 
 def _program(code, const, outputs, f0=0.04):
     """tex arrays of one material (index 0) running `code`."""
     const = list(const) + [f0]
-    return dict(tex_mat=np.array([[0, len(code), *outputs, len(const) - 1, -1]], np.int32),
-                tex_code=np.array(code, np.int32).reshape(-1, 8),
-                tex_const=np.array(const, np.float64))
+    return dict(
+        tex_mat=np.array([[0, len(code), *outputs, len(const) - 1, -1]], np.int32),
+        tex_code=np.array(code, np.int32).reshape(-1, 8),
+        tex_const=np.array(const, np.float64),
+    )
 
 
 def _floor(lights=(), **tex):
@@ -117,22 +134,31 @@ def _floor(lights=(), **tex):
     s = mesh_scene([(v, f)], lights, camera=cam, resolution=(4, 4), albedo=0.5)
     uv = ((v[f][..., :2] + 1.0) / 2.0).astype(np.float32)[:, None]  # (T, 1, 3, 2)
     ol = np.eye(4)[:3]
-    return dataclasses.replace(s, tri_uv=uv, object_local=ol[None],
-                               object_texspace=np.array([[[0, 0, 0], [1, 1, 1]]], np.float64),
-                               **tex)
+    return dataclasses.replace(
+        s,
+        tri_uv=uv,
+        object_local=ol[None],
+        object_texspace=np.array([[[0, 0, 0], [1, 1, 1]]], np.float64),
+        **tex,
+    )
 
 
 def test_image_program_sets_kd_ks_exponent_per_point():
     """UV -> Image (Closest) -> base colour; metallic 0.25, roughness 0.5 constants: the
     Principled mapping of export/materials.py per point."""
     img = np.repeat(np.repeat(TEX, 2, axis=0), 2, axis=1)  # 4 x 4: each texel a pixel
-    code = [(T.UV, 0, -1, -1, -1, -1, -1, 0),
-            (T.IMAGE, 1, 0, -1, -1, -1, -1, 1),
-            (T.CONST, 2, -1, -1, -1, -1, -1, 4),
-            (T.CONST, 3, -1, -1, -1, -1, -1, 7)]
+    code = [
+        (T.UV, 0, -1, -1, -1, -1, -1, 0),
+        (T.IMAGE, 1, 0, -1, -1, -1, -1, 1),
+        (T.CONST, 2, -1, -1, -1, -1, -1, 4),
+        (T.CONST, 3, -1, -1, -1, -1, -1, 7),
+    ]
     const = [0, 0, 1, 0, 0.5, 0.5, 0.5, 0.25, 0.25, 0.25]
-    s = _floor(**_program(code, const, (1, 2, 3)), tex_images=np.array([[0, 4, 4, 0]]),
-               tex_pixels=img.ravel())
+    s = _floor(
+        **_program(code, const, (1, 2, 3)),
+        tex_images=np.array([[0, 4, 4, 0]]),
+        tex_pixels=img.ravel(),
+    )
     tr = raytracer.RayTracer(s.vertices, s.triangles)
     sp = camera_points(s, tr)
     assert len(sp) == 16
@@ -149,10 +175,12 @@ def test_image_program_sets_kd_ks_exponent_per_point():
 def test_generated_and_object_coordinates():
     """Gradient on Generated x: 0 at the floor's left edge, 1 at its right (texture space
     location 0, size 1); Object: the world position under an identity transform."""
-    code = [(T.GENERATED, 0, -1, -1, -1, -1, -1, 0),
-            (T.GRADIENT, 1, 0, -1, -1, -1, -1, 0),
-            (T.OBJECT, 2, -1, -1, -1, -1, -1, 0),
-            (T.SEPARATE, 3, 2, -1, -1, -1, -1, 1)]
+    code = [
+        (T.GENERATED, 0, -1, -1, -1, -1, -1, 0),
+        (T.GRADIENT, 1, 0, -1, -1, -1, -1, 0),
+        (T.OBJECT, 2, -1, -1, -1, -1, -1, 0),
+        (T.SEPARATE, 3, 2, -1, -1, -1, -1, 1),
+    ]
     s = _floor(**_program(code, [0, 1], (1, 3, 3)))
     sp = camera_points(s, raytracer.RayTracer(s.vertices, s.triangles))
     x = sp.position[:, 0]
@@ -165,11 +193,18 @@ def test_vpl_deposits_carry_the_texture_colour():
     """A floor whose colour comes from a program (red, a constant image) and a point light:
     every one-bounce VPL carries flux x texture colour / pi, so its colour is the texture's."""
     red = np.tile(np.array([0.8, 0.2, 0.1, 1.0], np.float32), (1, 1, 1))
-    code = [(T.UV, 0, -1, -1, -1, -1, -1, 0), (T.IMAGE, 1, 0, -1, -1, -1, -1, 1),
-            (T.CONST, 2, -1, -1, -1, -1, -1, 4), (T.CONST, 3, -1, -1, -1, -1, -1, 7)]
-    s = _floor([point((0.0, 0.0, 1.0), 1.0)],
-               **_program(code, [0, 0, 0, 0, 1, 1, 1, 0, 0, 0], (1, 2, 3), f0=0.0),
-               tex_images=np.array([[0, 1, 1, 0]]), tex_pixels=red.ravel())
+    code = [
+        (T.UV, 0, -1, -1, -1, -1, -1, 0),
+        (T.IMAGE, 1, 0, -1, -1, -1, -1, 1),
+        (T.CONST, 2, -1, -1, -1, -1, -1, 4),
+        (T.CONST, 3, -1, -1, -1, -1, -1, 7),
+    ]
+    s = _floor(
+        [point((0.0, 0.0, 1.0), 1.0)],
+        **_program(code, [0, 0, 0, 0, 1, 1, 1, 0, 0, 0], (1, 2, 3), f0=0.0),
+        tex_images=np.array([[0, 1, 1, 0]]),
+        tex_pixels=red.ravel(),
+    )
     tr = raytracer.RayTracer(s.vertices, s.triangles)
     sets = conversion.direct_light_sets(s, RenderSettings(samples=1))
     vp, _ = vpl.trace_vpls(s, sets, tr, 2000, 1, 0.0, 0)
@@ -179,31 +214,44 @@ def test_vpl_deposits_carry_the_texture_colour():
 
 
 def test_scene_without_textures_never_runs_the_evaluator(monkeypatch):
-    s = mesh_scene([quad((0, 0, 0), 2.0)], camera=dict(
-        to_world=np.eye(4) + np.diag([0, 0, 0, 0]), plane=(-1, 1, -1, 1), ortho=True),
-        resolution=(4, 4))
+    s = mesh_scene(
+        [quad((0, 0, 0), 2.0)],
+        camera=dict(to_world=np.eye(4) + np.diag([0, 0, 0, 0]), plane=(-1, 1, -1, 1), ortho=True),
+        resolution=(4, 4),
+    )
     s.camera_to_world[2, 3] = 3.0
 
     def boom(*a, **k):
         raise AssertionError("evaluated")
+
     monkeypatch.setattr(T, "shade", boom)
     sp = camera_points(s, raytracer.RayTracer(s.vertices, s.triangles))
     assert len(sp) == 16 and np.allclose(sp.kd, 0.8)
     assert not T.has_textures(s)
 
 
-@pytest.mark.parametrize("change, words", [
-    (dict(tex_code=np.array([[99, 0, -1, -1, -1, -1, -1, 0]])), "unknown op 99"),
-    (dict(tex_code=np.array([[T.CONST, 5000, -1, -1, -1, -1, -1, 0]])), "register"),
-    (dict(tex_code=np.array([[T.CONST, 0, -1, -1, -1, -1, -1, 2]])), "outside tex_const"),
-    (dict(tex_code=np.array([[T.IMAGE, 0, -1, -1, -1, -1, -1, 0]])), "outside 0..-1"),
-    (dict(tex_code=np.array([[T.UV, 0, -1, -1, -1, -1, -1, 3]]),
-          tex_const=np.array([0, 0, 0, 7.0])), "parameter 0 = 7"),
-    (dict(tex_images=np.array([[0, 4, 4, 0]]), tex_pixels=np.zeros(10, np.float32)),
-     "does not fit"),
-    (dict(tex_mat=np.array([[0, 5, 0, 0, 0, 0, -1]])), "instructions 0..5"),
-    (dict(tex_const=np.array([np.nan, 0, 0, 0])), "not finite"),
-])
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        (dict(tex_code=np.array([[99, 0, -1, -1, -1, -1, -1, 0]])), "unknown op 99"),
+        (dict(tex_code=np.array([[T.CONST, 5000, -1, -1, -1, -1, -1, 0]])), "register"),
+        (dict(tex_code=np.array([[T.CONST, 0, -1, -1, -1, -1, -1, 2]])), "outside tex_const"),
+        (dict(tex_code=np.array([[T.IMAGE, 0, -1, -1, -1, -1, -1, 0]])), "outside 0..-1"),
+        (
+            dict(
+                tex_code=np.array([[T.UV, 0, -1, -1, -1, -1, -1, 3]]),
+                tex_const=np.array([0, 0, 0, 7.0]),
+            ),
+            "parameter 0 = 7",
+        ),
+        (
+            dict(tex_images=np.array([[0, 4, 4, 0]]), tex_pixels=np.zeros(10, np.float32)),
+            "does not fit",
+        ),
+        (dict(tex_mat=np.array([[0, 5, 0, 0, 0, 0, -1]])), "instructions 0..5"),
+        (dict(tex_const=np.array([np.nan, 0, 0, 0])), "not finite"),
+    ],
+)
 def test_bad_programs_are_refused_in_one_line(change, words):
     base = _program([(T.CONST, 0, -1, -1, -1, -1, -1, 0)], [0.5, 0.5, 0.5], (0, 0, 0))
     with pytest.raises(ValueError) as e:
@@ -213,10 +261,16 @@ def test_bad_programs_are_refused_in_one_line(change, words):
 
 def test_textured_scene_round_trips_through_npz(tmp_path):
     img = np.repeat(np.repeat(TEX, 2, axis=0), 2, axis=1)
-    code = [(T.UV, 0, -1, -1, -1, -1, -1, 0), (T.IMAGE, 1, 0, -1, -1, -1, -1, 1),
-            (T.CONST, 2, -1, -1, -1, -1, -1, 4)]
-    s = _floor(**_program(code, [0, 0, 0, 0, 0, 0, 0], (1, 2, 2)),
-               tex_images=np.array([[0, 4, 4, 1]]), tex_pixels=img.ravel())
+    code = [
+        (T.UV, 0, -1, -1, -1, -1, -1, 0),
+        (T.IMAGE, 1, 0, -1, -1, -1, -1, 1),
+        (T.CONST, 2, -1, -1, -1, -1, -1, 4),
+    ]
+    s = _floor(
+        **_program(code, [0, 0, 0, 0, 0, 0, 0], (1, 2, 2)),
+        tex_images=np.array([[0, 4, 4, 1]]),
+        tex_pixels=img.ravel(),
+    )
     s.save(tmp_path / "t.npz")
     t = Scene.load(tmp_path / "t.npz")
     a = camera_points(s, raytracer.RayTracer(s.vertices, s.triangles))
@@ -229,10 +283,12 @@ def test_normal_map_tilts_the_shading_normal():
     colour (0.5 + sin/2, 0.5, 0.5 + cos/2) tilts the normal by the angle towards +x; strength
     0.5 mixes it half-way back to the mesh normal (then normalised)."""
     th = np.radians(30)
-    code = [(T.CONST, 0, -1, -1, -1, -1, -1, 0),  # map colour
-            (T.CONST, 1, -1, -1, -1, -1, -1, 3),  # strength
-            (T.NORMAL_MAP, 2, 1, 0, -1, -1, -1, 6),
-            (T.CONST, 3, -1, -1, -1, -1, -1, 7)]
+    code = [
+        (T.CONST, 0, -1, -1, -1, -1, -1, 0),  # map colour
+        (T.CONST, 1, -1, -1, -1, -1, -1, 3),  # strength
+        (T.NORMAL_MAP, 2, 1, 0, -1, -1, -1, 6),
+        (T.CONST, 3, -1, -1, -1, -1, -1, 7),
+    ]
     colour = [0.5 + np.sin(th) / 2, 0.5 + 0.2 / 2, 0.5 + np.cos(th) / 2]
     for strength in (1.0, 0.5):
         prog = _program(code, colour + [strength] * 3 + [0, 0.5, 0.5, 0.5], (3, 3, 3))
@@ -258,6 +314,7 @@ def _every_op_program():
         const.extend(params)
         code.append((op, len(code), a, b, c, d, e, k if params else 0))
         return len(code) - 1
+
     one = emit(T.CONST, params=(0.5, 0.25, 0.75))
     uv = emit(T.UV, params=(0,))
     gen, obj = emit(T.GENERATED), emit(T.OBJECT)
@@ -294,9 +351,13 @@ def test_mutated_programs_are_refused_or_render_finite():
     to finite kd / ks / exponent / normals."""
     code, const, outs, nm = _every_op_program()
     img = np.repeat(np.repeat(TEX, 2, axis=0), 2, axis=1)
-    base = dict(**_program(code, const, outs), tex_images=np.array([[0, 4, 4, 1]]),
-                tex_pixels=img.ravel(), tri_color=np.full((2, 1, 3, 4), 0.5, np.float32),
-                tri_tangent=np.tile(np.array([1, 0, 0, 1], np.float32), (2, 1, 3, 1)))
+    base = dict(
+        **_program(code, const, outs),
+        tex_images=np.array([[0, 4, 4, 1]]),
+        tex_pixels=img.ravel(),
+        tri_color=np.full((2, 1, 3, 4), 0.5, np.float32),
+        tri_tangent=np.tile(np.array([1, 0, 0, 1], np.float32), (2, 1, 3, 1)),
+    )
     base["tex_mat"][0, 6] = nm
     rng = np.random.default_rng(12)
     refused = rendered = 0

@@ -1,4 +1,5 @@
 """Tiled rendering: progress callbacks, cancellation keeps finished tiles, tiling is invisible."""
+
 import numpy as np
 
 from lightcuts_engine.core.pipeline import tiles_of
@@ -10,7 +11,7 @@ def test_tiles_cover_the_crop_once():
     s = many_light_scene(50, res=(70, 45))
     seen = np.zeros((45, 70), int)
     for x, y, w, h in tiles_of(s, 32):
-        seen[y:y + h, x:x + w] += 1
+        seen[y : y + h, x : x + w] += 1
     assert np.all(seen == 1)
 
 

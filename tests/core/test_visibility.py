@@ -2,6 +2,7 @@
 with an independent render that has the same meaning built another way (no blocker, a material
 without the closure), for Exact and for lightcuts at eps = 0 (equal to Exact), and the classes
 never share a tree."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,8 +17,9 @@ BLOCKER = quad((0.0, 0.0, 1.0), 0.6)
 
 
 def scene(parts, lights, flags, kd=0.6, ks=0.0, exponent=20.0, **kw):
-    s = mesh_scene(parts, lights, camera=top_camera(height=0.9, half_width=0.8),
-                   resolution=(20, 20), **kw)
+    s = mesh_scene(
+        parts, lights, camera=top_camera(height=0.9, half_width=0.8), resolution=(20, 20), **kw
+    )
     s.mat_diffuse = np.full((1, 3), kd)
     s.mat_specular = np.full((1, 3), ks)
     s.mat_exponent = np.full(1, exponent)
@@ -35,8 +37,11 @@ def image(s, integrator="exact", **kw):
     return out.passes["Combined"][..., :3].astype(np.float64), out.stats
 
 
-LIGHTS = [point((0.1, 0.0, 2.0), 10.0), spot((-1.0, 0.5, 2.5), (0.3, -0.1, -1.0), 30.0, 0.7, 0.1),
-          sun((0.3, 0.2, -1.0), 2.0)]
+LIGHTS = [
+    point((0.1, 0.0, 2.0), 10.0),
+    spot((-1.0, 0.5, 2.5), (0.3, -0.1, -1.0), 30.0, 0.7, 0.1),
+    sun((0.3, 0.2, -1.0), 2.0),
+]
 
 
 @pytest.mark.parametrize("integrator", ["exact", "lightcuts"])
@@ -71,8 +76,10 @@ def test_diffuse_and_glossy_visibility_remove_exactly_that_closure(integrator):
 
 def test_mixed_classes_lightcuts_at_eps_0_equals_exact_and_trees_never_mix():
     rng = np.random.default_rng(3)
-    lights = [point(tuple(rng.uniform([-2, -2, 0.5], [2, 2, 3])), float(rng.uniform(1, 5)))
-              for _ in range(40)] + [LIGHTS[2]]
+    lights = [
+        point(tuple(rng.uniform([-2, -2, 0.5], [2, 2, 3])), float(rng.uniform(1, 5)))
+        for _ in range(40)
+    ] + [LIGHTS[2]]
     flags = rng.choice([0, NO_SHADOW, NO_DIFFUSE, NO_GLOSSY, NO_SHADOW | NO_GLOSSY], len(lights))
     s = scene([FLOOR, BLOCKER], lights, flags, kd=0.5, ks=0.4, exponent=8.0)
     exact, _ = image(s, "exact")
@@ -81,6 +88,7 @@ def test_mixed_classes_lightcuts_at_eps_0_equals_exact_and_trees_never_mix():
     assert len(st["lights"]) >= 5 and st["trees"].keys() == st["lights"].keys()
     from lightcuts_engine.core.conversion import direct_light_sets
     from lightcuts_engine.core.forest import build_forest
+
     sets = direct_light_sets(s, RenderSettings(samples=1))
     forest = build_forest(sets, 10.0)
     for name, ls in sets.items():

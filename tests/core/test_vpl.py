@@ -1,5 +1,6 @@
 """VPL tracing (no Blender): the particles' flux is shared between lights as their power says,
 whatever the order of the lights and the number of deposits per particle (issue 10, item 1)."""
+
 import numpy as np
 import pytest
 
@@ -7,9 +8,9 @@ from lightcuts_engine.core import conversion, raytracer, vpl
 from lightcuts_engine.core.conversion import LUMINANCE
 from lightcuts_engine.core.exact import exact_direct
 from lightcuts_engine.core.render import RenderSettings
+from lightcuts_engine.core.scenes import box, mesh_scene, point, quad
 from lightcuts_engine.core.shading import bsdf_cos
 from lightcuts_engine.core.surface import shading_points
-from lightcuts_engine.core.scenes import box, mesh_scene, point, quad
 
 
 def _two_rooms(albedo=0.8):
@@ -36,7 +37,7 @@ def test_two_rooms_share_the_vpl_flux_equally(bounces):
     assert share == pytest.approx(0.5, abs=0.01)
     # And the total is the furnace answer (rho + ... + rho^B of the power, RR noise aside).
     phi = 2 * 4 * np.pi * 10.0
-    expected = sum(0.8 ** k for k in range(1, bounces + 1))
+    expected = sum(0.8**k for k in range(1, bounces + 1))
     assert (vp.intensity.mean(axis=1) * np.pi).sum() / phi == pytest.approx(expected, rel=0.02)
 
 
@@ -159,10 +160,12 @@ def test_near_pairs_from_the_grid_are_the_brute_force_pairs():
     rng = np.random.default_rng(7)
     pos = rng.uniform(-1.0, 1.0, (1500, 3))
     pos[:300, 2] = 0.0  # a plane of VPLs: many exactly on cell boundaries
-    vp = conversion.oriented_set(pos, np.tile([0, 0, 1.0], (1500, 1)), np.ones((1500, 3)),
-                                 np.full(1500, -1))
-    pts = np.concatenate([rng.uniform(-1.3, 1.3, (200, 3)), pos[:60] + 0.004,
-                          [[0, 0, 0], [5, 5, 5], [-1, -1, -1]]])
+    vp = conversion.oriented_set(
+        pos, np.tile([0, 0, 1.0], (1500, 1)), np.ones((1500, 3)), np.full(1500, -1)
+    )
+    pts = np.concatenate(
+        [rng.uniform(-1.3, 1.3, (200, 3)), pos[:60] + 0.004, [[0, 0, 0], [5, 5, 5], [-1, -1, -1]]]
+    )
     for r in (0.01, 0.07, 0.3, 4.0):
         vp.clamp2 = r * r
         li, pi = vpl._near_pairs(pts, vp)
@@ -214,6 +217,7 @@ def test_frame_points_cover_the_frame():
     pts = vpl.frame_points(s, tr, seed=0, samples=1024)
     assert len(pts) == 1036  # the 37 x 28 strata of a 4:3 frame, every one a hit
     from lightcuts_engine.core.camera import project
+
     px, py, _ = project(s, pts.position)
     x0, y0, x1, y1 = s.crop
     # One sample per stratum: every 1/8 x 1/8 block of the frame holds about 1/64 of them.

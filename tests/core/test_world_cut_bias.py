@@ -9,6 +9,7 @@ same lights the mean is +0.1% +- 0.1% and the spread 1.6% (a per-cluster 2% boun
 ~100 clusters). So the "offset" is seed 0's draw, not a bias of the cut step. This test holds the
 estimate unbiased over representative draws (a cut step that adds an offset fails it).
 """
+
 import numpy as np
 
 from lightcuts_engine.core import lightcuts as lc
@@ -16,13 +17,18 @@ from lightcuts_engine.core.conversion import direct_light_sets
 from lightcuts_engine.core.forest import build_forest
 from lightcuts_engine.core.raytracer import RayTracer
 from lightcuts_engine.core.render import RenderSettings
-from lightcuts_engine.core.surface import camera_points
 from lightcuts_engine.core.scenes import mesh_scene, quad, top_camera
+from lightcuts_engine.core.surface import camera_points
 
 
 def test_constant_world_lightcut_is_unbiased_over_representative_draws():
-    scene = mesh_scene([quad((0, 0, 0), 20.0)], camera=top_camera(5.0, 0.6), resolution=(1, 1),
-                       world_color=np.ones(3), world_lighting=True)
+    scene = mesh_scene(
+        [quad((0, 0, 0), 20.0)],
+        camera=top_camera(5.0, 0.6),
+        resolution=(1, 1),
+        world_color=np.ones(3),
+        world_lighting=True,
+    )
     tracer = RayTracer(scene.vertices, scene.triangles)
     points = camera_points(scene, tracer)
     lights = direct_light_sets(scene, RenderSettings(samples=1, seed=0, indirect=False))

@@ -15,6 +15,7 @@ core's render() — before the engine imports it — so the fault happens inside
   gate                   after the last tile, write the marker and wait until the file
                          $LIGHTCUTS_TEST_MARKER.go exists (two renders finish together)
 """
+
 import os
 
 # Only in the supervised Blender process (the supervisor sets LIGHTCUTS_WORKER for it).
