@@ -111,9 +111,8 @@ def vpl_stages(scene, settings, tracer, sets, forest):
             settings.seed,
         ),
     )
-    from lightcuts_engine.core.pipeline import _clamp_points
-
-    pts = _clamp_points(scene, tracer, settings.seed)  # what prepare() calls today
+    # The old estimate (exact sums at 32 of 256 stratified points), for comparison.
+    pts = vpl.frame_points(scene, tracer, settings.seed, 256)
     out["clamp_loss_prepare_value"] = timed(
         "clamp_loss_prepare", lambda: vpl.clamp_loss(pts, sets["vpl"], tracer, settings.seed)
     )
@@ -333,7 +332,7 @@ def main(argv=None):
         if row["vpl_stages"]:
             vs = row["vpl_stages"]
             print(
-                f"  clamp loss: prepare() today {vs['clamp_loss_prepare_value']:.4f}, "
+                f"  clamp loss: old exact-at-32-points {vs['clamp_loss_prepare_value']:.4f}, "
                 f"frame {vs['frame_clamp_loss_value']:.4f}"
             )
     for row in res["scenes"]:
