@@ -44,6 +44,11 @@ EXACT_WORKING_BYTES = 300 << 20
 # max_cut caps it below). A reconstructed sample holds the pairs of its 6 voters' cuts.
 TYPICAL_CUT = 400
 VOTERS = 6
+# Reconstruction pairs the compiled path holds at once (reconkernels.PAIRS_PER_BATCH; a test
+# keeps the two equal), and the sample count from which a pixel has two anchors
+# (pipeline.SECOND_ANCHOR_FROM, likewise).
+RECON_BATCH_PAIRS = 1 << 15
+SECOND_ANCHOR_FROM = 8
 # Samples per render tile: larger S shrinks the tile (render.tile_side) so this holds.
 SAMPLES_PER_TILE = 128 * 128
 
@@ -197,8 +202,14 @@ def estimate(scene: Scene, settings, tile_size: int = 128) -> Estimate:
     if settings.integrator == "exact":
         per_tile += EXACT_WORKING_BYTES
     elif s > 1 and settings.reconstruction:
-        anchors = min(tile_samples, 2 * tile_px)
-        per_tile += (anchors + (tile_samples - anchors) * VOTERS) * cut * PAIR_BYTES
+        # Anchors (full cuts, kept for the votes): one per pixel, two from SECOND_ANCHOR_FROM
+        # samples (pipeline.render_tile). The other samples' pairs: all at once on the NumPy
+        # path, in batches of reconkernels.PAIRS_PER_BATCH (x the voters) on the compiled one.
+        anchors = min(tile_samples, (2 if s >= SECOND_ANCHOR_FROM else 1) * tile_px)
+        rest = (tile_samples - anchors) * VOTERS * cut
+        if kernels.KERNELS == "numba" and kernels.compiled() is not None:
+            rest = min(rest, RECON_BATCH_PAIRS * VOTERS)
+        per_tile += (anchors * cut + rest) * PAIR_BYTES
     else:
         per_tile += tile_samples * cut * PAIR_BYTES
     # Tiles run concurrently, one per thread (render.local_tiles): each has its working set.

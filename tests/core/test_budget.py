@@ -130,8 +130,17 @@ def test_large_samples_shrink_the_tiles():
     big = _scene((256, 256))
     one = budget.estimate(big, RenderSettings(samples=1))
     many = budget.estimate(big, RenderSettings(samples=4096))
-    # (a reconstructed sample holds its 6 voters' cuts: at most 6x a full cut's pairs)
-    assert one.parts["samples=1"] < many.parts["samples=4096"] <= 6 * one.parts["samples=1"]
+    # (a reconstructed sample holds its 6 voters' cuts: at most 6x a full cut's pairs; the
+    # compiled reconstruction holds a batch of them, far less)
+    assert many.parts["samples=4096"] <= 6 * one.parts["samples=1"]
+    real = budget.kernels.KERNELS
+    try:  # the NumPy reconstruction holds every pair of the tile at once
+        budget.kernels.KERNELS = "numpy"
+        one = budget.estimate(big, RenderSettings(samples=1))
+        many = budget.estimate(big, RenderSettings(samples=4096))
+        assert one.parts["samples=1"] < many.parts["samples=4096"] <= 6 * one.parts["samples=1"]
+    finally:
+        budget.kernels.KERNELS = real
     s = _scene((40, 40))
     out = render(
         dataclasses.replace(s, resolution=np.array([40, 40]), crop=np.array([0, 0, 40, 40])),
@@ -199,3 +208,12 @@ def test_the_compiled_kernels_forest_copy_is_counted(monkeypatch):
     assert packed <= part <= 1.5 * packed, (packed, part)
     monkeypatch.setattr(kernels, "KERNELS", "numpy")
     assert "compiled kernels' forest copy" not in budget.estimate(s, settings).parts
+
+
+def test_reconstruction_constants_match_the_pipeline_and_the_kernels():
+    """The estimate's copies of the anchor rule and the compiled batch size are the real ones
+    (an estimate on stale constants over- or under-counts every anti-aliased render)."""
+    from lightcuts_engine.core import pipeline, reconkernels
+
+    assert budget.SECOND_ANCHOR_FROM == pipeline.SECOND_ANCHOR_FROM
+    assert budget.RECON_BATCH_PAIRS == reconkernels.PAIRS_PER_BATCH
