@@ -31,23 +31,11 @@ sys.path.insert(0, os.path.dirname(HERE))
 from lightcuts_engine.core import kernels  # noqa: E402
 from lightcuts_engine.core.forest import build_forest  # noqa: E402
 from lightcuts_engine.core.lightset import NO_CONE, LightSet  # noqa: E402
-from lightcuts_engine.core.lighttree import DEFAULT_WINDOW, build_tree, tree_stats  # noqa: E402
-
-FIELDS = (
-    "bmin",
-    "bmax",
-    "cone_axis",
-    "cone_cos",
-    "has_spot",
-    "cos_outer_min",
-    "intensity",
-    "rep",
-    "left",
-    "right",
-    "light",
-    "spread_lambert",
-    "spread_tan",
-    "spread_norm",
+from lightcuts_engine.core.lighttree import (  # noqa: E402
+    DEFAULT_WINDOW,
+    NODE_FIELDS,
+    build_tree,
+    tree_stats,
 )
 
 
@@ -156,7 +144,7 @@ def main(argv=None):
                     row["over_numba"] = row["seconds"] / fast["seconds"]
                     row["over_numba_cpu"] = row["cpu_seconds"] / fast["cpu_seconds"]
                     row["same_tree"] = all(
-                        getattr(a, f).tobytes() == getattr(b, f).tobytes() for f in FIELDS
+                        getattr(a, f).tobytes() == getattr(b, f).tobytes() for f in NODE_FIELDS
                     )
                     extra = (
                         f"  {path}/numba x{row['over_numba']:.2f} wall, "

@@ -73,6 +73,25 @@ CONE_PAD = 1e-12
 COMPILED_MIN_LIGHTS = 4096
 
 
+# The per-node arrays of a LightTree (what two trees must share to be the same tree).
+NODE_FIELDS = (
+    "bmin",
+    "bmax",
+    "cone_axis",
+    "cone_cos",
+    "has_spot",
+    "cos_outer_min",
+    "intensity",
+    "rep",
+    "left",
+    "right",
+    "light",
+    "spread_lambert",
+    "spread_tan",
+    "spread_norm",
+)
+
+
 @dataclass
 class LightTree:
     kind: str

@@ -77,21 +77,16 @@ class Frame:
         "camera" or "shadow" (the triangles those rays see -- the same Embree scene as "all"
         unless some object is invisible to them). Built once, shared by threads (queries on a
         committed Embree scene are thread-safe)."""
-        key = rays
-        if rays != "all":
-            seen = (
-                None if self.visibility is None else self.visibility[0 if rays == "camera" else 1]
-            )
-            if seen is None or seen.all():
-                key = "all"
+        seen = None
+        if rays != "all" and self.visibility is not None:
+            seen = self.visibility[{"camera": 0, "shadow": 1}[rays]]
+            if seen.all():
+                seen = None
+        key = "all" if seen is None else rays
         if key not in self._tracers:
             with self._lock:
                 if key not in self._tracers:
-                    subset = (
-                        None
-                        if key == "all"
-                        else np.nonzero(self.visibility[0 if key == "camera" else 1])[0]
-                    )
+                    subset = None if seen is None else np.nonzero(seen)[0]
                     self._tracers[key] = RayTracer(
                         self.scene.vertices, self.scene.triangles, subset
                     )
@@ -256,7 +251,6 @@ def prepare(
             camera_tracer=frame.tracer("camera"),
         )
         lap("clamp_estimate")
-    frame._tracers["all"] = tracer
     return frame
 
 
@@ -342,13 +336,9 @@ def render_tile(frame: Frame, tile) -> TileResult:
     fp = points.take(np.nonzero(full)[0])
     light_sets = frame.light_sets
     if settings.integrator == "exact":
-        direct_sets = {k: s for k, s in light_sets.items() if k != "vpl"}
-        d, istats = exact_direct(fp, direct_sets, tracer)
-        direct[full] = d
-        if "vpl" in light_sets:
-            ind, vs = exact_direct(fp, {"vpl": light_sets["vpl"]}, tracer)
-            indirect[full] = ind
-            istats["shadow_rays"] += vs["shadow_rays"]
+        d, ind, rays = _exact(light_sets, fp, tracer)
+        direct[full], indirect[full] = d, ind
+        istats = {"shadow_rays": rays}
     else:
         ind = np.zeros((len(fp), 3))
         # One thread per tile: the tiles themselves run on the threads (render.py).
@@ -456,6 +446,18 @@ def render_tile(frame: Frame, tile) -> TileResult:
     return result
 
 
+def _exact(light_sets, points, tracer):
+    """The Exact integrator at `points`: (direct (n, 3), indirect (n, 3) from the VPLs,
+    shadow rays)."""
+    direct, st = exact_direct(points, {k: s for k, s in light_sets.items() if k != "vpl"}, tracer)
+    rays = st["shadow_rays"]
+    indirect = np.zeros((len(points), 3))
+    if "vpl" in light_sets:
+        indirect, vs = exact_direct(points, {"vpl": light_sets["vpl"]}, tracer)
+        rays += vs["shadow_rays"]
+    return direct, indirect, rays
+
+
 def _specular(frame: Frame, hit, prim, u, v, origins, dirs, tracer, result):
     """Per-sample (direct, indirect, emitted + sky, cut sizes) of the sharp paths leaving the
     tile's camera hits on sharp materials (specular.py), or None when no hit is on one. Paths
@@ -475,23 +477,19 @@ def _specular(frame: Frame, hit, prim, u, v, origins, dirs, tracer, result):
     for c in range(3):
         emitted[:, c] = np.bincount(e_idx, e_rgb[:, c], ns)
     if ends is not None:
-        ind = np.zeros((len(ends), 3))
         if settings.integrator == "exact":
-            direct_sets = {k: s for k, s in frame.light_sets.items() if k != "vpl"}
-            total, st = exact_direct(ends, direct_sets, tracer)
-            if "vpl" in frame.light_sets:
-                ind, vs = exact_direct(ends, {"vpl": frame.light_sets["vpl"]}, tracer)
-                st["shadow_rays"] += vs["shadow_rays"]
-                total = total + ind
+            d, ind, rays = _exact(frame.light_sets, ends, tracer)
         else:
+            ind = np.zeros((len(ends), 3))
             total, cs, _, st = lightcuts_direct(
                 ends, frame.forest, tracer, settings.epsilon, frame.max_cut, 1, indirect_out=ind
             )
+            d, rays = total - ind, st["shadow_rays"]
             cuts = np.bincount(owner, cs, ns)
         for c in range(3):
-            direct[:, c] = np.bincount(owner, total[:, c] - ind[:, c], ns)
+            direct[:, c] = np.bincount(owner, d[:, c], ns)
             indirect[:, c] = np.bincount(owner, ind[:, c], ns)
-        result.shadow_rays += int(st["shadow_rays"])
+        result.shadow_rays += int(rays)
     result.embree_seconds += paths.seconds
     result.embree_rays += paths.rays
     return direct, indirect, emitted, cuts

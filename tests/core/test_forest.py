@@ -12,9 +12,9 @@ import pytest
 from lightcuts_engine.core import forest as forest_mod
 from lightcuts_engine.core.forest import NODE_F, NODE_I, build_forest
 from lightcuts_engine.core.lightset import SET_NAMES
-from lightcuts_engine.core.lighttree import build_tree
+from lightcuts_engine.core.lighttree import NODE_FIELDS, build_tree
 
-from .test_lighttree import TREE_FIELDS, make_lights
+from .test_lighttree import make_lights
 
 
 def _sets():
@@ -38,7 +38,7 @@ def test_forest_is_its_trees_concatenated_and_packed():
             sets[name], scene_diagonal=6.0, seed=5 * 7919 + SET_NAMES.index(name), method="fast"
         )
         tree = f.trees[name]
-        for field in TREE_FIELDS:  # the forest's tree: the standalone tree, local indices
+        for field in NODE_FIELDS:  # the forest's tree: the standalone tree, local indices
             assert np.array_equal(getattr(tree, field), getattr(ref, field)), (name, field)
         rows = slice(node_off, node_off + len(ref))
         for field in (
@@ -110,7 +110,7 @@ def test_pickled_forest_keeps_one_copy_of_the_nodes():
         assert np.shares_memory(getattr(g, field), g.node_f), field
     assert g.names == f.names and g.light_offset == f.light_offset
     for name in f.names:
-        for field in TREE_FIELDS:
+        for field in NODE_FIELDS:
             assert np.array_equal(getattr(g.trees[name], field), getattr(f.trees[name], field))
         assert g.trees[name].root == f.trees[name].root
     assert np.shares_memory(g.trees["omni"].bmin, g.node_f)

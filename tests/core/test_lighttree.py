@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 
 from lightcuts_engine.core.lightset import NO_CONE, LightSet
 from lightcuts_engine.core.lighttree import (
+    NODE_FIELDS,
     LightTree,
     _cone_union,
     build_tree,
@@ -433,22 +434,6 @@ def test_cone_union_bounds_both(a, b, ta, tb, flip, same, seed):
 
 
 # ------------------------------------------------------------------ compiled builder (numba)
-TREE_FIELDS = (
-    "bmin",
-    "bmax",
-    "cone_axis",
-    "cone_cos",
-    "has_spot",
-    "cos_outer_min",
-    "intensity",
-    "rep",
-    "left",
-    "right",
-    "light",
-    "spread_lambert",
-    "spread_tan",
-    "spread_norm",
-)
 
 
 def _tree_kernels():
@@ -461,7 +446,7 @@ def _tree_kernels():
 
 
 def assert_same_tree(a, b):
-    for name in TREE_FIELDS:
+    for name in NODE_FIELDS:
         x, y = getattr(a, name), getattr(b, name)
         assert x.dtype == y.dtype and x.tobytes() == y.tobytes(), name
     assert a.build_info["rounds"] == b.build_info["rounds"]
