@@ -6,6 +6,7 @@ cluster or frame mistake is one line, exit 2.
 differs between any two renders; the files are compared byte for byte with those two values
 zeroed (outputs.exr_bytes_without), i.e. every pixel bit and every other header field."""
 
+import json
 import math
 import os
 import socket
@@ -19,7 +20,6 @@ import pytest
 
 from lightcuts_engine import outputs, scenes
 from lightcuts_engine.core import budget
-from lightcuts_engine.core.settings import RenderSettings
 
 from .test_cli import assert_usage_error, run_cli
 
@@ -139,11 +139,15 @@ def test_cluster_renders_one_frame_like_the_local_render(
         tmp_path / "dist.exr"
     )
     # The tiles were the cluster's, on both workers. The scheduler's task stream is a record
-    # for the dashboard, not a ledger: filtered with start=t0 it showed 4 of the frame's 12
-    # tiles (this test asserted those 4), and unfiltered once 4 of 12 in a loaded full run.
-    # So: wait for it to show every tile, and require at least the two workers' share.
-    side = budget.tile_side(RenderSettings().samples, 128)
+    # for the dashboard, which may trail the client's results: wait for it to show every tile,
+    # and require at least the two workers' share. The tile count follows the samples the
+    # render used, which the report records: the .blend's (1 when the session's add-on was
+    # registered as the scene was built, else the default 4). From the default alone, a
+    # whole-suite run expected 12 tiles where 4 were rendered and waited out the deadline.
+    report = json.loads((tmp_path / "dist.json").read_text())
+    side = budget.tile_side(report["settings"]["samples"], 128)
     expected = math.ceil(200 / side) * math.ceil(150 / side)
+    assert report["tiles"] == expected
     deadline = time.monotonic() + 30  # the scheduler's record may trail the client's results
     while True:
         tiles = [
