@@ -37,7 +37,9 @@ def test_forest_intervals_nest_like_the_tree():
 
 
 def test_reconstruction_cuts_trace_far_fewer_rays_at_the_same_error():
-    s = many_light_scene(800, ("point", "spot"), res=(48, 36), suns=2)
+    # 400 lights (was 800): the same margins (4.2x fewer rays, error ratio 0.83; at 800 3.8x
+    # and 0.85) for half the exact reference, which was most of this test's time.
+    s = many_light_scene(400, ("point", "spot"), res=(48, 36), suns=2)
     common = dict(indirect=False, samples=16)
     ex = _lum(render(s, RenderSettings(integrator="exact", **common)).passes["Combined"])
     full = render(s, RenderSettings(sample_cuts="per_sample", **common))
