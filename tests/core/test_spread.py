@@ -240,7 +240,10 @@ def test_spread_narrows_the_light_on_the_floor():
     s = spread_scene(samples=256)
     s.area_radiance[1:] = 0.0
     ls = area_lights(s)
-    pts = np.stack(np.meshgrid(np.linspace(-4, 4, 161), np.linspace(-4, 4, 161)), -1).reshape(-1, 2)
+    # A 121 x 121 grid (was 161: 4.4 s of page faults for the lights x points temporaries,
+    # now 0.8 s): the flux sum is still exact to 4 digits, 26 points fall near the axis.
+    n = 121
+    pts = np.stack(np.meshgrid(np.linspace(-4, 4, n), np.linspace(-4, 4, n)), -1).reshape(-1, 2)
     p = np.concatenate([pts, np.zeros((len(pts), 1))], axis=1)
     li = np.repeat(np.arange(len(ls)), len(p))
     e = ls.incident(li, np.tile(p, (len(ls), 1)))[0][:, 0].reshape(len(ls), -1)
@@ -248,7 +251,7 @@ def test_spread_narrows_the_light_on_the_floor():
     # it; the light's power is pi L A.
     d = ls.position[:, None, :] - p[None]
     irr = (e * d[..., 2] / np.linalg.norm(d, axis=-1)).sum(0)
-    flux = irr.sum() * (8.0 / 160) ** 2
+    flux = irr.sum() * (8.0 / (n - 1)) ** 2
     power = np.pi * 4.0 * (0.6 * 0.4)
     assert abs(flux / power - 1) < 0.03
     axis_hit = s.area_position[0] + s.area_normal[0] * (1.5 / np.cos(np.radians(25)))
