@@ -127,7 +127,10 @@ def test_vpl_power_per_bounce_in_a_closed_room(rho):
 
 def test_conversion_is_deterministic():
     s = with_area(mesh_scene([quad((0, 0, 0), 6.0)], [point((1, 1, 1), 2.0)]))
-    a = render(s, RenderSettings(samples=1, seed=5, vpl_count=2000)).passes["Combined"]
-    b = render(s, RenderSettings(samples=1, seed=5, vpl_count=2000)).passes["Combined"]
-    c = render(s, RenderSettings(samples=1, seed=6, vpl_count=2000)).passes["Combined"]
+    # 500 VPLs (was 2000): each render's clamp estimate (vpl.frame_clamp_loss) took 1.2-1.8 s
+    # of its ~1.5 s at 2000, 0.14 s at 500. (On this flat floor the VPLs light nothing: the
+    # pixels, and so this test, follow the area light's samples.)
+    a = render(s, RenderSettings(samples=1, seed=5, vpl_count=500)).passes["Combined"]
+    b = render(s, RenderSettings(samples=1, seed=5, vpl_count=500)).passes["Combined"]
+    c = render(s, RenderSettings(samples=1, seed=6, vpl_count=500)).passes["Combined"]
     assert a.tobytes() == b.tobytes() and a.tobytes() != c.tobytes()
