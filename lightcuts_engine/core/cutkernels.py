@@ -189,129 +189,142 @@ def _attenuation(c, tan_half, norm):
 
 
 # ------------------------------------------------------------------------- array kernels
+# Pairs per _bounds pass, and its cosine-bound jobs (at most three per pair: the emitter's
+# cone, the normal, the mirror lobe). Work arrays: bound_work.
+BOUND_CHUNK = 512
+JOB_COLUMNS = 10  # ok, unit axis 1-3, box lo 4-6, hi 7-9
+
+
 @njit(**_JIT)
-def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f):
-    """out[tgt[k]] = lightcuts.node_bounds for node nodes[k] at point row pts[k]."""
-    for k in range(len(nodes)):
-        nd = nodes[k]
-        t = tgt[k]
-        if node_i[nd, 4] < 0:
-            out[t] = 0.0
-            continue
-        s = node_i[nd, 0]
-        kind = set_f[s, 0]
-        pi = pts[k]
-        p0, p1, p2 = pt_f[pi, 0], pt_f[pi, 1], pt_f[pi, 2]
-        lo0, lo1, lo2 = node_f[nd, 0], node_f[nd, 1], node_f[nd, 2]
-        hi0, hi1, hi2 = node_f[nd, 3], node_f[nd, 4], node_f[nd, 5]
-        if kind == 2.0:
-            g = 1.0
-            rl0, rl1, rl2, rh0, rh1, rh2 = -hi0, -hi1, -hi2, -lo0, -lo1, -lo2
-        else:
-            d0 = _mx(_mx(lo0 - p0, p0 - hi0), 0.0)
-            d1 = _mx(_mx(lo1 - p1, p1 - hi1), 0.0)
-            d2 = _mx(_mx(lo2 - p2, p2 - hi2), 0.0)
-            dd = d0 * d0 + d1 * d1 + d2 * d2  # (its 1 / d^2 only where not culled)
-            if kind == 0.0:
-                g = 1.0
-                if node_i[nd, 1] != 0:
-                    c = _widen(
-                        _cos_bound(
-                            node_f[nd, 19] != 0.0,
-                            node_f[nd, 16],
-                            node_f[nd, 17],
-                            node_f[nd, 18],
-                            p0 - hi0,
-                            p1 - hi1,
-                            p2 - hi2,
-                            p0 - lo0,
-                            p1 - lo1,
-                            p2 - lo2,
-                        ),
-                        node_f[nd, 9],
-                    )
-                    co = node_f[nd, 10]
-                    if co >= -1.0 and c <= co:
-                        g = 0.0
-                if g != 0.0:
-                    g = _inv_d2(dd)
-            else:
-                c = _clip(
-                    _widen(
-                        _cos_bound(
-                            node_f[nd, 19] != 0.0,
-                            node_f[nd, 16],
-                            node_f[nd, 17],
-                            node_f[nd, 18],
-                            p0 - hi0,
-                            p1 - hi1,
-                            p2 - hi2,
-                            p0 - lo0,
-                            p1 - lo1,
-                            p2 - lo2,
-                        ),
-                        node_f[nd, 9],
-                    ),
-                    0.0,
-                    1.0,
-                )
-                factor = c
-                if set_f[s, 5] != 0.0:
-                    factor = c * _spread_bound(
-                        c, node_i[nd, 2] != 0, node_f[nd, 14], node_f[nd, 15]
-                    )
-                g = factor * _inv_d2(dd) if factor > 0.0 else 0.0
-                if set_f[s, 1] > 0.0:
-                    g = _mn(g, set_f[s, 7])  # 1 / clamp2
-            rl0, rl1, rl2 = lo0 - p0, lo1 - p1, lo2 - p2
-            rh0, rh1, rh2 = hi0 - p0, hi1 - p1, hi2 - p2
-        if g == 0.0:  # g * (material bound) is 0 whatever the material: skip its bound
-            out[t] = 0.0
-            continue
-        dif = set_f[s, 3] != 0.0
-        cb_n = _cos_bound_f(
-            pt_f[pi, 23] != 0.0,
-            pt_f[pi, 20],
-            pt_f[pi, 21],
-            pt_f[pi, 22],
-            pt_f[pi, 32],
-            pt_f[pi, 33],
-            pt_f[pi, 34],
-            pt_f[pi, 35],
-            pt_f[pi, 36],
-            pt_f[pi, 37],
-            rl0,
-            rl1,
-            rl2,
-            rh0,
-            rh1,
-            rh2,
+def _cos_bound_jobs(n, jobs, res):
+    """res[j] = _cos_bound(*jobs[:, j]) for the first n jobs: the same operations, so the same
+    bits, written without early returns (selects instead), the axis' frame computed here as
+    _cos_bound does (the same bits as pack_points' precomputed frames).
+
+    Why: in one loop per pair, each bound took 60-200 ns although its arithmetic is ~15 ns: the
+    branches (which of three cosine bounds, leaf, culled, glossy, each bound's early returns)
+    depend on the data, and every mispredicted one discards a long sqrt and division chain. A
+    loop of jobs that all take the same path, over one column per field, LLVM vectorises:
+    ~9 ns per cosine bound against ~30 in the per-pair loop (measured on the demo's pairs).
+    The rescaling of a box outside [2^-100, 2^100] (_cos_bound_f) is done afterwards for the
+    few jobs that need it: a branch in this loop would stop the vectorisation."""
+    for j in range(n):
+        ok = jobs[0, j] != 0.0
+        ax, ay, az = jobs[1, j], jobs[2, j], jobs[3, j]
+        l0, l1, l2 = jobs[4, j], jobs[5, j], jobs[6, j]
+        h0, h1, h2 = jobs[7, j], jobs[8, j], jobs[9, j]
+        sign = math.copysign(1.0, az)
+        fa = -1.0 / (sign + az)
+        fb = ax * ay * fa
+        t10, t11, t12 = 1.0 + sign * ax * ax * fa, sign * fb, -sign * ax
+        t20, t21, t22 = fb, sign + ay * ay * fa, -ay
+        inside = (l0 <= 0.0) & (l1 <= 0.0) & (l2 <= 0.0) & (h0 >= 0.0) & (h1 >= 0.0) & (h2 >= 0.0)
+        m0 = _mx(abs(l0), abs(h0))
+        m1 = _mx(abs(l1), abs(h1))
+        m2 = _mx(abs(l2), abs(h2))
+        u0, u1, u2 = t10 * l0, t11 * l1, t12 * l2
+        v0, v1, v2 = t10 * h0, t11 * h1, t12 * h2
+        x_lo = _mn(u0, v0) + _mn(u1, v1) + _mn(u2, v2)
+        x_hi = _mx(u0, v0) + _mx(u1, v1) + _mx(u2, v2)
+        u0, u1, u2 = t20 * l0, t21 * l1, t22 * l2
+        v0, v1, v2 = t20 * h0, t21 * h1, t22 * h2
+        y_lo = _mn(u0, v0) + _mn(u1, v1) + _mn(u2, v2)
+        y_hi = _mx(u0, v0) + _mx(u1, v1) + _mx(u2, v2)
+        z_hi = _mx(ax * l0, ax * h0) + _mx(ay * l1, ay * h1) + _mx(az * l2, az * h2)
+        delta = _ABS_MARGIN * math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+        xm = _mx(_mx(x_lo, -x_hi) - delta, 0.0)
+        ym = _mx(_mx(y_lo, -y_hi) - delta, 0.0)
+        zm = z_hi + delta
+        c = _clip(zm / math.sqrt(xm * xm + ym * ym + zm * zm) * (1.0 + _REL_MARGIN), 0.0, 1.0)
+        c = c if zm > 0.0 else 0.0
+        res[j] = 1.0 if (inside | (not ok)) else c
+    for j in range(n):  # the boxes _cos_bound_f rescales (see there), one by one
+        big = _mx(
+            _mx(_mx(abs(jobs[4, j]), abs(jobs[7, j])), _mx(abs(jobs[5, j]), abs(jobs[8, j]))),
+            _mx(abs(jobs[6, j]), abs(jobs[9, j])),
         )
-        # kd / pi per point (pack_points): the same division, done once.
-        m0 = (pt_f[pi, 28] if dif else 0.0) * cb_n
-        m1 = (pt_f[pi, 29] if dif else 0.0) * cb_n
-        m2 = (pt_f[pi, 30] if dif else 0.0) * cb_n
-        # Glossy set, ks > 0 at the point. Where the normal's cosine bound is 0 (the box below
-        # the horizon: ~1 in 5 glossy pairs of the demo), the lobe term is ks x (finite) x 0 =
-        # exactly 0 for a finite exponent >= 0 and finite ks (PT_FINITE_LOBE: both hold): skip its
-        # cosine bound and pow, the dearest part of a bound (~50 of ~110 ns).
-        if (
-            set_f[s, 4] != 0.0
-            and pt_f[pi, 44] > 0.0
-            and (cb_n != 0.0 or pt_f[pi, PT_FINITE_LOBE] == 0.0)
-        ):
-            ks0, ks1, ks2 = pt_f[pi, 15], pt_f[pi, 16], pt_f[pi, 17]
-            cb_r = _cos_bound_f(
-                pt_f[pi, 27] != 0.0,
-                pt_f[pi, 24],
-                pt_f[pi, 25],
-                pt_f[pi, 26],
-                pt_f[pi, 38],
-                pt_f[pi, 39],
-                pt_f[pi, 40],
-                pt_f[pi, 41],
-                pt_f[pi, 42],
-                pt_f[pi, 43],
+        if not (big >= 7.888609052210118e-31 and big <= 1.2676506002282294e30):
+            res[j] = _cos_bound(
+                jobs[0, j] != 0.0,
+                jobs[1, j],
+                jobs[2, j],
+                jobs[3, j],
+                jobs[4, j],
+                jobs[5, j],
+                jobs[6, j],
+                jobs[7, j],
+                jobs[8, j],
+                jobs[9, j],
+            )
+
+
+@njit(**_JIT)
+def _job(jobs, j, ok, ax, ay, az, l0, l1, l2, h0, h1, h2):
+    jobs[0, j] = ok
+    jobs[1, j], jobs[2, j], jobs[3, j] = ax, ay, az
+    jobs[4, j], jobs[5, j], jobs[6, j] = l0, l1, l2
+    jobs[7, j], jobs[8, j], jobs[9, j] = h0, h1, h2
+
+
+@njit(**_JIT)
+def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f, jobs, res, jix, dd2):
+    """out[tgt[k]] = lightcuts.node_bounds for node nodes[k] at point row pts[k].
+
+    In passes of BOUND_CHUNK pairs: (1) per pair, its boxes and distance, and a job for each
+    cosine bound it needs; (2) all the jobs' cosine bounds (_cos_bound_jobs); (3) per pair, the
+    bound from them. Work arrays (bound_work): jobs (JOB_COLUMNS, 3 BOUND_CHUNK), res
+    (3 BOUND_CHUNK,), jix (BOUND_CHUNK, 3) the pair's jobs (emitter, normal, lobe; -1: none),
+    dd2 (BOUND_CHUNK,) the squared distance. Only the lobe's pow still branches (pass 3): it is
+    the dearest operation and most pairs skip it."""
+    n = len(nodes)
+    for c0 in range(0, n, BOUND_CHUNK):
+        c1 = min(n, c0 + BOUND_CHUNK)
+        nj = 0
+        for k in range(c0, c1):
+            q = k - c0
+            nd = nodes[k]
+            jix[q, 0], jix[q, 1], jix[q, 2] = -1, -1, -1
+            if node_i[nd, 4] < 0:
+                continue
+            s = node_i[nd, 0]
+            kind = set_f[s, 0]
+            pi = pts[k]
+            p0, p1, p2 = pt_f[pi, 0], pt_f[pi, 1], pt_f[pi, 2]
+            lo0, lo1, lo2 = node_f[nd, 0], node_f[nd, 1], node_f[nd, 2]
+            hi0, hi1, hi2 = node_f[nd, 3], node_f[nd, 4], node_f[nd, 5]
+            if kind == 2.0:
+                rl0, rl1, rl2, rh0, rh1, rh2 = -hi0, -hi1, -hi2, -lo0, -lo1, -lo2
+            else:
+                d0 = _mx(_mx(lo0 - p0, p0 - hi0), 0.0)
+                d1 = _mx(_mx(lo1 - p1, p1 - hi1), 0.0)
+                d2 = _mx(_mx(lo2 - p2, p2 - hi2), 0.0)
+                dd2[q] = d0 * d0 + d1 * d1 + d2 * d2
+                if kind == 1.0 or node_i[nd, 1] != 0:  # the emitters' (or spots') cone
+                    _job(
+                        jobs,
+                        nj,
+                        node_f[nd, 19],
+                        node_f[nd, 16],
+                        node_f[nd, 17],
+                        node_f[nd, 18],
+                        p0 - hi0,
+                        p1 - hi1,
+                        p2 - hi2,
+                        p0 - lo0,
+                        p1 - lo1,
+                        p2 - lo2,
+                    )
+                    jix[q, 0] = nj
+                    nj += 1
+                rl0, rl1, rl2 = lo0 - p0, lo1 - p1, lo2 - p2
+                rh0, rh1, rh2 = hi0 - p0, hi1 - p1, hi2 - p2
+            _job(
+                jobs,
+                nj,
+                pt_f[pi, 23],
+                pt_f[pi, 20],
+                pt_f[pi, 21],
+                pt_f[pi, 22],
                 rl0,
                 rl1,
                 rl2,
@@ -319,12 +332,79 @@ def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f):
                 rh1,
                 rh2,
             )
-            lc = pt_f[pi, 31] * cb_r ** pt_f[pi, 18] * cb_n  # (e + 2) / 2 pi per point
-            m0 += ks0 * lc
-            m1 += ks1 * lc
-            m2 += ks2 * lc
-        mi = (m0 * node_f[nd, 11]) * L0 + (m1 * node_f[nd, 12]) * L1 + (m2 * node_f[nd, 13]) * L2
-        out[t] = g * mi if mi > 0.0 else 0.0
+            jix[q, 1] = nj
+            nj += 1
+            if set_f[s, 4] != 0.0 and pt_f[pi, 44] > 0.0:
+                _job(
+                    jobs,
+                    nj,
+                    pt_f[pi, 27],
+                    pt_f[pi, 24],
+                    pt_f[pi, 25],
+                    pt_f[pi, 26],
+                    rl0,
+                    rl1,
+                    rl2,
+                    rh0,
+                    rh1,
+                    rh2,
+                )
+                jix[q, 2] = nj
+                nj += 1
+        _cos_bound_jobs(nj, jobs, res)
+        for k in range(c0, c1):
+            q = k - c0
+            t = tgt[k]
+            if jix[q, 1] < 0:  # a leaf
+                out[t] = 0.0
+                continue
+            nd = nodes[k]
+            s = node_i[nd, 0]
+            kind = set_f[s, 0]
+            pi = pts[k]
+            if kind == 2.0:
+                g = 1.0
+            elif kind == 0.0:
+                g = 1.0
+                if jix[q, 0] >= 0:
+                    c = _widen(res[jix[q, 0]], node_f[nd, 9])
+                    co = node_f[nd, 10]
+                    if co >= -1.0 and c <= co:
+                        g = 0.0
+                if g != 0.0:
+                    g = _inv_d2(dd2[q])
+            else:
+                c = _clip(_widen(res[jix[q, 0]], node_f[nd, 9]), 0.0, 1.0)
+                factor = c
+                if set_f[s, 5] != 0.0:
+                    factor = c * _spread_bound(
+                        c, node_i[nd, 2] != 0, node_f[nd, 14], node_f[nd, 15]
+                    )
+                g = factor * _inv_d2(dd2[q]) if factor > 0.0 else 0.0
+                if set_f[s, 1] > 0.0:
+                    g = _mn(g, set_f[s, 7])  # 1 / clamp2
+            if g == 0.0:  # g * (material bound) is 0 whatever the material
+                out[t] = 0.0
+                continue
+            cb_n = res[jix[q, 1]]
+            dif = set_f[s, 3] != 0.0
+            # kd / pi per point (pack_points): the same division, done once.
+            m0 = (pt_f[pi, 28] if dif else 0.0) * cb_n
+            m1 = (pt_f[pi, 29] if dif else 0.0) * cb_n
+            m2 = (pt_f[pi, 30] if dif else 0.0) * cb_n
+            # Glossy set, ks > 0 at the point (a lobe job). Where the normal's cosine bound is 0
+            # (the box below the horizon: ~1 in 5 glossy pairs of the demo), the lobe term is
+            # ks x (finite) x 0 = exactly 0 for a finite exponent >= 0 and finite ks
+            # (PT_FINITE_LOBE: both hold): skip its pow, the dearest operation of a bound.
+            if jix[q, 2] >= 0 and (cb_n != 0.0 or pt_f[pi, PT_FINITE_LOBE] == 0.0):
+                lc = pt_f[pi, 31] * res[jix[q, 2]] ** pt_f[pi, 18] * cb_n  # (e + 2) / 2 pi
+                m0 += pt_f[pi, 15] * lc
+                m1 += pt_f[pi, 16] * lc
+                m2 += pt_f[pi, 17] * lc
+            mi = (
+                (m0 * node_f[nd, 11]) * L0 + (m1 * node_f[nd, 12]) * L1 + (m2 * node_f[nd, 13]) * L2
+            )
+            out[t] = g * mi if mi > 0.0 else 0.0
 
 
 @njit(**_JIT)
@@ -472,6 +552,10 @@ def _init(
     light_set,
     set_f,
     pt_f,
+    jobs,
+    res,
+    jix,
+    dd2,
 ):
     """The initial cut (every root at every point): entries, bounds, rays. Returns the rays."""
     nr = len(roots)
@@ -486,7 +570,7 @@ def _init(
             ent_node[e] = roots[j]
             lights[e] = node_i[roots[j], 3]
             pts[e] = pidx[i]
-    _bounds(ent_node[:k], pts, rows, ent_b, node_f, node_i, set_f, pt_f)
+    _bounds(ent_node[:k], pts, rows, ent_b, node_f, node_i, set_f, pt_f, jobs, res, jix, dd2)
     return _contrib(
         lights,
         pts,
@@ -637,6 +721,10 @@ def _expand(
     light_set,
     set_f,
     pt_f,
+    jobs,
+    res,
+    jix,
+    dd2,
 ):
     """Split the candidates, writing the children straight into the entries (the left child
     over its parent, the right one appended at n_ent + j and to `live`): nodes, bounds, cut
@@ -691,7 +779,9 @@ def _expand(
                 ent_u[a, 0], ent_u[a, 1], ent_u[a, 2] = ent_u[e, 0], ent_u[e, 1], ent_u[e, 2]
                 ent_v[a] = ent_v[e]
         m = 2 * (c1 - c0)
-        _bounds(nodes[:m], pts[:m], tgt[:m], ent_b, node_f, node_i, set_f, pt_f)
+        _bounds(
+            nodes[:m], pts[:m], tgt[:m], ent_b, node_f, node_i, set_f, pt_f, jobs, res, jix, dd2
+        )
         for j in range(c0, c1):  # the bounds' copies in `live`, for _select
             live_b[cand_t[j]] = ent_b[cand[j]]
             live_b[n_live + j] = ent_b[n_ent + j]
@@ -972,6 +1062,7 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
     ent_p, ent_node, ent_u, ent_b, ent_v, live, live_b, live_p = entries
     ray_o, ray_d = np.empty((k0, 3), np.float32), np.empty((k0, 3), np.float32)
     ray_t, ray_row = np.empty(k0, np.float32), np.empty(k0, np.int64)
+    work = pool.work
     nr = _init(
         roots,
         n,
@@ -991,6 +1082,7 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
         light_set,
         set_f,
         pt_f,
+        *bound_work(work),
     )
     rays = nr
     if nr:
@@ -1002,7 +1094,6 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
     size = np.full(n, len(roots), np.int64)
     active = np.ones(n, np.bool_)
     acc = np.zeros((n, 3))
-    work = pool.work
     live[:k0] = np.arange(k0)  # entries of the points still active (see _select)
     live_b[:k0], live_p[:k0] = ent_b[:k0], ent_p[:k0]
     n_live = k0
@@ -1078,6 +1169,7 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
             light_set,
             set_f,
             pt_f,
+            *bound_work(work),
         )
         rays += nr
         if nr:  # one Embree call per round, from Python (embreex releases the GIL)
@@ -1155,6 +1247,16 @@ class _Work:
             a = np.empty((max(m, int(1.5 * (0 if a is None else len(a)))),) + tail, dtype)
             self.buf[name] = a
         return a[:m]
+
+
+def bound_work(work):
+    """_bounds' work arrays (see there), from a _Work."""
+    return (
+        work.get("jobs", JOB_COLUMNS, (3 * BOUND_CHUNK,), np.float64),
+        work.get("res", 3 * BOUND_CHUNK, (), np.float64),
+        work.get("jix", BOUND_CHUNK, (3,), np.int64),
+        work.get("dd2", BOUND_CHUNK, (), np.float64),
+    )
 
 
 def _grown(a, cap, n):
