@@ -67,6 +67,24 @@ def _mn(a, b):  # np.minimum's choice
     return a if (a <= b or a != a) else b
 
 
+# _cos_bound_jobs' max, min and clip: plain comparisons. They differ from _mx / _mn only where
+# an argument is NaN, and in that loop none is (see there); a NaN check per operation cost ~10%
+# of the loop (~30 of them per job).
+@njit(**_JIT)
+def _pmx(a, b):
+    return a if a >= b else b
+
+
+@njit(**_JIT)
+def _pmn(a, b):
+    return a if a <= b else b
+
+
+@njit(**_JIT)
+def _pclip(a, lo, hi):
+    return _pmn(_pmx(a, lo), hi)
+
+
 @njit(**_JIT)
 def _clip(a, lo, hi):
     return _mn(_mx(a, lo), hi)
@@ -207,7 +225,11 @@ def _cos_bound_jobs(n, jobs, res):
     loop of jobs that all take the same path, over one column per field, LLVM vectorises:
     ~9 ns per cosine bound against ~30 in the per-pair loop (measured on the demo's pairs).
     The rescaling of a box outside [2^-100, 2^100] (_cos_bound_f) is done afterwards for the
-    few jobs that need it: a branch in this loop would stop the vectorisation."""
+    few jobs that need it: a branch in this loop would stop the vectorisation. Every job the
+    loop's result is kept for has finite coordinates below 2^100 in magnitude (a NaN or inf one
+    is redone there too) and a unit axis, so no product, sum or square here is NaN or inf; the
+    only NaN is 0 / 0 where zm = 0, whose result is not selected. So plain comparisons (_pmx)
+    choose what _mx would."""
     for j in range(n):
         ok = jobs[0, j] != 0.0
         ax, ay, az = jobs[1, j], jobs[2, j], jobs[3, j]
@@ -219,23 +241,23 @@ def _cos_bound_jobs(n, jobs, res):
         t10, t11, t12 = 1.0 + sign * ax * ax * fa, sign * fb, -sign * ax
         t20, t21, t22 = fb, sign + ay * ay * fa, -ay
         inside = (l0 <= 0.0) & (l1 <= 0.0) & (l2 <= 0.0) & (h0 >= 0.0) & (h1 >= 0.0) & (h2 >= 0.0)
-        m0 = _mx(abs(l0), abs(h0))
-        m1 = _mx(abs(l1), abs(h1))
-        m2 = _mx(abs(l2), abs(h2))
+        m0 = _pmx(abs(l0), abs(h0))
+        m1 = _pmx(abs(l1), abs(h1))
+        m2 = _pmx(abs(l2), abs(h2))
         u0, u1, u2 = t10 * l0, t11 * l1, t12 * l2
         v0, v1, v2 = t10 * h0, t11 * h1, t12 * h2
-        x_lo = _mn(u0, v0) + _mn(u1, v1) + _mn(u2, v2)
-        x_hi = _mx(u0, v0) + _mx(u1, v1) + _mx(u2, v2)
+        x_lo = _pmn(u0, v0) + _pmn(u1, v1) + _pmn(u2, v2)
+        x_hi = _pmx(u0, v0) + _pmx(u1, v1) + _pmx(u2, v2)
         u0, u1, u2 = t20 * l0, t21 * l1, t22 * l2
         v0, v1, v2 = t20 * h0, t21 * h1, t22 * h2
-        y_lo = _mn(u0, v0) + _mn(u1, v1) + _mn(u2, v2)
-        y_hi = _mx(u0, v0) + _mx(u1, v1) + _mx(u2, v2)
-        z_hi = _mx(ax * l0, ax * h0) + _mx(ay * l1, ay * h1) + _mx(az * l2, az * h2)
+        y_lo = _pmn(u0, v0) + _pmn(u1, v1) + _pmn(u2, v2)
+        y_hi = _pmx(u0, v0) + _pmx(u1, v1) + _pmx(u2, v2)
+        z_hi = _pmx(ax * l0, ax * h0) + _pmx(ay * l1, ay * h1) + _pmx(az * l2, az * h2)
         delta = _ABS_MARGIN * math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
-        xm = _mx(_mx(x_lo, -x_hi) - delta, 0.0)
-        ym = _mx(_mx(y_lo, -y_hi) - delta, 0.0)
+        xm = _pmx(_pmx(x_lo, -x_hi) - delta, 0.0)
+        ym = _pmx(_pmx(y_lo, -y_hi) - delta, 0.0)
         zm = z_hi + delta
-        c = _clip(zm / math.sqrt(xm * xm + ym * ym + zm * zm) * (1.0 + _REL_MARGIN), 0.0, 1.0)
+        c = _pclip(zm / math.sqrt(xm * xm + ym * ym + zm * zm) * (1.0 + _REL_MARGIN), 0.0, 1.0)
         c = c if zm > 0.0 else 0.0
         res[j] = 1.0 if (inside | (not ok)) else c
     for j in range(n):  # the boxes _cos_bound_f rescales (see there), one by one
