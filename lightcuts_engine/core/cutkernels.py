@@ -620,7 +620,9 @@ def _init_total(k, ent_p, ent_node, ent_u, node_f, total):
 
 
 @njit(**_JIT)
-def _select(n_live, live, live_b, live_p, total, active, size, epsilon, max_cut, cand, cand_t):
+def _select(
+    n_live, live, live_b, live_p, total, active, size, epsilon, max_cut, cand, cand_t, pending
+):
     """Candidates of this round (entry indices, entry order, a view of the work buffer `cand`;
     cand_t: their positions in `live`), as the NumPy path picks them; updates `active`. Empty
     when the cut is final.
@@ -631,7 +633,12 @@ def _select(n_live, live, live_b, live_p, total, active, size, epsilon, max_cut,
     `live` carries each entry's bound and point (live_b, live_p, kept up to date by _expand):
     the scan streams through three arrays instead of gathering from the entries (it is memory
     bound: ~20M entry visits per cut stage). Returns the candidates, their live positions and
-    the new live count (_expand appends the round's new entries)."""
+    the new live count (_expand appends the round's new entries).
+
+    The dropping (compacting `live` in place) is done only once the entries of finished points
+    are a quarter of `live` or more (pending[0] counts them): the scan that also writes streams
+    twice the bytes of one that only reads, and a finished point's entries are never
+    candidates (its threshold is inf), so they may stay a few rounds."""
     n = len(size)
     thr = np.empty(n)
     for i in range(n):
@@ -642,20 +649,28 @@ def _select(n_live, live, live_b, live_p, total, active, size, epsilon, max_cut,
         )
     # One pass, branch-free (a candidate is a coin flip the CPU cannot predict): candidates,
     # and `live` compacted in place to the points active after the previous round (a
-    # candidate's point is active: it is kept, at position n_kept).
+    # candidate's point is active: it is kept, at position n_kept) when enough are finished.
     k = 0
     n_kept = 0
-    for t in range(n_live):
-        e = live[t]
-        b = live_b[t]
-        p = live_p[t]
-        live[n_kept] = e
-        live_b[n_kept] = b
-        live_p[n_kept] = p
-        cand[k] = e
-        cand_t[k] = n_kept
-        k += b > thr[p]
-        n_kept += active[p]
+    if 4 * pending[0] >= n_live:
+        for t in range(n_live):
+            e = live[t]
+            b = live_b[t]
+            p = live_p[t]
+            live[n_kept] = e
+            live_b[n_kept] = b
+            live_p[n_kept] = p
+            cand[k] = e
+            cand_t[k] = n_kept
+            k += b > thr[p]
+            n_kept += active[p]
+        pending[0] = 0
+    else:
+        for t in range(n_live):
+            cand[k] = live[t]
+            cand_t[k] = t
+            k += live_b[t] > thr[live_p[t]]
+        n_kept = n_live
     cand = cand[:k]
     cand_t = cand_t[:k]
     n_cand = np.zeros(n, np.int64)
@@ -702,9 +717,13 @@ def _select(n_live, live, live_b, live_p, total, active, size, epsilon, max_cut,
                 kept += 1
         cand = cand[:kept]
         cand_t = cand_t[:kept]
+    was = active.copy()
     active[:] = False
     for j in range(len(cand)):
         active[live_p[cand_t[j]]] = True
+    for i in range(n):  # the points finished now: their entries are dropped later
+        if was[i] and not active[i]:
+            pending[0] += size[i]
     return cand, cand_t, n_kept
 
 
@@ -1116,6 +1135,7 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
     size = np.full(n, len(roots), np.int64)
     active = np.ones(n, np.bool_)
     acc = np.zeros((n, 3))
+    pending = np.zeros(1, np.int64)  # (_select: entries of finished points still in `live`)
     live[:k0] = np.arange(k0)  # entries of the points still active (see _select)
     live_b[:k0], live_p[:k0] = ent_b[:k0], ent_p[:k0]
     n_live = k0
@@ -1132,6 +1152,7 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
             max_cut,
             work.get("cand", n_live, (), np.int64),
             work.get("cand_t", n_live, (), np.int64),
+            pending,
         )
         k = len(cand)
         if k == 0:

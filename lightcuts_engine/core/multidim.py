@@ -132,10 +132,12 @@ def multidim_tile(
     live, live_b, live_p = np.arange(cap), np.empty(cap), np.empty(cap, np.int64)
     live_b[:k], live_p[:k] = ent_b[:k], ent_p[:k]
     n_ent = n_live = k
+    pending = np.zeros(1, np.int64)  # (cutkernels._select's count of finished entries in live)
     while True:
         cand, cand_t, n_live = ck._select(
             n_live, live, live_b, live_p, total, active, size, float(epsilon), max_cut,
             work.get("cand", n_live, (), np.int64), work.get("cand_t", n_live, (), np.int64),
+            pending,
         )  # fmt: skip
         kc = len(cand)
         if kc == 0:
