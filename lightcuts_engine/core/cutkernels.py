@@ -28,6 +28,10 @@ import numpy as np
 from numba import njit
 
 _JIT = dict(nogil=True, cache=True, error_model="numpy")
+# Scalar helpers are inlined in Numba's IR: left to LLVM, calls across the kernels' modules
+# stayed calls (~10% of the cut stage in helpers' prologues, measured with perf), and a loop
+# with a call in it is not vectorised (_cos_bound_jobs). The same operations, the same bits.
+_INLINE = dict(_JIT, inline="always")
 
 EPS = np.finfo(np.float64).eps
 _ABS_MARGIN = 32.0 * EPS
@@ -57,12 +61,12 @@ MAX_RESERVED_CUT = 1024
 
 
 # ----------------------------------------------------------------------- scalar helpers
-@njit(**_JIT)
+@njit(**_INLINE)
 def _mx(a, b):  # np.maximum's choice (a on ties and NaN)
     return a if (a >= b or a != a) else b
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _mn(a, b):  # np.minimum's choice
     return a if (a <= b or a != a) else b
 
@@ -70,27 +74,27 @@ def _mn(a, b):  # np.minimum's choice
 # _cos_bound_jobs' max, min and clip: plain comparisons. They differ from _mx / _mn only where
 # an argument is NaN, and in that loop none is (see there); a NaN check per operation cost ~10%
 # of the loop (~30 of them per job).
-@njit(**_JIT)
+@njit(**_INLINE)
 def _pmx(a, b):
     return a if a >= b else b
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _pmn(a, b):
     return a if a <= b else b
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _pclip(a, lo, hi):
     return _pmn(_pmx(a, lo), hi)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _clip(a, lo, hi):
     return _mn(_mx(a, lo), hi)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _cos_bound(ok, ax, ay, az, l0, l1, l2, h0, h1, h2):
     """bounds.cos_bound for one row (see there for why it holds), for an axis already divided by
     its norm as bounds.cos_bound does it (`unit_axes`; ok: the norm was > 0). Why hoisted: the
@@ -118,7 +122,7 @@ def _cos_bound(ok, ax, ay, az, l0, l1, l2, h0, h1, h2):
     )
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _cos_bound_f(ok, ax, ay, az, t10, t11, t12, t20, t21, t22, l0, l1, l2, h0, h1, h2):
     """_cos_bound with the axis' frame rows t1, t2 given (`frames`: per shading point they are
     computed once, not per entry; the same operations, so the same bits)."""
@@ -160,7 +164,7 @@ def _cos_bound_f(ok, ax, ay, az, t10, t11, t12, t20, t21, t22, l0, l1, l2, h0, h
     return _clip(c, 0.0, 1.0)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _widen(ct, cb):
     ct = _clip(ct, -1.0, 1.0)
     cb = _clip(cb, -1.0, 1.0)
@@ -171,12 +175,12 @@ def _widen(ct, cb):
     return _clip(ct * cb + st * sb + 4.0 * EPS, -1.0, 1.0)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _inv_d2(d2):
     return (1.0 + _REL_MARGIN) / d2 if d2 > 0.0 else np.inf
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _spread_bound(c, lambert, t_max, n_max):
     """spread.bound_factor for one row."""
     c = _clip(c, 0.0, 1.0)
@@ -187,7 +191,7 @@ def _spread_bound(c, lambert, t_max, n_max):
     return _mx(spread, 1.0 if lambert else 0.0)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _spot_factor(cos_e, cos_outer, blend):
     if blend > 0.0:
         t = _clip((cos_e - cos_outer) / blend, 0.0, 1.0)
@@ -196,7 +200,7 @@ def _spot_factor(cos_e, cos_outer, blend):
     return t * t * (3.0 - 2.0 * t)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _attenuation(c, tan_half, norm):
     if not math.isfinite(tan_half):
         return 1.0
@@ -280,7 +284,7 @@ def _cos_bound_jobs(n, jobs, res):
             )
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _job(jobs, j, ok, ax, ay, az, l0, l1, l2, h0, h1, h2):
     jobs[0, j] = ok
     jobs[1, j], jobs[2, j], jobs[3, j] = ax, ay, az
@@ -980,7 +984,7 @@ def pack_points(points):
     return pt_f
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _unit_row(ax, ay, az):
     """unit_axes for one row: the unit axis and whether its norm was > 0."""
     norm = math.sqrt(ax * ax + ay * ay + az * az)
@@ -989,7 +993,7 @@ def _unit_row(ax, ay, az):
     return ax * inv, ay * inv, az * inv, ok
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _frame_row(out, i, c, ax, ay, az):
     """frames for one unit axis, into out[i, c : c + 6]."""
     sign = math.copysign(1.0, az)
