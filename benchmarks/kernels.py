@@ -154,12 +154,15 @@ def measure(name, scene, settings, threads, repeat, do_render=True):
     ref = None
     for path in ("numpy", "numba"):
         for t in threads:
+            # Buffers kept across the repeats, as a render keeps them across its image tiles
+            # (pipeline.Frame.cut_pools); the first run pays their page faults.
+            pools = {}
             best = None
             for _ in range(repeat):
                 s0 = tracer.seconds
                 t0 = time.perf_counter()
                 rgb, cut, _, st = lightcuts_direct(
-                    points, forest, tracer, settings.epsilon, max_cut, t, kernels=path
+                    points, forest, tracer, settings.epsilon, max_cut, t, kernels=path, pools=pools
                 )
                 wall = time.perf_counter() - t0
                 emb = tracer.seconds - s0

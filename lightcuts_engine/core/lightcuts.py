@@ -288,6 +288,7 @@ def lightcuts_direct(
     indirect_out=None,
     keep_cut=False,
     kernels=None,
+    pools=None,
 ):
     """Lighting (n, 3) by lightcuts from every tree of the forest, plus per-point cut size and
     error-bound ratio. One cut covers all trees (the paper's single cut); the part from the
@@ -298,7 +299,13 @@ def lightcuts_direct(
     not depend on the thread count (each tile is computed independently, then placed).
 
     kernels: None (the default path: compiled where numba loaded, kernels.py), "numpy" or
-    "numba" (tests and benchmarks compare the two); stats["kernels"] says which ran."""
+    "numba" (tests and benchmarks compare the two); stats["kernels"] says which ran.
+
+    pools: a dict the compiled cuts keep their buffers in from call to call (thread ident ->
+    cutkernels.Pool), e.g. one per rendered frame (pipeline.Frame.cut_pools); None: this
+    call's own. Why: a fresh pool's pages are faulted in and zeroed by the kernel on first
+    write, tens of MB per call, once per image tile (perf, 10k scene: 3.6% of the cut stage in
+    the kernel, 0.4% with the pool kept; ~10% less CPU time in all)."""
     n = len(points)
     out = np.zeros((n, 3))
     cut = np.zeros(n, np.int64)
@@ -319,15 +326,17 @@ def lightcuts_direct(
     per_tile = min(per_tile, max(256, -(-n // (4 * max(1, threads)))))
     starts = range(0, n, per_tile)
 
-    local = threading.local()  # one buffer pool per thread, for this call's tiles only
+    if pools is None:
+        pools = {}  # one buffer pool per thread, for this call's tiles only
 
     def work(start):
         pidx = np.arange(start, min(n, start + per_tile))
         if compiled is not None:
-            if not hasattr(local, "pool"):
-                local.pool = compiled.Pool()
+            pool = pools.get(threading.get_ident())
+            if pool is None:  # (a live thread's own key: no other thread uses its pool)
+                pool = pools[threading.get_ident()] = compiled.Pool()
             return pidx, compiled.cut_tile(
-                forest, pack, pt_f, pidx, tracer, epsilon, max_cut, keep_cut, local.pool
+                forest, pack, pt_f, pidx, tracer, epsilon, max_cut, keep_cut, pool
             )
         return pidx, _cut_tile(forest, points, pidx, tracer, epsilon, max_cut, offset, keep_cut)
 

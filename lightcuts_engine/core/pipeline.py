@@ -84,6 +84,9 @@ class Frame:
     def __post_init__(self):
         self._tracers = {}
         self._geometry = {}  # motion-blur step -> (vertices, corner normals)
+        # The compiled cuts' buffers per thread (lightcuts_direct's `pools`), kept from tile to
+        # tile of the frame and freed with it.
+        self.cut_pools = {}
         self._lock = threading.Lock()
         # (camera, shadow, holdout) per triangle, None when every object is ordinary.
         self.visibility = self.scene.triangle_visibility()
@@ -164,6 +167,7 @@ class Frame:
     def __getstate__(self):
         state = dict(self.__dict__)
         state["_tracers"], state["_lock"], state["_geometry"] = {}, None, {}
+        state["cut_pools"] = {}
         return state
 
     def __setstate__(self, state):
@@ -522,6 +526,7 @@ def render_tile(frame: Frame, tile) -> TileResult:
             1,
             indirect_out=ind,
             keep_cut=not full.all(),
+            pools=frame.cut_pools,
         )
         direct[full], indirect[full] = total - ind, ind
         cut_size[full], bound_ratio[full] = cs, br
@@ -772,7 +777,14 @@ class _StepViews:
                 continue
             ind = np.zeros((len(idx), 3))
             total, cs, br, st = lightcuts_direct(
-                sub, frame.forest, tracer, settings.epsilon, frame.max_cut, 1, indirect_out=ind
+                sub,
+                frame.forest,
+                tracer,
+                settings.epsilon,
+                frame.max_cut,
+                1,
+                indirect_out=ind,
+                pools=frame.cut_pools,
             )
             direct[idx], indirect[idx] = total - ind, ind
             cut_size[idx], bound_ratio[idx] = cs, br
@@ -856,7 +868,14 @@ def _behind(frame: Frame, layers, tracer, result, ns, geometry=None):
         else:
             ind = np.zeros((len(pts), 3))
             total, cs, _, st = lightcuts_direct(
-                pts, frame.forest, tracer, settings.epsilon, frame.max_cut, 1, indirect_out=ind
+                pts,
+                frame.forest,
+                tracer,
+                settings.epsilon,
+                frame.max_cut,
+                1,
+                indirect_out=ind,
+                pools=frame.cut_pools,
             )
             d, rays = total - ind, st["shadow_rays"]
             cuts = np.bincount(s, cs, ns).astype(np.float64)
@@ -909,7 +928,14 @@ def _specular(frame: Frame, hit, prim, u, v, origins, dirs, tracer, result, step
         else:
             ind = np.zeros((len(ends), 3))
             total, cs, _, st = lightcuts_direct(
-                ends, frame.forest, tracer, settings.epsilon, frame.max_cut, 1, indirect_out=ind
+                ends,
+                frame.forest,
+                tracer,
+                settings.epsilon,
+                frame.max_cut,
+                1,
+                indirect_out=ind,
+                pools=frame.cut_pools,
             )
             d, rays = total - ind, st["shadow_rays"]
             cuts = np.bincount(owner, cs, ns)

@@ -2,7 +2,7 @@
 
 import pickle
 
-from lightcuts_engine.core import budget
+from lightcuts_engine.core import budget, kernels
 from lightcuts_engine.core.pipeline import assemble, prepare, render_tile
 from lightcuts_engine.core.render import RenderSettings, local_tiles, render
 from lightcuts_engine.core.scenes import many_light_scene
@@ -46,6 +46,10 @@ def test_render_tile_is_pure():
     again = render_tile(frame, frame.tiles[3])
     _same(first.passes, again.passes)
     assert first.shadow_rays == again.shadow_rays and first.tile == again.tile
+    if kernels.compiled() is not None:
+        # ... with the compiled cuts' buffers kept from tile to tile (one pool for this thread,
+        # its contents stale from the previous tile)
+        assert len(frame.cut_pools) == 1
 
 
 def test_a_pickled_frame_renders_the_same_bytes():
@@ -56,7 +60,7 @@ def test_a_pickled_frame_renders_the_same_bytes():
     local = render_tile(frame, 2)
     data = pickle.dumps(frame)
     shipped = pickle.loads(data)
-    assert shipped._tracers == {}
+    assert shipped._tracers == {} and shipped.cut_pools == {}
     remote = render_tile(shipped, 2)
     _same(local.passes, remote.passes)
     assert remote.embree_rays == local.embree_rays > 0
