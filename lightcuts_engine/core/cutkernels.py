@@ -28,9 +28,10 @@ import numpy as np
 from numba import njit
 
 _JIT = dict(nogil=True, cache=True, error_model="numpy")
-# Scalar helpers are inlined in Numba's IR: left to LLVM, calls across the kernels' modules
-# stayed calls (~10% of the cut stage in helpers' prologues, measured with perf), and a loop
-# with a call in it is not vectorised (_cos_bound_jobs). The same operations, the same bits.
+# Scalar helpers are inlined in Numba's IR. Left to LLVM, some calls stayed calls: perf of a
+# cut stage found _mx, _pmx, _job and others running as functions of their own (~8% of its
+# samples), and a loop with a call in it is not vectorised (_cos_bound_jobs). Inlining keeps
+# the same operations, so the same bits.
 _INLINE = dict(_JIT, inline="always")
 
 EPS = np.finfo(np.float64).eps
@@ -223,11 +224,11 @@ def _cos_bound_jobs(n, jobs, res):
     bits, written without early returns (selects instead), the axis' frame computed here as
     _cos_bound does (the same bits as pack_points' precomputed frames).
 
-    Why: in one loop per pair, each bound took 60-200 ns although its arithmetic is ~15 ns: the
-    branches (which of three cosine bounds, leaf, culled, glossy, each bound's early returns)
-    depend on the data, and every mispredicted one discards a long sqrt and division chain. A
-    loop of jobs that all take the same path, over one column per field, LLVM vectorises:
-    ~9 ns per cosine bound against ~30 in the per-pair loop (measured on the demo's pairs).
+    Why: in the one loop per pair that did everything, a cosine bound cost ~30 ns on the demo's
+    pairs (its early returns and the pair's branches in between: which of three bounds, leaf,
+    culled, glossy); a loop of jobs that all take the same path, over one column per field,
+    LLVM vectorises (4 lanes, inspect_asm): ~9 ns per cosine bound, and ~17 with one row per
+    job instead of columns (measured on the same jobs).
     The rescaling of a box outside [2^-100, 2^100] (_cos_bound_f) is done afterwards for the
     few jobs that need it: a branch in this loop would stop the vectorisation. Every job the
     loop's result is kept for has finite coordinates below 2^100 in magnitude (a NaN or inf one
@@ -300,8 +301,11 @@ def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f, jobs, res, jix, d
     cosine bound it needs; (2) all the jobs' cosine bounds (_cos_bound_jobs); (3) per pair, the
     bound from them. Work arrays (bound_work): jobs (JOB_COLUMNS, 3 BOUND_CHUNK), res
     (3 BOUND_CHUNK,), jix (BOUND_CHUNK, 3) the pair's jobs (emitter, normal, lobe; -1: none),
-    dd2 (BOUND_CHUNK,) the squared distance. Only the lobe's pow still branches (pass 3): it is
-    the dearest operation and most pairs skip it."""
+    dd2 (BOUND_CHUNK,) the squared distance. Passes 1 and 3 keep their branches per pair:
+    written with selects instead (every job stored, then kept or overwritten; both sides of
+    each choice computed) they were 10-15% slower on the demo's and the 10k scene's pairs.
+    Demo 320x240, the pairs of its cut in cut order: 67 -> ~50 ns per bound; 10k scene ~40 ->
+    ~34 (the same bits: tests/core/test_kernels.py)."""
     n = len(nodes)
     for c0 in range(0, n, BOUND_CHUNK):
         c1 = min(n, c0 + BOUND_CHUNK)
