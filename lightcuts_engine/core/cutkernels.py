@@ -28,6 +28,11 @@ import numpy as np
 from numba import njit
 
 _JIT = dict(nogil=True, cache=True, error_model="numpy")
+# Scalar helpers are inlined in Numba's IR. Left to LLVM, some calls stayed calls: perf of a
+# cut stage found _mx, _pmx, _job and others running as functions of their own (~8% of its
+# samples), and a loop with a call in it is not vectorised (_cos_bound_jobs). Inlining keeps
+# the same operations, so the same bits.
+_INLINE = dict(_JIT, inline="always")
 
 EPS = np.finfo(np.float64).eps
 _ABS_MARGIN = 32.0 * EPS
@@ -57,22 +62,40 @@ MAX_RESERVED_CUT = 1024
 
 
 # ----------------------------------------------------------------------- scalar helpers
-@njit(**_JIT)
+@njit(**_INLINE)
 def _mx(a, b):  # np.maximum's choice (a on ties and NaN)
     return a if (a >= b or a != a) else b
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _mn(a, b):  # np.minimum's choice
     return a if (a <= b or a != a) else b
 
 
-@njit(**_JIT)
+# _cos_bound_jobs' max, min and clip: plain comparisons. They differ from _mx / _mn only where
+# an argument is NaN, and in that loop none is (see there); a NaN check per operation cost ~10%
+# of the loop (~30 of them per job).
+@njit(**_INLINE)
+def _pmx(a, b):
+    return a if a >= b else b
+
+
+@njit(**_INLINE)
+def _pmn(a, b):
+    return a if a <= b else b
+
+
+@njit(**_INLINE)
+def _pclip(a, lo, hi):
+    return _pmn(_pmx(a, lo), hi)
+
+
+@njit(**_INLINE)
 def _clip(a, lo, hi):
     return _mn(_mx(a, lo), hi)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _cos_bound(ok, ax, ay, az, l0, l1, l2, h0, h1, h2):
     """bounds.cos_bound for one row (see there for why it holds), for an axis already divided by
     its norm as bounds.cos_bound does it (`unit_axes`; ok: the norm was > 0). Why hoisted: the
@@ -100,7 +123,7 @@ def _cos_bound(ok, ax, ay, az, l0, l1, l2, h0, h1, h2):
     )
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _cos_bound_f(ok, ax, ay, az, t10, t11, t12, t20, t21, t22, l0, l1, l2, h0, h1, h2):
     """_cos_bound with the axis' frame rows t1, t2 given (`frames`: per shading point they are
     computed once, not per entry; the same operations, so the same bits)."""
@@ -142,7 +165,7 @@ def _cos_bound_f(ok, ax, ay, az, t10, t11, t12, t20, t21, t22, l0, l1, l2, h0, h
     return _clip(c, 0.0, 1.0)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _widen(ct, cb):
     ct = _clip(ct, -1.0, 1.0)
     cb = _clip(cb, -1.0, 1.0)
@@ -153,12 +176,12 @@ def _widen(ct, cb):
     return _clip(ct * cb + st * sb + 4.0 * EPS, -1.0, 1.0)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _inv_d2(d2):
     return (1.0 + _REL_MARGIN) / d2 if d2 > 0.0 else np.inf
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _spread_bound(c, lambert, t_max, n_max):
     """spread.bound_factor for one row."""
     c = _clip(c, 0.0, 1.0)
@@ -169,7 +192,7 @@ def _spread_bound(c, lambert, t_max, n_max):
     return _mx(spread, 1.0 if lambert else 0.0)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _spot_factor(cos_e, cos_outer, blend):
     if blend > 0.0:
         t = _clip((cos_e - cos_outer) / blend, 0.0, 1.0)
@@ -178,7 +201,7 @@ def _spot_factor(cos_e, cos_outer, blend):
     return t * t * (3.0 - 2.0 * t)
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _attenuation(c, tan_half, norm):
     if not math.isfinite(tan_half):
         return 1.0
@@ -189,129 +212,149 @@ def _attenuation(c, tan_half, norm):
 
 
 # ------------------------------------------------------------------------- array kernels
+# Pairs per _bounds pass, and its cosine-bound jobs (at most three per pair: the emitter's
+# cone, the normal, the mirror lobe). Work arrays: bound_work.
+BOUND_CHUNK = 512
+JOB_COLUMNS = 10  # ok, unit axis 1-3, box lo 4-6, hi 7-9
+
+
 @njit(**_JIT)
-def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f):
-    """out[tgt[k]] = lightcuts.node_bounds for node nodes[k] at point row pts[k]."""
-    for k in range(len(nodes)):
-        nd = nodes[k]
-        t = tgt[k]
-        if node_i[nd, 4] < 0:
-            out[t] = 0.0
-            continue
-        s = node_i[nd, 0]
-        kind = set_f[s, 0]
-        pi = pts[k]
-        p0, p1, p2 = pt_f[pi, 0], pt_f[pi, 1], pt_f[pi, 2]
-        lo0, lo1, lo2 = node_f[nd, 0], node_f[nd, 1], node_f[nd, 2]
-        hi0, hi1, hi2 = node_f[nd, 3], node_f[nd, 4], node_f[nd, 5]
-        if kind == 2.0:
-            g = 1.0
-            rl0, rl1, rl2, rh0, rh1, rh2 = -hi0, -hi1, -hi2, -lo0, -lo1, -lo2
-        else:
-            d0 = _mx(_mx(lo0 - p0, p0 - hi0), 0.0)
-            d1 = _mx(_mx(lo1 - p1, p1 - hi1), 0.0)
-            d2 = _mx(_mx(lo2 - p2, p2 - hi2), 0.0)
-            dd = d0 * d0 + d1 * d1 + d2 * d2  # (its 1 / d^2 only where not culled)
-            if kind == 0.0:
-                g = 1.0
-                if node_i[nd, 1] != 0:
-                    c = _widen(
-                        _cos_bound(
-                            node_f[nd, 19] != 0.0,
-                            node_f[nd, 16],
-                            node_f[nd, 17],
-                            node_f[nd, 18],
-                            p0 - hi0,
-                            p1 - hi1,
-                            p2 - hi2,
-                            p0 - lo0,
-                            p1 - lo1,
-                            p2 - lo2,
-                        ),
-                        node_f[nd, 9],
-                    )
-                    co = node_f[nd, 10]
-                    if co >= -1.0 and c <= co:
-                        g = 0.0
-                if g != 0.0:
-                    g = _inv_d2(dd)
-            else:
-                c = _clip(
-                    _widen(
-                        _cos_bound(
-                            node_f[nd, 19] != 0.0,
-                            node_f[nd, 16],
-                            node_f[nd, 17],
-                            node_f[nd, 18],
-                            p0 - hi0,
-                            p1 - hi1,
-                            p2 - hi2,
-                            p0 - lo0,
-                            p1 - lo1,
-                            p2 - lo2,
-                        ),
-                        node_f[nd, 9],
-                    ),
-                    0.0,
-                    1.0,
-                )
-                factor = c
-                if set_f[s, 5] != 0.0:
-                    factor = c * _spread_bound(
-                        c, node_i[nd, 2] != 0, node_f[nd, 14], node_f[nd, 15]
-                    )
-                g = factor * _inv_d2(dd) if factor > 0.0 else 0.0
-                if set_f[s, 1] > 0.0:
-                    g = _mn(g, set_f[s, 7])  # 1 / clamp2
-            rl0, rl1, rl2 = lo0 - p0, lo1 - p1, lo2 - p2
-            rh0, rh1, rh2 = hi0 - p0, hi1 - p1, hi2 - p2
-        if g == 0.0:  # g * (material bound) is 0 whatever the material: skip its bound
-            out[t] = 0.0
-            continue
-        dif = set_f[s, 3] != 0.0
-        cb_n = _cos_bound_f(
-            pt_f[pi, 23] != 0.0,
-            pt_f[pi, 20],
-            pt_f[pi, 21],
-            pt_f[pi, 22],
-            pt_f[pi, 32],
-            pt_f[pi, 33],
-            pt_f[pi, 34],
-            pt_f[pi, 35],
-            pt_f[pi, 36],
-            pt_f[pi, 37],
-            rl0,
-            rl1,
-            rl2,
-            rh0,
-            rh1,
-            rh2,
+def _cos_bound_jobs(n, jobs, res):
+    """res[j] = _cos_bound(*jobs[:, j]) for the first n jobs: the same operations, so the same
+    bits, written without early returns (selects instead), the axis' frame computed here as
+    _cos_bound does (the same bits as pack_points' precomputed frames).
+
+    Why: in the one loop per pair that did everything, a cosine bound cost ~30 ns on the demo's
+    pairs (its early returns and the pair's branches in between: which of three bounds, leaf,
+    culled, glossy); a loop of jobs that all take the same path, over one column per field,
+    LLVM vectorises (4 lanes, inspect_asm): ~9 ns per cosine bound, and ~17 with one row per
+    job instead of columns (measured on the same jobs).
+    The rescaling of a box outside [2^-100, 2^100] (_cos_bound_f) is done afterwards for the
+    few jobs that need it: a branch in this loop would stop the vectorisation. Every job the
+    loop's result is kept for has finite coordinates below 2^100 in magnitude (a NaN or inf one
+    is redone there too) and a unit axis, so no product, sum or square here is NaN or inf; the
+    only NaN is 0 / 0 where zm = 0, whose result is not selected. So plain comparisons (_pmx)
+    choose what _mx would."""
+    for j in range(n):
+        ok = jobs[0, j] != 0.0
+        ax, ay, az = jobs[1, j], jobs[2, j], jobs[3, j]
+        l0, l1, l2 = jobs[4, j], jobs[5, j], jobs[6, j]
+        h0, h1, h2 = jobs[7, j], jobs[8, j], jobs[9, j]
+        sign = math.copysign(1.0, az)
+        fa = -1.0 / (sign + az)
+        fb = ax * ay * fa
+        t10, t11, t12 = 1.0 + sign * ax * ax * fa, sign * fb, -sign * ax
+        t20, t21, t22 = fb, sign + ay * ay * fa, -ay
+        inside = (l0 <= 0.0) & (l1 <= 0.0) & (l2 <= 0.0) & (h0 >= 0.0) & (h1 >= 0.0) & (h2 >= 0.0)
+        m0 = _pmx(abs(l0), abs(h0))
+        m1 = _pmx(abs(l1), abs(h1))
+        m2 = _pmx(abs(l2), abs(h2))
+        u0, u1, u2 = t10 * l0, t11 * l1, t12 * l2
+        v0, v1, v2 = t10 * h0, t11 * h1, t12 * h2
+        x_lo = _pmn(u0, v0) + _pmn(u1, v1) + _pmn(u2, v2)
+        x_hi = _pmx(u0, v0) + _pmx(u1, v1) + _pmx(u2, v2)
+        u0, u1, u2 = t20 * l0, t21 * l1, t22 * l2
+        v0, v1, v2 = t20 * h0, t21 * h1, t22 * h2
+        y_lo = _pmn(u0, v0) + _pmn(u1, v1) + _pmn(u2, v2)
+        y_hi = _pmx(u0, v0) + _pmx(u1, v1) + _pmx(u2, v2)
+        z_hi = _pmx(ax * l0, ax * h0) + _pmx(ay * l1, ay * h1) + _pmx(az * l2, az * h2)
+        delta = _ABS_MARGIN * math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+        xm = _pmx(_pmx(x_lo, -x_hi) - delta, 0.0)
+        ym = _pmx(_pmx(y_lo, -y_hi) - delta, 0.0)
+        zm = z_hi + delta
+        c = _pclip(zm / math.sqrt(xm * xm + ym * ym + zm * zm) * (1.0 + _REL_MARGIN), 0.0, 1.0)
+        c = c if zm > 0.0 else 0.0
+        res[j] = 1.0 if (inside | (not ok)) else c
+    for j in range(n):  # the boxes _cos_bound_f rescales (see there), one by one
+        big = _mx(
+            _mx(_mx(abs(jobs[4, j]), abs(jobs[7, j])), _mx(abs(jobs[5, j]), abs(jobs[8, j]))),
+            _mx(abs(jobs[6, j]), abs(jobs[9, j])),
         )
-        # kd / pi per point (pack_points): the same division, done once.
-        m0 = (pt_f[pi, 28] if dif else 0.0) * cb_n
-        m1 = (pt_f[pi, 29] if dif else 0.0) * cb_n
-        m2 = (pt_f[pi, 30] if dif else 0.0) * cb_n
-        # Glossy set, ks > 0 at the point. Where the normal's cosine bound is 0 (the box below
-        # the horizon: ~1 in 5 glossy pairs of the demo), the lobe term is ks x (finite) x 0 =
-        # exactly 0 for a finite exponent >= 0 and finite ks (PT_FINITE_LOBE: both hold): skip its
-        # cosine bound and pow, the dearest part of a bound (~50 of ~110 ns).
-        if (
-            set_f[s, 4] != 0.0
-            and pt_f[pi, 44] > 0.0
-            and (cb_n != 0.0 or pt_f[pi, PT_FINITE_LOBE] == 0.0)
-        ):
-            ks0, ks1, ks2 = pt_f[pi, 15], pt_f[pi, 16], pt_f[pi, 17]
-            cb_r = _cos_bound_f(
-                pt_f[pi, 27] != 0.0,
-                pt_f[pi, 24],
-                pt_f[pi, 25],
-                pt_f[pi, 26],
-                pt_f[pi, 38],
-                pt_f[pi, 39],
-                pt_f[pi, 40],
-                pt_f[pi, 41],
-                pt_f[pi, 42],
-                pt_f[pi, 43],
+        if not (big >= 7.888609052210118e-31 and big <= 1.2676506002282294e30):
+            res[j] = _cos_bound(
+                jobs[0, j] != 0.0,
+                jobs[1, j],
+                jobs[2, j],
+                jobs[3, j],
+                jobs[4, j],
+                jobs[5, j],
+                jobs[6, j],
+                jobs[7, j],
+                jobs[8, j],
+                jobs[9, j],
+            )
+
+
+@njit(**_INLINE)
+def _job(jobs, j, ok, ax, ay, az, l0, l1, l2, h0, h1, h2):
+    jobs[0, j] = ok
+    jobs[1, j], jobs[2, j], jobs[3, j] = ax, ay, az
+    jobs[4, j], jobs[5, j], jobs[6, j] = l0, l1, l2
+    jobs[7, j], jobs[8, j], jobs[9, j] = h0, h1, h2
+
+
+@njit(**_JIT)
+def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f, jobs, res, jix, dd2):
+    """out[tgt[k]] = lightcuts.node_bounds for node nodes[k] at point row pts[k].
+
+    In passes of BOUND_CHUNK pairs: (1) per pair, its boxes and distance, and a job for each
+    cosine bound it needs; (2) all the jobs' cosine bounds (_cos_bound_jobs); (3) per pair, the
+    bound from them. Work arrays (bound_work): jobs (JOB_COLUMNS, 3 BOUND_CHUNK), res
+    (3 BOUND_CHUNK,), jix (BOUND_CHUNK, 3) the pair's jobs (emitter, normal, lobe; -1: none),
+    dd2 (BOUND_CHUNK,) the squared distance. Passes 1 and 3 keep their branches per pair:
+    written with selects instead (every job stored, then kept or overwritten; both sides of
+    each choice computed) they were 10-15% slower on the demo's and the 10k scene's pairs.
+    Demo 320x240, the pairs of its cut in cut order: 67 -> ~50 ns per bound; 10k scene ~40 ->
+    ~34 (the same bits: tests/core/test_kernels.py)."""
+    n = len(nodes)
+    for c0 in range(0, n, BOUND_CHUNK):
+        c1 = min(n, c0 + BOUND_CHUNK)
+        nj = 0
+        for k in range(c0, c1):
+            q = k - c0
+            nd = nodes[k]
+            jix[q, 0], jix[q, 1], jix[q, 2] = -1, -1, -1
+            if node_i[nd, 4] < 0:
+                continue
+            s = node_i[nd, 0]
+            kind = set_f[s, 0]
+            pi = pts[k]
+            p0, p1, p2 = pt_f[pi, 0], pt_f[pi, 1], pt_f[pi, 2]
+            lo0, lo1, lo2 = node_f[nd, 0], node_f[nd, 1], node_f[nd, 2]
+            hi0, hi1, hi2 = node_f[nd, 3], node_f[nd, 4], node_f[nd, 5]
+            if kind == 2.0:
+                rl0, rl1, rl2, rh0, rh1, rh2 = -hi0, -hi1, -hi2, -lo0, -lo1, -lo2
+            else:
+                d0 = _mx(_mx(lo0 - p0, p0 - hi0), 0.0)
+                d1 = _mx(_mx(lo1 - p1, p1 - hi1), 0.0)
+                d2 = _mx(_mx(lo2 - p2, p2 - hi2), 0.0)
+                dd2[q] = d0 * d0 + d1 * d1 + d2 * d2
+                if kind == 1.0 or node_i[nd, 1] != 0:  # the emitters' (or spots') cone
+                    _job(
+                        jobs,
+                        nj,
+                        node_f[nd, 19],
+                        node_f[nd, 16],
+                        node_f[nd, 17],
+                        node_f[nd, 18],
+                        p0 - hi0,
+                        p1 - hi1,
+                        p2 - hi2,
+                        p0 - lo0,
+                        p1 - lo1,
+                        p2 - lo2,
+                    )
+                    jix[q, 0] = nj
+                    nj += 1
+                rl0, rl1, rl2 = lo0 - p0, lo1 - p1, lo2 - p2
+                rh0, rh1, rh2 = hi0 - p0, hi1 - p1, hi2 - p2
+            _job(
+                jobs,
+                nj,
+                pt_f[pi, 23],
+                pt_f[pi, 20],
+                pt_f[pi, 21],
+                pt_f[pi, 22],
                 rl0,
                 rl1,
                 rl2,
@@ -319,12 +362,79 @@ def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f):
                 rh1,
                 rh2,
             )
-            lc = pt_f[pi, 31] * cb_r ** pt_f[pi, 18] * cb_n  # (e + 2) / 2 pi per point
-            m0 += ks0 * lc
-            m1 += ks1 * lc
-            m2 += ks2 * lc
-        mi = (m0 * node_f[nd, 11]) * L0 + (m1 * node_f[nd, 12]) * L1 + (m2 * node_f[nd, 13]) * L2
-        out[t] = g * mi if mi > 0.0 else 0.0
+            jix[q, 1] = nj
+            nj += 1
+            if set_f[s, 4] != 0.0 and pt_f[pi, 44] > 0.0:
+                _job(
+                    jobs,
+                    nj,
+                    pt_f[pi, 27],
+                    pt_f[pi, 24],
+                    pt_f[pi, 25],
+                    pt_f[pi, 26],
+                    rl0,
+                    rl1,
+                    rl2,
+                    rh0,
+                    rh1,
+                    rh2,
+                )
+                jix[q, 2] = nj
+                nj += 1
+        _cos_bound_jobs(nj, jobs, res)
+        for k in range(c0, c1):
+            q = k - c0
+            t = tgt[k]
+            if jix[q, 1] < 0:  # a leaf
+                out[t] = 0.0
+                continue
+            nd = nodes[k]
+            s = node_i[nd, 0]
+            kind = set_f[s, 0]
+            pi = pts[k]
+            if kind == 2.0:
+                g = 1.0
+            elif kind == 0.0:
+                g = 1.0
+                if jix[q, 0] >= 0:
+                    c = _widen(res[jix[q, 0]], node_f[nd, 9])
+                    co = node_f[nd, 10]
+                    if co >= -1.0 and c <= co:
+                        g = 0.0
+                if g != 0.0:
+                    g = _inv_d2(dd2[q])
+            else:
+                c = _clip(_widen(res[jix[q, 0]], node_f[nd, 9]), 0.0, 1.0)
+                factor = c
+                if set_f[s, 5] != 0.0:
+                    factor = c * _spread_bound(
+                        c, node_i[nd, 2] != 0, node_f[nd, 14], node_f[nd, 15]
+                    )
+                g = factor * _inv_d2(dd2[q]) if factor > 0.0 else 0.0
+                if set_f[s, 1] > 0.0:
+                    g = _mn(g, set_f[s, 7])  # 1 / clamp2
+            if g == 0.0:  # g * (material bound) is 0 whatever the material
+                out[t] = 0.0
+                continue
+            cb_n = res[jix[q, 1]]
+            dif = set_f[s, 3] != 0.0
+            # kd / pi per point (pack_points): the same division, done once.
+            m0 = (pt_f[pi, 28] if dif else 0.0) * cb_n
+            m1 = (pt_f[pi, 29] if dif else 0.0) * cb_n
+            m2 = (pt_f[pi, 30] if dif else 0.0) * cb_n
+            # Glossy set, ks > 0 at the point (a lobe job). Where the normal's cosine bound is 0
+            # (the box below the horizon: ~1 in 5 glossy pairs of the demo), the lobe term is
+            # ks x (finite) x 0 = exactly 0 for a finite exponent >= 0 and finite ks
+            # (PT_FINITE_LOBE: both hold): skip its pow, the dearest operation of a bound.
+            if jix[q, 2] >= 0 and (cb_n != 0.0 or pt_f[pi, PT_FINITE_LOBE] == 0.0):
+                lc = pt_f[pi, 31] * res[jix[q, 2]] ** pt_f[pi, 18] * cb_n  # (e + 2) / 2 pi
+                m0 += pt_f[pi, 15] * lc
+                m1 += pt_f[pi, 16] * lc
+                m2 += pt_f[pi, 17] * lc
+            mi = (
+                (m0 * node_f[nd, 11]) * L0 + (m1 * node_f[nd, 12]) * L1 + (m2 * node_f[nd, 13]) * L2
+            )
+            out[t] = g * mi if mi > 0.0 else 0.0
 
 
 @njit(**_JIT)
@@ -472,6 +582,10 @@ def _init(
     light_set,
     set_f,
     pt_f,
+    jobs,
+    res,
+    jix,
+    dd2,
 ):
     """The initial cut (every root at every point): entries, bounds, rays. Returns the rays."""
     nr = len(roots)
@@ -486,7 +600,7 @@ def _init(
             ent_node[e] = roots[j]
             lights[e] = node_i[roots[j], 3]
             pts[e] = pidx[i]
-    _bounds(ent_node[:k], pts, rows, ent_b, node_f, node_i, set_f, pt_f)
+    _bounds(ent_node[:k], pts, rows, ent_b, node_f, node_i, set_f, pt_f, jobs, res, jix, dd2)
     return _contrib(
         lights,
         pts,
@@ -514,7 +628,9 @@ def _init_total(k, ent_p, ent_node, ent_u, node_f, total):
 
 
 @njit(**_JIT)
-def _select(n_live, live, live_b, live_p, total, active, size, epsilon, max_cut, cand, cand_t):
+def _select(
+    n_live, live, live_b, live_p, total, active, size, epsilon, max_cut, cand, cand_t, pending
+):
     """Candidates of this round (entry indices, entry order, a view of the work buffer `cand`;
     cand_t: their positions in `live`), as the NumPy path picks them; updates `active`. Empty
     when the cut is final.
@@ -525,7 +641,12 @@ def _select(n_live, live, live_b, live_p, total, active, size, epsilon, max_cut,
     `live` carries each entry's bound and point (live_b, live_p, kept up to date by _expand):
     the scan streams through three arrays instead of gathering from the entries (it is memory
     bound: ~20M entry visits per cut stage). Returns the candidates, their live positions and
-    the new live count (_expand appends the round's new entries)."""
+    the new live count (_expand appends the round's new entries).
+
+    The dropping (compacting `live` in place) is done only once the entries of finished points
+    are a quarter of `live` or more (pending[0] counts them): the scan that also writes streams
+    twice the bytes of one that only reads, and a finished point's entries are never
+    candidates (its threshold is inf), so they may stay a few rounds."""
     n = len(size)
     thr = np.empty(n)
     for i in range(n):
@@ -536,20 +657,28 @@ def _select(n_live, live, live_b, live_p, total, active, size, epsilon, max_cut,
         )
     # One pass, branch-free (a candidate is a coin flip the CPU cannot predict): candidates,
     # and `live` compacted in place to the points active after the previous round (a
-    # candidate's point is active: it is kept, at position n_kept).
+    # candidate's point is active: it is kept, at position n_kept) when enough are finished.
     k = 0
     n_kept = 0
-    for t in range(n_live):
-        e = live[t]
-        b = live_b[t]
-        p = live_p[t]
-        live[n_kept] = e
-        live_b[n_kept] = b
-        live_p[n_kept] = p
-        cand[k] = e
-        cand_t[k] = n_kept
-        k += b > thr[p]
-        n_kept += active[p]
+    if 4 * pending[0] >= n_live:
+        for t in range(n_live):
+            e = live[t]
+            b = live_b[t]
+            p = live_p[t]
+            live[n_kept] = e
+            live_b[n_kept] = b
+            live_p[n_kept] = p
+            cand[k] = e
+            cand_t[k] = n_kept
+            k += b > thr[p]
+            n_kept += active[p]
+        pending[0] = 0
+    else:
+        for t in range(n_live):
+            cand[k] = live[t]
+            cand_t[k] = t
+            k += live_b[t] > thr[live_p[t]]
+        n_kept = n_live
     cand = cand[:k]
     cand_t = cand_t[:k]
     n_cand = np.zeros(n, np.int64)
@@ -596,9 +725,13 @@ def _select(n_live, live, live_b, live_p, total, active, size, epsilon, max_cut,
                 kept += 1
         cand = cand[:kept]
         cand_t = cand_t[:kept]
+    was = active.copy()
     active[:] = False
     for j in range(len(cand)):
         active[live_p[cand_t[j]]] = True
+    for i in range(n):  # the points finished now: their entries are dropped later
+        if was[i] and not active[i]:
+            pending[0] += size[i]
     return cand, cand_t, n_kept
 
 
@@ -637,6 +770,10 @@ def _expand(
     light_set,
     set_f,
     pt_f,
+    jobs,
+    res,
+    jix,
+    dd2,
 ):
     """Split the candidates, writing the children straight into the entries (the left child
     over its parent, the right one appended at n_ent + j and to `live`): nodes, bounds, cut
@@ -691,7 +828,9 @@ def _expand(
                 ent_u[a, 0], ent_u[a, 1], ent_u[a, 2] = ent_u[e, 0], ent_u[e, 1], ent_u[e, 2]
                 ent_v[a] = ent_v[e]
         m = 2 * (c1 - c0)
-        _bounds(nodes[:m], pts[:m], tgt[:m], ent_b, node_f, node_i, set_f, pt_f)
+        _bounds(
+            nodes[:m], pts[:m], tgt[:m], ent_b, node_f, node_i, set_f, pt_f, jobs, res, jix, dd2
+        )
         for j in range(c0, c1):  # the bounds' copies in `live`, for _select
             live_b[cand_t[j]] = ent_b[cand[j]]
             live_b[n_live + j] = ent_b[n_ent + j]
@@ -849,7 +988,7 @@ def pack_points(points):
     return pt_f
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _unit_row(ax, ay, az):
     """unit_axes for one row: the unit axis and whether its norm was > 0."""
     norm = math.sqrt(ax * ax + ay * ay + az * az)
@@ -858,7 +997,7 @@ def _unit_row(ax, ay, az):
     return ax * inv, ay * inv, az * inv, ok
 
 
-@njit(**_JIT)
+@njit(**_INLINE)
 def _frame_row(out, i, c, ax, ay, az):
     """frames for one unit axis, into out[i, c : c + 6]."""
     sign = math.copysign(1.0, az)
@@ -972,6 +1111,7 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
     ent_p, ent_node, ent_u, ent_b, ent_v, live, live_b, live_p = entries
     ray_o, ray_d = np.empty((k0, 3), np.float32), np.empty((k0, 3), np.float32)
     ray_t, ray_row = np.empty(k0, np.float32), np.empty(k0, np.int64)
+    work = pool.work
     nr = _init(
         roots,
         n,
@@ -991,6 +1131,7 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
         light_set,
         set_f,
         pt_f,
+        *bound_work(work),
     )
     rays = nr
     if nr:
@@ -1002,7 +1143,7 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
     size = np.full(n, len(roots), np.int64)
     active = np.ones(n, np.bool_)
     acc = np.zeros((n, 3))
-    work = pool.work
+    pending = np.zeros(1, np.int64)  # (_select: entries of finished points still in `live`)
     live[:k0] = np.arange(k0)  # entries of the points still active (see _select)
     live_b[:k0], live_p[:k0] = ent_b[:k0], ent_p[:k0]
     n_live = k0
@@ -1019,6 +1160,7 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
             max_cut,
             work.get("cand", n_live, (), np.int64),
             work.get("cand_t", n_live, (), np.int64),
+            pending,
         )
         k = len(cand)
         if k == 0:
@@ -1078,6 +1220,7 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
             light_set,
             set_f,
             pt_f,
+            *bound_work(work),
         )
         rays += nr
         if nr:  # one Embree call per round, from Python (embreex releases the GIL)
@@ -1155,6 +1298,16 @@ class _Work:
             a = np.empty((max(m, int(1.5 * (0 if a is None else len(a)))),) + tail, dtype)
             self.buf[name] = a
         return a[:m]
+
+
+def bound_work(work):
+    """_bounds' work arrays (see there), from a _Work."""
+    return (
+        work.get("jobs", JOB_COLUMNS, (3 * BOUND_CHUNK,), np.float64),
+        work.get("res", 3 * BOUND_CHUNK, (), np.float64),
+        work.get("jix", BOUND_CHUNK, (3,), np.int64),
+        work.get("dd2", BOUND_CHUNK, (), np.float64),
+    )
 
 
 def _grown(a, cap, n):
