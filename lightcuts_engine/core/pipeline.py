@@ -174,6 +174,21 @@ class Frame:
         self.__dict__.update(state)
         self._lock = threading.Lock()
 
+    def lightcuts(self, points, tracer, indirect_out, keep_cut=False):
+        """lightcuts_direct with this frame's forest, epsilon, cut cap and buffer pools, on one
+        thread (the tiles themselves run on the threads: render.py)."""
+        return lightcuts_direct(
+            points,
+            self.forest,
+            tracer,
+            self.settings.epsilon,
+            self.max_cut,
+            1,
+            indirect_out=indirect_out,
+            keep_cut=keep_cut,
+            pools=self.cut_pools,
+        )
+
     @property
     def max_cut(self) -> int:
         return self.settings.max_cut if self.settings.max_cut > 0 else np.iinfo(np.int64).max
@@ -517,17 +532,7 @@ def render_tile(frame: Frame, tile) -> TileResult:
     else:
         ind = np.zeros((len(fp), 3))
         # One thread per tile: the tiles themselves run on the threads (render.py).
-        total, cs, br, istats = lightcuts_direct(
-            fp,
-            frame.forest,
-            tracer,
-            settings.epsilon,
-            frame.max_cut,
-            1,
-            indirect_out=ind,
-            keep_cut=not full.all(),
-            pools=frame.cut_pools,
-        )
+        total, cs, br, istats = frame.lightcuts(fp, tracer, ind, keep_cut=not full.all())
         direct[full], indirect[full] = total - ind, ind
         cut_size[full], bound_ratio[full] = cs, br
         result.cut_sizes = np.asarray(cs, np.int32)
@@ -776,16 +781,7 @@ class _StepViews:
                 stats["shadow_rays"] += rays
                 continue
             ind = np.zeros((len(idx), 3))
-            total, cs, br, st = lightcuts_direct(
-                sub,
-                frame.forest,
-                tracer,
-                settings.epsilon,
-                frame.max_cut,
-                1,
-                indirect_out=ind,
-                pools=frame.cut_pools,
-            )
+            total, cs, br, st = frame.lightcuts(sub, tracer, ind)
             direct[idx], indirect[idx] = total - ind, ind
             cut_size[idx], bound_ratio[idx] = cs, br
             stats["shadow_rays"] += st["shadow_rays"]
@@ -867,16 +863,7 @@ def _behind(frame: Frame, layers, tracer, result, ns, geometry=None):
             d, ind, rays = _exact(frame.light_sets, pts, tracer)
         else:
             ind = np.zeros((len(pts), 3))
-            total, cs, _, st = lightcuts_direct(
-                pts,
-                frame.forest,
-                tracer,
-                settings.epsilon,
-                frame.max_cut,
-                1,
-                indirect_out=ind,
-                pools=frame.cut_pools,
-            )
+            total, cs, _, st = frame.lightcuts(pts, tracer, ind)
             d, rays = total - ind, st["shadow_rays"]
             cuts = np.bincount(s, cs, ns).astype(np.float64)
         for c in range(3):
@@ -927,16 +914,7 @@ def _specular(frame: Frame, hit, prim, u, v, origins, dirs, tracer, result, step
             d, ind, rays = _exact(frame.light_sets, ends, tracer)
         else:
             ind = np.zeros((len(ends), 3))
-            total, cs, _, st = lightcuts_direct(
-                ends,
-                frame.forest,
-                tracer,
-                settings.epsilon,
-                frame.max_cut,
-                1,
-                indirect_out=ind,
-                pools=frame.cut_pools,
-            )
+            total, cs, _, st = frame.lightcuts(ends, tracer, ind)
             d, rays = total - ind, st["shadow_rays"]
             cuts = np.bincount(owner, cs, ns)
         for c in range(3):
