@@ -286,9 +286,11 @@ def _cos_bound_jobs(n, jobs, res):
 
 
 @njit(**_INLINE)
-def _job(jobs, j, ok, ax, ay, az, l0, l1, l2, h0, h1, h2):
-    jobs[0, j] = ok
-    jobs[1, j], jobs[2, j], jobs[3, j] = ax, ay, az
+def _job(jobs, j, axes, row, col, l0, l1, l2, h0, h1, h2):
+    """Job j: the unit axis axes[row, col : col + 3] (and its norm > 0 flag at col + 3: node_f
+    col 16, pt_f cols 20 and 24) against the box [l, h]."""
+    jobs[0, j] = axes[row, col + 3]
+    jobs[1, j], jobs[2, j], jobs[3, j] = axes[row, col], axes[row, col + 1], axes[row, col + 2]
     jobs[4, j], jobs[5, j], jobs[6, j] = l0, l1, l2
     jobs[7, j], jobs[8, j], jobs[9, j] = h0, h1, h2
 
@@ -333,10 +335,9 @@ def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f, jobs, res, jix, d
                     _job(
                         jobs,
                         nj,
-                        node_f[nd, 19],
-                        node_f[nd, 16],
-                        node_f[nd, 17],
-                        node_f[nd, 18],
+                        node_f,
+                        nd,
+                        16,
                         p0 - hi0,
                         p1 - hi1,
                         p2 - hi2,
@@ -348,37 +349,11 @@ def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f, jobs, res, jix, d
                     nj += 1
                 rl0, rl1, rl2 = lo0 - p0, lo1 - p1, lo2 - p2
                 rh0, rh1, rh2 = hi0 - p0, hi1 - p1, hi2 - p2
-            _job(
-                jobs,
-                nj,
-                pt_f[pi, 23],
-                pt_f[pi, 20],
-                pt_f[pi, 21],
-                pt_f[pi, 22],
-                rl0,
-                rl1,
-                rl2,
-                rh0,
-                rh1,
-                rh2,
-            )
+            _job(jobs, nj, pt_f, pi, 20, rl0, rl1, rl2, rh0, rh1, rh2)  # the normal
             jix[q, 1] = nj
             nj += 1
             if set_f[s, 4] != 0.0 and pt_f[pi, 44] > 0.0:
-                _job(
-                    jobs,
-                    nj,
-                    pt_f[pi, 27],
-                    pt_f[pi, 24],
-                    pt_f[pi, 25],
-                    pt_f[pi, 26],
-                    rl0,
-                    rl1,
-                    rl2,
-                    rh0,
-                    rh1,
-                    rh2,
-                )
+                _job(jobs, nj, pt_f, pi, 24, rl0, rl1, rl2, rh0, rh1, rh2)  # the mirror lobe
                 jix[q, 2] = nj
                 nj += 1
         _cos_bound_jobs(nj, jobs, res)

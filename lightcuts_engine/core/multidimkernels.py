@@ -37,6 +37,7 @@ import numpy as np
 from numba import njit
 
 from .cutkernels import (
+    _INLINE,
     _JIT,
     EPS,
     L0,
@@ -228,6 +229,28 @@ def build_gather_trees(start, keys, weight, pt_f, gf, gi, perm, roots):
     return nn
 
 
+@njit(**_INLINE)
+def _cone_cos(gf, g, col, l0, l1, l2, h0, h1, h2):
+    """Upper bound of the cosine between any axis of gather cluster g's cone and any vector of
+    the box [l, h]: the cone is gf[g, col : col + 5] (unit axis, its norm > 0, cos of its half
+    angle): the normals' at col 6, the mirror directions' at col 11."""
+    return _widen(
+        _cos_bound(
+            gf[g, col + 3] != 0.0,
+            gf[g, col],
+            gf[g, col + 1],
+            gf[g, col + 2],
+            l0,
+            l1,
+            l2,
+            h0,
+            h1,
+            h2,
+        ),
+        gf[g, col + 4],
+    )
+
+
 @njit(**_JIT)
 def pair_bounds(eg, el, out, gf, gi, node_f, node_i, set_f):
     """out[k] = error bound (luminance) of the pair (gather node eg[k], light node el[k]):
@@ -257,47 +280,31 @@ def pair_bounds(eg, el, out, gf, gi, node_f, node_i, set_f):
             # Vectors from a light to a gather point: the box [glo - hi, ghi - lo].
             al0, al1, al2 = glo0 - hi0, glo1 - hi1, glo2 - hi2
             ah0, ah1, ah2 = ghi0 - lo0, ghi1 - lo1, ghi2 - lo2
+            # (the emitters' or spots' cone: node_f's axis 16-19 and cos 9, not contiguous)
+            c = 1.0
+            if kind == 1.0 or node_i[nd, 1] != 0:
+                c = _widen(
+                    _cos_bound(
+                        node_f[nd, 19] != 0.0,
+                        node_f[nd, 16],
+                        node_f[nd, 17],
+                        node_f[nd, 18],
+                        al0,
+                        al1,
+                        al2,
+                        ah0,
+                        ah1,
+                        ah2,
+                    ),
+                    node_f[nd, 9],
+                )
             if kind == 0.0:
                 geo = inv
-                if node_i[nd, 1] != 0:
-                    c = _widen(
-                        _cos_bound(
-                            node_f[nd, 19] != 0.0,
-                            node_f[nd, 16],
-                            node_f[nd, 17],
-                            node_f[nd, 18],
-                            al0,
-                            al1,
-                            al2,
-                            ah0,
-                            ah1,
-                            ah2,
-                        ),
-                        node_f[nd, 9],
-                    )
-                    co = node_f[nd, 10]
-                    if co >= -1.0 and c <= co:
-                        geo = 0.0
+                co = node_f[nd, 10]
+                if node_i[nd, 1] != 0 and co >= -1.0 and c <= co:
+                    geo = 0.0
             else:
-                c = _clip(
-                    _widen(
-                        _cos_bound(
-                            node_f[nd, 19] != 0.0,
-                            node_f[nd, 16],
-                            node_f[nd, 17],
-                            node_f[nd, 18],
-                            al0,
-                            al1,
-                            al2,
-                            ah0,
-                            ah1,
-                            ah2,
-                        ),
-                        node_f[nd, 9],
-                    ),
-                    0.0,
-                    1.0,
-                )
+                c = _clip(c, 0.0, 1.0)
                 factor = c
                 if set_f[s, 5] != 0.0:
                     factor = c * _spread_bound(
@@ -310,40 +317,13 @@ def pair_bounds(eg, el, out, gf, gi, node_f, node_i, set_f):
         if geo == 0.0:
             out[k] = 0.0
             continue
-        cb_n = _clip(
-            _widen(
-                _cos_bound(
-                    gf[g, 9] != 0.0, gf[g, 6], gf[g, 7], gf[g, 8], rl0, rl1, rl2, rh0, rh1, rh2
-                ),
-                gf[g, 10],
-            ),
-            0.0,
-            1.0,
-        )
+        cb_n = _clip(_cone_cos(gf, g, 6, rl0, rl1, rl2, rh0, rh1, rh2), 0.0, 1.0)
         dif = set_f[s, 3] != 0.0
         m0 = (gf[g, 16] if dif else 0.0) * cb_n
         m1 = (gf[g, 17] if dif else 0.0) * cb_n
         m2 = (gf[g, 18] if dif else 0.0) * cb_n
         if set_f[s, 4] != 0.0 and gf[g, 25] > 0.0:
-            cb_r = _clip(
-                _widen(
-                    _cos_bound(
-                        gf[g, 14] != 0.0,
-                        gf[g, 11],
-                        gf[g, 12],
-                        gf[g, 13],
-                        rl0,
-                        rl1,
-                        rl2,
-                        rh0,
-                        rh1,
-                        rh2,
-                    ),
-                    gf[g, 15],
-                ),
-                0.0,
-                1.0,
-            )
+            cb_r = _clip(_cone_cos(gf, g, 11, rl0, rl1, rl2, rh0, rh1, rh2), 0.0, 1.0)
             lc = (gf[g, 23] + 2.0) * _INV_TWO_PI * cb_r ** gf[g, 22] * cb_n
             lc *= 1.0 + 64.0 * EPS  # the pow and the products' rounding
             m0 += gf[g, 19] * lc

@@ -269,6 +269,18 @@ def test_numba_raising_at_kernel_definition_falls_back():
     assert line.startswith("numpy |") and "RuntimeError" in line
 
 
+def _packed_glossy_points():
+    """The glossy scene's camera points and forest, packed for the compiled kernels: (module,
+    settings, tracer, forest, points, pack, pt_f)."""
+    mod = kernels.compiled()
+    s = _glossy_points()
+    settings = RenderSettings(threads=1, indirect=False)
+    frame = prepare(s, settings)
+    tracer, forest = frame.tracer(), frame.forest
+    points = surface.camera_points(s, tracer)
+    return mod, settings, tracer, forest, points, mod.pack_forest(forest), mod.pack_points(points)
+
+
 @needs_numba
 def test_reused_buffers_hold_nothing_over_from_earlier_tiles():
     """cutkernels.Pool hands a thread's tiles the same (uninitialised) entry and work buffers
@@ -276,13 +288,7 @@ def test_reused_buffers_hold_nothing_over_from_earlier_tiles():
     tile's data: here the buffers are filled with junk (NaN, -1) first, a large tile runs, then
     smaller ones through the same pool, and every tile must equal the same tile cut with fresh
     buffers, bit for bit (and the NumPy path's cut sizes)."""
-    mod = kernels.compiled()
-    s = _glossy_points()
-    settings = RenderSettings(threads=1, indirect=False)
-    frame = prepare(s, settings)
-    tracer, forest = frame.tracer(), frame.forest
-    points = surface.camera_points(s, tracer)
-    pack, pt_f = mod.pack_forest(forest), mod.pack_points(points)
+    mod, settings, tracer, forest, points, pack, pt_f = _packed_glossy_points()
     n = len(points)
     pool = mod.Pool()
     for a in pool.entries(n * 1024):
@@ -308,13 +314,7 @@ def test_reused_buffers_hold_nothing_over_from_earlier_tiles():
 def test_a_refused_entry_reservation_grows_from_the_roots_instead(monkeypatch):
     """The entries' reservation is address space; where it cannot be mapped (`ulimit -v`) the
     cut starts from the roots' entries and grows them: the same cut, bit for bit."""
-    mod = kernels.compiled()
-    s = _glossy_points()
-    settings = RenderSettings(threads=1, indirect=False)
-    frame = prepare(s, settings)
-    tracer, forest = frame.tracer(), frame.forest
-    points = surface.camera_points(s, tracer)
-    pack, pt_f = mod.pack_forest(forest), mod.pack_points(points)
+    mod, settings, tracer, forest, points, pack, pt_f = _packed_glossy_points()
     pidx = np.arange(len(points))
     args = (forest, pack, pt_f, pidx, tracer, settings.epsilon, settings.max_cut, True)
     fresh = mod.cut_tile(*args)
