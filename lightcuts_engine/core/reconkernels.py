@@ -29,13 +29,19 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 from numba import njit
 
-from .cutkernels import _JIT, _contrib, pack_forest, pack_points, supports  # noqa: F401
+from .cutkernels import (  # noqa: F401  (pack_forest, pack_points, supports: reconstruction.py)
+    _JIT,
+    _attenuation,
+    _mx,
+    _spot_factor,
+    pack_forest,
+    pack_points,
+    supports,
+)
 
 NO_VOTE = -2
+_SKIP, _LIT, _OPEN = 0, 1, 2  # a cluster of a reconstruction cut: occluded, visible, traced
 _BIG = np.iinfo(np.int64).max
-# (sample, cluster) pairs evaluated per _contrib call: bounds the scratch memory of a run of
-# samples with the same voters (4096 samples per pixel x 1000 clusters would be 200 MB).
-PAIRS_PER_BATCH = 1 << 15
 # Samples per chunk at least (one Embree call and one thread task each).
 MIN_CHUNK = 256
 # Neighbour offsets of the 4 voters beyond the pixel's own two anchors (reconstruct_tile's).
@@ -84,9 +90,15 @@ def _select(
 
 
 @njit(**_JIT)
-def _anchor_cuts(a_p, a_node, a_vis, tin, n_anchor):
+def _anchor_cuts(a_p, a_node, a_vis, tin, roots, left, right, n_anchor):
     """The anchors' final cuts as rows of a CSR, each sorted by DFS entry: (start
-    (n_anchor + 1,), node, tin, vis)."""
+    (n_anchor + 1,), node, tin, vis).
+
+    Sorted without sorting: a cut is a partition of the lights, so a depth-first walk from the
+    roots that stops at the cut's nodes (and descends through the refined ones above them)
+    meets exactly the cut, in DFS order -- ~2 node visits per cut node instead of a sort's
+    log factor (the argsort per anchor was ~6% of a reconstruction render). An entry list
+    that is not such a partition (never seen) falls back to the sort."""
     n_ent = len(a_p)
     start = np.zeros(n_anchor + 1, np.int64)
     for e in range(n_ent):
@@ -94,19 +106,42 @@ def _anchor_cuts(a_p, a_node, a_vis, tin, n_anchor):
     for i in range(n_anchor):
         start[i + 1] += start[i]
     fill = start[:n_anchor].copy()
+    raw = np.empty(n_ent, np.int64)  # the entries grouped by anchor, in their given order
+    for e in range(n_ent):
+        raw[fill[a_p[e]]] = e
+        fill[a_p[e]] += 1
     node = np.empty(n_ent, np.int64)
     t = np.empty(n_ent, np.int64)
     vis = np.empty(n_ent, np.int8)
-    for e in range(n_ent):
-        k = fill[a_p[e]]
-        fill[a_p[e]] += 1
-        node[k] = a_node[e]
-        t[k] = tin[a_node[e]]
-        vis[k] = a_vis[e]
+    # slot[nd]: the grouped position of node nd in the current anchor's cut. Stale values are
+    # positions of earlier anchors' rows, outside [s0, s1): no reset between anchors.
+    slot = np.full(len(tin), -1, np.int64)
+    # Every node is pushed at most once per walk: this stack never overflows (np.empty: only
+    # the part a walk uses is ever touched).
+    stack = np.empty(len(tin) + len(roots), np.int64)
     for i in range(n_anchor):
         s0, s1 = start[i], start[i + 1]
-        if s1 - s0 < 2:
+        for k in range(s0, s1):
+            slot[a_node[raw[k]]] = k
+        n_out, top = s0, 0
+        for r in range(len(roots) - 1, -1, -1):
+            stack[top] = roots[r]
+            top += 1
+        while top > 0 and n_out < s1:
+            top -= 1
+            nd = stack[top]
+            k = slot[nd]
+            if k >= s0 and k < s1:
+                node[n_out], t[n_out], vis[n_out] = nd, tin[nd], a_vis[raw[k]]
+                n_out += 1
+            elif left[nd] >= 0:
+                stack[top], stack[top + 1] = right[nd], left[nd]
+                top += 2
+        if n_out == s1:
             continue
+        for k in range(s0, s1):  # (not a partition: sort by DFS entry)
+            e = raw[k]
+            node[k], t[k], vis[k] = a_node[e], tin[a_node[e]], a_vis[e]
         order = np.argsort(t[s0:s1])
         sn, st, sv = node[s0:s1].copy(), t[s0:s1].copy(), vis[s0:s1].copy()
         for j in range(s1 - s0):
@@ -213,7 +248,6 @@ def _reconstruct(
     light_f,
     light_set,
     set_f,
-    set_f_lit,
     pt_f,
     rgb,
     ind,
@@ -223,16 +257,16 @@ def _reconstruct(
     visibility the votes left open: returns (ray origins, directions, lengths, sample of each
     ray, value it adds if visible (n, 3), whether that is indirect light).
 
-    set_f_lit: set_f with every set's shadow flag off, so _contrib evaluates the clusters the
-    votes found visible without queueing their rays."""
+    Per sample, its clusters in refinement order: first those the votes found visible (or
+    whose light casts no shadow), summed as they are evaluated; then the open ones, each
+    queued with its ray. (The order of the additions is what makes the bits: the same as
+    evaluating all the samples' visible clusters first, as this kernel once did.)"""
     m = voters.shape[1]
     ptr, end, cover = np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m, np.int64)
     m_node, m_known = np.empty(256, np.int64), np.empty(256, np.int8)
-    lit, open_ = np.empty(256, np.int64), np.empty(256, np.int64)
-    lights, pts, rws = np.empty(256, np.int64), np.empty(256, np.int64), np.empty(256, np.int64)
-    u, vis = np.empty((256, 3)), np.empty(256, np.int8)
+    cls = np.empty(256, np.int8)
     ray_o, ray_d = np.empty((256, 3), np.float32), np.empty((256, 3), np.float32)
-    ray_t, ray_row = np.empty(256, np.float32), np.empty(256, np.int64)
+    ray_t = np.empty(256, np.float32)
     pend_q, pend_e, pend_i = np.empty(256, np.int64), np.empty((256, 3)), np.empty(256, np.bool_)
     n_rays = 0
     q = q0
@@ -254,7 +288,7 @@ def _reconstruct(
                 need += start[a + 1] - start[a]
         if need > len(m_node):
             m_node, m_known = _grow1(m_node, 0, need), _grow1(m_known, 0, need)
-            lit, open_ = _grow1(lit, 0, need), _grow1(open_, 0, need)
+            cls = _grow1(cls, 0, need)
         nm = _merge(
             voters,
             q,
@@ -271,92 +305,116 @@ def _reconstruct(
             m_node,
             m_known,
         )
-        # Split by what the votes say: visible (or a light without shadows) -> evaluated, no
-        # ray; occluded -> contributes exactly 0, skipped; open -> evaluated with a ray.
-        n_lit, n_open = 0, 0
+        # What the votes say, per cluster: visible (or a light without shadows) -> evaluated,
+        # no ray (LIT); occluded -> contributes exactly 0, skipped; open -> evaluated with a
+        # ray (OPEN). Evaluated in refinement order in one pass: the visible clusters' sums
+        # and the open clusters' rays come in the same order as when each kind had a pass.
+        n_open = 0
         for i in range(nm):
             nd = m_node[i]
             if m_known[i] == 1 or set_f[node_i[nd, 0], 2] == 0.0:
-                lit[n_lit] = nd
-                n_lit += 1
+                cls[i] = _LIT
             elif m_known[i] < 0:
-                open_[n_open] = nd
+                cls[i] = _OPEN
                 n_open += 1
-        per = max(1, PAIRS_PER_BATCH // max(nm, 1))
-        b0 = q
-        while b0 < g1:
-            b1 = min(g1, b0 + per)
-            n_pairs = (b1 - b0) * max(n_lit, n_open)
-            if n_pairs > len(lights):
-                lights, pts, rws = (
-                    _grow1(lights, 0, n_pairs),
-                    _grow1(pts, 0, n_pairs),
-                    _grow1(rws, 0, n_pairs),
-                )
-                u, vis = _grow2(u, 0, n_pairs), _grow1(vis, 0, n_pairs)
-            if n_rays + n_pairs > len(ray_t):
-                need = n_rays + n_pairs
-                ray_o, ray_d = _grow2(ray_o, n_rays, need), _grow2(ray_d, n_rays, need)
-                ray_t, ray_row = _grow1(ray_t, n_rays, need), _grow1(ray_row, n_rays, need)
-                pend_q, pend_e = _grow1(pend_q, n_rays, need), _grow2(pend_e, n_rays, need)
-                pend_i = _grow1(pend_i, n_rays, need)
-            if n_lit:
-                k = _pairs(b0, b1, rows, lit, n_lit, node_i, lights, pts, rws)
-                _contrib(
-                    lights[:k],
-                    pts[:k],
-                    rws[:k],
-                    u,
-                    vis,
-                    ray_o,
-                    ray_d,
-                    ray_t,
-                    ray_row,
-                    n_rays,
-                    light_f,
-                    light_set,
-                    set_f_lit,
-                    pt_f,
-                )
-                k = 0
-                for s in range(b0, b1):
-                    for i in range(n_lit):
-                        nd = lit[i]
-                        indirect = set_f[node_i[nd, 0], 6] != 0.0
-                        for c in range(3):
-                            e = u[k, c] * node_f[nd, 11 + c]
-                            rgb[s, c] += e
-                            if indirect:
-                                ind[s, c] += e
-                        k += 1
-            if n_open:
-                k = _pairs(b0, b1, rows, open_, n_open, node_i, lights, pts, rws)
-                n_new = _contrib(
-                    lights[:k],
-                    pts[:k],
-                    rws[:k],
-                    u,
-                    vis,
-                    ray_o,
-                    ray_d,
-                    ray_t,
-                    ray_row,
-                    n_rays,
-                    light_f,
-                    light_set,
-                    set_f,
-                    pt_f,
-                )
-                for j in range(n_rays, n_new):  # the lit pairs among them, each with its ray
-                    r = ray_row[j]
-                    s = b0 + r // n_open
-                    nd = open_[r % n_open]
-                    pend_q[j] = s
-                    for c in range(3):
-                        pend_e[j, c] = u[r, c] * node_f[nd, 11 + c]
-                    pend_i[j] = set_f[node_i[nd, 0], 6] != 0.0
-                n_rays = n_new
-            b0 = b1
+            else:
+                cls[i] = _SKIP
+        if n_rays + (g1 - q) * n_open > len(ray_t):
+            need = n_rays + (g1 - q) * n_open
+            ray_o, ray_d = _grow2(ray_o, n_rays, need), _grow2(ray_d, n_rays, need)
+            ray_t = _grow1(ray_t, n_rays, need)
+            pend_q, pend_e = _grow1(pend_q, n_rays, need), _grow2(pend_e, n_rays, need)
+            pend_i = _grow1(pend_i, n_rays, need)
+        for s in range(q, g1):
+            pi = rows[s]
+            for i in range(nm):
+                if cls[i] == _SKIP:
+                    continue
+                nd = m_node[i]
+                # cutkernels._contrib for the pair (representative, sample), written out here
+                # operation for operation: an inlined numba helper taking the arrays ran 2x
+                # slower than this (measured), and _contrib's own per-pair rows (lights, points,
+                # u, vis) written and re-read cost ~40% of this kernel. Its one departure: it
+                # stops once the falloff or the cosine at the surface is not > 0 (a spot's
+                # cone, a light below the horizon): both are >= 0 or NaN, so every channel then
+                # is 0 x (...) or NaN, which _contrib marks dark too (u = 0, no ray).
+                # tests/core/test_reconkernels.py checks the two against each other.
+                li = node_i[nd, 3]
+                ls = light_set[li]
+                kind = set_f[ls, 0]
+                p0, p1, p2 = pt_f[pi, 0], pt_f[pi, 1], pt_f[pi, 2]
+                if kind == 2.0:
+                    w0, w1, w2 = -light_f[li, 3], -light_f[li, 4], -light_f[li, 5]
+                    fall = 1.0
+                    dist = np.inf
+                else:
+                    d0, d1, d2 = light_f[li, 0] - p0, light_f[li, 1] - p1, light_f[li, 2] - p2
+                    dist2 = d0 * d0 + d1 * d1 + d2 * d2
+                    ok = dist2 > 0.0
+                    dist = math.sqrt(dist2)
+                    inv = 1.0 / dist if ok else 0.0
+                    w0, w1, w2 = d0 * inv, d1 * inv, d2 * inv
+                    fall = inv * inv
+                    clamp2 = set_f[ls, 1]
+                    if clamp2 > 0.0:
+                        fall = 1.0 / _mx(dist2, clamp2) if ok else 0.0
+                    cos_e = -(w0 * light_f[li, 3] + w1 * light_f[li, 4] + w2 * light_f[li, 5])
+                    if kind == 0.0:
+                        fall = fall * _spot_factor(cos_e, light_f[li, 6], light_f[li, 7])
+                    else:
+                        fall = fall * _mx(cos_e, 0.0)
+                        if set_f[ls, 5] != 0.0:
+                            fall = fall * _attenuation(cos_e, light_f[li, 8], light_f[li, 9])
+                dark = not fall > 0.0
+                v0 = v1 = v2 = 0.0
+                if not dark:
+                    cos_n = _mx(pt_f[pi, 3] * w0 + pt_f[pi, 4] * w1 + pt_f[pi, 5] * w2, 0.0)
+                    dark = not cos_n > 0.0
+                    if not dark:
+                        dif = set_f[ls, 3] != 0.0
+                        glo = set_f[ls, 4] != 0.0
+                        lobe = 0.0  # (ks x lobe is exactly 0 where ks is: no pow there)
+                        if glo and pt_f[pi, 44] > 0.0:
+                            cos_r = _mx(
+                                pt_f[pi, 9] * w0 + pt_f[pi, 10] * w1 + pt_f[pi, 11] * w2, 0.0
+                            )
+                            lobe = pt_f[pi, 31] * cos_r ** pt_f[pi, 18]
+                        kd0 = pt_f[pi, 28] if dif else 0.0
+                        kd1 = pt_f[pi, 29] if dif else 0.0
+                        kd2 = pt_f[pi, 30] if dif else 0.0
+                        ks0 = pt_f[pi, 15] if glo else 0.0
+                        ks1 = pt_f[pi, 16] if glo else 0.0
+                        ks2 = pt_f[pi, 17] if glo else 0.0
+                        v0 = fall * ((kd0 + ks0 * lobe) * cos_n)
+                        v1 = fall * ((kd1 + ks1 * lobe) * cos_n)
+                        v2 = fall * ((kd2 + ks2 * lobe) * cos_n)
+                        dark = not _mx(_mx(v0, v1), v2) > 0.0
+                        if dark:
+                            v0 = v1 = v2 = 0.0
+                if cls[i] == _LIT:  # (a dark one adds 0 x intensity, as _contrib's u = 0)
+                    e0, e1, e2 = v0 * node_f[nd, 11], v1 * node_f[nd, 12], v2 * node_f[nd, 13]
+                    rgb[s, 0] += e0
+                    rgb[s, 1] += e1
+                    rgb[s, 2] += e2
+                    if set_f[ls, 6] != 0.0:
+                        ind[s, 0] += e0
+                        ind[s, 1] += e1
+                        ind[s, 2] += e2
+                elif not dark:  # open: its shadow ray, as _contrib writes it (float32)
+                    off = pt_f[pi, 19]
+                    g0, g1_, g2 = pt_f[pi, 6], pt_f[pi, 7], pt_f[pi, 8]
+                    side = -off if (g0 * w0 + g1_ * w1 + g2 * w2) < 0.0 else off
+                    ray_o[n_rays, 0] = p0 + side * g0
+                    ray_o[n_rays, 1] = p1 + side * g1_
+                    ray_o[n_rays, 2] = p2 + side * g2
+                    ray_d[n_rays, 0], ray_d[n_rays, 1], ray_d[n_rays, 2] = w0, w1, w2
+                    ray_t[n_rays] = _mx(dist - off, 0.0) * (1.0 - 1e-4)
+                    pend_q[n_rays] = s
+                    pend_e[n_rays, 0] = v0 * node_f[nd, 11]
+                    pend_e[n_rays, 1] = v1 * node_f[nd, 12]
+                    pend_e[n_rays, 2] = v2 * node_f[nd, 13]
+                    pend_i[n_rays] = set_f[ls, 6] != 0.0
+                    n_rays += 1
         q = g1
     return (
         ray_o[:n_rays],
@@ -366,19 +424,6 @@ def _reconstruct(
         pend_e[:n_rays],
         pend_i[:n_rays],
     )
-
-
-@njit(**_JIT)
-def _pairs(b0, b1, rows, nodes, n_nodes, node_i, lights, pts, rws):
-    """(representative light, point row, pair row) of samples b0..b1-1 x nodes; their count."""
-    k = 0
-    for s in range(b0, b1):
-        for i in range(n_nodes):
-            lights[k] = node_i[nodes[i], 3]
-            pts[k] = rows[s]
-            rws[k] = k
-            k += 1
-    return k
 
 
 @njit(**_JIT)
@@ -429,10 +474,15 @@ def reconstruct(forest, pack, pt_f, rows, voters, anchor_cut, tracer, min_votes=
     a_p, a_node, a_vis = (np.ascontiguousarray(a) for a in anchor_cut)
     n_anchor = int(max(a_p.max(initial=-1), voters.max(initial=-1))) + 1
     tin, tout = forest.intervals()
-    set_f_lit = set_f.copy()
-    set_f_lit[:, 2] = 0.0
     start, c_node, c_tin, c_vis = _anchor_cuts(
-        a_p.astype(np.int64), a_node.astype(np.int64), a_vis.astype(np.int8), tin, n_anchor
+        a_p.astype(np.int64),
+        a_node.astype(np.int64),
+        a_vis.astype(np.int8),
+        tin,
+        np.ascontiguousarray(forest.roots, np.int64),
+        node_i[:, 4],
+        node_i[:, 5],
+        n_anchor,
     )
     # Chunks of samples: each is one kernel call and one Embree call, on a thread. A sample's
     # result does not depend on the chunking (its clusters are summed within its chunk).
@@ -457,7 +507,6 @@ def reconstruct(forest, pack, pt_f, rows, voters, anchor_cut, tracer, min_votes=
             light_f,
             light_set,
             set_f,
-            set_f_lit,
             pt_f,
             rgb,
             ind,
