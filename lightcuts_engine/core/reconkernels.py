@@ -41,6 +41,9 @@ from .cutkernels import (  # noqa: F401  (pack_forest, pack_points, supports: re
 
 NO_VOTE = -2
 _SKIP, _LIT, _OPEN = 0, 1, 2  # a cluster of a reconstruction cut: occluded, visible, traced
+# _reconstruct's per-cluster rows: light_f 0-9 (cutkernels' layout), set kind 10, clamp2 11,
+# has spread 12, diffuse 13, glossy 14, indirect 15, intensity 16-18.
+_CROW_COLUMNS = 19
 _BIG = np.iinfo(np.int64).max
 # Samples per chunk at least (one Embree call and one thread task each).
 MIN_CHUNK = 256
@@ -265,6 +268,7 @@ def _reconstruct(
     ptr, end, cover = np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m, np.int64)
     m_node, m_known = np.empty(256, np.int64), np.empty(256, np.int8)
     cls = np.empty(256, np.int8)
+    crow = np.empty((256, _CROW_COLUMNS))
     ray_o, ray_d = np.empty((256, 3), np.float32), np.empty((256, 3), np.float32)
     ray_t = np.empty(256, np.float32)
     pend_q, pend_e, pend_i = np.empty(256, np.int64), np.empty((256, 3)), np.empty(256, np.bool_)
@@ -289,6 +293,7 @@ def _reconstruct(
         if need > len(m_node):
             m_node, m_known = _grow1(m_node, 0, need), _grow1(m_known, 0, need)
             cls = _grow1(cls, 0, need)
+            crow = _grow2(crow, 0, need)
         nm = _merge(
             voters,
             q,
@@ -319,6 +324,23 @@ def _reconstruct(
                 n_open += 1
             else:
                 cls[i] = _SKIP
+                continue
+            # The cluster's light, set and intensity in one row (_CROW_COLUMNS), read by every
+            # sample of the run: one short contiguous row instead of four tables' rows
+            # (measured: ~25% of this kernel's time).
+            li = node_i[nd, 3]
+            ls = light_set[li]
+            for c in range(10):
+                crow[i, c] = light_f[li, c]
+            crow[i, 10] = set_f[ls, 0]
+            crow[i, 11] = set_f[ls, 1]
+            crow[i, 12] = set_f[ls, 5]
+            crow[i, 13] = set_f[ls, 3]
+            crow[i, 14] = set_f[ls, 4]
+            crow[i, 15] = set_f[ls, 6]
+            crow[i, 16] = node_f[nd, 11]
+            crow[i, 17] = node_f[nd, 12]
+            crow[i, 18] = node_f[nd, 13]
         if n_rays + (g1 - q) * n_open > len(ray_t):
             need = n_rays + (g1 - q) * n_open
             ray_o, ray_d = _grow2(ray_o, n_rays, need), _grow2(ray_d, n_rays, need)
@@ -330,7 +352,6 @@ def _reconstruct(
             for i in range(nm):
                 if cls[i] == _SKIP:
                     continue
-                nd = m_node[i]
                 # cutkernels._contrib for the pair (representative, sample), written out here
                 # operation for operation: an inlined numba helper taking the arrays ran 2x
                 # slower than this (measured), and _contrib's own per-pair rows (lights, points,
@@ -339,40 +360,38 @@ def _reconstruct(
                 # cone, a light below the horizon): both are >= 0 or NaN, so every channel then
                 # is 0 x (...) or NaN, which _contrib marks dark too (u = 0, no ray).
                 # tests/core/test_reconkernels.py checks the two against each other.
-                li = node_i[nd, 3]
-                ls = light_set[li]
-                kind = set_f[ls, 0]
+                kind = crow[i, 10]
                 p0, p1, p2 = pt_f[pi, 0], pt_f[pi, 1], pt_f[pi, 2]
                 if kind == 2.0:
-                    w0, w1, w2 = -light_f[li, 3], -light_f[li, 4], -light_f[li, 5]
+                    w0, w1, w2 = -crow[i, 3], -crow[i, 4], -crow[i, 5]
                     fall = 1.0
                     dist = np.inf
                 else:
-                    d0, d1, d2 = light_f[li, 0] - p0, light_f[li, 1] - p1, light_f[li, 2] - p2
+                    d0, d1, d2 = crow[i, 0] - p0, crow[i, 1] - p1, crow[i, 2] - p2
                     dist2 = d0 * d0 + d1 * d1 + d2 * d2
                     ok = dist2 > 0.0
                     dist = math.sqrt(dist2)
                     inv = 1.0 / dist if ok else 0.0
                     w0, w1, w2 = d0 * inv, d1 * inv, d2 * inv
                     fall = inv * inv
-                    clamp2 = set_f[ls, 1]
+                    clamp2 = crow[i, 11]
                     if clamp2 > 0.0:
                         fall = 1.0 / _mx(dist2, clamp2) if ok else 0.0
-                    cos_e = -(w0 * light_f[li, 3] + w1 * light_f[li, 4] + w2 * light_f[li, 5])
+                    cos_e = -(w0 * crow[i, 3] + w1 * crow[i, 4] + w2 * crow[i, 5])
                     if kind == 0.0:
-                        fall = fall * _spot_factor(cos_e, light_f[li, 6], light_f[li, 7])
+                        fall = fall * _spot_factor(cos_e, crow[i, 6], crow[i, 7])
                     else:
                         fall = fall * _mx(cos_e, 0.0)
-                        if set_f[ls, 5] != 0.0:
-                            fall = fall * _attenuation(cos_e, light_f[li, 8], light_f[li, 9])
+                        if crow[i, 12] != 0.0:
+                            fall = fall * _attenuation(cos_e, crow[i, 8], crow[i, 9])
                 dark = not fall > 0.0
                 v0 = v1 = v2 = 0.0
                 if not dark:
                     cos_n = _mx(pt_f[pi, 3] * w0 + pt_f[pi, 4] * w1 + pt_f[pi, 5] * w2, 0.0)
                     dark = not cos_n > 0.0
                     if not dark:
-                        dif = set_f[ls, 3] != 0.0
-                        glo = set_f[ls, 4] != 0.0
+                        dif = crow[i, 13] != 0.0
+                        glo = crow[i, 14] != 0.0
                         lobe = 0.0  # (ks x lobe is exactly 0 where ks is: no pow there)
                         if glo and pt_f[pi, 44] > 0.0:
                             cos_r = _mx(
@@ -392,11 +411,11 @@ def _reconstruct(
                         if dark:
                             v0 = v1 = v2 = 0.0
                 if cls[i] == _LIT:  # (a dark one adds 0 x intensity, as _contrib's u = 0)
-                    e0, e1, e2 = v0 * node_f[nd, 11], v1 * node_f[nd, 12], v2 * node_f[nd, 13]
+                    e0, e1, e2 = v0 * crow[i, 16], v1 * crow[i, 17], v2 * crow[i, 18]
                     rgb[s, 0] += e0
                     rgb[s, 1] += e1
                     rgb[s, 2] += e2
-                    if set_f[ls, 6] != 0.0:
+                    if crow[i, 15] != 0.0:
                         ind[s, 0] += e0
                         ind[s, 1] += e1
                         ind[s, 2] += e2
@@ -410,10 +429,10 @@ def _reconstruct(
                     ray_d[n_rays, 0], ray_d[n_rays, 1], ray_d[n_rays, 2] = w0, w1, w2
                     ray_t[n_rays] = _mx(dist - off, 0.0) * (1.0 - 1e-4)
                     pend_q[n_rays] = s
-                    pend_e[n_rays, 0] = v0 * node_f[nd, 11]
-                    pend_e[n_rays, 1] = v1 * node_f[nd, 12]
-                    pend_e[n_rays, 2] = v2 * node_f[nd, 13]
-                    pend_i[n_rays] = set_f[ls, 6] != 0.0
+                    pend_e[n_rays, 0] = v0 * crow[i, 16]
+                    pend_e[n_rays, 1] = v1 * crow[i, 17]
+                    pend_e[n_rays, 2] = v2 * crow[i, 18]
+                    pend_i[n_rays] = crow[i, 15] != 0.0
                     n_rays += 1
         q = g1
     return (
