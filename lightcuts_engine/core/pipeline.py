@@ -559,6 +559,7 @@ def render_tile(frame: Frame, tile) -> TileResult:
                 np.asarray(scene.camera_to_world)[:3, 3],
                 float(scene.camera_plane[1] - scene.camera_plane[0]) / float(scene.resolution[0]),
                 bool(scene.camera_ortho),
+                pools=frame.cut_pools,  # (its lone samples' full cuts reuse the tile's buffers)
             )
     result.shadow_rays = int(istats["shadow_rays"])
     result.kernels = istats.get("kernels")  # which cut path ran: "numba" or "numpy"

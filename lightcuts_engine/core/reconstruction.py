@@ -169,10 +169,12 @@ def reconstruct_tile(
     pixel_size,
     ortho,
     kernels=None,
+    pools=None,
 ):
     """Samples other than the anchors get reconstruction cuts from the anchors of their pixel
     and its 4 neighbours within the tile; a sample with no anchor around gets a full cut.
-    Fills direct/indirect in place; returns the shadow rays traced."""
+    Fills direct/indirect in place; returns the shadow rays traced. pools: lightcuts_direct's
+    buffer pools for those full cuts (the frame's, pipeline.Frame.cut_pools), or None."""
     # Anchors per pixel: slot 0 is sample 0, slot 1 sample S // 2 (another stratum).
     anchor_of_pixel = np.full((th * tw, 2), -1, np.int64)
     idx = np.arange(int(full.sum()))
@@ -200,7 +202,15 @@ def reconstruct_tile(
         ind = np.zeros((len(lone), 3))
         # One thread per tile: the tiles themselves run on the threads (render.py).
         total, _, _, st = lightcuts_direct(
-            sub, forest, tracer, settings.epsilon, max_cut, 1, indirect_out=ind, kernels=kernels
+            sub,
+            forest,
+            tracer,
+            settings.epsilon,
+            max_cut,
+            1,
+            indirect_out=ind,
+            kernels=kernels,
+            pools=pools,
         )
         direct[lone], indirect[lone] = total - ind, ind
         rays += st["shadow_rays"]

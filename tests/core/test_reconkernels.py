@@ -172,3 +172,122 @@ def test_forced_numpy_runs_the_numpy_reconstruction(monkeypatch):
 
 
 _orig_select = rc._select_voters
+
+
+def _reference_run(args):
+    """What reconkernels._reconstruct computes for its samples, built from the full cuts' own
+    pair formula (cutkernels._contrib, one call per sample and kind of cluster) and sums in the
+    same order: the visible clusters' values in refinement order, then one ray per lit open
+    cluster. Returns (rgb, indirect, rays as (origin, direction, length, sample, value,
+    indirect))."""
+    from lightcuts_engine.core import cutkernels as ck
+    from lightcuts_engine.core import reconkernels as rk
+
+    (q0, q1, voters, rows, start, c_node, c_tin, c_vis, tout, min_votes) = args[:10]
+    node_f, node_i, light_f, light_set, set_f, pt_f = args[10:16]
+    no_shadow = set_f.copy()
+    no_shadow[:, 2] = 0.0  # _contrib marks these visible without a ray
+    rgb, ind = np.zeros((len(voters), 3)), np.zeros((len(voters), 3))
+    m = voters.shape[1]
+    ptr, end, cover = (np.empty(m, np.int64) for _ in range(3))
+    m_node, m_known = np.empty(len(c_node) + 1, np.int64), np.empty(len(c_node) + 1, np.int8)
+    rays = [[] for _ in range(6)]
+    for q in range(q0, q1):
+        nm = rk._merge(
+            voters, q, start, c_node, c_tin, c_vis, tout, node_i, min_votes, ptr, end, cover,
+            m_node, m_known,
+        )  # fmt: skip
+        nodes, known = m_node[:nm], m_known[:nm]
+        shadow = set_f[node_i[nodes, 0], 2] != 0.0
+        for group, sf in (
+            (nodes[(known == 1) | ~shadow], no_shadow),
+            (nodes[(known < 0) & shadow], set_f),
+        ):
+            n = len(group)
+            u, vis = np.empty((n, 3)), np.empty(n, np.int8)
+            ro, rd = np.empty((n, 3), np.float32), np.empty((n, 3), np.float32)
+            rt, rr = np.empty(n, np.float32), np.empty(n, np.int64)
+            nr = ck._contrib(
+                node_i[group, 3], np.full(n, rows[q]), np.arange(n), u, vis, ro, rd, rt, rr, 0,
+                light_f, light_set, sf, pt_f,
+            )  # fmt: skip
+            e = u * node_f[group, 11:14]
+            indirect = set_f[node_i[group, 0], 6] != 0.0
+            if sf is no_shadow:  # sequential sums from 0: cumsum adds left to right
+                if n:
+                    rgb[q] = np.cumsum(e, axis=0)[-1]
+                if indirect.any():
+                    ind[q] = np.cumsum(e[indirect], axis=0)[-1]
+            else:
+                r = rr[:nr]
+                for out, v in zip(rays, (ro[:nr], rd[:nr], rt[:nr], np.full(nr, q), e[r])):
+                    out.append(v)
+                rays[5].append(indirect[r])
+    return rgb, ind, [np.concatenate(r) for r in rays]
+
+
+@needs_numba
+@pytest.mark.parametrize(
+    "case",
+    ["point+spot+sun", "glossy point+spot", "area/radius/sun disc", "spread area lights",
+     "world (directional)", "VPLs with clamp"],
+)  # fmt: skip
+def test_reconstruction_kernel_is_contrib_bit_for_bit(monkeypatch, case):
+    """_reconstruct evaluates each (sample, cluster) pair with its own copy of _contrib's
+    arithmetic and sums as it goes: every sum, ray and queued value must be the bits of
+    _contrib's, for every light feature (the NumPy comparison above allows 1e-12)."""
+    from lightcuts_engine.core import reconkernels as rk
+
+    calls = []
+    orig = rk._reconstruct
+
+    def spy(*args):
+        out = orig(*args)
+        calls.append((args, out))
+        return out
+
+    monkeypatch.setattr(rk, "_reconstruct", spy)
+    build, kw = CASES[case]
+    render(build(), RenderSettings(threads=1, samples=4, **kw))
+    assert calls
+    n_rays = 0
+    for args, out in calls:
+        rows = np.arange(args[0], args[1])
+        rgb, ind = np.zeros_like(args[16]), np.zeros_like(args[17])
+        rays = orig(*args[:16], rgb, ind)
+        ref_rgb, ref_ind, ref_rays = _reference_run(args)
+        assert rgb[rows].tobytes() == ref_rgb[rows].tobytes()
+        assert ind[rows].tobytes() == ref_ind[rows].tobytes()
+        for a, b in zip(rays, ref_rays):
+            assert a.shape == b.shape and a.tobytes() == b.tobytes()
+        n_rays += len(rays[2])
+    assert n_rays > 0
+
+
+@needs_numba
+def test_anchor_cuts_come_sorted_by_dfs_entry():
+    """_anchor_cuts orders each anchor's cut by a walk from the roots; it must be the order of
+    a sort by DFS entry, for real cuts and for entry lists that are no partition (the sort
+    it falls back to)."""
+    from lightcuts_engine.core import reconkernels as rk
+
+    tr, forest, samples, cut, rng = _anchors()
+    a_p, a_node, a_vis = cut
+    tin, _ = forest.intervals()
+    node_i = forest.node_i
+    bad = rng.integers(0, len(tin), 30)  # anchor 40: random nodes (ancestors and descendants)
+    cases = [
+        (a_p, a_node, a_vis),
+        (np.r_[a_p, np.full(30, 40)], np.r_[a_node, bad], np.r_[a_vis, np.zeros(30, np.int8)]),
+    ]
+    for p, nd, vis in cases:
+        n_anchor = int(p.max()) + 1
+        start, node, t, v = rk._anchor_cuts(
+            p.astype(np.int64), nd.astype(np.int64), vis.astype(np.int8), tin,
+            np.asarray(forest.roots, np.int64), node_i[:, 4], node_i[:, 5], n_anchor,
+        )  # fmt: skip
+        order = np.lexsort((tin[nd], p))
+        np.testing.assert_array_equal(start, np.r_[0, np.cumsum(np.bincount(p))])
+        np.testing.assert_array_equal(node, nd[order])
+        np.testing.assert_array_equal(t, tin[nd[order]])
+        np.testing.assert_array_equal(v, vis[order])
