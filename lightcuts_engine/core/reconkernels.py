@@ -4,17 +4,20 @@ Same cuts, votes and values as the NumPy path (reconstruction.reconstruct, the r
 differently, because the NumPy path's cost is bookkeeping, not rays (issue #11: 4x slower in
 wall time than full cuts while tracing 3.4x fewer rays):
   - the NumPy path gathers every voter's cut per *sample* and sorts all (sample, node) pairs;
-    here each anchor's cut is sorted by DFS entry once per tile, and the common refinement is
+    here each anchor's cut is put in DFS-entry order once per tile, and the common refinement is
     a k-way merge of the voters' sorted cuts, done once per run of consecutive samples with the
     same voters (the samples of a pixel mostly share them) and reused;
   - the votes come out of the same merge: when a node of the refinement is emitted, each
     voter's most recently merged node is the node of its cut that covers it (a cut is a
     partition of the lights, so the covering node is the only one of that voter's cut that can
     hold the representative), so no (anchor, light) search table is needed;
-  - each cluster's value at the sample is cutkernels._contrib (the full cuts' own formula, so
-    the two paths cannot drift), batched; pairs whose visibility the votes settle add their
-    value at once, the rest queue one shadow ray each for ONE Embree call per chunk of samples,
-    from Python (embreex releases the GIL; these kernels are `nogil`, so chunks run on threads).
+  - each anchor's cut comes in DFS order from a walk down the tree that stops at the cut's
+    nodes (a cut is a partition of the lights), not from a sort;
+  - each cluster's value at the sample is cutkernels._contrib's formula (the full cuts' own,
+    operation for operation, tested bit for bit against it), evaluated and summed in one pass
+    over the sample's refinement; pairs whose visibility the votes settle add their value at
+    once, the rest queue one shadow ray each for ONE Embree call per chunk of samples, from
+    Python (embreex releases the GIL; these kernels are `nogil`, so chunks run on threads).
 
 Pixels differ from the NumPy path only by the order of summation (visible-by-vote clusters
 first, traced ones after): all terms are >= 0, so ~1e-16 relative. The voter similarity filter
@@ -494,9 +497,9 @@ def reconstruct(forest, pack, pt_f, rows, voters, anchor_cut, tracer, min_votes=
     n_anchor = int(max(a_p.max(initial=-1), voters.max(initial=-1))) + 1
     tin, tout = forest.intervals()
     start, c_node, c_tin, c_vis = _anchor_cuts(
-        a_p.astype(np.int64),
-        a_node.astype(np.int64),
-        a_vis.astype(np.int8),
+        a_p.astype(np.int64, copy=False),  # (already int64: no copy)
+        a_node.astype(np.int64, copy=False),
+        a_vis.astype(np.int8, copy=False),
         tin,
         np.ascontiguousarray(forest.roots, np.int64),
         node_i[:, 4],
