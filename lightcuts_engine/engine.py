@@ -17,6 +17,7 @@ from .core import kernels
 from .core.heatmap import heatmap
 from .core.render import PASSES, render
 from .core.report import message_line, render_report
+from .distributed import source_digest
 from .export import export_scene
 from .properties import render_settings
 
@@ -194,6 +195,9 @@ class LightcutsRenderEngine(bpy.types.RenderEngine):
             warnings,
             {
                 "blender": bpy.app.version_string,
+                # SHA-256 of the sources that make the pixels (the digest a cluster's workers
+                # must match): two renders to compare name the code that ran them (~2 ms).
+                "sources": source_digest(),
                 "scene": scene.name,
                 "frame": scene.frame_current,
                 "resolution": [width, height],

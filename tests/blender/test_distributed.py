@@ -18,6 +18,7 @@ from pathlib import Path
 import bpy
 import pytest
 
+from lightcuts_engine import distributed as D
 from lightcuts_engine import outputs, scenes
 from lightcuts_engine.core import budget
 
@@ -28,6 +29,30 @@ pytest.importorskip("distributed")
 ROOT = Path(__file__).resolve().parents[2]
 # 4 tiles of 128 px: both workers get some.
 SETTINGS = ("--resolution", "200x150", "--set", "vpl_count=2000", "--set", "seed=5")
+
+
+def _assert_same_render(a: Path, b: Path):
+    """Two renders of one frame (the EXR paths; their JSON reports beside them) are the same:
+    first their reports, but for the timings, then the EXR files byte for byte. The reports
+    first, so that a failure names what differed: once, in a whole-suite run, both
+    byte-identity tests failed with the shadow rays and the VPL clamp estimate differing, and
+    nothing in the failure said whether the code, the settings or the VPLs had."""
+    ra, rb = (json.loads(p.with_suffix(".json").read_text()) for p in (a, b))
+    here = D.source_digest()
+    assert ra["sources"] == rb["sources"] == here, (
+        "the renders ran other sources than this checkout's: it changed during the run "
+        f"({a.name} {ra['sources'][:12]}, {b.name} {rb['sources'][:12]}, now {here[:12]})"
+    )
+
+    def steady(r):  # the report without what changes from run to run (times)
+        r = {k: v for k, v in r.items() if k not in ("seconds", "embree_seconds")}
+        r["trees"] = {k: t["nodes"] for k, t in r["trees"].items()}
+        return r
+
+    sa, sb = steady(ra), steady(rb)
+    assert sa == sb, {k: (sa.get(k), sb.get(k)) for k in sa | sb if sa.get(k) != sb.get(k)}
+    assert outputs.exr_differences(a, b) == []
+    assert outputs.exr_bytes_without(a) == outputs.exr_bytes_without(b)
 
 
 @pytest.fixture(scope="module")
@@ -72,9 +97,7 @@ def test_workers_render_the_local_animation_byte_for_byte(animated_blend, local_
         f"dist_{n}.{ext}" for n in ("001", "002") for ext in ("exr", "png", "json")
     )  # no temporaries left
     for f in (1, 2):
-        a, b = local_frames / f"local_{f}.exr", tmp_path / f"dist_{f:03d}.exr"
-        assert outputs.exr_differences(a, b) == []
-        assert outputs.exr_bytes_without(a) == outputs.exr_bytes_without(b)
+        _assert_same_render(local_frames / f"local_{f}.exr", tmp_path / f"dist_{f:03d}.exr")
     # The frames are the animation's: the light moved, and the stamp says which frame.
     assert outputs.exr_bytes_without(tmp_path / "dist_001.exr") != outputs.exr_bytes_without(
         tmp_path / "dist_002.exr"
@@ -134,10 +157,7 @@ def test_cluster_renders_one_frame_like_the_local_render(
         *SETTINGS,
     )
     assert dist.returncode == 0, dist.stderr[-3000:]
-    assert outputs.exr_differences(local_frames / "local_2.exr", tmp_path / "dist.exr") == []
-    assert outputs.exr_bytes_without(local_frames / "local_2.exr") == outputs.exr_bytes_without(
-        tmp_path / "dist.exr"
-    )
+    _assert_same_render(local_frames / "local_2.exr", tmp_path / "dist.exr")
     # The tiles were the cluster's, on both workers. The scheduler's task stream is a record
     # for the dashboard, which may trail the client's results: wait for it to show every tile,
     # and require at least the two workers' share. The tile count follows the samples the
