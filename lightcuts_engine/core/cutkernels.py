@@ -33,6 +33,13 @@ _JIT = dict(nogil=True, cache=True, error_model="numpy")
 # samples), and a loop with a call in it is not vectorised (_cos_bound_jobs). Inlining keeps
 # the same operations, so the same bits.
 _INLINE = dict(_JIT, inline="always")
+# Indices read from arrays are cast to unsigned before they index (_U(x)): numba wraps a signed
+# index (x < 0: x + len) with a compare and a select at every access, and LLVM cannot drop it
+# for a value loaded from memory. No index here is negative (leaf children, -1, are tested
+# before they are used). Measured in one run (best of 3-4): the cut stage ~5% faster on the
+# bunnies 100k scene, ~10% on the demo, within noise at 10k. An unsigned value only indexes or
+# is stored: uint64 with int64 arithmetic gives float64 in numba.
+_U = np.uint64
 
 EPS = np.finfo(np.float64).eps
 _ABS_MARGIN = 32.0 * EPS
@@ -313,14 +320,14 @@ def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f, jobs, res, jix, d
         c1 = min(n, c0 + BOUND_CHUNK)
         nj = 0
         for k in range(c0, c1):
-            q = k - c0
-            nd = nodes[k]
+            q = _U(k - c0)
+            nd = _U(nodes[k])
             jix[q, 0], jix[q, 1], jix[q, 2] = -1, -1, -1
             if node_i[nd, 4] < 0:
                 continue
-            s = node_i[nd, 0]
+            s = _U(node_i[nd, 0])
             kind = set_f[s, 0]
-            pi = pts[k]
+            pi = _U(pts[k])
             p0, p1, p2 = pt_f[pi, 0], pt_f[pi, 1], pt_f[pi, 2]
             lo0, lo1, lo2 = node_f[nd, 0], node_f[nd, 1], node_f[nd, 2]
             hi0, hi1, hi2 = node_f[nd, 3], node_f[nd, 4], node_f[nd, 5]
@@ -358,28 +365,28 @@ def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f, jobs, res, jix, d
                 nj += 1
         _cos_bound_jobs(nj, jobs, res)
         for k in range(c0, c1):
-            q = k - c0
-            t = tgt[k]
+            q = _U(k - c0)
+            t = _U(tgt[k])
             if jix[q, 1] < 0:  # a leaf
                 out[t] = 0.0
                 continue
-            nd = nodes[k]
-            s = node_i[nd, 0]
+            nd = _U(nodes[k])
+            s = _U(node_i[nd, 0])
             kind = set_f[s, 0]
-            pi = pts[k]
+            pi = _U(pts[k])
             if kind == 2.0:
                 g = 1.0
             elif kind == 0.0:
                 g = 1.0
                 if jix[q, 0] >= 0:
-                    c = _widen(res[jix[q, 0]], node_f[nd, 9])
+                    c = _widen(res[_U(jix[q, 0])], node_f[nd, 9])
                     co = node_f[nd, 10]
                     if co >= -1.0 and c <= co:
                         g = 0.0
                 if g != 0.0:
                     g = _inv_d2(dd2[q])
             else:
-                c = _clip(_widen(res[jix[q, 0]], node_f[nd, 9]), 0.0, 1.0)
+                c = _clip(_widen(res[_U(jix[q, 0])], node_f[nd, 9]), 0.0, 1.0)
                 factor = c
                 if set_f[s, 5] != 0.0:
                     factor = c * _spread_bound(
@@ -391,7 +398,7 @@ def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f, jobs, res, jix, d
             if g == 0.0:  # g * (material bound) is 0 whatever the material
                 out[t] = 0.0
                 continue
-            cb_n = res[jix[q, 1]]
+            cb_n = res[_U(jix[q, 1])]
             dif = set_f[s, 3] != 0.0
             # kd / pi per point (pack_points): the same division, done once.
             m0 = (pt_f[pi, 28] if dif else 0.0) * cb_n
@@ -402,7 +409,7 @@ def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f, jobs, res, jix, d
             # ks x (finite) x 0 = exactly 0 for a finite exponent >= 0 and finite ks
             # (PT_FINITE_LOBE: both hold): skip its pow, the dearest operation of a bound.
             if jix[q, 2] >= 0 and (cb_n != 0.0 or pt_f[pi, PT_FINITE_LOBE] == 0.0):
-                lc = pt_f[pi, 31] * res[jix[q, 2]] ** pt_f[pi, 18] * cb_n  # (e + 2) / 2 pi
+                lc = pt_f[pi, 31] * res[_U(jix[q, 2])] ** pt_f[pi, 18] * cb_n  # (e + 2) / 2 pi
                 m0 += pt_f[pi, 15] * lc
                 m1 += pt_f[pi, 16] * lc
                 m2 += pt_f[pi, 17] * lc
@@ -421,10 +428,10 @@ def _contrib(
     shadow ray, else left for the ray) and append a shadow ray (float32, as RayTracer wants).
     Returns the new ray count."""
     for j in range(len(lights)):
-        li = lights[j]
-        pi = pts[j]
-        r = rows[j]
-        s = light_set[li]
+        li = _U(lights[j])
+        pi = _U(pts[j])
+        r = _U(rows[j])
+        s = _U(light_set[li])
         kind = set_f[s, 0]
         p0, p1, p2 = pt_f[pi, 0], pt_f[pi, 1], pt_f[pi, 2]
         if kind == 2.0:
@@ -492,7 +499,7 @@ def _contrib(
 @njit(**_JIT)
 def _set_vis(blocked, ray_row, n_rays, u, vis):
     for j in range(n_rays):
-        r = ray_row[j]
+        r = _U(ray_row[j])
         if blocked[j]:
             vis[r] = 0
             u[r, 0] = 0.0
@@ -507,7 +514,7 @@ def _set_trans(trans, ray_row, n_rays, u, vis):
     """_set_vis for a transmittance T in [0, 1] (transparent surfaces, transparency.py): u x T,
     vis 1 / 0 where T is 1 / 0, -1 (not known: reconstruction traces its own ray) between."""
     for j in range(n_rays):
-        r = ray_row[j]
+        r = _U(ray_row[j])
         t = trans[j]
         if not t > 0.0:
             vis[r] = 0
@@ -645,14 +652,14 @@ def _select(
             live_p[n_kept] = p
             cand[k] = e
             cand_t[k] = n_kept
-            k += b > thr[p]
-            n_kept += active[p]
+            k += b > thr[_U(p)]
+            n_kept += active[_U(p)]
         pending[0] = 0
     else:
         for t in range(n_live):
             cand[k] = live[t]
             cand_t[k] = t
-            k += live_b[t] > thr[live_p[t]]
+            k += live_b[t] > thr[_U(live_p[t])]
         n_kept = n_live
     cand = cand[:k]
     cand_t = cand_t[:k]
@@ -768,14 +775,14 @@ def _expand(
         c1 = min(k, c0 + chunk)
         f0 = nf
         for j in range(c0, c1):
-            e = cand[j]
-            parent = ent_node[e]
-            p = ent_p[e]
+            e = _U(cand[j])
+            parent = _U(ent_node[e])
+            p = _U(ent_p[e])
             pt = pidx[p]
             rp = node_i[parent, 3]
             for q in range(3):
                 par_est[j, q] = ent_u[e, q] * node_f[parent, 11 + q]
-            a = n_ent + j
+            a = _U(n_ent + j)
             size[p] += 1
             live[n_live + j] = a
             live_p[n_live + j] = p
@@ -784,20 +791,21 @@ def _expand(
             cr = node_i[parent, 5]
             ent_node[e] = cl
             ent_node[a] = cr
+            ucl = _U(cl)
+            ucr = _U(cr)
             for q in range(3):
-                int_l[j, q] = node_f[cl, 11 + q]
-                int_r[j, q] = node_f[cr, 11 + q]
+                int_l[j, q] = node_f[ucl, 11 + q]
+                int_r[j, q] = node_f[ucr, 11 + q]
             jj = 2 * (j - c0)
             nodes[jj], pts[jj], tgt[jj] = cl, pt, e
             nodes[jj + 1], pts[jj + 1], tgt[jj + 1] = cr, pt, a
-            # A child with its parent's representative inherits its u and v: the left one by
-            # keeping entry e's, the right one by a copy made now, before _contrib (after
-            # this loop) overwrites entry e for a fresh left child.
-            if node_i[cl, 3] != rp:
-                fresh_l[nf], fresh_p[nf], fresh_r[nf] = node_i[cl, 3], pt, e
+            lr = node_i[ucl, 3]
+            rr = node_i[ucr, 3]
+            if lr != rp:
+                fresh_l[nf], fresh_p[nf], fresh_r[nf] = lr, pt, e
                 nf += 1
-            if node_i[cr, 3] != rp:
-                fresh_l[nf], fresh_p[nf], fresh_r[nf] = node_i[cr, 3], pt, a
+            if rr != rp:
+                fresh_l[nf], fresh_p[nf], fresh_r[nf] = rr, pt, a
                 nf += 1
             else:
                 ent_u[a, 0], ent_u[a, 1], ent_u[a, 2] = ent_u[e, 0], ent_u[e, 1], ent_u[e, 2]
@@ -836,13 +844,13 @@ def _totals(cand, n_ent, ent_p, ent_u, par_est, int_l, int_r, total, acc):
     k = len(cand)
     acc[:] = 0.0
     for j in range(k):
-        e = cand[j]
-        p = ent_p[e]
+        e = _U(cand[j])
+        p = _U(ent_p[e])
         for q in range(3):
             acc[p, q] += ent_u[e, q] * int_l[j, q] - par_est[j, q]
     for j in range(k):
-        a = n_ent + j
-        p = ent_p[a]
+        a = _U(n_ent + j)
+        p = _U(ent_p[a])
         for q in range(3):
             acc[p, q] += ent_u[a, q] * int_r[j, q]
     for i in range(len(total)):
@@ -858,8 +866,8 @@ def _finish(n_ent, ent_p, ent_node, ent_u, ent_b, node_f, node_i, set_f, total, 
     total[:] = 0.0
     indirect[:] = 0.0
     for e in range(n_ent):
-        p, nd = ent_p[e], ent_node[e]
-        ind = set_f[node_i[nd, 0], 6] != 0.0
+        p, nd = _U(ent_p[e]), _U(ent_node[e])
+        ind = set_f[_U(node_i[nd, 0]), 6] != 0.0
         for q in range(3):
             est = ent_u[e, q] * node_f[nd, 11 + q]
             total[p, q] += est
