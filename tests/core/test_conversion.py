@@ -129,8 +129,22 @@ def test_conversion_is_deterministic():
     s = with_area(mesh_scene([quad((0, 0, 0), 6.0)], [point((1, 1, 1), 2.0)]))
     # 500 VPLs (was 2000): each render's clamp estimate (vpl.frame_clamp_loss) took 1.2-1.8 s
     # of its ~1.5 s at 2000, 0.14 s at 500. (On this flat floor the VPLs light nothing: the
-    # pixels, and so this test, follow the area light's samples.)
+    # pixels, and so this test, follow the area light's samples; the VPLs' own test is next.)
     a = render(s, RenderSettings(samples=1, seed=5, vpl_count=500)).passes["Combined"]
     b = render(s, RenderSettings(samples=1, seed=5, vpl_count=500)).passes["Combined"]
     c = render(s, RenderSettings(samples=1, seed=6, vpl_count=500)).passes["Combined"]
+    assert a.tobytes() == b.tobytes() and a.tobytes() != c.tobytes()
+
+
+def test_vpls_are_deterministic_per_seed():
+    # No area light: the seed reaches the pixels through the VPLs (and the light trees'
+    # representatives). A block on the floor so that they light something (the floor lights
+    # the block's sides and they the floor). Fails with an unseeded VPL generator (a != b).
+    s = mesh_scene([quad((0, 0, 0), 6.0), box((0, 0, 0.25), 0.5)], [point((1, 1, 1), 2.0)])
+    a, b, c = (
+        render(s, RenderSettings(samples=1, seed=seed, vpl_count=500)).passes["Combined"]
+        for seed in (5, 5, 6)
+    )
+    direct = render(s, RenderSettings(samples=1, seed=5, indirect=False)).passes["Combined"]
+    assert np.abs(a - direct).max() > 1e-3  # the VPLs light the frame
     assert a.tobytes() == b.tobytes() and a.tobytes() != c.tobytes()
