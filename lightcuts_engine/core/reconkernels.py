@@ -43,6 +43,10 @@ from .cutkernels import (  # noqa: F401  (pack_forest, pack_points, supports: re
 )
 
 NO_VOTE = -2
+# Shadow rays a thread queues before it traces them (one Embree call): bounds the queue's
+# memory (61 bytes a ray) whatever the tile. budget.RECON_BATCH_PAIRS counts it (a test keeps
+# the two equal).
+PAIRS_PER_BATCH = 1 << 15
 _SKIP, _LIT, _OPEN = 0, 1, 2  # a cluster of a reconstruction cut: occluded, visible, traced
 # _reconstruct's per-cluster rows: light_f 0-9 (cutkernels' layout), set kind 10, clamp2 11,
 # has spread 12, diffuse 13, glossy 14, indirect 15, intensity 16-18.
@@ -257,24 +261,31 @@ def _reconstruct(
     pt_f,
     rgb,
     ind,
+    cap,
+    ray_o,
+    ray_d,
+    ray_t,
+    pend_q,
+    pend_e,
+    pend_i,
 ):
-    """Samples q0..q1-1 (point rows rows[q]): their reconstruction cuts, the votes' part of
-    their lighting added to rgb / ind, and one queued shadow ray per lit cluster whose
-    visibility the votes left open: returns (ray origins, directions, lengths, sample of each
-    ray, value it adds if visible (n, 3), whether that is indirect light).
+    """Samples q0.. (point rows rows[q]) up to q1 or until `cap` shadow rays are queued (at a
+    sample's end): their reconstruction cuts, the votes' part of their lighting added to
+    rgb / ind, and one queued shadow ray per lit cluster whose visibility the votes left open:
+    returns (the next sample, rays queued, then the buffers, grown if one sample needed it:
+    ray origins, directions, lengths, sample of each ray, value it adds if visible (n, 3),
+    whether that is indirect light).
 
-    Per sample, its clusters in refinement order: first those the votes found visible (or
-    whose light casts no shadow), summed as they are evaluated; then the open ones, each
-    queued with its ray. (The order of the additions is what makes the bits: the same as
-    evaluating all the samples' visible clusters first, as this kernel once did.)"""
+    Per sample, its clusters in refinement order: those the votes found visible (or whose
+    light casts no shadow) summed as they are evaluated, the open ones queued with their rays,
+    added (if visible) after Embree, in queue order: the order of the additions, so the bits,
+    do not depend on where the queue is cut. Why a cap: the queue's memory stays bounded
+    (PAIRS_PER_BATCH x 61 bytes per thread), whatever the tile's size."""
     m = voters.shape[1]
     ptr, end, cover = np.empty(m, np.int64), np.empty(m, np.int64), np.empty(m, np.int64)
     m_node, m_known = np.empty(256, np.int64), np.empty(256, np.int8)
     cls = np.empty(256, np.int8)
     crow = np.empty((256, _CROW_COLUMNS))
-    ray_o, ray_d = np.empty((256, 3), np.float32), np.empty((256, 3), np.float32)
-    ray_t = np.empty(256, np.float32)
-    pend_q, pend_e, pend_i = np.empty(256, np.int64), np.empty((256, 3)), np.empty(256, np.bool_)
     n_rays = 0
     q = q0
     while q < q1:
@@ -344,13 +355,15 @@ def _reconstruct(
             crow[i, 16] = node_f[nd, 11]
             crow[i, 17] = node_f[nd, 12]
             crow[i, 18] = node_f[nd, 13]
-        if n_rays + (g1 - q) * n_open > len(ray_t):
-            need = n_rays + (g1 - q) * n_open
-            ray_o, ray_d = _grow2(ray_o, n_rays, need), _grow2(ray_d, n_rays, need)
-            ray_t = _grow1(ray_t, n_rays, need)
-            pend_q, pend_e = _grow1(pend_q, n_rays, need), _grow2(pend_e, n_rays, need)
-            pend_i = _grow1(pend_i, n_rays, need)
         for s in range(q, g1):
+            if n_rays >= cap:  # (a sample's end: the next call goes on from here)
+                return s, n_rays, ray_o, ray_d, ray_t, pend_q, pend_e, pend_i
+            if n_rays + n_open > len(ray_t):
+                need = n_rays + n_open
+                ray_o, ray_d = _grow2(ray_o, n_rays, need), _grow2(ray_d, n_rays, need)
+                ray_t = _grow1(ray_t, n_rays, need)
+                pend_q, pend_e = _grow1(pend_q, n_rays, need), _grow2(pend_e, n_rays, need)
+                pend_i = _grow1(pend_i, n_rays, need)
             pi = rows[s]
             for i in range(nm):
                 if cls[i] == _SKIP:
@@ -438,14 +451,7 @@ def _reconstruct(
                     pend_i[n_rays] = crow[i, 15] != 0.0
                     n_rays += 1
         q = g1
-    return (
-        ray_o[:n_rays],
-        ray_d[:n_rays],
-        ray_t[:n_rays],
-        pend_q[:n_rays],
-        pend_e[:n_rays],
-        pend_i[:n_rays],
-    )
+    return q1, n_rays, ray_o, ray_d, ray_t, pend_q, pend_e, pend_i
 
 
 @njit(**_JIT)
@@ -460,6 +466,21 @@ def _add_visible(blocked, pend_q, pend_e, pend_i, rgb, ind):
 
 
 # ------------------------------------------------------------------------------ drivers
+def _trace(tracer, o, d, t, pq, pe, pi, rgb, ind):
+    """The queued shadow rays, and the values of those that reach their light added."""
+    trans = getattr(tracer, "transmittance", None)  # (transparent surfaces)
+    if trans is None:
+        # (the rays toward VPLs in their own Embree scene, if any: RayTracer.indirect)
+        blocked = (
+            tracer.occluded(o, d, t)
+            if getattr(tracer, "indirect", None) is None
+            else tracer.occluded_split(o, d, t, pi)
+        )
+        _add_visible(blocked, pq, pe, pi, rgb, ind)
+    else:
+        _add_visible(np.zeros(len(t), np.bool_), pq, pe * trans(o, d, t)[:, None], pi, rgb, ind)
+
+
 def select_voters(pt_f, rows, pix, th, tw, anchor_of_pixel, anchor_rows, eye, pixel_size, ortho):
     """Voters (k, 6) of the samples at point rows `rows` in tile pixels `pix`."""
     out = np.empty((len(rows), 6), np.int64)
@@ -506,48 +527,52 @@ def reconstruct(forest, pack, pt_f, rows, voters, anchor_cut, tracer, min_votes=
         node_i[:, 5],
         n_anchor,
     )
-    # Chunks of samples: each is one kernel call and one Embree call, on a thread. A sample's
-    # result does not depend on the chunking (its clusters are summed within its chunk).
+    # Chunks of samples, one thread each: kernel calls, each followed by one Embree call for
+    # the (at most ~PAIRS_PER_BATCH) rays it queued. A sample's result does not depend on the
+    # chunking (its clusters are summed within its chunk, in the same order).
     n_chunks = max(1, min(2 * max(1, threads), k // MIN_CHUNK))
     bounds = np.linspace(0, k, n_chunks + 1).astype(np.int64)
 
     def work(c):
-        q0, q1 = int(bounds[c]), int(bounds[c + 1])
-        o, d, t, pq, pe, pi = _reconstruct(
-            q0,
-            q1,
-            voters,
-            rows,
-            start,
-            c_node,
-            c_tin,
-            c_vis,
-            tout,
-            int(min_votes),
-            node_f,
-            node_i,
-            light_f,
-            light_set,
-            set_f,
-            pt_f,
-            rgb,
-            ind,
+        q, q1 = int(bounds[c]), int(bounds[c + 1])
+        cap = int(PAIRS_PER_BATCH)
+        room = cap + 4096  # (the queue is cut at a sample's end: cap plus one sample's rays)
+        bufs = (
+            np.empty((room, 3), np.float32),
+            np.empty((room, 3), np.float32),
+            np.empty(room, np.float32),
+            np.empty(room, np.int64),
+            np.empty((room, 3)),
+            np.empty(room, np.bool_),
         )
-        if len(t):
-            trans = getattr(tracer, "transmittance", None)  # (transparent surfaces)
-            if trans is None:
-                # (the rays toward VPLs in their own Embree scene, if any: RayTracer.indirect)
-                blocked = (
-                    tracer.occluded(o, d, t)
-                    if getattr(tracer, "indirect", None) is None
-                    else tracer.occluded_split(o, d, t, pi)
-                )
-                _add_visible(blocked, pq, pe, pi, rgb, ind)
-            else:
-                _add_visible(
-                    np.zeros(len(t), np.bool_), pq, pe * trans(o, d, t)[:, None], pi, rgb, ind
-                )
-        return len(t)
+        rays = 0
+        while q < q1:
+            q, n, *bufs = _reconstruct(
+                q,
+                q1,
+                voters,
+                rows,
+                start,
+                c_node,
+                c_tin,
+                c_vis,
+                tout,
+                int(min_votes),
+                node_f,
+                node_i,
+                light_f,
+                light_set,
+                set_f,
+                pt_f,
+                rgb,
+                ind,
+                cap,
+                *bufs,
+            )
+            if n:
+                _trace(tracer, *(b[:n] for b in bufs), rgb, ind)
+            rays += n
+        return rays
 
     if threads > 1 and n_chunks > 1:
         with ThreadPoolExecutor(max_workers=threads) as pool:

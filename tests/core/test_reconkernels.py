@@ -243,7 +243,7 @@ def test_reconstruction_kernel_is_contrib_bit_for_bit(monkeypatch, case):
 
     def spy(*args):
         out = orig(*args)
-        calls.append((args, out))
+        calls.append((args[:19], out[0]))
         return out
 
     monkeypatch.setattr(rk, "_reconstruct", spy)
@@ -251,17 +251,41 @@ def test_reconstruction_kernel_is_contrib_bit_for_bit(monkeypatch, case):
     render(build(), RenderSettings(threads=1, samples=4, **kw))
     assert calls
     n_rays = 0
-    for args, out in calls:
-        rows = np.arange(args[0], args[1])
+    for args, q_end in calls:
         rgb, ind = np.zeros_like(args[16]), np.zeros_like(args[17])
-        rays = orig(*args[:16], rgb, ind)
-        ref_rgb, ref_ind, ref_rays = _reference_run(args)
+        bufs = (np.empty((1, 3), np.float32), np.empty((1, 3), np.float32))
+        bufs += (np.empty(1, np.float32), np.empty(1, np.int64), np.empty((1, 3)))
+        out = orig(*args[:16], rgb, ind, args[18], *bufs, np.empty(1, np.bool_))
+        assert out[0] == q_end
+        rays = [b[: out[1]] for b in out[2:]]
+        rows = np.arange(args[0], q_end)
+        ref_rgb, ref_ind, ref_rays = _reference_run((args[0], q_end, *args[2:16]))
         assert rgb[rows].tobytes() == ref_rgb[rows].tobytes()
         assert ind[rows].tobytes() == ref_ind[rows].tobytes()
         for a, b in zip(rays, ref_rays):
             assert a.shape == b.shape and a.tobytes() == b.tobytes()
         n_rays += len(rays[2])
     assert n_rays > 0
+
+
+@needs_numba
+def test_ray_queue_cut_anywhere_changes_no_bit(monkeypatch):
+    """The queue of shadow rays is traced every PAIRS_PER_BATCH rays (at a sample's end):
+    where it is cut must not change a bit or a ray count."""
+    from lightcuts_engine.core import reconkernels as rk
+
+    build, kw = CASES["point+spot+sun"]
+    scene, settings = build(), RenderSettings(threads=1, samples=4, **kw)
+    ref = render(scene, settings)
+    monkeypatch.setattr(rk, "PAIRS_PER_BATCH", 7)
+    calls = []
+    orig = rk._reconstruct
+    monkeypatch.setattr(rk, "_reconstruct", lambda *a: calls.append(1) or orig(*a))
+    out = render(scene, settings)
+    assert len(calls) > 100  # the queue was cut many times
+    assert out.stats["shadow_rays"] == ref.stats["shadow_rays"]
+    for name, img in ref.passes.items():
+        assert out.passes[name].tobytes() == img.tobytes(), name
 
 
 @needs_numba
