@@ -212,6 +212,13 @@ def measure(name, scene, settings, threads, repeat, do_render=True):
         kernels.KERNELS = path
         try:
             s1 = RenderSettings(**{**settings.__dict__, "threads": 1})
+            if path == "numba":
+                # Untimed first: it loads (or, after a source change, compiles) every kernel
+                # the render uses; the cut-stage warm-up above covers only the cut kernels, and
+                # a cold reconstruction kernel once put ~12 s of compiling into this figure.
+                t0 = time.perf_counter()
+                render(scene, s1)
+                row["render_warmup_seconds"] = time.perf_counter() - t0
             t0 = time.perf_counter()
             out = render(scene, s1)
             secs = time.perf_counter() - t0
