@@ -62,6 +62,8 @@ def main(argv=None):
     ap.add_argument("--resolution", default="48x36")
     ap.add_argument("--threads", type=int, default=0, help="0: every core")
     ap.add_argument("--repeat", type=int, default=3, help="timed renders: best of this many")
+    ap.add_argument("--scaling-res", default="320x240", help="the thread-scaling render's size")
+    ap.add_argument("--scaling-threads", type=int, default=2, help="threads vs 1 (at least 2)")
     ap.add_argument(
         "--demo",
         default="",
@@ -151,19 +153,25 @@ def main(argv=None):
                 f"  compiled vs NumPy: reconstruction {gain['reconstruction']:.1f}x, full cuts "
                 f"{gain['full cuts']:.1f}x faster; same shadow rays: {same}"
             )
-    # Two cores: the light-tree benchmark scene, one sample.
-    scene = bunny_scene(10_000, (160, 120))
+    # Two cores (or --scaling-threads): the light-tree benchmark scene, default settings (4
+    # samples: reconstruction cuts). At 320x240: 20 tiles of 64 px at 4 samples; at 160x120 there
+    # were 6 of uneven sizes for 2 threads, and the figure measured the tiles' balance (1.4-1.7x
+    # where 320x240 gives ~1.9x, same code).
+    w, h = map(int, args.scaling_res.lower().split("x"))
+    scene = bunny_scene(10_000, (w, h))
+    n = max(2, args.scaling_threads)
     times = {}
-    for threads in (1, 2):
+    for threads in (1, n):
         _, times[threads] = _timed(
             scene, RenderSettings(indirect=False, threads=threads), repeat=args.repeat
         )
-    speedup = times[1] / times[2]
+    speedup = times[1] / times[n]
     print(
-        f"2 cores vs 1 (bunnies, 10k lights, 160x120, default path): {times[1]:.2f} s / "
-        f"{times[2]:.2f} s = {speedup:.2f}x ({'PASS' if speedup >= 1.7 else 'FAIL'} >= 1.7x)"
+        f"{n} cores vs 1 (bunnies, 10k lights, {w}x{h}, default path): {times[1]:.2f} s / "
+        f"{times[n]:.2f} s = {speedup:.2f}x ({'PASS' if speedup >= 0.9 * n else 'FAIL'} >= "
+        f"{0.9 * n:.1f}x)"
     )
-    rows["threads"] = {"one": times[1], "two": times[2], "speedup": speedup}
+    rows["threads"] = {"one": times[1], "threads": n, "many": times[n], "speedup": speedup}
     _write(
         args,
         rows,
