@@ -419,6 +419,33 @@ def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f, jobs, res, jix, d
             out[t] = g * mi if mi > 0.0 else 0.0
 
 
+@njit(**_INLINE)
+def _incident(kind, clamp2, spread, l0, l1, l2, l3, l4, l5, l6, l7, l8, l9, p0, p1, p2):
+    """The light (its light_f row l0-l9, its set's kind, clamp2 and spread flag) at point p:
+    the unit direction toward it, the falloff (distance, clamp, spot cone or emitter cosine
+    and spread) and the distance (inf for a directional light). _contrib's and the
+    reconstruction kernel's (reconkernels._reconstruct) one formula."""
+    if kind == 2.0:
+        return -l3, -l4, -l5, 1.0, np.inf
+    d0, d1, d2 = l0 - p0, l1 - p1, l2 - p2
+    dist2 = d0 * d0 + d1 * d1 + d2 * d2
+    ok = dist2 > 0.0
+    dist = math.sqrt(dist2)
+    inv = 1.0 / dist if ok else 0.0
+    w0, w1, w2 = d0 * inv, d1 * inv, d2 * inv
+    fall = inv * inv
+    if clamp2 > 0.0:
+        fall = 1.0 / _mx(dist2, clamp2) if ok else 0.0
+    cos_e = -(w0 * l3 + w1 * l4 + w2 * l5)
+    if kind == 0.0:
+        fall = fall * _spot_factor(cos_e, l6, l7)
+    else:
+        fall = fall * _mx(cos_e, 0.0)
+        if spread:
+            fall = fall * _attenuation(cos_e, l8, l9)
+    return w0, w1, w2, fall, dist
+
+
 @njit(**_JIT)
 def _contrib(
     lights, pts, rows, u, vis, ray_o, ray_d, ray_t, ray_row, n_rays, light_f, light_set, set_f, pt_f
@@ -434,28 +461,24 @@ def _contrib(
         s = _U(light_set[li])
         kind = set_f[s, 0]
         p0, p1, p2 = pt_f[pi, 0], pt_f[pi, 1], pt_f[pi, 2]
-        if kind == 2.0:
-            w0, w1, w2 = -light_f[li, 3], -light_f[li, 4], -light_f[li, 5]
-            fall = 1.0
-            dist = np.inf
-        else:
-            d0, d1, d2 = light_f[li, 0] - p0, light_f[li, 1] - p1, light_f[li, 2] - p2
-            dist2 = d0 * d0 + d1 * d1 + d2 * d2
-            ok = dist2 > 0.0
-            dist = math.sqrt(dist2)
-            inv = 1.0 / dist if ok else 0.0
-            w0, w1, w2 = d0 * inv, d1 * inv, d2 * inv
-            fall = inv * inv
-            clamp2 = set_f[s, 1]
-            if clamp2 > 0.0:
-                fall = 1.0 / _mx(dist2, clamp2) if ok else 0.0
-            cos_e = -(w0 * light_f[li, 3] + w1 * light_f[li, 4] + w2 * light_f[li, 5])
-            if kind == 0.0:
-                fall = fall * _spot_factor(cos_e, light_f[li, 6], light_f[li, 7])
-            else:
-                fall = fall * _mx(cos_e, 0.0)
-                if set_f[s, 5] != 0.0:
-                    fall = fall * _attenuation(cos_e, light_f[li, 8], light_f[li, 9])
+        w0, w1, w2, fall, dist = _incident(
+            kind,
+            set_f[s, 1],
+            set_f[s, 5] != 0.0,
+            light_f[li, 0],
+            light_f[li, 1],
+            light_f[li, 2],
+            light_f[li, 3],
+            light_f[li, 4],
+            light_f[li, 5],
+            light_f[li, 6],
+            light_f[li, 7],
+            light_f[li, 8],
+            light_f[li, 9],
+            p0,
+            p1,
+            p2,
+        )
         dif = set_f[s, 3] != 0.0
         glo = set_f[s, 4] != 0.0
         cos_n = _mx(pt_f[pi, 3] * w0 + pt_f[pi, 4] * w1 + pt_f[pi, 5] * w2, 0.0)

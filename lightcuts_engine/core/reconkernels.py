@@ -13,8 +13,9 @@ wall time than full cuts while tracing 3.4x fewer rays):
     hold the representative), so no (anchor, light) search table is needed;
   - each anchor's cut comes in DFS order from a walk down the tree that stops at the cut's
     nodes (a cut is a partition of the lights), not from a sort;
-  - each cluster's value at the sample is cutkernels._contrib's formula (the full cuts' own,
-    operation for operation, tested bit for bit against it), evaluated and summed in one pass
+  - each cluster's value at the sample is cutkernels._contrib's formula (the full cuts' own:
+    the same _incident, the material terms operation for operation, tested bit for bit against
+    it), evaluated and summed in one pass
     over the sample's refinement; pairs whose visibility the votes settle add their value at
     once, the rest queue one shadow ray each for ONE Embree call per chunk of samples, from
     Python (embreex releases the GIL; these kernels are `nogil`, so chunks run on threads).
@@ -34,9 +35,8 @@ from numba import njit
 
 from .cutkernels import (  # noqa: F401  (pack_forest, pack_points, supports: reconstruction.py)
     _JIT,
-    _attenuation,
+    _incident,
     _mx,
-    _spot_factor,
     pack_forest,
     pack_points,
     supports,
@@ -368,38 +368,34 @@ def _reconstruct(
             for i in range(nm):
                 if cls[i] == _SKIP:
                     continue
-                # cutkernels._contrib for the pair (representative, sample), written out here
-                # operation for operation: an inlined numba helper taking the arrays ran 2x
-                # slower than this (measured), and _contrib's own per-pair rows (lights, points,
-                # u, vis) written and re-read cost ~40% of this kernel. Its one departure: it
+                # cutkernels._contrib for the pair (representative, sample): the same
+                # _incident (scalars in: as fast as written out; a helper taking the arrays ran
+                # 2x slower, measured) and the same material terms, here without _contrib's
+                # per-pair rows (lights, points, u, vis), whose writing and re-reading cost ~40%
+                # of this kernel. Its one departure: it
                 # stops once the falloff or the cosine at the surface is not > 0 (a spot's
                 # cone, a light below the horizon): both are >= 0 or NaN, so every channel then
                 # is 0 x (...) or NaN, which _contrib marks dark too (u = 0, no ray).
                 # tests/core/test_reconkernels.py checks the two against each other.
-                kind = crow[i, 10]
                 p0, p1, p2 = pt_f[pi, 0], pt_f[pi, 1], pt_f[pi, 2]
-                if kind == 2.0:
-                    w0, w1, w2 = -crow[i, 3], -crow[i, 4], -crow[i, 5]
-                    fall = 1.0
-                    dist = np.inf
-                else:
-                    d0, d1, d2 = crow[i, 0] - p0, crow[i, 1] - p1, crow[i, 2] - p2
-                    dist2 = d0 * d0 + d1 * d1 + d2 * d2
-                    ok = dist2 > 0.0
-                    dist = math.sqrt(dist2)
-                    inv = 1.0 / dist if ok else 0.0
-                    w0, w1, w2 = d0 * inv, d1 * inv, d2 * inv
-                    fall = inv * inv
-                    clamp2 = crow[i, 11]
-                    if clamp2 > 0.0:
-                        fall = 1.0 / _mx(dist2, clamp2) if ok else 0.0
-                    cos_e = -(w0 * crow[i, 3] + w1 * crow[i, 4] + w2 * crow[i, 5])
-                    if kind == 0.0:
-                        fall = fall * _spot_factor(cos_e, crow[i, 6], crow[i, 7])
-                    else:
-                        fall = fall * _mx(cos_e, 0.0)
-                        if crow[i, 12] != 0.0:
-                            fall = fall * _attenuation(cos_e, crow[i, 8], crow[i, 9])
+                w0, w1, w2, fall, dist = _incident(
+                    crow[i, 10],
+                    crow[i, 11],
+                    crow[i, 12] != 0.0,
+                    crow[i, 0],
+                    crow[i, 1],
+                    crow[i, 2],
+                    crow[i, 3],
+                    crow[i, 4],
+                    crow[i, 5],
+                    crow[i, 6],
+                    crow[i, 7],
+                    crow[i, 8],
+                    crow[i, 9],
+                    p0,
+                    p1,
+                    p2,
+                )
                 dark = not fall > 0.0
                 v0 = v1 = v2 = 0.0
                 if not dark:
