@@ -220,8 +220,10 @@ def _attenuation(c, tan_half, norm):
 
 # ------------------------------------------------------------------------- array kernels
 # Pairs per _bounds pass, and its cosine-bound jobs (at most three per pair: the emitter's
-# cone, the normal, the mirror lobe). Work arrays: bound_work.
-BOUND_CHUNK = 512
+# cone, the normal, the mirror lobe). Work arrays: bound_work. Why 256: the jobs of a pass
+# (JOB_COLUMNS x 3 x 256 doubles, 61 KB) stay near L1; 512 (123 KB) spilled to L2 and was ~5%
+# slower per bound on the demo's and the 10k scene's pairs (128: the same as 256).
+BOUND_CHUNK = 256
 JOB_COLUMNS = 10  # ok, unit axis 1-3, box lo 4-6, hi 7-9
 
 
@@ -1237,11 +1239,9 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
         n_live += k
     indirect, ratio = np.zeros((n, 3)), np.zeros(n)
     _finish(n_ent, ent_p, ent_node, ent_u, ent_b, node_f, node_i, set_f, total, indirect, ratio)
-    final = (
-        (ent_p[:n_ent].astype(np.int64), ent_node[:n_ent].astype(np.int64), ent_v[:n_ent].copy())
-        if keep_cut
-        else None
-    )
+    # The final cut as views into the pool's entries (valid until the pool's next cut_tile: the
+    # caller copies what it keeps, once, lightcuts_direct).
+    final = (ent_p[:n_ent], ent_node[:n_ent], ent_v[:n_ent]) if keep_cut else None
     return total, indirect, size, ratio, rays, final
 
 
@@ -1280,7 +1280,7 @@ class Pool:
         (contents stale)."""
         if cap > self._cap:
             self._buf, self._cap = None, 0  # (the old buffer goes before the new one is mapped)
-            self._buf = np.empty(cap * self.ENTRY_BYTES + 64 * len(self._FIELDS), np.uint8)
+            self._buf = _raw_bytes(cap * self.ENTRY_BYTES + 64 * len(self._FIELDS))
             self._cap = cap
         buf, out, off = self._buf, [], 0
         for dtype, width in self._FIELDS:
@@ -1292,6 +1292,24 @@ class Pool:
         return out
 
 
+@njit(cache=True)
+def _raw_bytes(n):
+    return np.empty(n, np.uint8)
+
+
+def _raw_array(shape, dtype):
+    """An uninitialised array from numba's allocator (malloc), not NumPy's: the buffers that
+    threads keep from tile to tile (Pool, _Work). Why: NumPy advises transparent huge pages for
+    every array of 4 MB or more, and with 2 threads rendering, first-touch faults of such pages
+    cost ~0.5 s of system time a render -- the kernel zeroes 2 MB per fault while both threads
+    fault in the same address space (bunnies 10k, 320x240, 4 samples: system time 0.71 s vs
+    0.16 s without the advice, 2 threads vs 1: 1.64x vs 1.83x, measured; at 1 thread the advice
+    gained nothing measurable). numba's arrays get no advice."""
+    dtype = np.dtype(dtype)
+    n = int(np.prod(shape, dtype=np.int64))
+    return _raw_bytes(max(1, n) * dtype.itemsize)[: n * dtype.itemsize].view(dtype).reshape(shape)
+
+
 class _Work:
     """Per-tile scratch arrays, grown (x1.5) when a round needs more, handed out as views."""
 
@@ -1301,7 +1319,18 @@ class _Work:
     def get(self, name, m, tail, dtype):
         a = self.buf.get(name)
         if a is None or len(a) < m:
-            a = np.empty((max(m, int(1.5 * (0 if a is None else len(a)))),) + tail, dtype)
+            a = _raw_array((max(m, int(1.5 * (0 if a is None else len(a)))),) + tail, dtype)
+            self.buf[name] = a
+        return a[:m]
+
+    def kept(self, name, m, dtype, value):
+        """A 1-d buffer its users leave filled with `value` after each use (filled here when
+        it is allocated): for marks that a kernel sets and clears sparsely."""
+        a = self.buf.get(name)
+        if a is None or len(a) < m:
+            self.buf[name] = None  # (the old one goes before the new one is allocated)
+            a = _raw_array((max(m, int(1.5 * (0 if a is None else len(a)))),), dtype)
+            a[...] = value
             self.buf[name] = a
         return a[:m]
 

@@ -270,12 +270,21 @@ def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset, keep_c
     np.maximum.at(worst, ent_p, ent_b)
     lum = _lum(total)
     ratio = np.where(lum > 0, worst / np.where(lum > 0, lum, 1.0), np.where(worst > 0, np.inf, 0))
-    final = (ent_p.copy(), ent_node.copy(), ent_v.copy()) if keep_cut else None
+    final = (ent_p, ent_node, ent_v) if keep_cut else None  # (this call's own arrays)
     return total, indirect, size, ratio, rays, final
 
 
 def _per_point(p, rgb, n):
     return np.stack([np.bincount(p, rgb[:, c], n) for c in range(3)], axis=1)
+
+
+def thread_pool(pools, compiled):
+    """This thread's compiled-kernel buffers (a cutkernels.Pool) in `pools` (thread ident ->
+    Pool), made on first use. A live thread's own key: no other thread uses its pool."""
+    pool = pools.get(threading.get_ident())
+    if pool is None:
+        pool = pools[threading.get_ident()] = compiled.Pool()
+    return pool
 
 
 def lightcuts_direct(
@@ -332,13 +341,17 @@ def lightcuts_direct(
     def work(start):
         pidx = np.arange(start, min(n, start + per_tile))
         if compiled is not None:
-            pool = pools.get(threading.get_ident())
-            if pool is None:  # (a live thread's own key: no other thread uses its pool)
-                pool = pools[threading.get_ident()] = compiled.Pool()
-            return pidx, compiled.cut_tile(
+            pool = thread_pool(pools, compiled)
+            rgb, ind, size, r, rays, final = compiled.cut_tile(
                 forest, pack, pt_f, pidx, tracer, epsilon, max_cut, keep_cut, pool
             )
-        return pidx, _cut_tile(forest, points, pidx, tracer, epsilon, max_cut, offset, keep_cut)
+        else:
+            rgb, ind, size, r, rays, final = _cut_tile(
+                forest, points, pidx, tracer, epsilon, max_cut, offset, keep_cut
+            )
+        if final is not None:  # (the compiled cut's are views into the pool: copied now, once)
+            final = (pidx[final[0]], final[1].astype(np.int64), np.array(final[2], np.int8))
+        return pidx, (rgb, ind, size, r, rays, final)
 
     if threads > 1 and len(starts) > 1:
         with ThreadPoolExecutor(max_workers=threads) as pool:
@@ -352,10 +365,19 @@ def lightcuts_direct(
             indirect_out[pidx] = ind
         stats["shadow_rays"] += rays
         if final is not None:
-            cuts.append((pidx[final[0]], final[1], final[2]))
+            cuts.append(final)
     if keep_cut:
-        stats["cut"] = tuple(np.concatenate([c[k] for c in cuts]) for k in range(3))
+        stats["cut"] = tuple(_joined([c[k] for c in cuts], compiled) for k in range(3))
     return out, cut, ratio, stats
+
+
+def _joined(parts, compiled):
+    """np.concatenate; into an array from the compiled kernels' allocator when they run (MBs
+    per image tile: see cutkernels._raw_array for why not NumPy's)."""
+    if compiled is None:
+        return np.concatenate(parts)
+    out = compiled._raw_array((sum(len(p) for p in parts),), parts[0].dtype)
+    return np.concatenate(parts, out=out)
 
 
 def reference_cut(forest, points, i, tracer, epsilon=0.02, max_cut=1000):

@@ -37,6 +37,7 @@ from .cutkernels import (  # noqa: F401  (pack_forest, pack_points, supports: re
     _JIT,
     _incident,
     _mx,
+    _Work,
     pack_forest,
     pack_points,
     supports,
@@ -100,35 +101,34 @@ def _select(
 
 
 @njit(**_JIT)
-def _anchor_cuts(a_p, a_node, a_vis, tin, roots, left, right, n_anchor):
-    """The anchors' final cuts as rows of a CSR, each sorted by DFS entry: (start
-    (n_anchor + 1,), node, tin, vis).
+def _anchor_cuts(
+    a_p, a_node, a_vis, tin, roots, left, right, n_anchor, start, fill, raw, node, t, vis, slot,
+    stack,
+):  # fmt: skip
+    """The anchors' final cuts as rows of a CSR, each sorted by DFS entry, into the given
+    buffers (anchor_cuts): start (n_anchor + 1,), node, tin, vis (one per entry).
 
     Sorted without sorting: a cut is a partition of the lights, so a depth-first walk from the
     roots that stops at the cut's nodes (and descends through the refined ones above them)
     meets exactly the cut, in DFS order -- ~2 node visits per cut node instead of a sort's
     log factor (the argsort per anchor was ~6% of a reconstruction render). An entry list
-    that is not such a partition (never seen) falls back to the sort."""
+    that is not such a partition (never seen) falls back to the sort.
+
+    slot (len(tin),): all -1 on entry, and left so (it is reused from tile to tile: only the
+    cut's nodes are cleared, not the whole tree). stack (len(tin) + len(roots),): scratch."""
     n_ent = len(a_p)
-    start = np.zeros(n_anchor + 1, np.int64)
+    start[:] = 0
     for e in range(n_ent):
         start[a_p[e] + 1] += 1
     for i in range(n_anchor):
         start[i + 1] += start[i]
-    fill = start[:n_anchor].copy()
-    raw = np.empty(n_ent, np.int64)  # the entries grouped by anchor, in their given order
-    for e in range(n_ent):
+    fill[:] = start[:n_anchor]
+    for e in range(n_ent):  # raw: the entries grouped by anchor, in their given order
         raw[fill[a_p[e]]] = e
         fill[a_p[e]] += 1
-    node = np.empty(n_ent, np.int64)
-    t = np.empty(n_ent, np.int64)
-    vis = np.empty(n_ent, np.int8)
     # slot[nd]: the grouped position of node nd in the current anchor's cut. Stale values are
-    # positions of earlier anchors' rows, outside [s0, s1): no reset between anchors.
-    slot = np.full(len(tin), -1, np.int64)
-    # Every node is pushed at most once per walk: this stack never overflows (np.empty: only
-    # the part a walk uses is ever touched).
-    stack = np.empty(len(tin) + len(roots), np.int64)
+    # positions of earlier anchors' rows, outside [s0, s1): no reset between anchors. Every
+    # node is pushed at most once per walk: the stack never overflows.
     for i in range(n_anchor):
         s0, s1 = start[i], start[i + 1]
         for k in range(s0, s1):
@@ -158,7 +158,36 @@ def _anchor_cuts(a_p, a_node, a_vis, tin, roots, left, right, n_anchor):
             node[s0 + j] = sn[order[j]]
             t[s0 + j] = st[order[j]]
             vis[s0 + j] = sv[order[j]]
+    for e in range(n_ent):  # back to all -1 for the next call
+        slot[a_node[e]] = -1
     return start, node, t, vis
+
+
+def anchor_cuts(a_p, a_node, a_vis, tin, roots, left, right, n_anchor, work=None):
+    """_anchor_cuts with its buffers from `work` (a cutkernels._Work kept per thread: tens of
+    MB per image tile that were mapped and faulted in afresh by every tile, ~half of a
+    reconstruction render's page faults, measured), or fresh ones. The returned arrays are
+    views into `work`: valid until its next use."""
+    work = _Work() if work is None else work
+    n_ent = len(a_p)
+    return _anchor_cuts(
+        a_p,
+        a_node,
+        a_vis,
+        tin,
+        roots,
+        left,
+        right,
+        n_anchor,
+        work.get("rk_start", n_anchor + 1, (), np.int64),
+        work.get("rk_fill", n_anchor, (), np.int64),
+        work.get("rk_raw", n_ent, (), np.int64),
+        work.get("rk_node", n_ent, (), np.int64),
+        work.get("rk_tin", n_ent, (), np.int64),
+        work.get("rk_vis", n_ent, (), np.int8),
+        work.kept("rk_slot", len(tin), np.int64, -1),
+        work.get("rk_stack", len(tin) + len(roots), (), np.int64),
+    )
 
 
 @njit(**_JIT)
@@ -500,9 +529,12 @@ def select_voters(pt_f, rows, pix, th, tw, anchor_of_pixel, anchor_rows, eye, pi
     return out
 
 
-def reconstruct(forest, pack, pt_f, rows, voters, anchor_cut, tracer, min_votes=2, threads=1):
+def reconstruct(
+    forest, pack, pt_f, rows, voters, anchor_cut, tracer, min_votes=2, threads=1, work=None
+):
     """reconstruction.reconstruct with the compiled kernels, for samples at point rows `rows`
-    of pt_f (pack_points); same returns: (rgb (k, 3), indirect (k, 3), shadow rays)."""
+    of pt_f (pack_points); same returns: (rgb (k, 3), indirect (k, 3), shadow rays).
+    work: a cutkernels._Work this thread reuses from call to call (its Pool's), or None."""
     node_f, node_i, light_f, light_set, set_f = pack
     k = len(rows)
     rgb, ind = np.zeros((k, 3)), np.zeros((k, 3))
@@ -513,7 +545,8 @@ def reconstruct(forest, pack, pt_f, rows, voters, anchor_cut, tracer, min_votes=
     a_p, a_node, a_vis = (np.ascontiguousarray(a) for a in anchor_cut)
     n_anchor = int(max(a_p.max(initial=-1), voters.max(initial=-1))) + 1
     tin, tout = forest.intervals()
-    start, c_node, c_tin, c_vis = _anchor_cuts(
+    work = _Work() if work is None else work
+    start, c_node, c_tin, c_vis = anchor_cuts(
         a_p.astype(np.int64, copy=False),  # (already int64: no copy)
         a_node.astype(np.int64, copy=False),
         a_vis.astype(np.int8, copy=False),
@@ -522,6 +555,7 @@ def reconstruct(forest, pack, pt_f, rows, voters, anchor_cut, tracer, min_votes=
         node_i[:, 4],
         node_i[:, 5],
         n_anchor,
+        work,
     )
     # Chunks of samples, one thread each: kernel calls, each followed by one Embree call for
     # the (at most ~PAIRS_PER_BATCH) rays it queued. A sample's result does not depend on the
@@ -529,17 +563,19 @@ def reconstruct(forest, pack, pt_f, rows, voters, anchor_cut, tracer, min_votes=
     n_chunks = max(1, min(2 * max(1, threads), k // MIN_CHUNK))
     bounds = np.linspace(0, k, n_chunks + 1).astype(np.int64)
 
-    def work(c):
+    def run_chunk(c):
         q, q1 = int(bounds[c]), int(bounds[c + 1])
         cap = int(PAIRS_PER_BATCH)
         room = cap + 4096  # (the queue is cut at a sample's end: cap plus one sample's rays)
+        # The ray queue: from `work` on one thread (reused: 2.2 MB a call), else per chunk.
+        w = work if n_chunks == 1 or threads <= 1 else _Work()
         bufs = (
-            np.empty((room, 3), np.float32),
-            np.empty((room, 3), np.float32),
-            np.empty(room, np.float32),
-            np.empty(room, np.int64),
-            np.empty((room, 3)),
-            np.empty(room, np.bool_),
+            w.get("rk_ray_o", room, (3,), np.float32),
+            w.get("rk_ray_d", room, (3,), np.float32),
+            w.get("rk_ray_t", room, (), np.float32),
+            w.get("rk_ray_row", room, (), np.int64),
+            w.get("rk_ray_u", room, (3,), np.float64),
+            w.get("rk_ray_ind", room, (), np.bool_),
         )
         rays = 0
         while q < q1:
@@ -572,7 +608,7 @@ def reconstruct(forest, pack, pt_f, rows, voters, anchor_cut, tracer, min_votes=
 
     if threads > 1 and n_chunks > 1:
         with ThreadPoolExecutor(max_workers=threads) as pool:
-            rays = sum(pool.map(work, range(n_chunks)))
+            rays = sum(pool.map(run_chunk, range(n_chunks)))
     else:
-        rays = sum(work(c) for c in range(n_chunks))
+        rays = sum(run_chunk(c) for c in range(n_chunks))
     return rgb, ind, int(rays)

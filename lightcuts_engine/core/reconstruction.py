@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import kernels as _kernels
-from .lightcuts import lightcuts_direct, rep_contributions
+from .lightcuts import lightcuts_direct, rep_contributions, thread_pool
 
 NO_VOTE = -2
 MIN_VOTES = 2  # voters that must know a cluster's visibility (and agree) to skip its ray
@@ -217,8 +217,19 @@ def reconstruct_tile(
     ok = base >= 0
     rec = rest[ok]
     if mod is not None:
+        # This thread's buffers (the full cuts' pool, kept from tile to tile), or fresh ones.
+        work = None if pools is None else thread_pool(pools, _kernels.compiled()).work
         rgb, ind, r2 = mod.reconstruct(
-            forest, mod.pack_forest(forest), pt_f, rec, voters[ok], anchor_cut, tracer, MIN_VOTES, 1
+            forest,
+            mod.pack_forest(forest),
+            pt_f,
+            rec,
+            voters[ok],
+            anchor_cut,
+            tracer,
+            MIN_VOTES,
+            1,
+            work,
         )
     else:
         sub = points.take(rec)

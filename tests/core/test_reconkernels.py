@@ -304,12 +304,20 @@ def test_anchor_cuts_come_sorted_by_dfs_entry():
         (a_p, a_node, a_vis),
         (np.r_[a_p, np.full(30, 40)], np.r_[a_node, bad], np.r_[a_vis, np.zeros(30, np.int8)]),
     ]
+    # One work buffer for every call, as a thread reuses it from tile to tile: its node marks
+    # must be all clear again after each call (a stale mark can stop another anchor's walk at
+    # a node outside its cut; the sort fallback then hides it, at the sort's cost). The
+    # shifted repeats put the earlier calls' mark values inside other anchors' rows.
+    work = rk._Work()
+    cases += [(p + s, nd, vis) for p, nd, vis in cases[:1] for s in (1, 7)]
+    cases += cases[:2]
     for p, nd, vis in cases:
         n_anchor = int(p.max()) + 1
-        start, node, t, v = rk._anchor_cuts(
+        start, node, t, v = rk.anchor_cuts(
             p.astype(np.int64), nd.astype(np.int64), vis.astype(np.int8), tin,
-            np.asarray(forest.roots, np.int64), node_i[:, 4], node_i[:, 5], n_anchor,
+            np.asarray(forest.roots, np.int64), node_i[:, 4], node_i[:, 5], n_anchor, work,
         )  # fmt: skip
+        assert (work.buf["rk_slot"] == -1).all()
         order = np.lexsort((tin[nd], p))
         np.testing.assert_array_equal(start, np.r_[0, np.cumsum(np.bincount(p))])
         np.testing.assert_array_equal(node, nd[order])
