@@ -975,7 +975,7 @@ def pack_points(points):
     operations are unit_axes' and frames' own, in their order, so the bits are the same
     (tests/core/test_kernels.py checks against those)."""
     n = len(points)
-    pt_f = np.empty((n, PT_COLUMNS))
+    pt_f = _raw_array((n, PT_COLUMNS), np.float64)  # (tens of MB per image tile: see there)
     if n:
         _pack_points(
             *(
@@ -1251,9 +1251,9 @@ class Pool:
     Why: the entries of a tile are tens of MB written once, and freshly mapped pages cost a page
     fault each (with the allocator handing pages back between tiles, the entry writes took
     ~40k faults per cut stage, ~10% of its time, measured). The entry fields share ONE
-    allocation: above glibc's mmap threshold (32 MB at most) it is mapped on its own, where
-    NumPy's transparent-huge-page advice applies (2 MB pages: ~500x fewer faults and TLB
-    misses); a reused pool faults no more at all. Not thread-safe: one pool per thread."""
+    allocation, from _raw_array (no transparent-huge-page advice: an earlier version had it and
+    its 2 MB first-touch faults cost more than the TLB misses they saved, see there); a reused
+    pool faults no more at all. Not thread-safe: one pool per thread."""
 
     # ent_p, ent_node, ent_u, ent_b, ent_v, live, live_b, live_p. Indices are int32 (a tile's
     # entries and a forest's nodes stay far below 2^31; cut_tile and supports() check): the
