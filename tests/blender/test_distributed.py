@@ -130,10 +130,17 @@ def scheduler():
     import distributed
 
     from lightcuts_engine import distributed as D
+    from lightcuts_engine.core import kernels
 
     cluster = D.start_local_cluster(2)
     client = distributed.Client(cluster, set_as_default=False)
     client.get_task_stream()  # installs the scheduler's task-stream record
+    # Both workers load the cut kernels now, as a farm's would have by its second frame. Why:
+    # a worker's first tile also imports numba and loads the kernels (1-3 s), longer than a
+    # tile takes, so a worker that has them already can steal the other's queued tiles
+    # meanwhile -- the likely cause (not verified) of a whole-suite run that once found all 4
+    # tiles of a frame on one worker.
+    client.run(kernels.load)
     yield cluster.scheduler_address, client
     client.close()
     cluster.close()
