@@ -224,6 +224,8 @@ def _attenuation(c, tan_half, norm):
 # (JOB_COLUMNS x 3 x 256 doubles, 61 KB) stay near L1; 512 (123 KB) spilled to L2 and was ~5%
 # slower per bound on the demo's and the 10k scene's pairs (128: the same as 256).
 BOUND_CHUNK = 256
+_SMALL_BOX = 7.888609052210118e-31  # 2^-100
+_BIG_BOX = 1.2676506002282294e30  # 2^100
 JOB_COLUMNS = 10  # ok, unit axis 1-3, box lo 4-6, hi 7-9
 
 
@@ -273,13 +275,22 @@ def _cos_bound_jobs(n, jobs, res):
         zm = z_hi + delta
         c = _pclip(zm / math.sqrt(xm * xm + ym * ym + zm * zm) * (1.0 + _REL_MARGIN), 0.0, 1.0)
         c = c if zm > 0.0 else 0.0
-        res[j] = 1.0 if (inside | (not ok)) else c
-    for j in range(n):  # the boxes _cos_bound_f rescales (see there), one by one
-        big = _mx(
-            _mx(_mx(abs(jobs[4, j]), abs(jobs[7, j])), _mx(abs(jobs[5, j]), abs(jobs[8, j]))),
-            _mx(abs(jobs[6, j]), abs(jobs[9, j])),
+        # A box _cos_bound_f rescales (its largest |coordinate| outside [2^-100, 2^100], or a
+        # NaN: every comparison with it is false) is marked -1 and redone below. (Testing the
+        # box again in that loop, from its 6 columns, cost ~13% of a bound: 38.6 -> 33.6 ns on
+        # the demo's pairs; the same bits, tests/core/test_kernels.py.)
+        fine = (
+            (abs(l0) <= _BIG_BOX)
+            & (abs(l1) <= _BIG_BOX)
+            & (abs(l2) <= _BIG_BOX)
+            & (abs(h0) <= _BIG_BOX)
+            & (abs(h1) <= _BIG_BOX)
+            & (abs(h2) <= _BIG_BOX)
+            & (_pmx(_pmx(m0, m1), m2) >= _SMALL_BOX)
         )
-        if not (big >= 7.888609052210118e-31 and big <= 1.2676506002282294e30):
+        res[j] = (1.0 if (inside | (not ok)) else c) if fine else -1.0
+    for j in range(n):  # the marked boxes (see _cos_bound_f), one by one
+        if res[j] < 0.0:
             res[j] = _cos_bound(
                 jobs[0, j] != 0.0,
                 jobs[1, j],

@@ -386,3 +386,37 @@ def test_compiled_point_pack_is_the_numpy_pack_bit_for_bit():
     a, b = mod.pack_points(pts), mod.pack_points_numpy(pts)
     assert a.shape == b.shape == (n, mod.PT_COLUMNS)
     assert a.tobytes() == b.tobytes()
+
+
+@needs_numba
+def test_compiled_cosine_bounds_are_bounds_cos_bound_at_every_scale():
+    """The vectorised cosine-bound loop (cutkernels._cos_bound_jobs) against bounds.cos_bound,
+    bit for bit, on boxes from subnormal to 1e308 and with infinite, zero and threshold
+    coordinates: the loop marks the boxes outside [2^-100, 2^100] and redoes them one by one
+    with the rescaling, the rest it computes without."""
+    from lightcuts_engine.core import bounds
+
+    mod = kernels.compiled()
+    rng = np.random.default_rng(11)
+    n = 20000
+    axis = rng.normal(size=(n, 3))
+    axis[:500] = 0.0  # no axis: bound 1
+    axis[500:1000] = [0.0, 0.0, -1.0]
+    scale = 10.0 ** rng.integers(-320, 308, size=(n, 1))
+    a, b = rng.normal(size=(n, 3)) * scale, rng.normal(size=(n, 3)) * scale
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    specials = np.array([np.inf, -np.inf, 0.0, -0.0, 5e-324, 2.0**-100, 2.0**100, 1e300])
+    for box in (lo, hi):
+        pick = rng.integers(0, 40, size=(n, 3))
+        box[pick < len(specials)] = specials[pick[pick < len(specials)]]
+    lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+    unit, ok = mod.unit_axes(axis)
+    jobs = np.ascontiguousarray(np.vstack([ok[None].astype(float), unit.T, lo.T, hi.T]))
+    res = np.full(n, np.nan)
+    mod._cos_bound_jobs(n, jobs, res)
+    with np.errstate(all="ignore"):  # (infinite boxes: inf - inf inside, as in the kernel)
+        ref = bounds.cos_bound(axis, lo, hi)
+    big = np.abs(np.c_[lo, hi]).max(axis=1)
+    outside = ~((big >= 2.0**-100) & (big <= 2.0**100))
+    assert 1000 < outside.sum() < n - 1000  # both kinds of box are covered
+    np.testing.assert_array_equal(res.view(np.int64), ref.view(np.int64))
