@@ -52,6 +52,11 @@ VOTERS = 6
 # (pipeline.SECOND_ANCHOR_FROM, likewise).
 RECON_BATCH_PAIRS = 1 << 15
 SECOND_ANCHOR_FROM = 8
+# What a thread's pool keeps of the compiled reconstruction from tile to tile
+# (reconkernels.anchor_cuts): per anchor pair its DFS-ordered copy (node, DFS entry, grouping:
+# 3 x 8 B, visibility 1 B) with the buffers' 1.5x growth room; per tree node one mark (8 B).
+POOLED_ANCHOR_PAIR_BYTES = 38
+POOLED_NODE_BYTES = 8
 # Samples per render tile: larger S shrinks the tile (render.tile_side) so this holds.
 SAMPLES_PER_TILE = 128 * 128
 
@@ -240,6 +245,7 @@ def estimate(scene: Scene, settings, tile_size: int = 128) -> Estimate:
         rest = (tile_samples - anchors) * VOTERS * cut
         if kernels.KERNELS == "numba" and kernels.compiled() is not None:
             rest = min(rest, RECON_BATCH_PAIRS * VOTERS)
+            per_tile += anchors * cut * POOLED_ANCHOR_PAIR_BYTES + nodes * POOLED_NODE_BYTES
         per_tile += (anchors * cut + rest) * PAIR_BYTES
     elif settings.sample_cuts == "multidimensional":
         # One cut per pixel (pairs of gather and light clusters), the gather trees per sample.
