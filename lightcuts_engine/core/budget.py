@@ -41,6 +41,13 @@ PAIR_BYTES = 60  # a (sample, cluster) pair of a cut (the wavefront, the kept an
 # A gather point of multidimensional cuts: its packed row (cutkernels.pack_points, 45 float64),
 # two gather-tree nodes (multidimkernels.GF/GI_COLUMNS), its light and the permutation.
 GATHER_BYTES = 1000
+# A pair of a multidimensional cut, as a thread keeps them (multidim.multidim_tile's buffers):
+# 89 B of entry and live copy (int64 indices), the rounds' arrays and the buffers' growth room.
+# A pixel's product cut grows with its gather points: TYPICAL_CUT x (1 + samples // 2) pairs,
+# up to max_cut. Measured on the bunnies with 10k point and spot lights at 128x128, 1 thread
+# (tests/core/test_budget.py): the buffers kept, 690 / 288 / 85 MB at 1 / 4 / 16 samples, are
+# 105 / 70 / 83 B per budgeted pair (the former 60 B x TYPICAL_CUT: 1.7-2.5x short).
+MULTIDIM_PAIR_BYTES = 130
 # The Exact integrator's (lights x points) blocks of PAIRS_PER_BATCH pairs.
 EXACT_WORKING_BYTES = 300 << 20
 # The estimate assumes cuts of at most this many clusters on average (measured means 60-320;
@@ -249,7 +256,8 @@ def estimate(scene: Scene, settings, tile_size: int = 128) -> Estimate:
         per_tile += (anchors * cut + rest) * PAIR_BYTES
     elif settings.sample_cuts == "multidimensional":
         # One cut per pixel (pairs of gather and light clusters), the gather trees per sample.
-        per_tile += tile_samples * GATHER_BYTES + tile_px * cut * PAIR_BYTES
+        md_cut = min(settings.max_cut or nodes, nodes, TYPICAL_CUT * (1 + s // 2))
+        per_tile += tile_samples * GATHER_BYTES + tile_px * md_cut * MULTIDIM_PAIR_BYTES
     else:
         per_tile += tile_samples * cut * PAIR_BYTES
     # Tiles run concurrently, one per thread (render.local_tiles): each has its working set.

@@ -173,6 +173,21 @@ def _cos_bound_f(ok, ax, ay, az, t10, t11, t12, t20, t21, t22, l0, l1, l2, h0, h
 
 
 @njit(**_INLINE)
+def _lobe_pow(c, e):
+    """c ** e (the glossy lobe's power of a cosine, c >= 0), bit for bit, without libm's pow
+    where its answer is known: pow(1, e) is 1 for every e (NaN too: C99 F.9.4.4) and pow(+0, e)
+    is +0 for e > 0. Why: pow (~20 ns) is the dearest operation of a bound, and on the demo's
+    glossy pairs the lobe's cosine bound is exactly 1 (the box holds the mirror direction) or 0
+    in a third of them: 5% a bound there (measured on its cut's pairs). -0 goes to pow (its sign
+    depends on whether e is an odd integer)."""
+    if c == 1.0:
+        return 1.0
+    if c == 0.0 and e > 0.0 and math.copysign(1.0, c) > 0.0:
+        return 0.0
+    return c**e
+
+
+@njit(**_INLINE)
 def _widen(ct, cb):
     ct = _clip(ct, -1.0, 1.0)
     cb = _clip(cb, -1.0, 1.0)
@@ -422,7 +437,8 @@ def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f, jobs, res, jix, d
             # ks x (finite) x 0 = exactly 0 for a finite exponent >= 0 and finite ks
             # (PT_FINITE_LOBE: both hold): skip its pow, the dearest operation of a bound.
             if jix[q, 2] >= 0 and (cb_n != 0.0 or pt_f[pi, PT_FINITE_LOBE] == 0.0):
-                lc = pt_f[pi, 31] * res[_U(jix[q, 2])] ** pt_f[pi, 18] * cb_n  # (e + 2) / 2 pi
+                # (e + 2) / 2 pi x (the lobe's cosine bound) ** e
+                lc = pt_f[pi, 31] * _lobe_pow(res[_U(jix[q, 2])], pt_f[pi, 18]) * cb_n
                 m0 += pt_f[pi, 15] * lc
                 m1 += pt_f[pi, 16] * lc
                 m2 += pt_f[pi, 17] * lc
@@ -498,7 +514,7 @@ def _contrib(
         lobe = 0.0  # ks x (finite lobe) is exactly 0 where ks is: skip the pow there
         if glo and pt_f[pi, 44] > 0.0:
             cos_r = _mx(pt_f[pi, 9] * w0 + pt_f[pi, 10] * w1 + pt_f[pi, 11] * w2, 0.0)
-            lobe = pt_f[pi, 31] * cos_r ** pt_f[pi, 18]
+            lobe = pt_f[pi, 31] * _lobe_pow(cos_r, pt_f[pi, 18])
         v0 = fall * (
             ((pt_f[pi, 28] if dif else 0.0) + (pt_f[pi, 15] if glo else 0.0) * lobe) * cos_n
         )

@@ -13,6 +13,7 @@ import threading
 import numpy as np
 
 from . import kernels as _kernels
+from .lightcuts import thread_pool
 
 _loaded = None
 _lock = threading.Lock()
@@ -66,8 +67,30 @@ class _Shadows:
         ck._set_trans(trans, ray_row, nr, u, vis)
 
 
+# The names of multidim_tile's buffers in a cutkernels._Work (md_: cut_tile shares the _Work).
+_ENTRY_INDICES = ("md_ent_p", "md_ent_g", "md_ent_l", "md_ent_r")
+_LIVE = (("md_live", np.int64), ("md_live_b", np.float64), ("md_live_p", np.int64))
+
+
+def _grown_in(work, name, a, cap, n):
+    """`a`'s buffer in `work` grown to cap rows (at least), its first n rows kept."""
+    out = work.get(name, cap, a.shape[1:], a.dtype)  # (a fresh buffer: cap > len(a))
+    out[:n] = a[:n]
+    return out
+
+
 def multidim_tile(
-    forest, points, pixel_of, keys, samples, tracer, epsilon, max_cut, step=None, tracer_of=None
+    forest,
+    points,
+    pixel_of,
+    keys,
+    samples,
+    tracer,
+    epsilon,
+    max_cut,
+    step=None,
+    tracer_of=None,
+    pools=None,
 ):
     """Light at the tile's gather points by one product-graph cut per pixel.
 
@@ -78,7 +101,9 @@ def multidim_tile(
     of their clusters, so that the samples' mean is the pixel's estimate -- the pixel's cut size
     (npx,) (pairs), its final bound ratio (npx,) and the shadow rays traced.
     step (m,), tracer_of: each gather point's motion-blur time step and the shadow tracer of a
-    step (None: one scene, `tracer`)."""
+    step (None: one scene, `tracer`). pools: lightcuts_direct's buffer pools (the frame's,
+    pipeline.Frame.cut_pools): the tile's gather trees, pairs and rounds use its thread's
+    buffers, kept for the thread's next tile (see below); None: this tile's own."""
     from . import cutkernels as ck
 
     mk = _module()[0]
@@ -90,13 +115,21 @@ def multidim_tile(
     shadows = _Shadows(tracer, None if step is None else np.asarray(step), tracer_of)
     node_f, node_i, light_f, light_set, set_f = ck.pack_forest(forest)
     pt_f = ck.pack_points(points)
+    # Every array of the tile but its results comes from `work`, the thread's buffers: fresh
+    # ones cost a page fault per 4 KB written (the pairs are tens of MB a tile), measured on the
+    # bunnies 10k at 320x240 with 4 samples, 1 thread: 0.81 s of system time in a 5.4 s render;
+    # pooled, 0.07 s in 4.4 s (the same bytes; tests/core/test_multidim.py).
+    # A buffer that must start filled is filled here (np.full / np.arange / np.zeros did it).
+    work = ck._Work() if pools is None else thread_pool(pools, ck).work
     pixel_of = np.ascontiguousarray(pixel_of, np.int64)
     start = np.searchsorted(pixel_of, np.arange(npx + 1)).astype(np.int64)
-    weight = np.full(m, 1.0 / samples)
-    gf = np.empty((2 * m, mk.GF_COLUMNS))
-    gi = np.full((2 * m, mk.GI_COLUMNS), -1, np.int64)
-    perm = np.arange(m, dtype=np.int64)
-    roots_g = np.empty(npx, np.int64)
+    weight = work.get("md_weight", m, (), np.float64)
+    weight[:] = 1.0 / samples
+    gf = work.get("md_gf", 2 * m, (mk.GF_COLUMNS,), np.float64)
+    gi = work.get("md_gi", 2 * m, (mk.GI_COLUMNS,), np.int64)  # (every node's row written)
+    perm = work.get("md_perm", m, (), np.int64)
+    perm[:] = np.arange(m, dtype=np.int64)
+    roots_g = work.get("md_roots_g", npx, (), np.int64)
     n_nodes = mk.build_gather_trees(
         start, np.ascontiguousarray(keys, np.uint64), weight, pt_f, gf, gi, perm, roots_g
     )
@@ -104,13 +137,15 @@ def multidim_tile(
     has = roots_g >= 0
     k0 = int(has.sum()) * len(roots_l)
     cap = max(16, 2 * k0, 128 * int(has.sum()))  # (a pixel's final cut: ~100-400 pairs)
-    ent_p, ent_g, ent_l, ent_r = (np.empty(cap, np.int64) for _ in range(4))
-    ent_u, ent_b, ent_v = np.empty((cap, 3)), np.empty(cap), np.empty(cap, np.int8)
-    fl, fp = np.empty(k0, np.int64), np.empty(k0, np.int64)
+    ent_p, ent_g, ent_l, ent_r = (work.get(f, cap, (), np.int64) for f in _ENTRY_INDICES)
+    ent_u = work.get("md_ent_u", cap, (3,), np.float64)
+    ent_b = work.get("md_ent_b", cap, (), np.float64)
+    ent_v = work.get("md_ent_v", cap, (), np.int8)
+    fl, fp = work.get("md_fl0", k0, (), np.int64), work.get("md_fp0", k0, (), np.int64)
     keys = np.ascontiguousarray(keys, np.uint64)
     k = mk.init_entries(roots_g, roots_l, keys, ent_p, ent_g, ent_l, ent_r, fl, fp, gf, gi, node_i)
-    ray_o, ray_d = np.empty((k, 3), np.float32), np.empty((k, 3), np.float32)
-    ray_t, ray_row = np.empty(k, np.float32), np.empty(k, np.int64)
+    ray_o, ray_d = work.get("ro", k, (3,), np.float32), work.get("rd", k, (3,), np.float32)
+    ray_t, ray_row = work.get("rt", k, (), np.float32), work.get("rr", k, (), np.int64)
     nr = ck._contrib(
         fl, fp, np.arange(k), ent_u, ent_v, ray_o, ray_d, ray_t, ray_row, 0,
         light_f, light_set, set_f, pt_f,
@@ -120,16 +155,17 @@ def multidim_tile(
         pts = ent_r[ray_row[:nr]]  # each ray leaves its pair's representative gather point
         shadows(ck, ray_o[:nr], ray_d[:nr], ray_t[:nr], pts, ray_row, nr, ent_u, ent_v)
     mk.pair_bounds(ent_g[:k], ent_l[:k], ent_b[:k], gf, gi, node_f, node_i, set_f)
-    total = np.zeros((npx, 3))
+    total = work.get("md_total", npx, (3,), np.float64)
+    total[:] = 0.0
     mk.add_totals(k, ent_p, ent_g, ent_l, ent_u, gf, node_f, total)
     size = np.where(has, len(roots_l), 0).astype(np.int64)
     active = has.copy()
-    acc = np.zeros((npx, 3))
+    acc = work.get("md_acc", npx, (3,), np.float64)  # (mk.apply zeroes it each round)
     max_cut = int(min(max_cut, np.iinfo(np.int64).max // 2))
-    work = ck._Work()
     # The live entries (pixels still refining) with copies of their bound and pixel, as
     # cutkernels._select scans them.
-    live, live_b, live_p = np.arange(cap), np.empty(cap), np.empty(cap, np.int64)
+    live, live_b, live_p = (work.get(f, cap, (), t) for f, t in _LIVE)
+    live[:k] = np.arange(k)
     live_b[:k], live_p[:k] = ent_b[:k], ent_p[:k]
     n_ent = n_live = k
     pending = np.zeros(1, np.int64)  # (cutkernels._select's count of finished entries in live)
@@ -142,12 +178,19 @@ def multidim_tile(
         kc = len(cand)
         if kc == 0:
             break
-        if n_ent + kc > cap:
+        if n_ent + kc > cap:  # grown in `work`: the thread's next tiles start this large
             cap = max(2 * cap, n_ent + kc)
             ent_p, ent_g, ent_l, ent_r, ent_u, ent_b, ent_v = (
-                ck._grown(a, cap, n_ent) for a in (ent_p, ent_g, ent_l, ent_r, ent_u, ent_b, ent_v)
+                _grown_in(work, f, a, cap, n_ent)
+                for f, a in zip(
+                    (*_ENTRY_INDICES, "md_ent_u", "md_ent_b", "md_ent_v"),
+                    (ent_p, ent_g, ent_l, ent_r, ent_u, ent_b, ent_v),
+                )
             )
-            live, live_b, live_p = (ck._grown(a, cap, n_live) for a in (live, live_b, live_p))
+            live, live_b, live_p = (
+                _grown_in(work, f, a, cap, n_live)
+                for (f, _), a in zip(_LIVE, (live, live_b, live_p))
+            )
         c2 = 2 * kc
         child_g, child_l, child_r, child_p = (
             work.get(f, c2, (), np.int64) for f in ("cg", "cl", "cr", "cp")

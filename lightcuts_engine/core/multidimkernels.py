@@ -46,6 +46,7 @@ from .cutkernels import (
     _clip,
     _cos_bound,
     _inv_d2,
+    _lobe_pow,
     _mn,
     _mx,
     _spread_bound,
@@ -324,7 +325,7 @@ def pair_bounds(eg, el, out, gf, gi, node_f, node_i, set_f):
         m2 = (gf[g, 18] if dif else 0.0) * cb_n
         if set_f[s, 4] != 0.0 and gf[g, 25] > 0.0:
             cb_r = _clip(_cone_cos(gf, g, 11, rl0, rl1, rl2, rh0, rh1, rh2), 0.0, 1.0)
-            lc = (gf[g, 23] + 2.0) * _INV_TWO_PI * cb_r ** gf[g, 22] * cb_n
+            lc = (gf[g, 23] + 2.0) * _INV_TWO_PI * _lobe_pow(cb_r, gf[g, 22]) * cb_n
             lc *= 1.0 + 64.0 * EPS  # the pow and the products' rounding
             m0 += gf[g, 19] * lc
             m1 += gf[g, 20] * lc

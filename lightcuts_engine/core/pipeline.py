@@ -524,6 +524,7 @@ def render_tile(frame: Frame, tile) -> TileResult:
             settings.epsilon, frame.max_cut,
             step=None if steps is None else steps[hit],
             tracer_of=lambda k: views.tracer("shadow", k),
+            pools=frame.cut_pools,
         )  # fmt: skip
         direct, indirect = total - ind, ind
         cut_size, bound_ratio = cs[hit // S].astype(np.float64), br[hit // S]

@@ -36,6 +36,7 @@ from numba import njit
 from .cutkernels import (  # noqa: F401  (pack_forest, pack_points, supports: reconstruction.py)
     _JIT,
     _incident,
+    _lobe_pow,
     _mx,
     _Work,
     pack_forest,
@@ -438,7 +439,7 @@ def _reconstruct(
                             cos_r = _mx(
                                 pt_f[pi, 9] * w0 + pt_f[pi, 10] * w1 + pt_f[pi, 11] * w2, 0.0
                             )
-                            lobe = pt_f[pi, 31] * cos_r ** pt_f[pi, 18]
+                            lobe = pt_f[pi, 31] * _lobe_pow(cos_r, pt_f[pi, 18])
                         kd0 = pt_f[pi, 28] if dif else 0.0
                         kd1 = pt_f[pi, 29] if dif else 0.0
                         kd2 = pt_f[pi, 30] if dif else 0.0

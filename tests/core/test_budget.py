@@ -262,3 +262,29 @@ def test_an_address_space_limit_refuses_in_one_line_or_renders(tmp_path, slack_m
     )
     assert run.returncode == 0, run.stderr[-2000:]
     assert run.stdout.strip().startswith(outcome), run.stdout
+
+
+def test_multidimensional_cuts_buffers_fit_their_share_of_the_estimate():
+    """What a thread keeps for multidimensional cuts (multidim_tile's pooled buffers: pairs,
+    gather trees, rounds), after rendering every tile, is within the estimate's share for them
+    (its tile part minus the per-sample part). Real cuts: 10k lights over the bunnies, whose
+    product cuts grow with the samples (the former 60 B x 400 pairs a pixel fell short from 4
+    samples on)."""
+    from lightcuts_engine.core import multidim
+    from lightcuts_engine.core.scenes import bunny_scene
+
+    if multidim.unavailable_reason(None) or multidim._module()[0] is None:
+        pytest.skip("multidimensional kernels unavailable")
+    scene = bunny_scene(10_000, (128, 128), kinds=("point", "spot"))
+    for s in (1, 4, 16):
+        st = RenderSettings(samples=s, indirect=False, threads=1, sample_cuts="multidimensional")
+        frame = render_mod.prepare(scene, st)
+        for t in range(len(frame.tiles)):
+            render_mod.render_tile(frame, t)
+        (pool,) = frame.cut_pools.values()
+        kept = sum(a.nbytes for a in pool.work.buf.values())
+        side = budget.tile_side(s, 128)
+        tile_samples = min(side * side, 128 * 128) * s
+        share = budget.estimate(scene, st).parts[f"samples={s}"]
+        share -= tile_samples * budget.SAMPLE_BYTES
+        assert kept <= share, (s, kept, share)

@@ -420,3 +420,25 @@ def test_compiled_cosine_bounds_are_bounds_cos_bound_at_every_scale():
     outside = ~((big >= 2.0**-100) & (big <= 2.0**100))
     assert 1000 < outside.sum() < n - 1000  # both kinds of box are covered
     np.testing.assert_array_equal(res.view(np.int64), ref.view(np.int64))
+
+
+def test_lobe_power_shortcuts_are_pow_bit_for_bit():
+    """cutkernels._lobe_pow skips libm's pow where it knows the answer (a cosine of exactly 1,
+    or +0 with a positive exponent): against numba's own `**` (what the kernels called
+    before), bit for bit, on the cosines the bounds produce (0, 1, subnormal, near 1) and on
+    exponents that are 0, -0, integers odd and even, huge, infinite or NaN."""
+    from numba import njit
+
+    mod = kernels.compiled()
+    shortcut = njit(lambda c, e: mod._lobe_pow(c, e))
+    plain = njit(lambda c, e: c**e)
+    tiny, below_one = 5e-324, np.nextafter(1.0, 0.0)
+    cosines = [0.0, -0.0, 1.0, tiny, 1e-300, 0.3, 0.5, below_one, np.nextafter(1.0, 2.0)]
+    exps = [0.0, -0.0, 1.0, 2.0, 3.0, 3.358, 19.03, 127.5, 1e300, np.inf, -1.0, -np.inf, np.nan]
+    seen = set()
+    for c in cosines:
+        for e in exps:
+            got, ref = shortcut(c, e), plain(c, e)
+            assert np.float64(got).view(np.int64) == np.float64(ref).view(np.int64), (c, e)
+            seen.add((c == 1.0) + 2 * (c == 0.0 and e > 0.0))
+    assert seen == {0, 1, 2}  # both shortcuts and pow were exercised

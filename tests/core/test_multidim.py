@@ -349,3 +349,36 @@ def test_light_clusters_draw_their_own_gather_points():
     print(f"plain floor, 8 samples: multidim {100 * e_md:.2f}%, per sample {100 * e_ps:.2f}%")
     assert e_md < 0.015 and e_md < 2.5 * e_ps
     assert md.stats["shadow_rays_per_pixel"] < 0.25 * ps.stats["shadow_rays_per_pixel"]
+
+
+def test_a_threads_reused_buffers_give_each_tile_the_bytes_of_fresh_ones():
+    """multidim_tile takes its gather trees, pairs and round arrays from the thread's buffers
+    (`pools`) and keeps them for its next tile, uninitialised. A buffer it forgot to fill would
+    carry the last tile's data: here every buffer is filled with junk (NaN, 3) after a whole
+    tile, then parts of it run through the same pools; each must equal the same part run with
+    fresh buffers, bit for bit."""
+    from lightcuts_engine.core.surface import camera_points
+
+    s = _dof_scene((12, 9), 200)
+    frame = prepare(s, RenderSettings(samples=1, indirect=False))
+    tracer = frame.tracer("shadow")
+    pts = camera_points(s, frame.tracer("camera"))
+    npx = int(np.prod(s.crop_size))
+
+    def run(a, b, pools):
+        idx = np.nonzero((pts.pixel >= a) & (pts.pixel < b))[0]
+        keys = np.arange(a, b, dtype=np.uint64)
+        out = multidim.multidim_tile(
+            frame.forest, pts.take(idx), pts.pixel[idx] - a, keys, 1, tracer, 0.02, 1000,
+            pools=pools,
+        )  # fmt: skip
+        return [np.asarray(x).tobytes() for x in out]
+
+    pools = {}
+    run(0, npx, pools)
+    (pool,) = pools.values()
+    assert any(name.startswith("md_ent") for name in pool.work.buf)  # the pairs are pooled
+    for buf in pool.work.buf.values():
+        buf[...] = np.nan if buf.dtype.kind == "f" else 3
+    for a, b in ((0, npx // 2), (npx // 3, npx), (0, npx)):
+        assert run(a, b, pools) == run(a, b, None), (a, b)
