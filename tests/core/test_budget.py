@@ -268,8 +268,8 @@ def test_multidimensional_cuts_buffers_fit_their_share_of_the_estimate():
     """What a thread keeps for multidimensional cuts (multidim_tile's pooled buffers: pairs,
     gather trees, rounds), after rendering every tile, is within the estimate's share for them
     (its tile part minus the per-sample part). Real cuts: 10k lights over the bunnies, whose
-    product cuts grow with the samples (the former 60 B x 400 pairs a pixel fell short from 4
-    samples on)."""
+    product cuts grow with the samples (the former 60 B x 400 pairs a pixel fell 1.7-2.5x short
+    at each of these sample counts)."""
     from lightcuts_engine.core import multidim
     from lightcuts_engine.core.scenes import bunny_scene
 
