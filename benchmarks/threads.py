@@ -2,14 +2,18 @@
 
     .venv/blender-4.2/bin/python -m benchmarks.threads                  # threads 1 2, both scenes
     .venv/blender-4.2/bin/python -m benchmarks.threads --threads 1 2 4 8 --demo-res 640x480
+    python -m benchmarks.threads --scenes bunnies --sample-cuts multidimensional
 
 Tiles run on threads (core/render.local_tiles); inside a tile everything that costs -- Embree,
 the numba kernels, NumPy's large loops -- releases the GIL. For each scene (the built-in demo
 exported as the engine would, VPL indirect light included; the bunny scaling scene with 10k
 point+spot lights) the whole core render() is timed per thread count (best of --repeat), from
 the same Frame-less start every time, and the passes are checked byte-identical across thread
-counts. Prints wall time, speed-up vs 1 thread and efficiency; writes --out (JSON). A shared
-machine's other load shows up directly in these figures: compare ratios within one run.
+counts. Prints wall time, speed-up vs 1 thread and efficiency, and the process's user and
+system CPU time of the best run (system time: page faults of fresh buffers, see
+core/cutkernels.Pool); writes --out (JSON). --sample-cuts renders both scenes with that method
+(default: the scene's, reconstruction). A shared machine's other load shows up directly in
+these figures: compare ratios within one run.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import argparse
 import json
 import os
 import platform
+import resource
 import sys
 import time
 
@@ -31,6 +36,7 @@ if ROOT not in sys.path:
 from benchmarks.kernels import _res, demo_scene, scaling_scene  # noqa: E402
 from lightcuts_engine.core import kernels  # noqa: E402
 from lightcuts_engine.core.render import render  # noqa: E402
+from lightcuts_engine.core.settings import SAMPLE_CUTS  # noqa: E402
 
 DEFAULT_OUT = os.path.join(HERE, "results", "threads.json")
 TARGET_2 = 1.8
@@ -44,12 +50,15 @@ def measure(name, scene, settings, threads, repeat):
     rows, reference = [], None
     for t in threads:
         settings.threads = t
-        best, out = None, None
+        best, out, cpu = None, None, None
         for _ in range(repeat):
+            r0 = resource.getrusage(resource.RUSAGE_SELF)
             t0 = time.perf_counter()
             out = render(scene, settings)
             dt = time.perf_counter() - t0
-            best = dt if best is None else min(best, dt)
+            r1 = resource.getrusage(resource.RUSAGE_SELF)
+            if best is None or dt < best:
+                best, cpu = dt, (r1.ru_utime - r0.ru_utime, r1.ru_stime - r0.ru_stime)
         digest = {k: v.tobytes() for k, v in out.passes.items()}
         same = True if reference is None else digest == reference
         reference = reference or digest
@@ -71,8 +80,12 @@ def measure(name, scene, settings, threads, repeat):
                     "clamp_estimate",
                 )
             ),
+            "user_seconds": cpu[0],
+            "system_seconds": cpu[1],
             "tiles": st["tiles"],
             "kernels": st.get("kernels"),
+            "sample_cuts": st.get("sample_cuts"),
+            "samples": settings.samples,
             "identical_to_1_thread": same,
         }
         rows.append(row)
@@ -84,7 +97,8 @@ def measure(name, scene, settings, threads, repeat):
             f"{name:8s} threads {row['threads']:2d}: {row['seconds']:7.2f} s "
             f"(prepare {row['prepare_seconds']:.2f} s) speed-up {row['speedup']:.2f}x "
             f"efficiency {row['efficiency']:.0%} identical {row['identical_to_1_thread']} "
-            f"kernels {row['kernels']}"
+            f"user {row['user_seconds']:.2f} s system {row['system_seconds']:.2f} s "
+            f"kernels {row['kernels']} {row['sample_cuts']} x{row['samples']}"
         )
     return rows
 
@@ -97,17 +111,25 @@ def main(argv=None):
     ap.add_argument("--scaling-res", type=_res, default=(320, 240))
     ap.add_argument("--lights", type=int, default=10_000)
     ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--sample-cuts", choices=SAMPLE_CUTS, default=None)
     ap.add_argument("--out", default=DEFAULT_OUT)
     args = ap.parse_args(argv)
     kernels.load()
     rows = []
+
+    def method(settings):
+        if args.sample_cuts is not None:
+            settings.sample_cuts = args.sample_cuts
+        return settings
+
     if "bunnies" in args.scenes:
         scene, settings = scaling_scene(args.scaling_res, args.lights)
+        settings = method(settings)
         render(scene, settings)  # warm: compile/load kernels, page in
         rows += measure("bunnies", scene, settings, args.threads, args.repeat)
     if "demo" in args.scenes:
         scene, settings = demo_scene(args.demo_res)
-        rows += measure("demo", scene, settings, args.threads, args.repeat)
+        rows += measure("demo", scene, method(settings), args.threads, args.repeat)
     result = {
         "machine": {
             "cpus": os.cpu_count(),

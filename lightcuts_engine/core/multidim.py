@@ -117,8 +117,8 @@ def multidim_tile(
     pt_f = ck.pack_points(points)
     # Every array of the tile but its results comes from `work`, the thread's buffers: fresh
     # ones cost a page fault per 4 KB written (the pairs are tens of MB a tile), measured on the
-    # bunnies 10k at 320x240 with 4 samples, 1 thread: 0.81 s of system time in a 5.4 s render;
-    # pooled, 0.07 s in 4.4 s (the same bytes; tests/core/test_multidim.py).
+    # bunnies, 10k point lights, 320x240, 4 samples, 1 thread: 0.81 s of system time in a 5.4 s
+    # render; pooled, 0.07 s in 4.4 s (the same bytes; tests/core/test_multidim.py).
     # A buffer that must start filled is filled here (np.full / np.arange / np.zeros did it).
     work = ck._Work() if pools is None else thread_pool(pools, ck).work
     pixel_of = np.ascontiguousarray(pixel_of, np.int64)
