@@ -73,8 +73,9 @@ _LIVE = (("md_live", np.int64), ("md_live_b", np.float64), ("md_live_p", np.int6
 
 
 def _grown_in(work, name, a, cap, n):
-    """`a`'s buffer in `work` grown to cap rows (at least), its first n rows kept."""
-    out = work.get(name, cap, a.shape[1:], a.dtype)  # (a fresh buffer: cap > len(a))
+    """`a`'s buffer in `work` grown to cap rows (at least), its first n rows kept. (When the
+    buffer already holds cap rows, `a` is a view of it and the copy is onto itself.)"""
+    out = work.get(name, cap, a.shape[1:], a.dtype)
     out[:n] = a[:n]
     return out
 
