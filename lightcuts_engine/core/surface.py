@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import textures
-from .raytracer import shadow_ray_offset
+from .raytracer import max_norm, shadow_ray_offset
 from .shading import reflect
 
 
@@ -95,9 +95,7 @@ def shading_points(scene, pixel, prim, u, v, ray_origins, ray_dirs, geometry=Non
     ns[flip] *= -1
     # The offset's floor is the magnitude of the point's own triangle (what float32 rounds it
     # at), not an absolute length: see shadow_ray_offset.
-    tri_mag = np.maximum(
-        np.maximum(np.abs(p0).max(axis=-1), np.abs(p1).max(axis=-1)), np.abs(p2).max(axis=-1)
-    )
+    tri_mag = max_norm(np.maximum(np.maximum(np.abs(p0), np.abs(p1)), np.abs(p2)))
     return ShadingPoints(
         pixel,
         position,

@@ -794,3 +794,21 @@ def test_an_injected_nan_is_counted_and_fails_the_suite(monkeypatch, integrator)
     assert over.stats["nonfinite_values"] == 0 and over.stats["overflow_values"] == 2
     with pytest.raises(AssertionError):
         _finite(over)
+
+
+def test_max_norm_is_numpys_last_axis_max_bit_for_bit():
+    """raytracer.max_norm (two np.maximum over the columns) stands for `.max(axis=-1)` in the
+    shadow-ray offsets: the same bits on every edge value, NaN and inf included, for rows and
+    for one point. Fails if a column is left out or NaN stops propagating (np.fmax)."""
+    import itertools
+
+    from lightcuts_engine.core.raytracer import max_norm
+
+    vals = [0.0, -0.0, 1.0, -2.0, np.inf, -np.inf, np.nan, 5e-324, 1.7e308, 3.0]
+    grid = np.array(list(itertools.product(vals, repeat=3)))
+    for a in (np.abs(grid), grid):
+        ref, got = a.max(axis=-1), max_norm(a)
+        assert np.array_equal(got, ref, equal_nan=True)
+        assert np.array_equal(np.signbit(got[~np.isnan(ref)]), np.signbit(ref[~np.isnan(ref)]))
+    one = np.array([-4.0, 2.0, np.nan])
+    assert np.isnan(max_norm(one)) and max_norm(np.abs(np.array([-4.0, 2.0, 1.0]))) == 4.0
