@@ -318,3 +318,28 @@ def bounding_cone(dirs):
     axis = mean / norm
     cos_beta = float(np.min(dirs @ axis)) - _CONE_MARGIN
     return axis, (-1.0 if cos_beta <= -1.0 else min(cos_beta, 1.0))
+
+
+def child_shares(intensity, left, right):
+    """Per node, a factor q with intensity[node, c] <= q x intensity[parent, c] in every channel
+    (the largest ratio over the channels the parent has; 0 where it has none; inf for roots and
+    where a ratio is not finite), rounded up.
+
+    Why: a node's error bound is linear in its intensity per channel (lightcuts.node_bounds:
+    geometric bound x the luminance of material bound x intensity), and a child's box, cone,
+    spot and spread terms lie inside its parent's, so parent bound x q bounds the child's error
+    too, for the price of a product. The cut takes it where it already says "do not refine"
+    (lightcuts.cut_bounds), and computes the child's own bound only elsewhere.
+    (1 + 4 eps): the division here and the product with the parent's bound round once each;
+    the factor keeps the product above the exact one."""
+    share = np.full(len(left), np.inf)
+    inner = np.nonzero(left >= 0)[0]
+    parent = intensity[inner]
+    has = parent > 0.0
+    safe = np.where(has, parent, 1.0)
+    for side in (left, right):
+        child = side[inner]
+        with np.errstate(invalid="ignore", over="ignore"):
+            q = np.where(has, intensity[child] / safe, 0.0).max(axis=1) * (1.0 + 4.0 * EPS)
+        share[child] = np.where(np.isfinite(q), q, np.inf)
+    return share

@@ -25,9 +25,10 @@ from .scene import SUN, Scene
 # Bytes per item (measured, rounded up; see the module docstring).
 PASS_BYTES_PER_PIXEL = 4 * 22  # nine float32 passes, 22 channels
 # A converted light: its light set (96 B) + its two nodes in the forest's packed tables
-# (forest.py: 2 x 208 B, + the tree's leaf index and flags: 439 B measured) + the build's
-# temporaries at their peak (the NumPy builder's window search: 846 B in all, measured
-# with tracemalloc; the compiled builder needs less). tests/core/test_budget.py measures it.
+# (forest.py: 2 x 216 B, + the tree's leaf index and flags: 439 B measured when a node was
+# 208 B) + the build's temporaries at their peak (the NumPy builder's window search: 846 B in
+# all, measured with tracemalloc; the compiled builder needs less). tests/core/test_budget.py
+# measures it.
 LIGHT_BYTES = 900
 # What the compiled kernels pack on top of the forest (cutkernels.pack_forest): the node tables
 # are the forest's own (forest.py builds them in the kernels' layout), so only the per-light

@@ -52,7 +52,8 @@ L0, L1, L2 = 0.2126729, 0.7151522, 0.0721750
 
 # Column layout of the packed arrays (pack_forest / pack_points).
 # node_f: bmin 0-2, bmax 3-5, cone axis 6-8, cone cos 9, cos_outer_min 10, intensity 11-13,
-#         spread tan 14, spread norm 15, unit cone axis 16-18, its norm > 0 19;
+#         spread tan 14, spread norm 15, unit cone axis 16-18, its norm > 0 19, child share 20
+#         (bounds.child_shares);
 # node_i: set 0, has_spot 1, spread lambert 2, rep 3, left 4, right 5
 # light_f: position 0-2, direction 3-5, cos_outer 6, blend 7, spread tan 8, spread norm 9
 # set_f: kind 0 (0 omni, 1 oriented, 2 directional), clamp2 1, shadow 2, diffuse 3, glossy 4,
@@ -663,7 +664,7 @@ def _init_total(k, ent_p, ent_node, ent_u, node_f, total):
 
 @njit(**_JIT)
 def _select(
-    n_live, live, live_b, live_p, total, active, size, epsilon, max_cut, cand, cand_t, pending
+    n_live, live, live_b, live_p, total, active, size, epsilon, max_cut, cand, cand_t, pending, thr
 ):
     """Candidates of this round (entry indices, entry order, a view of the work buffer `cand`;
     cand_t: their positions in `live`), as the NumPy path picks them; updates `active`. Empty
@@ -682,8 +683,7 @@ def _select(
     twice the bytes of one that only reads, and a finished point's entries are never
     candidates (its threshold is inf), so they may stay a few rounds."""
     n = len(size)
-    thr = np.empty(n)
-    for i in range(n):
+    for i in range(n):  # (thr: this round's thresholds, kept for _expand)
         thr[i] = (
             epsilon * (total[i, 0] * L0 + total[i, 1] * L1 + total[i, 2] * L2)
             if active[i]
@@ -798,6 +798,8 @@ def _expand(
     fresh_l,
     fresh_p,
     fresh_r,
+    via,
+    thr,
     node_f,
     node_i,
     light_f,
@@ -818,7 +820,12 @@ def _expand(
     the children's intensities (int_l, int_r), read here while the node rows are in cache.
     Candidates are done a chunk at a time: gathering, bounds and contributions of one chunk
     touch the same node, light and point rows while they are still in cache (a whole round's
-    rows are tens of MB at 100k lights)."""
+    rows are tens of MB at 100k lights).
+
+    A child's bound is lightcuts.cut_bounds': 0 for a leaf; U = the parent's bound x the
+    child's share (bounds.child_shares) where U is at most the point's threshold of this round
+    (thr), without computing the child's own bound (a quarter of the demo's children); else the
+    smaller of U and its own bound (via: the pairs' U)."""
     k = len(cand)
     nf = 0
     n_rays = 0
@@ -826,11 +833,14 @@ def _expand(
     for c0 in range(0, k, chunk):
         c1 = min(k, c0 + chunk)
         f0 = nf
+        m = 0
         for j in range(c0, c1):
             e = _U(cand[j])
             parent = _U(ent_node[e])
             p = _U(ent_p[e])
             pt = pidx[p]
+            bp = ent_b[e]
+            tp = thr[p]
             rp = node_i[parent, 3]
             for q in range(3):
                 par_est[j, q] = ent_u[e, q] * node_f[parent, 11 + q]
@@ -848,9 +858,26 @@ def _expand(
             for q in range(3):
                 int_l[j, q] = node_f[ucl, 11 + q]
                 int_r[j, q] = node_f[ucr, 11 + q]
-            jj = 2 * (j - c0)
-            nodes[jj], pts[jj], tgt[jj] = cl, pt, e
-            nodes[jj + 1], pts[jj + 1], tgt[jj + 1] = cr, pt, a
+            # (Written out for each child: a helper taking the arrays paid reference counting
+            # per call, 40% of the cut stage.)
+            if node_i[ucl, 4] < 0:
+                ent_b[e] = 0.0
+            else:
+                u = bp * node_f[ucl, 20]
+                if u <= tp:
+                    ent_b[e] = u
+                else:
+                    nodes[m], pts[m], tgt[m], via[m] = cl, pt, e, u
+                    m += 1
+            if node_i[ucr, 4] < 0:
+                ent_b[a] = 0.0
+            else:
+                u = bp * node_f[ucr, 20]
+                if u <= tp:
+                    ent_b[a] = u
+                else:
+                    nodes[m], pts[m], tgt[m], via[m] = cr, pt, a, u
+                    m += 1
             lr = node_i[ucl, 3]
             rr = node_i[ucr, 3]
             if lr != rp:
@@ -862,10 +889,13 @@ def _expand(
             else:
                 ent_u[a, 0], ent_u[a, 1], ent_u[a, 2] = ent_u[e, 0], ent_u[e, 1], ent_u[e, 2]
                 ent_v[a] = ent_v[e]
-        m = 2 * (c1 - c0)
         _bounds(
             nodes[:m], pts[:m], tgt[:m], ent_b, node_f, node_i, set_f, pt_f, jobs, res, jix, dd2
         )
+        for i in range(m):  # the smaller of U and the own bound (a NaN U is never taken)
+            t = _U(tgt[i])
+            if via[i] < ent_b[t]:
+                ent_b[t] = via[i]
         for j in range(c0, c1):  # the bounds' copies in `live`, for _select
             live_b[cand_t[j]] = ent_b[cand[j]]
             live_b[n_live + j] = ent_b[n_ent + j]
@@ -1179,6 +1209,7 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
     active = np.ones(n, np.bool_)
     acc = np.zeros((n, 3))
     pending = np.zeros(1, np.int64)  # (_select: entries of finished points still in `live`)
+    thr = np.empty(n)  # each round's thresholds (_select, for _expand)
     live[:k0] = np.arange(k0)  # entries of the points still active (see _select)
     live_b[:k0], live_p[:k0] = ent_b[:k0], ent_p[:k0]
     n_live = k0
@@ -1196,6 +1227,7 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
             work.get("cand", n_live, (), np.int64),
             work.get("cand_t", n_live, (), np.int64),
             pending,
+            thr,
         )
         k = len(cand)
         if k == 0:
@@ -1249,6 +1281,8 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
             ray_row,
             *(work.get(f, 2 * cap_k, (), np.int64) for f in ("nodes", "pts", "tgt")),
             *(work.get(f, 2 * k, (), np.int64) for f in ("fl", "fp", "fr")),
+            work.get("via", 2 * cap_k, (), np.float64),
+            thr,
             node_f,
             node_i,
             light_f,

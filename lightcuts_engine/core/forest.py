@@ -20,13 +20,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .bounds import child_shares
 from .lightset import INDIRECT_SETS, SET_NAMES, LightSet
 from .lighttree import LightTree, build_tree
 from .visibility import base_kind, class_code
 
 # Columns of node_f / node_i: cutkernels.py's layout (its "Column layout" comment). Columns 16-19
-# of node_f (the cone axis divided by its norm, and norm > 0) are cutkernels.pack_forest's.
-NODE_F_COLUMNS = 20
+# of node_f (the cone axis divided by its norm, and norm > 0) are cutkernels.pack_forest's;
+# column 20 is the child share (child_shares), filled once the trees are built.
+NODE_F_COLUMNS = 21
+CHILD_SHARE = 20
 NODE_F = {
     "bmin": slice(0, 3),
     "bmax": slice(3, 6),
@@ -41,11 +44,12 @@ NODE_I = {"node_set": 0, "has_spot": 1, "spread_lambert": 2, "rep": 3, "left": 4
 # build_tree's output names for the node_f fields
 _TREE_NAME = {"cone_axis": "axis"}
 # The Forest fields that are views of node_f / node_i.
-_VIEWS = (*NODE_F, "rep", "left", "right")
+_VIEWS = (*NODE_F, "child_share", "rep", "left", "right")
 
 
 def _views(node_f, node_i):
     out = {k: node_f[:, c] for k, c in NODE_F.items()}
+    out["child_share"] = node_f[:, CHILD_SHARE]
     out.update({k: node_i[:, NODE_I[k]] for k in ("rep", "left", "right")})
     return out
 
@@ -66,6 +70,7 @@ class Forest:
     spread_lambert: np.ndarray  # (M,) spread terms of oriented nodes (lighttree.py)
     spread_tan: np.ndarray
     spread_norm: np.ndarray
+    child_share: np.ndarray  # (M,) child_shares: a bound of a node's intensity over its parent's
     rep: np.ndarray  # (M,) global light index
     left: np.ndarray  # (M,) global node index, -1 for leaves
     right: np.ndarray
@@ -121,7 +126,7 @@ class Forest:
             shared = [
                 f
                 for f in _VIEWS + ("has_spot", "spread_lambert")
-                if np.shares_memory(d[f], getattr(self, f)[rows])
+                if f in d and np.shares_memory(d[f], getattr(self, f)[rows])  # (no child_share)
             ]
             for f in shared:
                 d[f] = None
@@ -201,6 +206,7 @@ def build_forest(
         light_off += len(lights)
     for f in ("node_set", "has_spot", "spread_lambert"):
         node_i[:, NODE_I[f]] = fields[f]
+    fields["child_share"][:] = child_shares(fields["intensity"], fields["left"], fields["right"])
     return Forest(
         trees=trees,
         light_sets=light_sets,

@@ -250,7 +250,9 @@ def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset, keep_c
             forest, forest.rep[child[fresh]], points, pidx_all[child_p[fresh]], offset, tracer
         )
         rays += r
-        child_b = node_bounds(forest, child, points, pidx_all[child_p])
+        child_b = cut_bounds(
+            forest, child, points, pidx_all[child_p], ent_b[cand], threshold[child_p]
+        )
         delta = child_u * forest.intensity[child]
         delta[: len(cand)] -= parent_u * forest.intensity[parent]
         total += _per_point(child_p, delta, n)
@@ -272,6 +274,24 @@ def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset, keep_c
     ratio = np.where(lum > 0, worst / np.where(lum > 0, lum, 1.0), np.where(worst > 0, np.inf, 0))
     final = (ent_p, ent_node, ent_v) if keep_cut else None  # (this call's own arrays)
     return total, indirect, size, ratio, rays, final
+
+
+def cut_bounds(forest, child, points, pidx, parent_b, threshold):
+    """The bounds a cut gives the children `child` (the left children of the candidates, then
+    the right ones) of candidates with bounds parent_b, at points whose threshold this round
+    is `threshold`: U = parent bound x the child's share of its parent's intensity
+    (bounds.child_shares; it bounds the child's error too) where U is at most the threshold,
+    else the smaller of U and the child's own bound (node_bounds); 0 for a leaf.
+
+    Why: U costs a product, the own bound ~34 ns (compiled, the demo's pairs): where U already
+    says "no need to refine" (a quarter of the demo's children), the own bound is not computed
+    (cutkernels._expand). A child whose U falls above a later round's threshold is refined
+    (a valid bound above the threshold), as it would be with any bound."""
+    own = node_bounds(forest, child, points, pidx)
+    with np.errstate(invalid="ignore"):  # inf x 0 (a child without intensity of an inf bound)
+        via = np.concatenate([parent_b, parent_b]) * forest.child_share[child]
+    b = np.where(via <= threshold, via, np.where(via < own, via, own))
+    return np.where(forest.left[child] >= 0, b, 0.0)
 
 
 def _per_point(p, rgb, n):

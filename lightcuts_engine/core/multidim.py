@@ -174,7 +174,7 @@ def multidim_tile(
         cand, cand_t, n_live = ck._select(
             n_live, live, live_b, live_p, total, active, size, float(epsilon), max_cut,
             work.get("cand", n_live, (), np.int64), work.get("cand_t", n_live, (), np.int64),
-            pending,
+            pending, work.get("md_thr", npx, (), np.float64),
         )  # fmt: skip
         kc = len(cand)
         if kc == 0:

@@ -636,3 +636,39 @@ def test_merged_cone_cases():
     np.testing.assert_allclose(np.abs(axis[2] @ z), 0.0, atol=1e-12)  # antiparallel: 90 deg
     np.testing.assert_allclose(th[2], np.pi / 2 + CONE_PAD, atol=1e-14)
     assert th[3] == np.pi and th[4] == np.pi  # theta_o >= pi, and a full-sphere input
+
+
+def test_child_shares_bound_each_channel_of_a_childs_intensity():
+    """child_shares: child intensity <= share x parent intensity in every channel, as the cut
+    multiplies them (float64), on random colour trees and on the edge cases: a channel the
+    parent lacks, a parent without intensity (share 0), a non-finite ratio and the roots (inf).
+    Fails without the rounding-up factor or with the smallest channel ratio."""
+    from lightcuts_engine.core.forest import build_forest
+
+    rng = np.random.default_rng(4)
+    for trial in range(20):
+        m = int(rng.integers(2, 60))
+        inten = rng.uniform(0, 1, (m, 3)) * 10.0 ** rng.uniform(-30, 30, (m, 1))
+        inten[rng.random((m, 3)) < 0.3] = 0.0
+        lights = LightSet(
+            "omni", rng.normal(size=(m, 3)), np.zeros((m, 3)), inten, np.full(m, NO_CONE),
+            np.zeros(m), np.arange(m),
+        )  # fmt: skip
+        f = build_forest({"omni": lights}, 4.0, trial)
+        inner = np.nonzero(f.left >= 0)[0]
+        for side in (f.left, f.right):
+            c = side[inner]
+            assert (f.intensity[c] <= f.child_share[c][:, None] * f.intensity[inner]).all()
+        assert np.isinf(f.child_share[f.roots]).all()
+    # by hand: node 2 = 0 + 1, node 5 = 3 + 4 (no intensity), node 8 = 6 + 7 (an inf channel)
+    inten = np.array(
+        [[1, 0, 0], [0, 2, 0], [1, 2, 0], [0, 0, 0], [0, 0, 0], [0, 0, 0], [np.inf, 1, 0],
+         [1, 1, 0], [np.inf, 2, 0]], float,
+    )  # fmt: skip
+    left = np.array([-1, -1, 0, -1, -1, 3, -1, -1, 6])
+    right = np.array([-1, -1, 1, -1, -1, 4, -1, -1, 7])
+    share = B.child_shares(inten, left, right)
+    assert share[0] >= 1.0 and share[1] >= 1.0 and share[0] < 1.0 + 1e-15
+    assert share[3] == share[4] == 0.0
+    assert np.isinf(share[[2, 5, 8, 6]]).all()  # the roots; 6: inf / inf
+    assert 0.5 <= share[7] < 0.5 + 1e-15  # 1 / inf = 0 and 1 / 2: the larger

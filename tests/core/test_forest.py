@@ -90,7 +90,7 @@ def test_kernel_pack_reuses_the_node_tables():
     assert node_f is f.node_f and node_i is f.node_i
     unit, ok = mod.unit_axes(np.ascontiguousarray(f.cone_axis))
     assert np.array_equal(node_f[:, 16:19], unit) and np.array_equal(node_f[:, 19], ok)
-    assert forest_mod.NODE_F_COLUMNS == node_f.shape[1] == 20
+    assert forest_mod.NODE_F_COLUMNS == node_f.shape[1] == 21
 
 
 def test_pickled_forest_keeps_one_copy_of_the_nodes():

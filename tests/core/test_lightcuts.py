@@ -149,3 +149,119 @@ def test_zero_one_and_coincident_lights():
         if name == "coincident":
             # Coincident lights are exact: one cluster, one direction, the cut is the root.
             np.testing.assert_allclose(lc.passes["Combined"], ex.passes["Combined"], rtol=1e-9)
+
+
+def _pure_coloured_sets(rng, n):
+    """Omni, directional and clamped oriented (VPL-like) lights, each of one pure colour: a
+    child's share of its parent's intensity then differs from channel to channel (0 in some)."""
+    from lightcuts_engine.core.lightset import NO_CONE, LightSet
+
+    def colours(m):
+        out = np.zeros((m, 3))
+        out[np.arange(m), rng.integers(3, size=m)] = rng.uniform(0.1, 5.0, m)
+        return out
+
+    pos = rng.uniform((-2, -2, 0.3), (2, 2, 2.5), (n, 3))
+    omni = LightSet(
+        "omni", pos, np.zeros((n, 3)), colours(n), np.full(n, NO_CONE), np.zeros(n), np.arange(n)
+    )
+    d = rng.normal(size=(n, 3))
+    d[:, 2] = -np.abs(d[:, 2]) - 0.3
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    sun_set = LightSet(
+        "directional", np.zeros((n, 3)), d, colours(n), np.full(n, NO_CONE), np.zeros(n),
+        np.arange(n),
+    )  # fmt: skip
+    up = rng.normal(size=(n, 3))
+    up[:, 2] = -np.abs(up[:, 2]) - 0.2  # VPLs on a ceiling, facing down-ish
+    up /= np.linalg.norm(up, axis=1, keepdims=True)
+    vpl = LightSet(
+        "oriented", rng.uniform((-2, -2, 1.0), (2, 2, 2.0), (n, 3)), up, colours(n),
+        np.full(n, NO_CONE), np.zeros(n), np.arange(n), clamp2=0.05,
+    )  # fmt: skip
+    return {"omni": omni, "directional": sun_set, "vpl": vpl}
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_childs_bound_from_its_parents_bounds_every_light_of_the_child(seed):
+    """cut_bounds' U (parent bound x bounds.child_shares; an infinite threshold takes it
+    everywhere) bounds the child's error like the child's own bound does: at every child of
+    every internal node, at shading points with diffuse and glossy materials, U >= sum over the
+    channels of luminance x child intensity x the largest unshadowed unit contribution of any of
+    the child's lights. Lights of pure colours make the channels' shares differ.
+    Fails if child_shares takes the smallest ratio over the channels instead of the largest."""
+    import dataclasses
+
+    rng = np.random.default_rng(seed)
+    s = mesh_scene([quad((0, 0, 0), 6.0)], [], camera=top_camera(6.0, 3.0), resolution=(6, 5))
+    tr = raytracer.RayTracer(s.vertices, s.triangles)
+    pts = surface.camera_points(s, tr)
+    n = len(pts)
+    glossy = rng.random(n) < 0.5
+    pts = dataclasses.replace(
+        pts,
+        ks=np.where(glossy[:, None], 0.4, 0.0),
+        exponent=np.where(glossy, rng.choice([1.0, 30.0, 500.0], n), 1.0),
+    )
+    sets = _pure_coloured_sets(rng, 40)
+    forest = forest_mod.build_forest(sets, 8.0, seed)
+    nobody = raytracer.RayTracer(np.zeros((0, 3)), np.zeros((0, 3), np.int32))
+    n_lights = sum(len(v) for v in sets.values())
+    pi = np.repeat(np.arange(n), n_lights)
+    li = np.tile(np.arange(n_lights), n)
+    u, _, _ = lightcuts.rep_contributions(forest, li, pts, pi, pts.ray_offset, nobody)
+    u = u.reshape(n, n_lights, 3)
+    tin, tout = forest.intervals()
+    leaf = np.nonzero(forest.left < 0)[0]
+    parents = np.nonzero(forest.left >= 0)[0]
+    children = np.concatenate([forest.left[parents], forest.right[parents]])
+    checked = 0
+    for p in range(n):
+        pidx = np.full(len(parents), p)
+        parent_b = lightcuts.node_bounds(forest, parents, pts, pidx)
+        via = lightcuts.cut_bounds(
+            forest, children, pts, np.full(len(children), p), parent_b, np.inf
+        )
+        own = lightcuts.node_bounds(forest, children, pts, np.full(len(children), p))
+        for c, b_via, b_own in zip(children, via, own):
+            if forest.left[c] < 0:
+                assert b_via == 0.0  # a leaf's estimate is exact
+                continue
+            under = leaf[(tin[leaf] >= tin[c]) & (tin[leaf] < tout[c])]
+            worst = u[p, forest.rep[under]].max(axis=0)
+            true = float(forest.intensity[c] * worst @ LUM)
+            assert true <= b_own * (1 + 1e-12), (p, c, true, b_own)  # the reference holds
+            assert true <= b_via * (1 + 1e-12), (p, c, true, b_via)
+            checked += true > 0
+    assert checked > 100
+
+
+def test_cut_bounds_take_the_parents_where_it_suffices():
+    """A child gets U (parent bound x its share) where U is at most its point's threshold,
+    else the smaller of U and its own bound, and a leaf 0: at thresholds 0 (own bounds where
+    they are smaller), inf (U) and in between, on a many-light scene's children. Fails if the
+    threshold test or the smaller-of-two choice is dropped."""
+    s = many_light_scene(300, kinds=("point", "spot", "sun"), res=(8, 6))
+    tr, pts, sets, forest = _setup(s)
+    parents = np.nonzero(forest.left >= 0)[0]
+    children = np.concatenate([forest.left[parents], forest.right[parents]])
+    leaf = forest.left[children] < 0
+    # Shares scaled down for half the children (this forest only): there U is below the own
+    # bound too, so both sides of the smaller-of-two choice are taken.
+    rng = np.random.default_rng(0)
+    forest.child_share[children] *= np.where(rng.random(len(children)) < 0.5, 0.05, 1.0)
+    below = above = 0
+    for p in range(0, len(pts), 7):
+        pp = np.full(len(parents), p)
+        pc = np.full(len(children), p)
+        parent_b = lightcuts.node_bounds(forest, parents, pts, pp)
+        own = lightcuts.node_bounds(forest, children, pts, pc)
+        u = np.concatenate([parent_b, parent_b]) * forest.child_share[children]
+        thr = np.median(u) * np.linspace(0.5, 2.0, len(children))
+        for threshold in (0.0, np.inf, thr):
+            b = lightcuts.cut_bounds(forest, children, pts, pc, parent_b, threshold)
+            want = np.where(u <= threshold, u, np.minimum(u, own))
+            assert np.array_equal(b, np.where(leaf, 0.0, want))
+        below += ((u < own) & ~leaf).sum()
+        above += ((u > own) & ~leaf).sum()
+    assert below and above
