@@ -858,25 +858,18 @@ def _expand(
             for q in range(3):
                 int_l[j, q] = node_f[ucl, 11 + q]
                 int_r[j, q] = node_f[ucr, 11 + q]
-            # (Written out for each child: a helper taking the arrays paid reference counting
-            # per call, 40% of the cut stage.)
-            if node_i[ucl, 4] < 0:
-                ent_b[e] = 0.0
-            else:
-                u = bp * node_f[ucl, 20]
+            # (A loop, not a helper: a helper taking the arrays paid reference counting per
+            # call, 40% of the cut stage.)
+            for side in range(2):
+                c, t = (ucl, e) if side == 0 else (ucr, a)
+                if node_i[c, 4] < 0:
+                    ent_b[t] = 0.0
+                    continue
+                u = bp * node_f[c, 20]
                 if u <= tp:
-                    ent_b[e] = u
+                    ent_b[t] = u
                 else:
-                    nodes[m], pts[m], tgt[m], via[m] = cl, pt, e, u
-                    m += 1
-            if node_i[ucr, 4] < 0:
-                ent_b[a] = 0.0
-            else:
-                u = bp * node_f[ucr, 20]
-                if u <= tp:
-                    ent_b[a] = u
-                else:
-                    nodes[m], pts[m], tgt[m], via[m] = cr, pt, a, u
+                    nodes[m], pts[m], tgt[m], via[m] = c, pt, t, u
                     m += 1
             lr = node_i[ucl, 3]
             rr = node_i[ucr, 3]
