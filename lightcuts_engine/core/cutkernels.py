@@ -683,9 +683,9 @@ def _select(
     twice the bytes of one that only reads, and a finished point's entries are never
     candidates (its threshold is inf), so they may stay a few rounds."""
     n = len(size)
-    for i in range(n):  # (thr: this round's thresholds, kept for _expand)
+    for i in range(n):  # (thr: this round's thresholds, kept for _expand; never below 0)
         thr[i] = (
-            epsilon * (total[i, 0] * L0 + total[i, 1] * L1 + total[i, 2] * L2)
+            _mx(epsilon * (total[i, 0] * L0 + total[i, 1] * L1 + total[i, 2] * L2), 0.0)
             if active[i]
             else np.inf
         )

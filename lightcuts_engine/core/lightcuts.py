@@ -219,7 +219,7 @@ def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset, keep_c
     active = np.ones(n, bool)
     while True:
         ent_p, ent_node, ent_u, ent_b, ent_v = cut.view()
-        threshold = np.where(active, epsilon * _lum(total), np.inf)
+        threshold = thresholds(total, active, epsilon)
         cand = np.nonzero(ent_b > threshold[ent_p])[0]
         if len(cand) == 0:
             break
@@ -274,6 +274,16 @@ def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset, keep_c
     ratio = np.where(lum > 0, worst / np.where(lum > 0, lum, 1.0), np.where(worst > 0, np.inf, 0))
     final = (ent_p, ent_node, ent_v) if keep_cut else None  # (this call's own arrays)
     return total, indirect, size, ratio, rays, final
+
+
+def thresholds(total, active, epsilon):
+    """A round's refinement thresholds: epsilon x the luminance of each point's running total,
+    inf where the point is done. Never below 0: a running total is a sum of estimates added
+    and taken away round by round, and where the true total is ~0 (every representative left
+    in the cut shadowed) rounding can leave it a few ulps below 0; a threshold below 0 would
+    make every bound of 0 a candidate, leaves included, which have no children to split into
+    (cutkernels._select clamps the same way). A NaN stays NaN: no bound exceeds it."""
+    return np.where(active, np.maximum(epsilon * _lum(total), 0.0), np.inf)
 
 
 def cut_bounds(forest, child, points, pidx, parent_b, threshold):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from lightcuts_engine.core import exact, lightcuts, raytracer, surface
+from lightcuts_engine.core import exact, kernels, lightcuts, raytracer, surface
 from lightcuts_engine.core import forest as forest_mod
 from lightcuts_engine.core.conversion import LUMINANCE, direct_light_sets
 from lightcuts_engine.core.render import RenderSettings, render
@@ -265,3 +265,44 @@ def test_cut_bounds_take_the_parents_where_it_suffices():
         below += ((u < own) & ~leaf).sum()
         above += ((u > own) & ~leaf).sum()
     assert below and above
+
+
+def test_a_running_total_below_zero_refines_no_bound_of_zero():
+    """Guards the clamp of the thresholds at 0 (lightcuts.thresholds, cutkernels._select): a
+    running total a rounding below 0 (estimates added and taken away round by round where
+    every representative left is shadowed) must not make the bounds of 0 candidates -- they
+    are leaves, which have no children (the compiled path would index node -1)."""
+    total = np.array([[-1e-17, -2e-17, -1e-17], [1.0, 2.0, 0.5], [np.nan, 0.0, 0.0]])
+    active = np.array([True, True, True])
+    thr = lightcuts.thresholds(total, active, 0.02)
+    lum = total @ LUMINANCE
+    assert thr[0] == 0.0 and lum[0] < 0.0
+    assert thr[1] == 0.02 * lum[1]
+    assert np.isnan(thr[2])
+    assert lightcuts.thresholds(total, ~active, 0.02).tolist() == [np.inf] * 3
+    ck = kernels.compiled()
+    if ck is None:
+        return
+    # The compiled rounds' selection on the same totals: per point, bounds 0, 0, 1e-30 (point
+    # 0), 0.5, 0.001 (point 1), 1.0 (point 2, NaN total: nothing exceeds its threshold).
+    live_b = np.array([0.0, 0.0, 1e-30, 0.5, 0.001, 1.0])
+    live_p = np.array([0, 0, 0, 1, 1, 2], np.int32)
+    n = len(live_b)
+    live = np.arange(n, dtype=np.int32)
+    cand, cand_t = np.empty(n, np.int64), np.empty(n, np.int64)
+    got, _, _ = ck._select(
+        n,
+        live,
+        live_b,
+        live_p,
+        total,
+        active.copy(),
+        np.array([3, 2, 1]),
+        0.02,
+        1000,
+        cand,
+        cand_t,
+        np.zeros(1, np.int64),
+        np.empty(3),
+    )
+    assert got.tolist() == [2, 3]
