@@ -934,12 +934,23 @@ def _totals(cand, n_ent, ent_p, ent_u, par_est, int_l, int_r, total, acc):
 
 
 @njit(**_JIT)
-def _finish(n_ent, ent_p, ent_node, ent_u, ent_b, node_f, node_i, set_f, total, indirect, ratio):
-    """Final sums from the final cut (no accumulated rounding), indirect part, worst ratio."""
+def _finish(
+    n_ent, ent_p, ent_node, ent_u, ent_b, ent_v, node_f, node_i, set_f, total, indirect, ratio,
+    size, keep, out_node, out_v,
+):  # fmt: skip
+    """Final sums from the final cut (no accumulated rounding), indirect part, worst ratio;
+    where keep, the cut's nodes and visibilities point by point, each point's in entry order
+    (out_node, out_v: a counting sort by point, in the pass that reads the entries anyway).
+    Why grouped: reconkernels._anchor_cuts then reads each anchor's entries in a row instead of
+    gathering them (demo 640x480, 4 samples: 26 -> 17 ns an entry, measured)."""
     n = len(ratio)
     worst = np.zeros(n)
     total[:] = 0.0
     indirect[:] = 0.0
+    fill = np.zeros(n if keep else 0, np.int64)
+    if keep:
+        for i in range(1, n):
+            fill[i] = fill[i - 1] + size[i - 1]
     for e in range(n_ent):
         p, nd = _U(ent_p[e]), _U(ent_node[e])
         ind = set_f[_U(node_i[nd, 0]), 6] != 0.0
@@ -949,6 +960,11 @@ def _finish(n_ent, ent_p, ent_node, ent_u, ent_b, node_f, node_i, set_f, total, 
             if ind:
                 indirect[p, q] += est
         worst[p] = _mx(worst[p], ent_b[e])
+        if keep:
+            w = _U(fill[p])
+            out_node[w] = nd
+            out_v[w] = ent_v[e]
+            fill[p] += 1
     for i in range(n):
         lum = total[i, 0] * L0 + total[i, 1] * L1 + total[i, 2] * L2
         if lum > 0.0:
@@ -1292,10 +1308,30 @@ def cut_tile(forest, pack, pt_f, pidx_all, tracer, epsilon, max_cut, keep_cut=Fa
         n_ent += k
         n_live += k
     indirect, ratio = np.zeros((n, 3)), np.zeros(n)
-    _finish(n_ent, ent_p, ent_node, ent_u, ent_b, node_f, node_i, set_f, total, indirect, ratio)
-    # The final cut as views into the pool's entries (valid until the pool's next cut_tile: the
-    # caller copies what it keeps, once, lightcuts_direct).
-    final = (ent_p[:n_ent], ent_node[:n_ent], ent_v[:n_ent]) if keep_cut else None
+    m = n_ent if keep_cut else 0
+    out_node, out_v = work.get("out_node", m, (), np.int32), work.get("out_v", m, (), np.int8)
+    _finish(
+        n_ent,
+        ent_p,
+        ent_node,
+        ent_u,
+        ent_b,
+        ent_v,
+        node_f,
+        node_i,
+        set_f,
+        total,
+        indirect,
+        ratio,
+        size,
+        keep_cut,
+        out_node,
+        out_v,
+    )
+    # The final cut point by point (as the NumPy path returns it), its nodes and visibilities
+    # views into the pool's work buffers (valid until the pool's next cut_tile: the caller
+    # copies what it keeps, once, lightcuts_direct).
+    final = (np.repeat(np.arange(n), size), out_node, out_v) if keep_cut else None
     return total, indirect, size, ratio, rays, final
 
 

@@ -205,7 +205,8 @@ class _Entries:
 def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset, keep_cut=False):
     """Lightcuts for the shading points pidx_all. Returns (rgb (n, 3), indirect (n, 3),
     cut size (n,), final max bound / estimate (n,), shadow rays, final cut or None): the final
-    cut (point, node, representative visibility) when keep_cut, for reconstruction cuts."""
+    cut (point, node, representative visibility) when keep_cut, for reconstruction cuts,
+    grouped by point."""
     n = len(pidx_all)
     # Initial cut: all roots at every point.
     p0 = np.repeat(np.arange(n), len(forest.roots))
@@ -272,7 +273,10 @@ def _cut_tile(forest, points, pidx_all, tracer, epsilon, max_cut, offset, keep_c
     np.maximum.at(worst, ent_p, ent_b)
     lum = _lum(total)
     ratio = np.where(lum > 0, worst / np.where(lum > 0, lum, 1.0), np.where(worst > 0, np.inf, 0))
-    final = (ent_p, ent_node, ent_v) if keep_cut else None  # (this call's own arrays)
+    final = None
+    if keep_cut:  # point by point, each point's in entry order (reconkernels._anchor_cuts)
+        order = np.argsort(ent_p, kind="stable")
+        final = (ent_p[order], ent_node[order], ent_v[order])
     return total, indirect, size, ratio, rays, final
 
 

@@ -119,14 +119,21 @@ def _anchor_cuts(
     cut's nodes are cleared, not the whole tree). stack (len(tin) + len(roots),): scratch."""
     n_ent = len(a_p)
     start[:] = 0
+    grouped = True  # (the cut kernels give the entries grouped: lightcuts._cut_tile's final)
     for e in range(n_ent):
         start[a_p[e] + 1] += 1
+        if e > 0 and a_p[e] < a_p[e - 1]:
+            grouped = False
     for i in range(n_anchor):
         start[i + 1] += start[i]
-    fill[:] = start[:n_anchor]
-    for e in range(n_ent):  # raw: the entries grouped by anchor, in their given order
-        raw[fill[a_p[e]]] = e
-        fill[a_p[e]] += 1
+    if grouped:
+        for e in range(n_ent):
+            raw[e] = e
+    else:
+        fill[:] = start[:n_anchor]
+        for e in range(n_ent):  # raw: the entries grouped by anchor, in their given order
+            raw[fill[a_p[e]]] = e
+            fill[a_p[e]] += 1
     # slot[nd]: the grouped position of node nd in the current anchor's cut. Stale values are
     # positions of earlier anchors' rows, outside [s0, s1): no reset between anchors. Every
     # node is pushed at most once per walk: the stack never overflows.

@@ -292,16 +292,20 @@ def test_ray_queue_cut_anywhere_changes_no_bit(monkeypatch):
 def test_anchor_cuts_come_sorted_by_dfs_entry():
     """_anchor_cuts orders each anchor's cut by a walk from the roots; it must be the order of
     a sort by DFS entry, for real cuts and for entry lists that are no partition (the sort
-    it falls back to)."""
+    it falls back to), whether the entries come grouped by anchor (as the cut kernels give
+    them: read in place) or in any order (grouped first)."""
     from lightcuts_engine.core import reconkernels as rk
 
     tr, forest, samples, cut, rng = _anchors()
     a_p, a_node, a_vis = cut
     tin, _ = forest.intervals()
     node_i = forest.node_i
+    assert (np.diff(a_p) >= 0).all()  # the final cuts come grouped by point
     bad = rng.integers(0, len(tin), 30)  # anchor 40: random nodes (ancestors and descendants)
+    perm = rng.permutation(len(a_p))
     cases = [
         (a_p, a_node, a_vis),
+        (a_p[perm], a_node[perm], a_vis[perm]),
         (np.r_[a_p, np.full(30, 40)], np.r_[a_node, bad], np.r_[a_vis, np.zeros(30, np.int8)]),
     ]
     # One work buffer for every call, as a thread reuses it from tile to tile: its node marks
@@ -310,7 +314,7 @@ def test_anchor_cuts_come_sorted_by_dfs_entry():
     # shifted repeats put the earlier calls' mark values inside other anchors' rows.
     work = rk._Work()
     cases += [(p + s, nd, vis) for p, nd, vis in cases[:1] for s in (1, 7)]
-    cases += cases[:2]
+    cases += cases[:3]
     for p, nd, vis in cases:
         n_anchor = int(p.max()) + 1
         start, node, t, v = rk.anchor_cuts(
