@@ -79,7 +79,7 @@ def _interval(row, bmin, bmax):
     return np.sum(np.minimum(u, v), axis=-1), np.sum(np.maximum(u, v), axis=-1)
 
 
-def cos_bound(axis, bmin, bmax):
+def cos_bound(axis, bmin, bmax, slab=None):
     """Upper bound of cos(angle(axis, x)) over all x in the box [bmin, bmax], clipped to [0, 1].
 
     axis (k, 3), any length (a zero axis carries no information: 1); bmin, bmax (k, 3): the box
@@ -97,6 +97,17 @@ def cos_bound(axis, bmin, bmax):
     (cos 1).
 
     For a point box the bound equals the true cosine up to the rounding margin (~1e-14 relative).
+
+    slab (k,), optional: an upper bound of axis . x over the vectors x the bound is for (which
+    may be far fewer than the box: emitter_slab), and the result is then SIGNED, in [-1, 1].
+    Why: a cluster's box can reach in front of a shading point while every light of it lies
+    behind (a tilted flat emitter's box is thick, the emitter is not); and a cosine clipped at
+    0 says only "at least 90 degrees", which `widen` turns into sin(beta) > 0 for a cone of
+    half-angle beta, where the true angle may be 140 degrees and the emitter dark. With
+    z' <= zm = min(z_hi, slab) + delta <= 0, cos = z' / sqrt(x'^2 + y'^2 + z'^2) grows with z'
+    and, z' being <= 0, with x'^2 + y'^2; so it is <= zm / sqrt(xw^2 + yw^2 + zm^2), xw (yw)
+    the largest |x'| (|y'|) over its interval plus the margin; made larger by (1 - margin). A
+    box containing the apex gives 1 only where zm > 0 (behind the slab every direction is).
     """
     axis, bmin, bmax = np.broadcast_arrays(_f64(axis), _f64(bmin), _f64(bmax))
     # Written per component (columns), not as reductions over a length-3 axis: NumPy's
@@ -148,12 +159,81 @@ def cos_bound(axis, bmin, bmax):
     delta = _ABS_MARGIN * np.sqrt(mag[0] * mag[0] + mag[1] * mag[1] + mag[2] * mag[2])
     xm = np.maximum(np.maximum(x_lo, -x_hi) - delta, 0.0)
     ym = np.maximum(np.maximum(y_lo, -y_hi) - delta, 0.0)
-    zm = z_hi + delta
+    if slab is None:
+        zm = z_hi + delta
+    else:
+        zm = np.minimum(z_hi, _f64(slab) * s) + delta  # (the box was scaled by s: so is slab)
     pos = zm > 0.0
     den = np.sqrt(xm * xm + ym * ym + zm * zm)  # >= zm > 0 wherever pos
     c = np.where(pos, zm / np.where(pos, den, 1.0), 0.0) * (1.0 + _REL_MARGIN)
-    c = np.where(contains | ~ok, 1.0, c)
-    return np.clip(c, 0.0, 1.0)
+    if slab is None:
+        c = np.where(contains | ~ok, 1.0, c)
+        return np.clip(c, 0.0, 1.0)
+    xw = np.maximum(np.abs(x_lo), np.abs(x_hi)) + delta
+    yw = np.maximum(np.abs(y_lo), np.abs(y_hi)) + delta
+    dn = np.sqrt(xw * xw + yw * yw + zm * zm)
+    # dn = 0 only for a box that is the apex itself (no margin), and q is NaN only for a slab of
+    # -inf (or NaN): nothing known there, 1
+    live = dn > 0.0
+    q = zm / np.where(live, dn, 1.0) * (1.0 - _REL_MARGIN)
+    neg = np.where(live & (q == q), np.clip(q, -1.0, 0.0), 1.0)
+    c = np.where(pos, np.clip(c, 0.0, 1.0), neg)
+    return np.where((contains & pos) | ~ok, 1.0, c)
+
+
+def unit_axes(axis):
+    """Axes (k, 3) divided by their norm exactly as cos_bound does it (same operations, same
+    order), and whether the norm was > 0 (a zero axis bounds nothing: cosine bound 1). The
+    compiled kernels take their node and point axes from here (cutkernels.pack_forest)."""
+    ax, ay, az = axis[:, 0], axis[:, 1], axis[:, 2]
+    norm = np.sqrt(ax * ax + ay * ay + az * az)
+    ok = norm > 0.0
+    inv = 1.0 / np.where(ok, norm, 1.0)
+    return np.stack([ax * inv, ay * inv, az * inv], axis=1), ok
+
+
+# Per-node planes are computed over at most this many (node, light) pairs at once (memory).
+_PLANE_CHUNK = 1 << 22
+
+
+def back_planes(unit, pos, first, last):
+    """For k clusters, each the lights pos[first[j]:last[j]] (non-empty ranges) with the unit
+    cone axis unit[j] (unit_axes): a number below unit[j] . x for every light x of the cluster,
+    the cluster's "back plane" along its axis (emitter_slab turns it into the slab of a shading
+    point). min_i fl(u . x_i), lowered by 8 eps max_i |x_i|_1: fl(u . x) is within ~3.3 eps
+    |x|_1 of u . x (|u_k| <= 1 + eps), and the subtraction rounds by less than eps |x|_1.
+    The compiled tree kernels (treekernels.back_planes) compute the same bits; this is the
+    NumPy path's, chunked so the (node, light) pairs stay bounded in memory."""
+    unit, pos = _f64(unit), _f64(pos)
+    first, last = np.asarray(first, np.int64), np.asarray(last, np.int64)
+    out = np.empty(len(first))
+    start = 0
+    while start < len(first):
+        counts = last[start:] - first[start:]
+        stop = start + max(1, int(np.searchsorted(np.cumsum(counts), _PLANE_CHUNK, "right")))
+        n = last[start:stop] - first[start:stop]
+        offs = np.concatenate([[0], np.cumsum(n)[:-1]])
+        row = np.repeat(np.arange(start, stop), n)
+        q = np.arange(int(n.sum())) - np.repeat(offs, n) + np.repeat(first[start:stop], n)
+        x, y, z = pos[q, 0], pos[q, 1], pos[q, 2]
+        d = unit[row, 0] * x + unit[row, 1] * y + unit[row, 2] * z
+        mn = np.minimum.reduceat(d, offs)
+        x1 = np.maximum.reduceat((np.abs(x) + np.abs(y)) + np.abs(z), offs)
+        out[start:stop] = mn - 8.0 * EPS * x1
+        start = stop
+    return out
+
+
+def emitter_slab(p, unit, plane):
+    """An upper bound of unit . (p - x) for every light x above the back plane `plane`
+    (back_planes) of a cluster with unit axis `unit`, at shading points p (k, 3): cos_bound's
+    slab for the emitter cosine. Real arithmetic gives unit . p - plane; fl(unit . p) is within
+    ~3.3 eps |p|_1 and the subtraction and addition round by less than eps (|p|_1 + |plane|),
+    so 8 eps (|p|_1 + |plane|) covers them. A plane of -inf (no plane known) gives +inf."""
+    p, unit, plane = _f64(p), _f64(unit), _f64(plane)
+    p0, p1, p2 = p[..., 0], p[..., 1], p[..., 2]
+    up = unit[..., 0] * p0 + unit[..., 1] * p1 + unit[..., 2] * p2
+    return (up - plane) + 8.0 * EPS * ((np.abs(p0) + np.abs(p1) + np.abs(p2)) + np.abs(plane))
 
 
 def widen(cos_theta, cos_beta):
@@ -236,7 +316,7 @@ def omni_bound(
     return np.where(dark, 0.0, inv)
 
 
-def oriented_bound(p, bmin, bmax, axis, cos_beta, spread=None):
+def oriented_bound(p, bmin, bmax, axis, cos_beta, spread=None, plane=None):
     """Bound of the cosine-emitter falloff max(0, n_i . (p - x_i)/|p - x_i|) / |p - x_i|^2.
 
     axis (k, 3), cos_beta (k,): a cone containing every emitter normal n_i of the cluster.
@@ -247,11 +327,16 @@ def oriented_bound(p, bmin, bmax, axis, cos_beta, spread=None):
     (spread.py): the falloff is then also times the spread attenuation, which decreases with the
     angle to the normal, so it is bounded at the smallest angle the cosine bound allows
     (spread.bound_factor); 0 where every light's cone misses p.
-    Returns +inf where p is on or inside the box (the apex box then contains 0: cosine bound 1).
+    plane (k,), optional: the clusters' back planes (back_planes; -inf: none): the cosine bound
+    then also uses the slab (emitter_slab) and its sign (cos_bound): 0 wherever p lies far
+    enough behind every light, even inside the box.
+    Returns +inf where p is on or inside the box (the apex box then contains 0: cosine bound 1),
+    unless the cosine bound is 0 there.
     """
     p, bmin, bmax = _f64(p), _f64(bmin), _f64(bmax)
     lo, hi = _box_to_point(p, bmin, bmax)
-    c = np.clip(widen(cos_bound(axis, lo, hi), cos_beta), 0.0, 1.0)
+    slab = None if plane is None else emitter_slab(p, unit_axes(_f64(axis))[0], plane)
+    c = np.clip(widen(cos_bound(axis, lo, hi, slab), cos_beta), 0.0, 1.0)
     factor = c
     if spread is not None:
         factor = c * _spread.bound_factor(c, *spread)

@@ -27,6 +27,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .bounds import unit_axes
+
 _JIT = dict(nogil=True, cache=True, error_model="numpy")
 # Scalar helpers are inlined in Numba's IR. Left to LLVM, some calls stayed calls: perf of a
 # cut stage found _mx, _pmx, _job and others running as functions of their own (~8% of its
@@ -53,7 +55,7 @@ L0, L1, L2 = 0.2126729, 0.7151522, 0.0721750
 # Column layout of the packed arrays (pack_forest / pack_points).
 # node_f: bmin 0-2, bmax 3-5, cone axis 6-8, cone cos 9, cos_outer_min 10, intensity 11-13,
 #         spread tan 14, spread norm 15, unit cone axis 16-18, its norm > 0 19, child share 20
-#         (bounds.child_shares);
+#         (bounds.child_shares), back plane 21 (bounds.back_planes; -inf: none);
 # node_i: set 0, has_spot 1, spread lambert 2, rep 3, left 4, right 5
 # light_f: position 0-2, direction 3-5, cos_outer 6, blend 7, spread tan 8, spread norm 9
 # set_f: kind 0 (0 omni, 1 oriented, 2 directional), clamp2 1, shadow 2, diffuse 3, glossy 4,
@@ -104,10 +106,12 @@ def _clip(a, lo, hi):
 
 
 @njit(**_INLINE)
-def _cos_bound(ok, ax, ay, az, l0, l1, l2, h0, h1, h2):
+def _cos_bound(ok, ax, ay, az, l0, l1, l2, h0, h1, h2, slab=np.inf, signed=False):
     """bounds.cos_bound for one row (see there for why it holds), for an axis already divided by
     its norm as bounds.cos_bound does it (`unit_axes`; ok: the norm was > 0). Why hoisted: the
-    axes are per node or per point, not per entry; the arithmetic is the same."""
+    axes are per node or per point, not per entry; the arithmetic is the same. signed: the
+    slab was given (bounds.cos_bound(..., slab)); slab +inf then means no slab, signed all
+    the same."""
     sign = math.copysign(1.0, az)
     fa = -1.0 / (sign + az)
     fb = ax * ay * fa
@@ -128,16 +132,21 @@ def _cos_bound(ok, ax, ay, az, l0, l1, l2, h0, h1, h2):
         h0,
         h1,
         h2,
+        slab,
+        signed,
     )
 
 
 @njit(**_INLINE)
-def _cos_bound_f(ok, ax, ay, az, t10, t11, t12, t20, t21, t22, l0, l1, l2, h0, h1, h2):
+def _cos_bound_f(
+    ok, ax, ay, az, t10, t11, t12, t20, t21, t22, l0, l1, l2, h0, h1, h2, slab=np.inf, signed=False
+):
     """_cos_bound with the axis' frame rows t1, t2 given (`frames`: per shading point they are
     computed once, not per entry; the same operations, so the same bits)."""
     if not ok:
         return 1.0
-    if l0 <= 0.0 and l1 <= 0.0 and l2 <= 0.0 and h0 >= 0.0 and h1 >= 0.0 and h2 >= 0.0:
+    inside = l0 <= 0.0 and l1 <= 0.0 and l2 <= 0.0 and h0 >= 0.0 and h1 >= 0.0 and h2 >= 0.0
+    if inside and not signed:
         return 1.0
     m0 = _mx(abs(l0), abs(h0))
     m1 = _mx(abs(l1), abs(h1))
@@ -154,6 +163,7 @@ def _cos_bound_f(ok, ax, ay, az, t10, t11, t12, t20, t21, t22, l0, l1, l2, h0, h
         s = math.ldexp(1.0, -e)
         l0, l1, l2, h0, h1, h2 = l0 * s, l1 * s, l2 * s, h0 * s, h1 * s, h2 * s
         m0, m1, m2 = m0 * s, m1 * s, m2 * s
+        slab = slab * s
     u0, u1, u2 = t10 * l0, t11 * l1, t12 * l2
     v0, v1, v2 = t10 * h0, t11 * h1, t12 * h2
     x_lo = _mn(u0, v0) + _mn(u1, v1) + _mn(u2, v2)
@@ -166,9 +176,19 @@ def _cos_bound_f(ok, ax, ay, az, t10, t11, t12, t20, t21, t22, l0, l1, l2, h0, h
     delta = _ABS_MARGIN * math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
     xm = _mx(_mx(x_lo, -x_hi) - delta, 0.0)
     ym = _mx(_mx(y_lo, -y_hi) - delta, 0.0)
-    zm = z_hi + delta
+    zm = _mn(z_hi, slab) + delta if signed else z_hi + delta
     if not zm > 0.0:
-        return 0.0
+        if not signed:
+            return 0.0
+        xw = _mx(abs(x_lo), abs(x_hi)) + delta
+        yw = _mx(abs(y_lo), abs(y_hi)) + delta
+        dn = math.sqrt(xw * xw + yw * yw + zm * zm)
+        q = zm / dn * (1.0 - _REL_MARGIN)
+        if not (dn > 0.0 and q == q):  # the apex box, or no slab below -inf: nothing known
+            return 1.0
+        return _clip(q, -1.0, 0.0)
+    if inside:
+        return 1.0
     c = zm / math.sqrt(xm * xm + ym * ym + zm * zm) * (1.0 + _REL_MARGIN)
     return _clip(c, 0.0, 1.0)
 
@@ -242,7 +262,7 @@ def _attenuation(c, tan_half, norm):
 BOUND_CHUNK = 256
 _SMALL_BOX = 7.888609052210118e-31  # 2^-100
 _BIG_BOX = 1.2676506002282294e30  # 2^100
-JOB_COLUMNS = 10  # ok, unit axis 1-3, box lo 4-6, hi 7-9
+JOB_COLUMNS = 11  # ok (2: and signed), unit axis 1-3, box lo 4-6, hi 7-9, slab 10
 
 
 @njit(**_JIT)
@@ -264,6 +284,7 @@ def _cos_bound_jobs(n, jobs, res):
     choose what _mx would."""
     for j in range(n):
         ok = jobs[0, j] != 0.0
+        sgn = jobs[0, j] > 1.5  # an emitter's job: slab and signed result (bounds.cos_bound)
         ax, ay, az = jobs[1, j], jobs[2, j], jobs[3, j]
         l0, l1, l2 = jobs[4, j], jobs[5, j], jobs[6, j]
         h0, h1, h2 = jobs[7, j], jobs[8, j], jobs[9, j]
@@ -288,9 +309,17 @@ def _cos_bound_jobs(n, jobs, res):
         delta = _ABS_MARGIN * math.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
         xm = _pmx(_pmx(x_lo, -x_hi) - delta, 0.0)
         ym = _pmx(_pmx(y_lo, -y_hi) - delta, 0.0)
-        zm = z_hi + delta
+        # (slab +inf for the other jobs: the same zm as z_hi + delta, bit for bit)
+        zm = _pmn(z_hi, jobs[10, j]) + delta
+        pos = zm > 0.0
         c = _pclip(zm / math.sqrt(xm * xm + ym * ym + zm * zm) * (1.0 + _REL_MARGIN), 0.0, 1.0)
-        c = c if zm > 0.0 else 0.0
+        xw = _pmx(abs(x_lo), abs(x_hi)) + delta
+        yw = _pmx(abs(y_lo), abs(y_hi)) + delta
+        dn = math.sqrt(xw * xw + yw * yw + zm * zm)
+        q = zm / dn * (1.0 - _REL_MARGIN)
+        neg = _pclip(q, -1.0, 0.0) if (dn > 0.0 and q == q) else 1.0
+        c = c if pos else (neg if sgn else 0.0)
+        inside = inside & (pos | (not sgn))
         # A box _cos_bound_f rescales (its largest |coordinate| outside [2^-100, 2^100], or a
         # NaN: every comparison with it is false) is marked -1 and redone below. (Testing the
         # box again in that loop, from its 6 columns, cost ~13% of a bound: 38.6 -> 33.6 ns on
@@ -303,10 +332,11 @@ def _cos_bound_jobs(n, jobs, res):
             & (abs(h1) <= _BIG_BOX)
             & (abs(h2) <= _BIG_BOX)
             & (_pmx(_pmx(m0, m1), m2) >= _SMALL_BOX)
+            & ((abs(jobs[10, j]) <= _BIG_BOX) | (jobs[10, j] == np.inf))  # (and the slab)
         )
-        res[j] = (1.0 if (inside | (not ok)) else c) if fine else -1.0
+        res[j] = (1.0 if (inside | (not ok)) else c) if fine else -2.0
     for j in range(n):  # the marked boxes (see _cos_bound_f), one by one
-        if res[j] < 0.0:
+        if res[j] < -1.5:  # (-2: a signed result is >= -1)
             res[j] = _cos_bound(
                 jobs[0, j] != 0.0,
                 jobs[1, j],
@@ -318,17 +348,21 @@ def _cos_bound_jobs(n, jobs, res):
                 jobs[7, j],
                 jobs[8, j],
                 jobs[9, j],
+                jobs[10, j],
+                jobs[0, j] > 1.5,
             )
 
 
 @njit(**_INLINE)
-def _job(jobs, j, axes, row, col, l0, l1, l2, h0, h1, h2):
+def _job(jobs, j, axes, row, col, l0, l1, l2, h0, h1, h2, slab=np.inf, signed=1.0):
     """Job j: the unit axis axes[row, col : col + 3] (and its norm > 0 flag at col + 3: node_f
-    col 16, pt_f cols 20 and 24) against the box [l, h]."""
-    jobs[0, j] = axes[row, col + 3]
+    col 16, pt_f cols 20 and 24) against the box [l, h]; an emitter's job also with its slab,
+    and signed = 2 (its result signed: bounds.cos_bound with a slab)."""
+    jobs[0, j] = axes[row, col + 3] * signed
     jobs[1, j], jobs[2, j], jobs[3, j] = axes[row, col], axes[row, col + 1], axes[row, col + 2]
     jobs[4, j], jobs[5, j], jobs[6, j] = l0, l1, l2
     jobs[7, j], jobs[8, j], jobs[9, j] = h0, h1, h2
+    jobs[10, j] = slab
 
 
 @njit(**_JIT)
@@ -368,6 +402,12 @@ def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f, jobs, res, jix, d
                 d2 = _mx(_mx(lo2 - p2, p2 - hi2), 0.0)
                 dd2[q] = d0 * d0 + d1 * d1 + d2 * d2
                 if kind == 1.0 or node_i[nd, 1] != 0:  # the emitters' (or spots') cone
+                    slab, signed = np.inf, 1.0
+                    if kind == 1.0:  # bounds.emitter_slab, the same operations
+                        pl = node_f[nd, 21]
+                        up = node_f[nd, 16] * p0 + node_f[nd, 17] * p1 + node_f[nd, 18] * p2
+                        slab = (up - pl) + 8.0 * EPS * ((abs(p0) + abs(p1) + abs(p2)) + abs(pl))
+                        signed = 2.0
                     _job(
                         jobs,
                         nj,
@@ -380,6 +420,8 @@ def _bounds(nodes, pts, tgt, out, node_f, node_i, set_f, pt_f, jobs, res, jix, d
                         p0 - lo0,
                         p1 - lo1,
                         p2 - lo2,
+                        slab,
+                        signed,
                     )
                     jix[q, 0] = nj
                     nj += 1
@@ -1019,16 +1061,6 @@ def supports(forest):
     return len(forest.node_i) < np.iinfo(np.int32).max and all(
         forest.light_sets[n].kind in KIND_CODE for n in forest.names
     )
-
-
-def unit_axes(axis):
-    """Axes divided by their norm exactly as bounds.cos_bound does (same operations, same
-    order), and whether the norm was > 0 (a zero axis bounds nothing: cosine bound 1)."""
-    ax, ay, az = axis[:, 0], axis[:, 1], axis[:, 2]
-    norm = np.sqrt(ax * ax + ay * ay + az * az)
-    ok = norm > 0.0
-    inv = 1.0 / np.where(ok, norm, 1.0)
-    return np.stack([ax * inv, ay * inv, az * inv], axis=1), ok
 
 
 def pack_points(points):

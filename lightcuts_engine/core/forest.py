@@ -20,16 +20,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .bounds import child_shares
+from . import kernels as _kernels
+from .bounds import back_planes, child_shares, unit_axes
 from .lightset import INDIRECT_SETS, SET_NAMES, LightSet
 from .lighttree import LightTree, build_tree
 from .visibility import base_kind, class_code
 
 # Columns of node_f / node_i: cutkernels.py's layout (its "Column layout" comment). Columns 16-19
 # of node_f (the cone axis divided by its norm, and norm > 0) are cutkernels.pack_forest's;
-# column 20 is the child share (child_shares), filled once the trees are built.
-NODE_F_COLUMNS = 21
+# column 20 is the child share (child_shares) and 21 the back plane of an oriented node's lights
+# (bounds.back_planes; -inf for the other nodes), both filled once the trees are built.
+NODE_F_COLUMNS = 22
 CHILD_SHARE = 20
+PLANE = 21
 NODE_F = {
     "bmin": slice(0, 3),
     "bmax": slice(3, 6),
@@ -44,12 +47,13 @@ NODE_I = {"node_set": 0, "has_spot": 1, "spread_lambert": 2, "rep": 3, "left": 4
 # build_tree's output names for the node_f fields
 _TREE_NAME = {"cone_axis": "axis"}
 # The Forest fields that are views of node_f / node_i.
-_VIEWS = (*NODE_F, "child_share", "rep", "left", "right")
+_VIEWS = (*NODE_F, "child_share", "plane", "rep", "left", "right")
 
 
 def _views(node_f, node_i):
     out = {k: node_f[:, c] for k, c in NODE_F.items()}
     out["child_share"] = node_f[:, CHILD_SHARE]
+    out["plane"] = node_f[:, PLANE]
     out.update({k: node_i[:, NODE_I[k]] for k in ("rep", "left", "right")})
     return out
 
@@ -71,6 +75,7 @@ class Forest:
     spread_tan: np.ndarray
     spread_norm: np.ndarray
     child_share: np.ndarray  # (M,) child_shares: a bound of a node's intensity over its parent's
+    plane: np.ndarray  # (M,) oriented nodes: their lights' back plane along the axis (-inf: none)
     rep: np.ndarray  # (M,) global light index
     left: np.ndarray  # (M,) global node index, -1 for leaves
     right: np.ndarray
@@ -207,14 +212,53 @@ def build_forest(
     for f in ("node_set", "has_spot", "spread_lambert"):
         node_i[:, NODE_I[f]] = fields[f]
     fields["child_share"][:] = child_shares(fields["intensity"], fields["left"], fields["right"])
-    return Forest(
+    forest = Forest(
         trees=trees,
         light_sets=light_sets,
         names=tuple(ordered),
         roots=np.array(roots),
         light_offset=light_offset,
-        build_seconds=time.perf_counter() - t0,
+        build_seconds=0.0,
         node_f=node_f,
         node_i=node_i,
         **fields,
     )
+    _fill_back_planes(forest)
+    forest.build_seconds = time.perf_counter() - t0
+    return forest
+
+
+def _fill_back_planes(forest, kernels=None):
+    """forest.plane: each inner oriented node's back plane along its cone axis (bounds.
+    back_planes), -inf elsewhere. Why: an emitter's bound needs to know where its lights are
+    along its axis, which a box says only loosely (a tilted flat emitter's box is thick); with
+    it, a shading point behind every light of a cluster gets a bound of 0 instead of a
+    refinement down to the leaves (bounds.oriented_bound, cutkernels._bounds). Exact per
+    node, over its lights in depth-first order: O(N x depth) products (~0.03 s at 100k VPLs
+    compiled). kernels: as build_tree's ("numba" or "numpy"; None: the default path)."""
+    forest.plane[:] = -np.inf
+    oriented = [k for k, n in enumerate(forest.names) if forest.light_sets[n].kind == "oriented"]
+    if not oriented:
+        return
+    choice = kernels or _kernels.KERNELS
+    compiled = _kernels.tree_builder() if choice == "numba" else None
+    tin, tout = forest.intervals()
+    for k in oriented:
+        name = forest.names[k]
+        rows = np.nonzero(forest.node_set == k)[0]
+        leaf = forest.left[rows] < 0
+        leaves, inner = rows[leaf], rows[~leaf]
+        unit, ok = unit_axes(forest.cone_axis[inner])
+        inner, unit = inner[ok], np.ascontiguousarray(unit[ok])
+        if not len(inner):
+            continue
+        order = leaves[np.argsort(tin[leaves], kind="stable")]
+        pos = forest.light_sets[name].position[forest.rep[order] - forest.light_offset[name]]
+        lt = tin[order]
+        first, last = np.searchsorted(lt, tin[inner]), np.searchsorted(lt, tout[inner])
+        if compiled is not None:
+            planes = np.empty(len(inner))
+            compiled.back_planes(unit, np.ascontiguousarray(pos), first, last, planes)
+        else:
+            planes = back_planes(unit, pos, first, last)
+        forest.plane[inner] = planes

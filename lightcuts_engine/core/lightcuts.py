@@ -78,7 +78,9 @@ def node_bounds(forest, node, points, pidx):
             spread = None
             if lights.spread_tan is not None:
                 spread = (forest.spread_lambert[nd], forest.spread_tan[nd], forest.spread_norm[nd])
-            g = bounds.oriented_bound(p, lo, hi, forest.cone_axis[nd], forest.cone_cos[nd], spread)
+            g = bounds.oriented_bound(
+                p, lo, hi, forest.cone_axis[nd], forest.cone_cos[nd], spread, forest.plane[nd]
+            )
             if lights.clamp2 > 0.0:
                 # Clamped falloff cos / max(d^2, r^2) <= min(cos / d_min^2, 1 / r^2).
                 g = np.minimum(g, 1.0 / lights.clamp2)

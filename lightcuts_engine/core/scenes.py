@@ -171,6 +171,25 @@ def with_area(s, shape=RECTANGLE, samples=0, size=(1.0, 0.5), radiance=2.0):
     return s
 
 
+def tilted_area_scene(res=(48, 48), samples=4096, tilt_degrees=50.0):
+    """A floor and a cube under one rectangular area light (2 x 2 m, `samples` oriented lights)
+    tilted by `tilt_degrees` about the y axis, seen from above. The cube stands behind the
+    light, its top inside the box of the light's lights (and the floor around it behind them
+    too): there a box alone cannot see that the light is dark (bounds.back_planes)."""
+    floor = quad((0.0, 0.0, 0.0), 8.0)
+    s = mesh_scene(
+        [floor, box((-1.0, 0.0, 0.35), 0.7)], [], camera=top_camera(6.0, 0.45), resolution=res
+    )
+    with_area(s, samples=samples, size=(2.0, 2.0), radiance=5.0)
+    t = np.radians(tilt_degrees)
+    c, si = np.cos(t), np.sin(t)
+    s.area_position = np.array([[-0.5, 0.0, 1.0]])
+    s.area_u = np.array([[c, 0.0, si]])  # half-extents: the rectangle is 2 x 2 m
+    s.area_v = np.array([[0.0, 1.0, 0.0]])
+    s.area_normal = np.array([[si, 0.0, -c]])
+    return s
+
+
 def many_light_scene(n=1500, kinds=("point", "spot", "sun"), seed=0, res=(40, 30), suns=0):
     """A floor with boxes under a garland of coloured lights plus a few bright key lights (and
     `suns` extra sun lights): many lights of very different importance at each point, like a real

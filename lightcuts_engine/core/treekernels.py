@@ -384,3 +384,20 @@ def union_stage4(new, left, right, axis, theta, th_d, w, full, t2, t3, pad):
         theta[nw] = th
         for d in range(3):
             axis[nw, d] = axis[src, d] if src >= 0 else w[d, q]
+
+
+@njit(**_JIT)
+def back_planes(unit, pos, first, last, out):
+    """bounds.back_planes (see there), one cluster at a time: min_i fl(u . x_i) and
+    max_i |x_i|_1 over its lights, in the same operations (min and max are exact), then the
+    same final subtraction: the same bits."""
+    eps = np.finfo(np.float64).eps
+    for j in range(len(first)):
+        u0, u1, u2 = unit[j, 0], unit[j, 1], unit[j, 2]
+        mn = np.inf
+        x1 = 0.0
+        for q in range(first[j], last[j]):
+            x, y, z = pos[q, 0], pos[q, 1], pos[q, 2]
+            mn = _mn(mn, u0 * x + u1 * y + u2 * z)
+            x1 = _mx(x1, (abs(x) + abs(y)) + abs(z))
+        out[j] = mn - 8.0 * eps * x1

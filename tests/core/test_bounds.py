@@ -323,6 +323,16 @@ def test_oriented_cluster(seed, m, box, where, cone, base_mode, normal_mode, ref
     assert np.isfinite(gb[B.distance2_min(pts, lo, hi) > 0]).all()
     geo, _ = falloff(lights, pts)
     assert_leq(geo, gb[pairs(m)[1]], "oriented falloff")
+    # with the cluster's back plane (what the forest gives every oriented node): still a
+    # bound of every light, and never looser
+    unit_axis, _ = B.unit_axes(axis[None])
+    plane = B.back_planes(unit_axis, pos, [0], [m])
+    gp = B.oriented_bound(
+        pts, lo, hi, np.broadcast_to(axis, (K, 3)), np.full(K, cos_beta), plane=np.repeat(plane, K)
+    )
+    assert not np.isnan(gp).any() and (gp >= 0).all()
+    assert_leq(gp, gb, "back plane vs box alone")  # never looser (up to rounding)
+    assert_leq(geo, gp[pairs(m)[1]], "oriented falloff, back plane")
     n, refl = frames_toward(rng, pos, pts, normal_mode, refl_mode)
     kd, ks, e = materials(rng, exp_mode)
     mat, mb = check_material(lights, pts, kd, ks, e, n, refl, lo - pts, hi - pts)
@@ -391,6 +401,110 @@ def test_cos_bound_vs_samples(seed, axis_mode, box):
     nx = np.linalg.norm(x, axis=-1)
     cos = np.where(nx > 0, np.sum(x * axis[:, None], -1) / np.where(nx > 0, nx, 1.0), 0.0)
     assert_leq(cos.max(axis=1), cb, "cos_bound vs samples")
+    # Signed, with a slab: the samples' own largest axis . x (what a cluster's back plane gives)
+    # and none (+inf). Those with x = 0 have no direction: left out, as the box's apex is.
+    z = np.sum(x * axis[:, None], -1)
+    cos_signed = np.where(nx > 0, cos, -np.inf).max(axis=1)
+    for slab in (np.where(nx > 0, z, -np.inf).max(axis=1), np.full(k, np.inf)):
+        cs = B.cos_bound(axis, lo, hi, slab)
+        assert np.isfinite(cs).all() and (cs >= -1).all() and (cs <= 1).all()
+        assert_leq(cos_signed, cs, "signed cos_bound vs samples")
+        assert_leq(cs, cb, "signed vs clipped")  # never looser (up to rounding)
+    # an axis pointing away from every sample: a negative bound, not 0
+    behind = (cos_signed < -1e-3) & (cb == 0)
+    assert (B.cos_bound(axis, lo, hi, np.full(k, np.inf))[behind] < 0).all()
+
+
+@SETTINGS
+@given(
+    SEED,
+    st.integers(2, 20),
+    st.sampled_from(["same", "narrow"]),
+    st.sampled_from(["behind", "front", "in_plane", "inside"]),
+    st.sampled_from([1.0, 1e3, 1e-3]),
+)
+def test_a_tilted_flat_emitter_is_dark_behind_its_plane(seed, m, cone, where, scale):
+    """Lights on a tilted plane (an area light's, or a flat emissive mesh's): their box is thick,
+    so a box alone leaves points behind the plane, inside the box or beside it, with a bound
+    above 0 (inside: +inf, refine). With the cluster's back plane the bound is 0 behind it, and
+    still a bound of every light elsewhere (in the plane itself, where the truth is 0 up to
+    rounding, and in front); at 1 km and 1 mm scales and off the origin."""
+    rng = np.random.default_rng(seed)
+    normal = random_unit(rng, 1)[0]
+    a = perpendicular(rng, normal[None])[0]
+    b = np.cross(normal, a)
+    c = (rng.uniform(-2.0, 2.0, 3) + 10.0 * random_unit(rng, 1)[0]) * scale
+    uv = rng.uniform(-1.0, 1.0, (m, 2)) * scale
+    pos = c + uv[:, :1] * a + uv[:, 1:] * b
+    normals = (
+        directions_about(rng, normal, m, cone) if cone == "narrow" else np.tile(normal, (m, 1))
+    )
+    if cone == "narrow":  # 0.2 rad is too wide to be dark right behind the plane: 0.02
+        normals = unit(normal + 0.1 * (normals - normal))
+    lights = LightSet(
+        "oriented",
+        pos,
+        normals,
+        rand_intensity(rng, m),
+        np.full(m, NO_CONE),
+        np.zeros(m),
+        np.arange(m),
+    )
+    axis, cos_beta = B.bounding_cone(normals)
+    lo, hi = np.broadcast_to(pos.min(0), (K, 3)), np.broadcast_to(pos.max(0), (K, 3))
+    offset = {"behind": -1.0, "front": 1.0, "in_plane": 0.0, "inside": -0.05}[where]
+    st_uv = rng.uniform(-1.5, 1.5, (K, 2)) * scale
+    pts = c + st_uv[:, :1] * a + st_uv[:, 1:] * b + offset * scale * normal
+    plane = np.repeat(B.back_planes(B.unit_axes(axis[None])[0], pos, [0], [m]), K)
+    args = (pts, lo, hi, np.broadcast_to(axis, (K, 3)), np.full(K, cos_beta))
+    gb, gp = B.oriented_bound(*args), B.oriented_bound(*args, plane=plane)
+    geo, _ = falloff(lights, pts)
+    assert_leq(geo, gp[pairs(m)[1]], "tilted emitter with its plane")
+    assert not np.isnan(gp).any()
+    assert_leq(gp, gb, "back plane vs box alone")
+    # (just behind, a point beside the lights sees them within the narrow cone's 0.02 rad)
+    if where == "behind" or (where == "inside" and cone == "same"):
+        assert (gp == 0).all()
+        assert (gb > 0).any()  # what the box alone says (the plane is what darkens them)
+
+
+def test_back_planes_lie_below_every_light_and_close_to_it():
+    """back_planes against the exact u . x (fractions) of each cluster's lights, at scales
+    from 1e-6 to 1e6 and far off the origin: below every light, and within 16 eps |x|_1 of
+    the lowest (it is a tight plane, not merely a safe one)."""
+    from fractions import Fraction
+
+    rng = np.random.default_rng(5)
+    for scale in (1e-6, 1.0, 1e6):
+        pos = (rng.normal(size=(60, 3)) + rng.normal(size=3) * 100.0) * scale
+        first, last = np.array([0, 10, 10, 59]), np.array([10, 60, 11, 60])
+        unit, _ = B.unit_axes(rng.normal(size=(4, 3)))
+        planes = B.back_planes(unit, pos, first, last)
+        for j in range(4):
+            xs = pos[first[j] : last[j]]
+            exact = [
+                sum(Fraction(float(u)) * Fraction(float(x)) for u, x in zip(unit[j], r)) for r in xs
+            ]
+            assert Fraction(float(planes[j])) < min(exact)
+            x1 = np.abs(xs).sum(axis=1).max()
+            assert float(min(exact)) - planes[j] <= 16 * B.EPS * x1
+
+
+def test_signed_cosine_darkens_a_narrow_cone_facing_away():
+    """A cluster whose normals (15 degrees about the axis) face away from the point by 140
+    degrees: a cosine bound clipped at 0 says only "90 degrees or more", which the cone widens
+    to cos(75 deg) > 0; the signed bound keeps the 140 and the bound is 0, with or without a
+    back plane."""
+    axis = np.array([[0.0, 0.0, 1.0]])
+    pos = np.array([[0.0, 0.0, 0.0], [0.01, 0.0, 0.0]])
+    lo, hi = pos.min(0)[None], pos.max(0)[None]
+    t = np.radians(140.0)
+    p = np.array([[np.sin(t), 0.0, np.cos(t)]]) * 2.0
+    cone = np.array([np.cos(np.radians(15.0))])
+    assert B.oriented_bound(p, lo, hi, axis, cone)[0] > 0
+    assert B.oriented_bound(p, lo, hi, axis, cone, plane=np.array([-np.inf]))[0] == 0
+    plane = B.back_planes(axis, pos, [0], [2])
+    assert B.oriented_bound(p, lo, hi, axis, cone, plane=plane)[0] == 0
 
 
 # ------------------------------------------------------------------------------ unit tests

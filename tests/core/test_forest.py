@@ -74,6 +74,40 @@ def test_forest_is_its_trees_concatenated_and_packed():
     assert np.shares_memory(f.trees["omni"].bmin, f.node_f)  # the trees' arrays too
 
 
+@pytest.mark.parametrize("path", ["numpy", "numba"])
+def test_back_planes_of_oriented_nodes_lie_below_each_of_their_lights(path):
+    """forest.plane: for every inner node of an oriented tree (VPLs, area and mesh lights),
+    below unit_axis . x of every light under it, and within 16 eps |x|_1 of the lowest; -inf
+    for the other kinds and for leaves. The compiled kernel and the NumPy loop give the same
+    bits."""
+    from lightcuts_engine.core import bounds, kernels
+
+    if path == "numba" and kernels.tree_builder() is None:
+        pytest.skip(f"numba kernels unavailable: {kernels.reason}")
+    sets = _sets()
+    f = build_forest(sets, 6.0, seed=5)
+    planes = f.plane.copy()
+    forest_mod._fill_back_planes(f, kernels=path)
+    assert f.plane.tobytes() == planes.tobytes()  # the default path's, bit for bit
+    tin, tout = f.intervals()
+    checked = 0
+    for k, name in enumerate(f.names):
+        rows = np.nonzero(f.node_set == k)[0]
+        oriented = f.light_sets[name].kind == "oriented"
+        for nd in rows:
+            if not oriented or f.left[nd] < 0:
+                assert f.plane[nd] == -np.inf
+                continue
+            leaves = rows[(f.left[rows] < 0) & (tin[rows] >= tin[nd]) & (tin[rows] < tout[nd])]
+            x = f.light_sets[name].position[f.rep[leaves] - f.light_offset[name]]
+            unit, _ = bounds.unit_axes(f.cone_axis[nd][None])
+            d = x.astype(np.longdouble) @ unit[0].astype(np.longdouble)
+            assert f.plane[nd] < d.min()
+            assert d.min() - f.plane[nd] <= 16 * bounds.EPS * np.abs(x).sum(axis=1).max()
+            checked += 1
+    assert checked == (150 - 1) + (90 - 1)
+
+
 def test_no_lights_no_forest():
     assert build_forest({"omni": None}, 1.0) is None
     assert build_forest({}, 1.0) is None
@@ -90,7 +124,7 @@ def test_kernel_pack_reuses_the_node_tables():
     assert node_f is f.node_f and node_i is f.node_i
     unit, ok = mod.unit_axes(np.ascontiguousarray(f.cone_axis))
     assert np.array_equal(node_f[:, 16:19], unit) and np.array_equal(node_f[:, 19], ok)
-    assert forest_mod.NODE_F_COLUMNS == node_f.shape[1] == 21
+    assert forest_mod.NODE_F_COLUMNS == node_f.shape[1] == 22
 
 
 def test_pickled_forest_keeps_one_copy_of_the_nodes():

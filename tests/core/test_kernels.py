@@ -411,15 +411,26 @@ def test_compiled_cosine_bounds_are_bounds_cos_bound_at_every_scale():
         box[pick < len(specials)] = specials[pick[pick < len(specials)]]
     lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
     unit, ok = mod.unit_axes(axis)
-    jobs = np.ascontiguousarray(np.vstack([ok[None].astype(float), unit.T, lo.T, hi.T]))
-    res = np.full(n, np.nan)
-    mod._cos_bound_jobs(n, jobs, res)
-    with np.errstate(all="ignore"):  # (infinite boxes: inf - inf inside, as in the kernel)
-        ref = bounds.cos_bound(axis, lo, hi)
     big = np.abs(np.c_[lo, hi]).max(axis=1)
     outside = ~((big >= 2.0**-100) & (big <= 2.0**100))
     assert 1000 < outside.sum() < n - 1000  # both kinds of box are covered
-    np.testing.assert_array_equal(res.view(np.int64), ref.view(np.int64))
+    # Emitter jobs (signed, with a slab): slabs at the box's own scale (as a shading point's
+    # are), of both signs, and 0, -0, +-inf and NaN among them.
+    slab = rng.normal(size=n) * scale[:, 0]
+    pick = rng.integers(0, 40, size=n)
+    odd = np.array([np.inf, -np.inf, 0.0, -0.0, np.nan])
+    slab[pick < len(odd)] = odd[pick[pick < len(odd)]]
+    for signed in (False, True):
+        flag = ok.astype(float) * (2.0 if signed else 1.0)
+        row = slab if signed else np.full(n, np.inf)
+        jobs = np.ascontiguousarray(np.vstack([flag[None], unit.T, lo.T, hi.T, row[None]]))
+        assert jobs.shape[0] == mod.JOB_COLUMNS
+        res = np.full(n, np.nan)
+        mod._cos_bound_jobs(n, jobs, res)
+        with np.errstate(all="ignore"):  # (infinite boxes: inf - inf inside, as in the kernel)
+            ref = bounds.cos_bound(axis, lo, hi, slab if signed else None)
+        np.testing.assert_array_equal(res.view(np.int64), ref.view(np.int64))
+        assert (res < 0).any() == signed  # negative bounds are the signed jobs' only
 
 
 def test_lobe_power_shortcuts_are_pow_bit_for_bit():

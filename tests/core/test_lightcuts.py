@@ -306,3 +306,38 @@ def test_a_running_total_below_zero_refines_no_bound_of_zero():
         np.empty(3),
     )
     assert got.tolist() == [2, 3]
+
+
+@pytest.mark.parametrize("path", ["numpy", "numba"])
+def test_points_behind_a_tilted_area_light_keep_the_root(path):
+    """Guards the back planes of oriented clusters (bounds.back_planes, forest.plane): the floor
+    under a tilted area light's lower edge lies inside the box of its lights and behind every
+    one of them. Its cut is the root alone (a bound of 0), where the box alone refines up to
+    hundreds of clusters there (inside the box: no finite bound); the lit floor stays within
+    the criterion (every cluster's bound within epsilon of its point's estimate) and close to
+    the exact sum over the same lights (one smooth light: many clusters each near its bound,
+    so the per-point error, unlike each cluster's, can pass 2%)."""
+    from lightcuts_engine.core.pipeline import prepare
+    from lightcuts_engine.core.scenes import tilted_area_scene
+
+    if path == "numba" and kernels.compiled() is None:
+        pytest.skip(f"numba kernels unavailable: {kernels.reason}")
+    s = tilted_area_scene(res=(32, 32), samples=2048)
+    frame = prepare(s, direct_only())
+    tr, forest = frame.tracer(), frame.forest
+    pts = surface.camera_points(s, tr)
+    rgb, cut, ratio, _ = lightcuts.lightcuts_direct(pts, forest, tr, 0.02, 1000, 1, kernels=path)
+    light = forest.light_sets["oriented"]
+    normal = light.direction[0]
+    offset = pts.position @ normal - (light.position @ normal).min()
+    behind = offset < -1e-6  # behind every light of the area (all on one plane)
+    inside = (pts.position >= forest.bmin[forest.roots[0]]).all(axis=1) & (
+        pts.position <= forest.bmax[forest.roots[0]]
+    ).all(axis=1)
+    assert (behind & inside).sum() >= 8  # the case the box alone cannot see
+    assert (cut[behind] == 1).all() and (rgb[behind] == 0).all()
+    ex, _ = exact.exact_direct(pts, {"oriented": light}, tr)
+    lit = _lum(ex) > 1e-6 * _lum(ex).max()
+    rel = np.abs(_lum(rgb) - _lum(ex))[lit] / _lum(ex)[lit]
+    assert lit.sum() > 200 and ratio.max() <= 0.02 * (1 + 1e-9) and cut.max() < 1000
+    assert rel.mean() < 0.015 and rel.max() < 0.05 and (rel <= 0.02).mean() > 0.9
