@@ -284,6 +284,18 @@ def pair_bounds(eg, el, out, gf, gi, node_f, node_i, set_f):
             # (the emitters' or spots' cone: node_f's axis 16-19 and cos 9, not contiguous)
             c = 1.0
             if kind == 1.0 or node_i[nd, 1] != 0:
+                slab = np.inf
+                if kind == 1.0:
+                    # The emitters' slab (bounds.emitter_slab) for the whole gather box: the
+                    # largest u . p over it, each coordinate's larger product, and its |p|_1
+                    # from the larger magnitudes: the same rounding argument.
+                    pl = node_f[nd, 21]
+                    u0, u1, u2 = node_f[nd, 16], node_f[nd, 17], node_f[nd, 18]
+                    up = _mx(u0 * glo0, u0 * ghi0) + _mx(u1 * glo1, u1 * ghi1)
+                    up = up + _mx(u2 * glo2, u2 * ghi2)
+                    pa = _mx(abs(glo0), abs(ghi0)) + _mx(abs(glo1), abs(ghi1))
+                    pa = pa + _mx(abs(glo2), abs(ghi2))
+                    slab = (up - pl) + 8.0 * EPS * (pa + abs(pl))
                 c = _widen(
                     _cos_bound(
                         node_f[nd, 19] != 0.0,
@@ -296,6 +308,8 @@ def pair_bounds(eg, el, out, gf, gi, node_f, node_i, set_f):
                         ah0,
                         ah1,
                         ah2,
+                        slab,
+                        kind == 1.0,
                     ),
                     node_f[nd, 9],
                 )
