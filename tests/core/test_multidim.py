@@ -162,21 +162,50 @@ def _members(node_i, nd):
     return np.array(out)
 
 
-def test_pair_bounds_are_conservative_against_brute_force_maxima():
+def _tilted_points(rng, n_px, per_px, light):
+    """Gather points around a tilted area light's plane: in front, behind and inside the box
+    of its lights, in clusters of various spreads (the back planes' cases)."""
+    normal = light.direction[0]
+    c = light.position.mean(axis=0)
+    a = np.cross(normal, [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(normal, a)
+    m = n_px * per_px
+    uvw = rng.uniform([-1.3, -1.3, -0.4], [1.3, 1.3, 0.4], (n_px, 3))
+    centre = c + uvw[:, :1] * a + uvw[:, 1:2] * b + uvw[:, 2:] * normal
+    spread = rng.choice([1e-3, 0.02, 0.1], n_px)[:, None]
+    pts = _random_points(rng, n_px, per_px)
+    pts.position[:] = np.repeat(centre, per_px, axis=0) + np.repeat(spread, per_px, axis=0) * (
+        rng.normal(size=(m, 3))
+    )
+    return pts
+
+
+@pytest.mark.parametrize("scene", ["many_lights", "tilted_area"])
+def test_pair_bounds_are_conservative_against_brute_force_maxima(scene):
     """For random (gather cluster, light cluster) pairs: the bound >= W_G x sum_c lum_c I_L,c x
     max over every member pair of (G M)_c, computed by the reference formulas
     (LightSet.incident, shading.bsdf_cos) -- point, spot, sun and VPL (oriented, clamped)
-    clusters, glossy and diffuse gather points of every spread."""
+    clusters, glossy and diffuse gather points of every spread; and a tilted area light's
+    clusters with gather clusters behind, in front of and inside their boxes (the emitters'
+    back planes), some of them dark."""
     from lightcuts_engine.core import cutkernels as ck
+    from lightcuts_engine.core.scenes import tilted_area_scene
 
     mk = multidim._module()[0]
-    s = many_light_scene(300, ("point", "spot", "sun"), res=(8, 6), suns=2)
-    frame = prepare(s, RenderSettings(vpl_count=500, samples=1))
-    forest = frame.forest
-    node_f, node_i, _, _, set_f = ck.pack_forest(forest)
     rng = np.random.default_rng(5)
     n_px, per = 12, 16
-    pts = _random_points(rng, n_px, per)
+    if scene == "many_lights":
+        s = many_light_scene(300, ("point", "spot", "sun"), res=(8, 6), suns=2)
+        frame = prepare(s, RenderSettings(vpl_count=500, samples=1))
+        pts = _random_points(rng, n_px, per)
+    else:
+        s = tilted_area_scene(res=(8, 6), samples=512)
+        frame = prepare(s, RenderSettings(indirect=False, samples=1))
+        n_px = 40
+        pts = _tilted_points(rng, n_px, per, frame.forest.light_sets["oriented"])
+    forest = frame.forest
+    node_f, node_i, _, _, set_f = ck.pack_forest(forest)
     pt_f = ck.pack_points(pts)
     m = len(pts)
     gf = np.empty((2 * m, mk.GF_COLUMNS))
@@ -191,7 +220,7 @@ def test_pair_bounds_are_conservative_against_brute_force_maxima():
     names = list(forest.names)
     offsets = np.array([forest.light_offset[n] for n in names])
     inner_l = np.nonzero(node_i[:, 4] >= 0)[0]
-    checked = tight = 0
+    checked = tight = dark = 0
     for trial in range(400):
         g = int(rng.integers(nn))
         nd = int(rng.choice(inner_l)) if trial % 4 else int(rng.integers(len(node_i)))
@@ -219,7 +248,10 @@ def test_pair_bounds_are_conservative_against_brute_force_maxima():
         assert b[0] >= total * (1 - 1e-12)
         checked += 1
         tight += truth > 0.05 * b[0]
+        dark += b[0] == 0.0 and node_i[nd, 4] >= 0
     assert checked > 250 and tight > 20  # the pairs are not all trivially dark or loose
+    if scene == "tilted_area":
+        assert dark > 20  # gather clusters behind the light: a bound of 0
 
 
 def test_shadow_rays_go_to_the_scene_of_their_gather_points_time_step():
