@@ -189,6 +189,20 @@ def rand_intensity(rng, m):
     return rng.uniform(0.0, 10.0, (m, 3))
 
 
+def oriented_lights(rng, pos, normals):
+    """Cosine emitters at pos with the given normals and random intensities."""
+    m = len(pos)
+    return LightSet(
+        "oriented",
+        pos,
+        normals,
+        rand_intensity(rng, m),
+        np.full(m, NO_CONE),
+        np.zeros(m),
+        np.arange(m),
+    )
+
+
 BOX = st.sampled_from(["zero", "coincident", "tiny", "normal", "large", "flat", "far"])
 WHERE = st.sampled_from(["outside", "near", "inside", "face", "corner", "at_light"])
 CONE = st.sampled_from(["same", "narrow", "hemi", "wide", "sphere", "opposite"])
@@ -304,15 +318,7 @@ def test_oriented_cluster(seed, m, box, where, cone, base_mode, normal_mode, ref
     pts = shading_positions(rng, pos, where)
     base = base_axis(rng, base_mode, pts[0] - pos.mean(0))
     normals = directions_about(rng, base, m, cone)
-    lights = LightSet(
-        "oriented",
-        pos,
-        normals,
-        rand_intensity(rng, m),
-        np.full(m, NO_CONE),
-        np.zeros(m),
-        np.arange(m),
-    )
+    lights = oriented_lights(rng, pos, normals)
     axis, cos_beta = B.bounding_cone(normals)
     assert np.all(normals @ axis >= cos_beta) or cos_beta == -1.0
     if cone == "opposite" and m > 1:
@@ -441,15 +447,7 @@ def test_a_tilted_flat_emitter_is_dark_behind_its_plane(seed, m, cone, where, sc
     )
     if cone == "narrow":  # 0.2 rad is too wide to be dark right behind the plane: 0.02
         normals = unit(normal + 0.1 * (normals - normal))
-    lights = LightSet(
-        "oriented",
-        pos,
-        normals,
-        rand_intensity(rng, m),
-        np.full(m, NO_CONE),
-        np.zeros(m),
-        np.arange(m),
-    )
+    lights = oriented_lights(rng, pos, normals)
     axis, cos_beta = B.bounding_cone(normals)
     lo, hi = np.broadcast_to(pos.min(0), (K, 3)), np.broadcast_to(pos.max(0), (K, 3))
     offset = {"behind": -1.0, "front": 1.0, "in_plane": 0.0, "inside": -0.05}[where]
