@@ -28,6 +28,7 @@ ROOT = os.path.dirname(HERE)
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
+from benchmarks.kernels import _res  # noqa: E402
 from lightcuts_engine.core import exact, kernels  # noqa: E402
 from lightcuts_engine.core.conversion import LUMINANCE  # noqa: E402
 from lightcuts_engine.core.lightcuts import lightcuts_direct  # noqa: E402
@@ -36,11 +37,6 @@ from lightcuts_engine.core.scenes import direct_only, tilted_area_scene  # noqa:
 from lightcuts_engine.core.surface import camera_points  # noqa: E402
 
 DEFAULT_OUT = os.path.join(HERE, "results", "back_planes.json")
-
-
-def _res(text):
-    w, h = text.lower().split("x")
-    return int(w), int(h)
 
 
 def measure(res, lights, tilt, paths, repeat):
